@@ -1,0 +1,1 @@
+"""Pure math: quaternions, rotations, poses, the camera model and the welding quantities."""

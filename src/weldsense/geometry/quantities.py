@@ -1,0 +1,115 @@
+"""The welding quantities of DESIGN.md §3, computed from q_WT and the tip position.
+
+World W: Z up, X = travel direction, origin on the joint line on the work surface.
+Torch T: +Z_T points along the torch axis from the handle toward the tip.
+
+    a = R_WT [0, 0, 1]      unit pointing direction in W
+    b = -a
+    travel angle = asin(a_x)            > 0 push, < 0 drag
+    work angle   = atan2(b_z, b_y)      90° = perpendicular to the work seen along X
+    tip height   = p_z
+    CTWD         = p_z / (-a_z)         distance to the surface along the axis
+    aim          = p_y
+    travel speed = d(p_x)/dt, causal smoothing window <= 0.5 s
+
+Everything here is SI (rad, m, m/s); the ``*_deg`` / ``*_mm`` conversion happens
+at the edges.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import quaternion as quat
+
+Z_T = np.array([0.0, 0.0, 1.0])
+
+
+def pointing(q_WT):
+    """a = R_WT e_z, shape (..., 3)."""
+    q = np.asarray(q_WT, dtype=float)
+    return quat.rotate(q, np.broadcast_to(Z_T, q.shape[:-1] + (3,)))
+
+
+def travel_angle(q_WT):
+    """asin(a_x) in rad; positive = push."""
+    a = pointing(q_WT)
+    return np.arcsin(np.clip(a[..., 0], -1.0, 1.0))
+
+
+def work_angle(q_WT):
+    """atan2(b_z, b_y) in rad with b = -a; π/2 = perpendicular seen along the weld axis."""
+    b = -pointing(q_WT)
+    return np.arctan2(b[..., 2], b[..., 1])
+
+
+def tip_height(p_W):
+    return np.asarray(p_W, dtype=float)[..., 2]
+
+
+def ctwd(q_WT, p_W):
+    """p_z / (-a_z); NaN when the torch does not point down (a_z >= 0)."""
+    a = pointing(q_WT)
+    down = -a[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.asarray(p_W, dtype=float)[..., 2] / down
+    return np.where(down > 1e-6, out, np.nan)
+
+
+def aim(p_W):
+    return np.asarray(p_W, dtype=float)[..., 1]
+
+
+def travel_speed(t, p_x, window_s=0.5):
+    """d(p_x)/dt smoothed causally: slope of a least-squares line over the last ``window_s``.
+
+    The window is causal (only samples at or before t_k) and at most 0.5 s wide,
+    as DESIGN.md §3 requires.  The first samples use what history exists.
+    """
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(p_x, dtype=float)
+    if window_s > 0.5 + 1e-12:
+        raise ValueError(f"travel speed window must be <= 0.5 s, got {window_s}")
+    n = len(t)
+    out = np.full(n, np.nan)
+    if n < 2:
+        return out
+    ok = np.isfinite(x)
+    # prefix sums give each window's least-squares slope in O(1):
+    # slope = (S·Σtx - Σt·Σx) / (S·Σt² - (Σt)²), over the samples in the window.
+    tt = t - t[0]
+    cs = lambda v: np.concatenate([[0.0], np.cumsum(np.where(ok, v, 0.0))])  # noqa: E731
+    S, St, Sx, Stt, Stx = cs(np.ones(n)), cs(tt), cs(x), cs(tt * tt), cs(tt * x)
+    lo = np.searchsorted(t, t - window_s, side="left")
+    hi = np.arange(1, n + 1)
+    s = S[hi] - S[lo]
+    st, sx = St[hi] - St[lo], Sx[hi] - Sx[lo]
+    stt, stx = Stt[hi] - Stt[lo], Stx[hi] - Stx[lo]
+    den = s * stt - st * st
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = (s * stx - st * sx) / den
+    good = (s >= 2) & (np.abs(den) > 1e-18 * np.maximum(s * stt, 1e-300))
+    out[good] = slope[good]
+    return out
+
+
+def torch_from_angles(travel, work, roll=0.0):
+    """q_WT of a torch with the given travel and work angles (rad) and a roll about its axis.
+
+    Inverse of :func:`travel_angle` / :func:`work_angle`: a = -b with
+    b = (-sin τ, cos τ cos ω, cos τ sin ω), τ = travel, ω = work.  The torch's
+    X_T is chosen horizontal-ish (perpendicular to a and to world Y where possible),
+    then rotated by ``roll`` about Z_T.
+    """
+    tau = np.asarray(travel, dtype=float)
+    om = np.asarray(work, dtype=float)
+    b = np.stack([-np.sin(tau), np.cos(tau) * np.cos(om), np.cos(tau) * np.sin(om)], axis=-1)
+    z = -b
+    ref = np.broadcast_to(np.array([0.0, 1.0, 0.0]), z.shape)
+    x = np.cross(ref, z)
+    x /= np.linalg.norm(x, axis=-1, keepdims=True)
+    y = np.cross(z, x)
+    R = np.stack([x, y, z], axis=-1)  # columns: torch axes in W
+    q = quat.from_matrix(R)
+    roll = np.asarray(roll, dtype=float)
+    return quat.multiply(q, quat.exp(np.stack([0 * roll, 0 * roll, 0.5 * roll], axis=-1)))

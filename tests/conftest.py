@@ -1,0 +1,46 @@
+"""Shared fixtures: the real data in ../shared/data and cached simulator sessions."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def shared_data_dir() -> Path:
+    """../shared/data beside the checkout (override with WELDSENSE_SHARED_DATA)."""
+    env = os.environ.get("WELDSENSE_SHARED_DATA")
+    return Path(env) if env else REPO.parent / "shared" / "data"
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    d = shared_data_dir()
+    if not d.is_dir():
+        raise FileNotFoundError(f"real test data not found at {d} (set WELDSENSE_SHARED_DATA)")
+    return d
+
+
+@pytest.fixture(scope="session")
+def sim_session(tmp_path_factory):
+    """Factory: ``sim_session("gtaw-side", seed=1, **overrides)`` -> session folder Path.
+
+    Sessions are simulated once per test run and cached by their arguments, so
+    several test modules can share an expensive scenario.
+    """
+    cache: dict = {}
+
+    def make(scenario: str, seed: int = 0, **overrides) -> Path:
+        key = (scenario, seed, tuple(sorted(overrides.items())))
+        if key not in cache:
+            from weldsense.sim import simulate
+
+            out = tmp_path_factory.mktemp(f"sim-{scenario}-{seed}") / "session"
+            simulate(scenario, seed=seed, out=out, **overrides)
+            cache[key] = out
+        return cache[key]
+
+    return make
