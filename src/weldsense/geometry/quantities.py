@@ -60,11 +60,18 @@ def aim(p_W):
     return np.asarray(p_W, dtype=float)[..., 1]
 
 
-def travel_speed(t, p_x, window_s=0.5):
+def travel_speed(t, p_x, window_s=0.5, block=4096):
     """d(p_x)/dt smoothed causally: slope of a least-squares line over the last ``window_s``.
 
     The window is causal (only samples at or before t_k) and at most 0.5 s wide,
-    as DESIGN.md §3 requires.  The first samples use what history exists.
+    as DESIGN.md §3 requires; the first samples use what history exists, NaN
+    samples are left out.  Per window, with S = n, St = Σt, Sx = Σx, ...:
+
+        slope = (S·Σtx − Σt·Σx) / (S·Σt² − (Σt)²)
+
+    evaluated with prefix sums in blocks whose time origin is re-based to the
+    block's first sample, so the cancellation in the denominator stays small
+    even for hour-long recordings.
     """
     t = np.asarray(t, dtype=float)
     x = np.asarray(p_x, dtype=float)
@@ -72,24 +79,30 @@ def travel_speed(t, p_x, window_s=0.5):
         raise ValueError(f"travel speed window must be <= 0.5 s, got {window_s}")
     n = len(t)
     out = np.full(n, np.nan)
-    if n < 2:
-        return out
-    ok = np.isfinite(x)
-    # prefix sums give each window's least-squares slope in O(1):
-    # slope = (S·Σtx - Σt·Σx) / (S·Σt² - (Σt)²), over the samples in the window.
-    tt = t - t[0]
-    cs = lambda v: np.concatenate([[0.0], np.cumsum(np.where(ok, v, 0.0))])  # noqa: E731
-    S, St, Sx, Stt, Stx = cs(np.ones(n)), cs(tt), cs(x), cs(tt * tt), cs(tt * x)
-    lo = np.searchsorted(t, t - window_s, side="left")
-    hi = np.arange(1, n + 1)
-    s = S[hi] - S[lo]
-    st, sx = St[hi] - St[lo], Sx[hi] - Sx[lo]
-    stt, stx = Stt[hi] - Stt[lo], Stx[hi] - Stx[lo]
-    den = s * stt - st * st
-    with np.errstate(divide="ignore", invalid="ignore"):
-        slope = (s * stx - st * sx) / den
-    good = (s >= 2) & (np.abs(den) > 1e-18 * np.maximum(s * stt, 1e-300))
-    out[good] = slope[good]
+    lo_all = np.searchsorted(t, t - window_s, side="left")
+    for b0 in range(0, n, block):
+        b1 = min(n, b0 + block)
+        s0 = lo_all[b0]  # first sample any window of this block needs
+        tt = t[s0:b1] - t[s0]
+        xx = x[s0:b1]
+        ok = np.isfinite(xx)
+        w = ok.astype(float)
+        xz = np.where(ok, xx, 0.0)
+
+        def cs(v):
+            return np.concatenate([[0.0], np.cumsum(v)])
+
+        S, St, Sx, Stt, Stx = cs(w), cs(w * tt), cs(xz), cs(w * tt * tt), cs(tt * xz)
+        lo = lo_all[b0:b1] - s0
+        hi = np.arange(b0, b1) - s0 + 1
+        s = S[hi] - S[lo]
+        st, sx = St[hi] - St[lo], Sx[hi] - Sx[lo]
+        stt, stx = Stt[hi] - Stt[lo], Stx[hi] - Stx[lo]
+        den = s * stt - st * st
+        with np.errstate(divide="ignore", invalid="ignore"):
+            slope = (s * stx - st * sx) / den
+        good = (s >= 2) & (den > 1e-12 * np.maximum(s * stt, 1e-300))
+        out[b0:b1] = np.where(good, slope, np.nan)
     return out
 
 

@@ -1,0 +1,96 @@
+"""``weldsense demo``: simulate a short GTAW pass, process it, print the scores, write a report."""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+
+NAME = "demo"
+HELP = "simulate a welding pass, process it with camera + IMU, print the scores and write a report"
+EXAMPLE = """weldsense demo
+weldsense demo --out /tmp/demo --scenario dropouts --seed 3"""
+
+MARKER = ".weldsense-demo"
+
+
+def add_arguments(p):
+    p.add_argument("--out", default="weldsense-demo", help="output folder (default: ./weldsense-demo)")
+    p.add_argument("--scenario", default="gtaw-side", help="simulator scenario (default: gtaw-side)")
+    p.add_argument("--seed", type=int, default=0, help="simulator seed (default: 0)")
+    p.add_argument("--duration", type=float, default=None, help="pass length in s (default: the scenario's)")
+    p.add_argument("--force", action="store_true", help="use --out even if it holds other files")
+
+
+def _prepare(out: Path, force: bool) -> None:
+    from .common import prepare_output_dir
+
+    if out.is_dir() and (out / MARKER).exists():
+        shutil.rmtree(out)  # our own previous demo: safe to replace
+    prepare_output_dir(out, force=force)
+    (out / MARKER).write_text("written by `weldsense demo`; re-running the demo replaces this folder\n")
+
+
+def run(args) -> int:
+    from .. import pipeline
+    from ..session.reader import load_session
+    from ..sim import simulate
+
+    out = Path(args.out)
+    _prepare(out, args.force)
+    t0 = time.perf_counter()
+    overrides = {} if args.duration is None else {"duration_s": args.duration}
+    session_dir = simulate(args.scenario, seed=args.seed, out=out / "session", **overrides)
+    t_sim = time.perf_counter() - t0
+    session = load_session(session_dir)
+    result = pipeline.process(session, sensors=("imu", "vision"), progress=True)
+    result.write(out)
+    t_all = time.perf_counter() - t0
+    print(format_summary(result.summary, title=f"weldsense demo — {args.scenario}, seed {args.seed}"))
+    print(f"\n  session  {session_dir}")
+    for name in ("estimates.csv", "summary.json", "report.html"):
+        if (out / name).exists():
+            print(f"  {name:<8} {out / name}")
+    print(f"\n  simulated in {t_sim:.1f} s, total {t_all:.1f} s")
+    return 0
+
+
+QUANTITIES = [
+    ("travel_angle_deg", "travel angle", "deg"),
+    ("work_angle_deg", "work angle", "deg"),
+    ("travel_speed_mm_s", "travel speed", "mm/s"),
+    ("ctwd_mm", "CTWD / arc length", "mm"),
+    ("aim_mm", "aim", "mm"),
+]
+
+
+def format_summary(summary: dict, title: str = "") -> str:
+    """One screen: score, each quantity's mean ± std and time in tolerance, sensors, offsets."""
+    lines = [title, "=" * len(title)] if title else []
+    if "score" in summary:
+        lines.append(f"  score            {summary['score']:.0f} / 100")
+    if "duration_s" in summary:
+        lines.append(f"  duration         {summary['duration_s']:.1f} s")
+    q = summary.get("quantities", {})
+    if q:
+        lines.append("")
+        lines.append(f"  {'quantity':<20}{'mean':>9}{'std':>8}  {'in band':>8}  target")
+        for key, label, unit in QUANTITIES:
+            s = q.get(key)
+            if not s or s.get("mean") is None:
+                continue
+            band = s.get("band")
+            band_txt = f"{band[0]:g}..{band[1]:g} {unit}" if band else ""
+            pct = s.get("percent_in_band")
+            pct_txt = f"{pct:7.1f}%" if pct is not None else "      - "
+            lines.append(f"  {label:<20}{s['mean']:9.2f}{s.get('std', float('nan')):8.2f}  {pct_txt}  {band_txt}")
+    health = summary.get("sensor_health", {})
+    if health:
+        lines.append("")
+        lines.append("  sensors used     " + ", ".join(f"{k} {v:.0f}%" for k, v in health.items() if isinstance(v, int | float)))
+    if summary.get("time_offset_s") is not None:
+        lines.append(f"  camera latency   {1000 * summary['time_offset_s']:.1f} ms (estimated)")
+    bias = summary.get("gyro_bias_deg_s")
+    if bias is not None:
+        lines.append("  gyro bias        [" + ", ".join(f"{b:+.3f}" for b in bias) + "] deg/s (estimated)")
+    return "\n".join(lines)
