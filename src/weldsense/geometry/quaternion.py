@@ -2,7 +2,8 @@
 
 All functions accept a single quaternion of shape (4,) or a stack of shape (..., 4)
 and broadcast like numpy.  ``q_AB`` rotates B coordinates into A:
-``v_A = q_AB ⊗ [0, v_B] ⊗ q_AB*``.
+``v_A = q_AB ⊗ [0, v_B] ⊗ q_AB*``.  Compiled per-sample versions of the same
+formulas live in :mod:`weldsense.geometry.quaternion_nb`.
 """
 
 from __future__ import annotations
@@ -100,6 +101,11 @@ def rotate(q, v):
     return v + w * t + np.cross(u, t)
 
 
+def rotate_inverse(q, v):
+    """v' = q* ⊗ [0, v] ⊗ q (B coordinates of an A vector for q = q_AB)."""
+    return rotate(conjugate(q), v)
+
+
 def to_matrix(q):
     """Unit quaternion -> 3x3 rotation matrix R with R v = q ⊗ v ⊗ q*."""
     w, x, y, z = _split(q)
@@ -123,26 +129,122 @@ def from_matrix(R):
     return normalize(q.reshape(R.shape[:-2] + (4,)))
 
 
-def integrate_gyro(q0, gyr, dt):
+def from_two_vectors(u, v):
+    """The shortest rotation q with q ⊗ u ⊗ q* ∥ v (unit or not; antiparallel -> 180° about a ⟂ axis).
+
+    q = normalise([1 + û·v̂, û × v̂]).
+    """
+    u = np.asarray(u, dtype=float)
+    v = np.asarray(v, dtype=float)
+    u = u / np.linalg.norm(u, axis=-1, keepdims=True)
+    v = v / np.linalg.norm(v, axis=-1, keepdims=True)
+    u, v = np.broadcast_arrays(u, v)
+    c = np.sum(u * v, axis=-1)
+    q = np.concatenate([(1.0 + c)[..., None], np.cross(u, v)], axis=-1)
+    anti = 1.0 + c < 1e-12
+    if np.any(anti):
+        # any axis perpendicular to u: u × e_x, or u × e_y if u ∥ e_x
+        ua = u[anti]
+        ax = np.cross(ua, np.array([1.0, 0.0, 0.0]))
+        bad = np.linalg.norm(ax, axis=-1) < 1e-6
+        ax[bad] = np.cross(ua[bad], np.array([0.0, 1.0, 0.0]))
+        q[anti] = np.concatenate([np.zeros((len(ua), 1)), ax], axis=-1)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def slerp(p, q, t):
+    """Spherical linear interpolation p ⊗ (p* ⊗ q)^t along the shorter arc; t in [0, 1].
+
+    p, q (..., 4) and t broadcast; t = 0 gives p, t = 1 gives q (up to sign).
+    Uses exp/log of the relative rotation so nearly equal inputs stay exact.
+    """
+    p = np.asarray(p, dtype=float)
+    q = np.asarray(q, dtype=float)
+    t = np.asarray(t, dtype=float)
+    d = multiply(conjugate(p), q)
+    d = np.where(d[..., :1] < 0.0, -d, d)  # shorter arc
+    return multiply(p, exp(t[..., None] * log(d)))
+
+
+def _coning_rotvecs(gyr, dt):
+    """Per-step rotation vectors with the two-sample coning correction.
+
+    With ω(t) linear between samples ω_k and ω_{k+1} over a step Ts, the Bortz
+    equation φ' = ω + ½ φ × ω + … integrates to
+        φ_k = Ts (ω_k + ω_{k+1}) / 2 + Ts²/12 · ω_k × ω_{k+1}
+    (third order in Ts; the last step, which has no ω_{k+1}, holds ω_k).
+    """
+    w0 = gyr
+    w1 = np.concatenate([gyr[1:], gyr[-1:]], axis=0)
+    ts = dt[:, None]
+    return 0.5 * ts * (w0 + w1) + (ts * ts / 12.0) * np.cross(w0, w1)
+
+
+def _magnus4_rotvecs(gyr, dt):
+    """Per-step rotation vectors of the fourth-order Magnus expansion.
+
+    ω is interpolated by the cubic through ω_{k-1}, ω_k, ω_{k+1}, ω_{k+2} and read
+    at the two Gauss points s = ½ ∓ √3/6 of the step, giving ω₁, ω₂; then
+        φ_k = Ts (ω₁ + ω₂) / 2 + √3 Ts² / 12 · ω₁ × ω₂
+    (fourth order in Ts for a constant step; beyond the two ends the neighbours
+    are extrapolated by the same cubic).
+    """
+    n = len(gyr)
+    if n >= 4:
+        # cubic extrapolation for the neighbours beyond the ends keeps fourth order there
+        before = 4 * gyr[0] - 6 * gyr[1] + 4 * gyr[2] - gyr[3]
+        after1 = 4 * gyr[-1] - 6 * gyr[-2] + 4 * gyr[-3] - gyr[-4]
+        after2 = 4 * after1 - 6 * gyr[-1] + 4 * gyr[-2] - gyr[-3]
+        ext = np.vstack([before, gyr, after1, after2])
+    else:
+        ext = np.vstack([gyr[:1], gyr, gyr[-1:], gyr[-1:]])
+    wm, w0, w1, w2 = ext[:n], ext[1 : n + 1], ext[2 : n + 2], ext[3 : n + 3]
+    out = []
+    for s in (0.5 - np.sqrt(3.0) / 6.0, 0.5 + np.sqrt(3.0) / 6.0):
+        # Lagrange weights of nodes -1, 0, 1, 2 at s
+        lm = -s * (s - 1) * (s - 2) / 6.0
+        l0 = (s + 1) * (s - 1) * (s - 2) / 2.0
+        l1 = -(s + 1) * s * (s - 2) / 2.0
+        l2 = (s + 1) * s * (s - 1) / 6.0
+        out.append(lm * wm + l0 * w0 + l1 * w1 + l2 * w2)
+    g1, g2 = out
+    ts = dt[:, None]
+    return 0.5 * ts * (g1 + g2) + (np.sqrt(3.0) / 12.0) * ts * ts * np.cross(g1, g2)
+
+
+def integrate_gyro(q0, gyr, dt, method="exp"):
     """Gyro integration (I1): q_{k+1} = q_k ⊗ exp(Ts/2 · ω_k).
 
     gyr: (N, 3) body rates (rad/s); dt: scalar or (N,) step (s).
+    ``method="exp"`` holds ω_k over the step (the thesis's equation, causal).
+    ``method="coning"`` treats ω as linear between samples and adds the two-sample
+    coning term: q_{k+1} = q_k ⊗ exp(φ_k / 2) with φ_k from :func:`_coning_rotvecs`
+    (uses ω_{k+1}, so it is for offline use or one sample of delay).
+    ``method="magnus4"`` is fourth order (:func:`_magnus4_rotvecs`, needs ω_{k+2}).
     Returns (N+1, 4): q0 followed by the orientation after each step.
     """
-    gyr = np.asarray(gyr, dtype=float)
-    dt = np.broadcast_to(np.asarray(dt, dtype=float), gyr.shape[:1])
-    dq = exp(0.5 * gyr * dt[:, None])
-    out = np.empty((len(gyr) + 1, 4))
-    out[0] = q0
-    q = np.asarray(q0, dtype=float)
-    for k in range(len(gyr)):
-        q = multiply(q, dq[k])
-        q = q / np.linalg.norm(q)  # renormalise: round-off would otherwise grow |q|
-        out[k + 1] = q
-    return out
+    from . import quaternion_nb as qnb
+
+    gyr = np.ascontiguousarray(gyr, dtype=float).reshape(-1, 3)
+    dt = np.ascontiguousarray(np.broadcast_to(np.asarray(dt, dtype=float), gyr.shape[:1]))
+    if method == "exp":
+        phi = gyr * dt[:, None]
+    elif method == "coning":
+        phi = _coning_rotvecs(gyr, dt) if len(gyr) else gyr.copy()
+    elif method == "magnus4":
+        phi = _magnus4_rotvecs(gyr, dt) if len(gyr) else gyr.copy()
+    else:
+        raise ValueError(
+            f"integrate_gyro: method must be 'exp', 'coning' or 'magnus4', got {method!r}"
+        )
+    return qnb.integrate_rotvecs(np.asarray(q0, dtype=float).copy(), np.ascontiguousarray(phi))
 
 
 def angle_between(p, q):
-    """Rotation angle (rad) of p* ⊗ q, in [0, π]."""
-    d = np.abs(np.sum(np.asarray(p, float) * np.asarray(q, float), axis=-1))
-    return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
+    """Rotation angle (rad) of p* ⊗ q, in [0, π].
+
+    2·atan2(|vec(d)|, |w(d)|) with d = p* ⊗ q: accurate for tiny angles too, where
+    2·acos|p·q| loses half the digits.
+    """
+    d = multiply(conjugate(p), q)
+    return 2.0 * np.arctan2(np.linalg.norm(d[..., 1:], axis=-1), np.abs(d[..., 0]))

@@ -27,6 +27,7 @@ class ImuData:
     t_ns: np.ndarray  # (N,) int64, as in the file
     mag: np.ndarray | None = None  # (M,3) µT in S, on its own stamps
     t_mag: np.ndarray | None = None  # (M,) s
+    t_mag_ns: np.ndarray | None = None  # (M,) int64, as in mav0/mag0/data.csv
 
     @property
     def rate_hz(self) -> float:
@@ -59,6 +60,10 @@ class GroundTruth:
     v: np.ndarray  # (N,3)
     b_w: np.ndarray  # (N,3) rad/s, in S
     b_a: np.ndarray  # (N,3) m/s², in S
+    # Optional per-row flag (e.g. BROAD's "movement": the samples to score), read from
+    # state_groundtruth_estimate0/movement.csv; None when absent.  Truth may hold NaN
+    # (reference unavailable at that instant, e.g. an optical dropout).
+    movement: np.ndarray | None = None  # (N,) bool
 
 
 @dataclass
@@ -95,14 +100,14 @@ class Session:
     frame_t_ns: np.ndarray | None = None  # (F,) int64 cam0 stamps (capture time as received)
     truth: GroundTruth | None = None
     t0_ns: int = 0
-    _frame_reader: Any = None  # callable(index) -> image; set by the reader
+    _frame_reader: Any = None  # callable(start, stop) -> iterator of (t, image); set by the reader
 
     @property
     def frame_t(self) -> np.ndarray:
         """Frame stamps in s from the session start (empty when there is no camera)."""
         if self.frame_t_ns is None:
             return np.zeros(0)
-        return (self.frame_t_ns - self.t0_ns) * 1e-9
+        return (self.frame_t_ns - self.t0_ns).astype(np.float64) / 1e9
 
     @property
     def n_frames(self) -> int:

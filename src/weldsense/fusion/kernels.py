@@ -1,0 +1,875 @@
+r"""The equations of the fusion estimator, compiled with numba.
+
+Both paths call these functions: the per-sample API (``FusionEstimator.update_imu``
+/ ``update_vision``) calls :func:`imu_step` / :func:`vision_step` once per event,
+and the batch loop :func:`run_batch` calls the very same functions in a compiled
+loop.  :mod:`.reference` re-derives the orientation filter in plain numpy with
+full matrices; a test checks both agree.
+
+Error-state (multiplicative) Kalman filter
+------------------------------------------
+Nominal state: q = q_WT, b = gyro bias expressed in T (b_T = R_TS b_S).
+Error state x = [δθ, δb] (6), the true orientation being q ⊗ exp(δθ/2)
+(δθ in the torch frame).  With ω = R_TS ω_meas − b:
+
+    q_{k+1}  = q_k ⊗ exp(ω̄ Δt / 2),  ω̄ = (ω_k + ω_{k+1})/2,  then q ← q / |q|
+    F = [[R_Δᵀ, −Δt I], [0, I]],  R_Δ = R(exp(ω Δt / 2))
+    P ← F P Fᵀ + diag(σ_g² Δt I, σ_bw² Δt I)
+
+Renormalising q after every product keeps it on the unit sphere: the product of
+two unit quaternions in floating point drifts from |q| = 1 by ~1e-16 per step and
+that error would otherwise grow into a scale on every rotated vector.
+
+Every correction z = h(x) + v, v ~ N(0, R):
+
+    y = z − h(x̂),  S = H P Hᵀ + R,  NIS = yᵀ S⁻¹ y   (reject if NIS > χ²_m(p_gate))
+    K = P Hᵀ S⁻¹,  δx = K y
+    P ← (I − K H) P (I − K H)ᵀ + K R Kᵀ        (Joseph form: stays symmetric and
+                                              positive semi-definite with any gain,
+                                              unlike P − K H P, which round-off can
+                                              make indefinite after many updates)
+    q ← q ⊗ exp(δθ / 2), q ← q / |q|,  b ← b + δb
+
+(the reset Jacobian I − [δθ/2]× is taken as I: δθ is small after each update).
+
+Corrections:
+
+* gravity (tilt): z = f̄ / |f̄| (averaged specific force in T), h = R_WTᵀ e_z,
+  H = [[h]×, 0]; skipped ("acceleration rejected") when | |f̄| − g | > acc_reject,
+  σ grows with | |f̄| − g |.
+* zero rate at rest: z = ω̄_meas (in T), h = b, H = [0, I].
+* silhouette: z = α, the in-image angle of the torch axis; h = atan2(Δv, Δu) of the
+  tip p and the tail p − L a (a = R_WT e_z) projected through the full camera model
+  (pinhole + Brown–Conrady distortion); H by finite differences of h over δθ.
+* marker: z = q_meas, y = 2 log(q̂* ⊗ q_meas), H = [I, 0].
+
+Tip filter (per world axis i, state [p_i, v_i, β_i] of the IMU point, β = acc bias in W):
+
+    u = R_WT f_T − g e_z                           (gravity-free IMU acceleration in W)
+    p ← p + v Δt + ½ (u − β) Δt²,  v ← v + (u − β) Δt
+    F = [[1, Δt, −Δt²/2], [0, 1, −Δt], [0, 0, 1]]
+    Q = σ_a² [[Δt³/3, Δt²/2, 0], [Δt²/2, Δt, 0], [0, 0, 0]] + diag(0, 0, σ_β² Δt)
+
+The IMU sits at t_TS in T (the lever arm); a vision tip z_tip measures
+p_IMU − R_WT t_TS, so the filter is corrected with z_tip + R_WT t_TS and reports
+the tip as p − R_WT t_TS (no differentiated gyro needed for the lever arm).
+
+Sensor health (X1): per sensor a 3-state hidden Markov model (good, degraded, lost),
+forward-filtered: π ← normalise(B[:, o] ⊙ Aᵀ π), with sticky A (stay = health_stay).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..geometry.quaternion_nb import exp_s, mul_s, normalize_s, rotate_s
+from .layout import (
+    ACC_SUM,
+    AM,
+    ASQ,
+    BA,
+    BG,
+    C_ACC_DIR,
+    C_ACC_REJ,
+    C_AIM_PRIOR,
+    C_BIAS_WALK,
+    C_CHI1,
+    C_CHI2,
+    C_CHI3,
+    C_CX,
+    C_CY,
+    C_DIST,
+    C_FX,
+    C_FY,
+    C_G,
+    C_GRAV_DT,
+    C_GYRO_NOISE,
+    C_HAS_CAM,
+    C_HOK,
+    C_HSTAY,
+    C_INIT_BIAS,
+    C_INIT_HEADING,
+    C_INIT_TILT,
+    C_LEN,
+    C_MARKER,
+    C_MIN_Q,
+    C_R_CW,
+    C_R_TS,
+    C_RECOVER,
+    C_REST_ACC,
+    C_REST_GYR,
+    C_REST_TAU,
+    C_T_CW,
+    C_T_TS,
+    C_TIP_ACC,
+    C_TIP_B0,
+    C_TIP_BIAS,
+    C_TIP_V0,
+    C_GYR_RANGE,
+    C_ACC_RANGE,
+    C_USE_VIS,
+    C_VIS_ANGLE,
+    C_VIS_POS,
+    C_VIS_ROT,
+    C_ZR_NOISE,
+    D_INNOV,
+    D_NIS,
+    D_POS_INNOV,
+    D_SYMBOL,
+    D_USED,
+    F_ACC_REJ,
+    F_IMU_OK,
+    F_INIT,
+    F_RECOVER,
+    F_REST,
+    F_VIS_OK,
+    F_VIS_REJ,
+    F_VIS_USED,
+    FLAGS,
+    GM,
+    GSQ,
+    GYR_SUM,
+    HI,
+    HV,
+    INIT,
+    N_ACC,
+    N_DIAG,
+    N_ROW,
+    NIS_G,
+    O_ANGLE,
+    O_KIND,
+    O_PWT,
+    O_QUAL,
+    O_QWT,
+    O_SPOS,
+    O_SROT,
+    O_T,
+    O_TIP,
+    OMEGA,
+    PA,
+    POS_INIT,
+    PP,
+    R_BG,
+    R_FLAGS,
+    R_HI,
+    R_HV,
+    R_NISG,
+    R_PDIAG,
+    R_PPDIAG,
+    R_Q,
+    R_TIP,
+    R_VTIP,
+    T_FRAME,
+    T_GRAV,
+    T_LAST,
+    T_VIS,
+    P,
+    Q,
+    V,
+)
+
+# Emission matrix of the health HMM: B[state, symbol], symbols 0 good-looking,
+# 1 doubtful, 2 missing/outlier.  Rows: good, degraded, lost.
+_EMIT = np.array([[0.90, 0.08, 0.02], [0.25, 0.50, 0.25], [0.02, 0.18, 0.80]])
+
+
+# ---- small linear algebra on the flat state ---------------------------------------------
+
+
+@njit(cache=True)
+def _getP(s):
+    return s[PA : PA + 36].reshape(6, 6).copy()
+
+
+@njit(cache=True)
+def _setP(s, Pm):
+    # symmetrise: removes the round-off asymmetry the products leave behind
+    for i in range(6):
+        for j in range(6):
+            s[PA + 6 * i + j] = 0.5 * (Pm[i, j] + Pm[j, i])
+
+
+@njit(cache=True)
+def _rot(c, k, x, y, z):
+    """3x3 row-major matrix stored at c[k:k+9] times (x, y, z)."""
+    return (
+        c[k] * x + c[k + 1] * y + c[k + 2] * z,
+        c[k + 3] * x + c[k + 4] * y + c[k + 5] * z,
+        c[k + 6] * x + c[k + 7] * y + c[k + 8] * z,
+    )
+
+
+@njit(cache=True)
+def _quat_to_R(w, x, y, z, R):
+    R[0, 0] = 1 - 2 * (y * y + z * z)
+    R[0, 1] = 2 * (x * y - w * z)
+    R[0, 2] = 2 * (x * z + w * y)
+    R[1, 0] = 2 * (x * y + w * z)
+    R[1, 1] = 1 - 2 * (x * x + z * z)
+    R[1, 2] = 2 * (y * z - w * x)
+    R[2, 0] = 2 * (x * z - w * y)
+    R[2, 1] = 2 * (y * z + w * x)
+    R[2, 2] = 1 - 2 * (x * x + y * y)
+
+
+@njit(cache=True)
+def _wrap(a):
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+# ---- camera model -------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def project(c, X, Y, Z):
+    """World point -> distorted pixel (u, v), OpenCV's pinhole + radial-tangential model.
+
+    p_C = R_CW p + t_CW;  x = X_C/Z_C, y = Y_C/Z_C, r² = x² + y²
+    x' = x (1 + k1 r² + k2 r⁴ + k3 r⁶) + 2 p1 x y + p2 (r² + 2x²)
+    y' = y (1 + k1 r² + k2 r⁴ + k3 r⁶) + p1 (r² + 2y²) + 2 p2 x y
+    u = fx x' + cx,  v = fy y' + cy
+    """
+    xc, yc, zc = _rot(c, C_R_CW, X, Y, Z)
+    xc += c[C_T_CW]
+    yc += c[C_T_CW + 1]
+    zc += c[C_T_CW + 2]
+    x = xc / zc
+    y = yc / zc
+    r2 = x * x + y * y
+    k1, k2, p1, p2, k3 = c[C_DIST], c[C_DIST + 1], c[C_DIST + 2], c[C_DIST + 3], c[C_DIST + 4]
+    rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * rad + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * rad + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    return c[C_FX] * xd + c[C_CX], c[C_FY] * yd + c[C_CY]
+
+
+@njit(cache=True)
+def predict_angle(c, qw, qx, qy, qz, tx, ty, tz):
+    """In-image axis angle atan2(Δv, Δu) from the tail p − L a to the tip p."""
+    ax, ay, az = rotate_s(qw, qx, qy, qz, 0.0, 0.0, 1.0)
+    L = c[C_LEN]
+    u1, v1 = project(c, tx, ty, tz)
+    u0, v0 = project(c, tx - L * ax, ty - L * ay, tz - L * az)
+    return math.atan2(v1 - v0, u1 - u0)
+
+
+# ---- the attitude update ---------------------------------------------------------------
+
+
+@njit(cache=True)
+def _inject(s, dx):
+    """q ← q ⊗ exp(δθ/2) (renormalised), b ← b + δb."""
+    e = exp_s(0.5 * dx[0], 0.5 * dx[1], 0.5 * dx[2])
+    w, x, y, z = mul_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], e[0], e[1], e[2], e[3])
+    w, x, y, z = normalize_s(w, x, y, z)
+    s[Q], s[Q + 1], s[Q + 2], s[Q + 3] = w, x, y, z
+    for i in range(3):
+        s[BG + i] += dx[3 + i]
+
+
+@njit(cache=True)
+def att_update(s, H, y, R, gate):
+    """Kalman update of [δθ, δb] with innovation y (m,), H (m, 6), R (m, m).
+
+    Returns the NIS; the state is changed only if NIS <= gate (gate <= 0: no gate).
+    """
+    Pm = _getP(s)
+    PHt = Pm @ H.T
+    S = H @ PHt + R
+    Si = np.linalg.inv(S)
+    nis = y @ (Si @ y)
+    if gate > 0.0 and nis > gate:
+        return nis
+    K = PHt @ Si
+    dx = K @ y
+    IKH = np.eye(6) - K @ H
+    # Joseph form (see module docstring)
+    Pn = IKH @ Pm @ IKH.T + K @ R @ K.T
+    _setP(s, Pn)
+    _inject(s, dx)
+    return nis
+
+
+@njit(cache=True)
+def att_propagate(s, c, wx, wy, wz, dt):
+    """q ← q ⊗ exp(ω Δt/2); P ← F P Fᵀ + Q in 3x3 blocks P = [[A, B], [Bᵀ, C]]:
+
+    A' = R_Δᵀ A R_Δ − Δt (R_Δᵀ B + Bᵀ R_Δ) + Δt² C + σ_g² Δt I
+    B' = R_Δᵀ B − Δt C
+    C' = C + σ_bw² Δt I
+    """
+    e = exp_s(0.5 * dt * wx, 0.5 * dt * wy, 0.5 * dt * wz)
+    w, x, y, z = mul_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], e[0], e[1], e[2], e[3])
+    # renormalise (see module docstring)
+    w, x, y, z = normalize_s(w, x, y, z)
+    s[Q], s[Q + 1], s[Q + 2], s[Q + 3] = w, x, y, z
+    Rd = np.empty((3, 3))
+    _quat_to_R(e[0], e[1], e[2], e[3], Rd)
+    A = np.empty((3, 3))
+    B = np.empty((3, 3))
+    C = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            A[i, j] = s[PA + 6 * i + j]
+            B[i, j] = s[PA + 6 * i + 3 + j]
+            C[i, j] = s[PA + 6 * (3 + i) + 3 + j]
+    RtB = np.zeros((3, 3))
+    RtA = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            acc_b = 0.0
+            acc_a = 0.0
+            for k in range(3):
+                acc_b += Rd[k, i] * B[k, j]
+                acc_a += Rd[k, i] * A[k, j]
+            RtB[i, j] = acc_b
+            RtA[i, j] = acc_a
+    qg = c[C_GYRO_NOISE] ** 2 * dt
+    qb = c[C_BIAS_WALK] ** 2 * dt
+    for i in range(3):
+        for j in range(3):
+            a = 0.0
+            for k in range(3):
+                a += RtA[i, k] * Rd[k, j]
+            a += -dt * (RtB[i, j] + RtB[j, i]) + dt * dt * C[i, j]
+            if i == j:
+                a += qg
+            s[PA + 6 * i + j] = a
+            b = RtB[i, j] - dt * C[i, j]
+            s[PA + 6 * i + 3 + j] = b
+            s[PA + 6 * (3 + j) + i] = b
+            cc = C[i, j] + (qb if i == j else 0.0)
+            s[PA + 6 * (3 + i) + 3 + j] = cc
+
+
+@njit(cache=True)
+def init_attitude(s, c, fx, fy, fz):
+    """Tilt from the specific force f_T; heading from the roll assumption.
+
+    The heading (rotation about world Z) is chosen so that the torch's X_T axis is
+    perpendicular to world Y and points to −X_W (the convention of
+    geometry.quantities.torch_from_angles with roll 0); vision later fixes it.
+    """
+    n = math.sqrt(fx * fx + fy * fy + fz * fz)
+    ux, uy, uz = fx / n, fy / n, fz / n  # world up in T
+    # a (torch axis Z_T) in W has a_z = uz; pick R_WT rows: row 2 = u (up in T).
+    # choose the x row (world X in T) perpendicular to u and to the ... Y_W·X_T = 0 constraint:
+    # X_T in W = (R00, R10, R20) with R10 = 0 -> world Y row r1 ⟂ e_x(T): r1 = u × e_x normalised
+    r1x, r1y, r1z = uy * 0.0 - uz * 0.0, uz * 1.0 - ux * 0.0, ux * 0.0 - uy * 1.0
+    m = math.sqrt(r1x * r1x + r1y * r1y + r1z * r1z)
+    if m < 1e-6:  # torch X axis vertical: any heading
+        r1x, r1y, r1z = -uz, 0.0, ux
+        m = math.sqrt(r1x * r1x + r1z * r1z)
+    r1x, r1y, r1z = r1x / m, r1y / m, r1z / m
+    # r0 = r1 × u (world X in T)
+    r0x = r1y * uz - r1z * uy
+    r0y = r1z * ux - r1x * uz
+    r0z = r1x * uy - r1y * ux
+    if r0x > 0.0:  # X_T should point to −X_W: flip world X and Y rows
+        r0x, r0y, r0z = -r0x, -r0y, -r0z
+        r1x, r1y, r1z = -r1x, -r1y, -r1z
+    R = np.empty((3, 3))
+    R[0, 0], R[0, 1], R[0, 2] = r0x, r0y, r0z
+    R[1, 0], R[1, 1], R[1, 2] = r1x, r1y, r1z
+    R[2, 0], R[2, 1], R[2, 2] = ux, uy, uz
+    w, x, y, z = _matrix_to_quat(R)
+    s[Q], s[Q + 1], s[Q + 2], s[Q + 3] = w, x, y, z
+    # P_θθ = σ_tilt² (I − u uᵀ) + σ_h² u uᵀ  (heading = rotation about u in T)
+    st = c[C_INIT_TILT] ** 2
+    sh = c[C_INIT_HEADING] ** 2
+    u = (ux, uy, uz)
+    for i in range(6):
+        for j in range(6):
+            s[PA + 6 * i + j] = 0.0
+    for i in range(3):
+        for j in range(3):
+            d = 1.0 if i == j else 0.0
+            s[PA + 6 * i + j] = st * (d - u[i] * u[j]) + sh * u[i] * u[j]
+        s[PA + 6 * (3 + i) + 3 + i] = c[C_INIT_BIAS] ** 2
+    s[INIT] = 1.0
+
+
+@njit(cache=True)
+def _matrix_to_quat(R):
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > 0.0:
+        S = math.sqrt(tr + 1.0) * 2.0
+        w = 0.25 * S
+        x = (R[2, 1] - R[1, 2]) / S
+        y = (R[0, 2] - R[2, 0]) / S
+        z = (R[1, 0] - R[0, 1]) / S
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        S = math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2.0
+        w = (R[2, 1] - R[1, 2]) / S
+        x = 0.25 * S
+        y = (R[0, 1] + R[1, 0]) / S
+        z = (R[0, 2] + R[2, 0]) / S
+    elif R[1, 1] > R[2, 2]:
+        S = math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2.0
+        w = (R[0, 2] - R[2, 0]) / S
+        x = (R[0, 1] + R[1, 0]) / S
+        y = 0.25 * S
+        z = (R[1, 2] + R[2, 1]) / S
+    else:
+        S = math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2.0
+        w = (R[1, 0] - R[0, 1]) / S
+        x = (R[0, 2] + R[2, 0]) / S
+        y = (R[1, 2] + R[2, 1]) / S
+        z = 0.25 * S
+    return normalize_s(w, x, y, z)
+
+
+# ---- gravity and zero-rate corrections -----------------------------------------------------
+
+
+@njit(cache=True)
+def gravity_update(s, c, fx, fy, fz):
+    """Tilt from the averaged specific force f̄ (in T); returns NIS (NaN if rejected)."""
+    n = math.sqrt(fx * fx + fy * fy + fz * fz)
+    dev = abs(n - c[C_G])
+    if dev > c[C_ACC_REJ] or n < 1e-6:
+        return -1.0
+    hx, hy, hz = rotate_s(s[Q], -s[Q + 1], -s[Q + 2], -s[Q + 3], 0.0, 0.0, 1.0)
+    y = np.array([fx / n - hx, fy / n - hy, fz / n - hz])
+    H = np.zeros((3, 6))
+    # [h]× : h × δθ ... z ≈ h + [h]× δθ
+    H[0, 1] = -hz
+    H[0, 2] = hy
+    H[1, 0] = hz
+    H[1, 2] = -hx
+    H[2, 0] = -hy
+    H[2, 1] = hx
+    sig = c[C_ACC_DIR] ** 2 + (dev / c[C_G]) ** 2
+    R = np.eye(3) * sig
+    return att_update(s, H, y, R, c[C_CHI2])
+
+
+@njit(cache=True)
+def zero_rate_update(s, c, wx, wy, wz):
+    """At rest the raw rate ω̄ (in T) measures the bias: y = ω̄ − b, H = [0, I]."""
+    y = np.array([wx - s[BG], wy - s[BG + 1], wz - s[BG + 2]])
+    H = np.zeros((3, 6))
+    H[0, 3] = 1.0
+    H[1, 4] = 1.0
+    H[2, 5] = 1.0
+    R = np.eye(3) * c[C_ZR_NOISE] ** 2
+    return att_update(s, H, y, R, c[C_CHI3])
+
+
+# ---- tip filter --------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def tip_propagate(s, c, ux, uy, uz, dt):
+    qa = c[C_TIP_ACC] ** 2
+    qb = c[C_TIP_BIAS] ** 2 * dt
+    u = (ux, uy, uz)
+    F = np.array([[1.0, dt, -0.5 * dt * dt], [0.0, 1.0, -dt], [0.0, 0.0, 1.0]])
+    for i in range(3):
+        a = u[i] - s[BA + i]
+        s[P + i] += s[V + i] * dt + 0.5 * a * dt * dt
+        s[V + i] += a * dt
+        k = PP + 9 * i
+        Pm = s[k : k + 9].reshape(3, 3)
+        Pn = F @ Pm @ F.T
+        Pn[0, 0] += qa * dt * dt * dt / 3.0
+        Pn[0, 1] += qa * dt * dt / 2.0
+        Pn[1, 0] += qa * dt * dt / 2.0
+        Pn[1, 1] += qa * dt
+        Pn[2, 2] += qb
+        for a_ in range(3):
+            for b_ in range(3):
+                s[k + 3 * a_ + b_] = 0.5 * (Pn[a_, b_] + Pn[b_, a_])
+
+
+@njit(cache=True)
+def tip_update_axis(s, i, z, r2):
+    """Scalar position update of axis i: y = z − p_i, H = [1, 0, 0]; Joseph form."""
+    k = PP + 9 * i
+    Pm = s[k : k + 9].reshape(3, 3).copy()
+    S = Pm[0, 0] + r2
+    y = z - s[P + i]
+    K = Pm[:, 0] / S
+    s[P + i] += K[0] * y
+    s[V + i] += K[1] * y
+    s[BA + i] += K[2] * y
+    IKH = np.eye(3)
+    IKH[0, 0] -= K[0]
+    IKH[1, 0] -= K[1]
+    IKH[2, 0] -= K[2]
+    Pn = IKH @ Pm @ IKH.T + np.outer(K, K) * r2
+    for a_ in range(3):
+        for b_ in range(3):
+            s[k + 3 * a_ + b_] = 0.5 * (Pn[a_, b_] + Pn[b_, a_])
+    return y * y / S
+
+
+@njit(cache=True)
+def lever_W(s, c):
+    """r_W = R_WT t_TS: the IMU's offset from the tip, in W."""
+    return rotate_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], c[C_T_TS], c[C_T_TS + 1], c[C_T_TS + 2])
+
+
+@njit(cache=True)
+def tip_seed(s, c, x, y, z):
+    rx, ry, rz = lever_W(s, c)
+    s[P], s[P + 1], s[P + 2] = x + rx, y + ry, z + rz
+    for i in range(3):
+        s[V + i] = 0.0
+        s[BA + i] = 0.0
+        k = PP + 9 * i
+        for j in range(9):
+            s[k + j] = 0.0
+        s[k] = (2.0 * c[C_VIS_POS]) ** 2
+        s[k + 4] = c[C_TIP_V0] ** 2
+        s[k + 8] = c[C_TIP_B0] ** 2
+    s[POS_INIT] = 1.0
+
+
+# ---- health HMM (X1) ------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def hmm_step(s, k, stay, symbol):
+    """π ← normalise(B[:, o] ⊙ Aᵀ π), A = stay on the diagonal, (1 − stay)/2 elsewhere."""
+    off = 0.5 * (1.0 - stay)
+    p0, p1, p2 = s[k], s[k + 1], s[k + 2]
+    a0 = stay * p0 + off * (p1 + p2)
+    a1 = stay * p1 + off * (p0 + p2)
+    a2 = stay * p2 + off * (p0 + p1)
+    a0 *= _EMIT[0, symbol]
+    a1 *= _EMIT[1, symbol]
+    a2 *= _EMIT[2, symbol]
+    n = a0 + a1 + a2
+    s[k], s[k + 1], s[k + 2] = a0 / n, a1 / n, a2 / n
+
+
+# ---- one IMU sample ---------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def imu_step(s, c, t, gx, gy, gz, ax, ay, az, row):
+    """Process one IMU sample (S frame, raw) at time t; fills ``row`` (layout R_*)."""
+    flags = 0
+    wx, wy, wz = _rot(c, C_R_TS, gx, gy, gz)  # raw rate in T
+    fx, fy, fz = _rot(c, C_R_TS, ax, ay, az)  # specific force in T
+    first = not math.isfinite(s[T_LAST])
+    dt = 0.0 if first else t - s[T_LAST]
+    if dt < 0.0 or dt > 1.0:
+        dt = 0.0
+    s[T_LAST] = t
+    nis_g = math.nan
+    if s[INIT] == 0.0:
+        init_attitude(s, c, fx, fy, fz)
+        s[T_GRAV] = t
+        for i in range(3):
+            s[GM + i] = wx if i == 0 else (wy if i == 1 else wz)
+            s[AM + i] = fx if i == 0 else (fy if i == 1 else fz)
+        s[GSQ] = wx * wx + wy * wy + wz * wz
+        s[ASQ] = fx * fx + fy * fy + fz * fz
+    # bias-corrected rate
+    ox, oy, oz = wx - s[BG], wy - s[BG + 1], wz - s[BG + 2]
+    if dt > 0.0:
+        # gyro propagation over [t_{k-1}, t_k] with the mean rate (ω_{k-1} + ω_k)/2
+        # (using ω_{k-1} alone would lag the orientation by half a sample)
+        att_propagate(s, c, 0.5 * (s[OMEGA] + ox), 0.5 * (s[OMEGA + 1] + oy), 0.5 * (s[OMEGA + 2] + oz), dt)
+        if s[POS_INIT] == 1.0:
+            bx, by, bz = rotate_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], fx, fy, fz)
+            tip_propagate(s, c, bx, by, bz - c[C_G], dt)
+    s[OMEGA], s[OMEGA + 1], s[OMEGA + 2] = ox, oy, oz
+    # rest detector: EMA of mean and mean square over rest_window_s
+    al = min(1.0, dt / c[C_REST_TAU]) if dt > 0.0 else 0.0
+    s[GM] += al * (wx - s[GM])
+    s[GM + 1] += al * (wy - s[GM + 1])
+    s[GM + 2] += al * (wz - s[GM + 2])
+    s[GSQ] += al * (wx * wx + wy * wy + wz * wz - s[GSQ])
+    s[AM] += al * (fx - s[AM])
+    s[AM + 1] += al * (fy - s[AM + 1])
+    s[AM + 2] += al * (fz - s[AM + 2])
+    s[ASQ] += al * (fx * fx + fy * fy + fz * fz - s[ASQ])
+    var_g = s[GSQ] - (s[GM] ** 2 + s[GM + 1] ** 2 + s[GM + 2] ** 2)
+    var_a = s[ASQ] - (s[AM] ** 2 + s[AM + 1] ** 2 + s[AM + 2] ** 2)
+    amn = math.sqrt(s[AM] ** 2 + s[AM + 1] ** 2 + s[AM + 2] ** 2)
+    rest = (
+        var_g < c[C_REST_GYR] ** 2
+        and var_a < c[C_REST_ACC] ** 2
+        and abs(amn - c[C_G]) < c[C_ACC_REJ]
+    )
+    if rest:
+        flags |= F_REST
+    # accumulate for the decimated gravity / zero-rate updates
+    s[ACC_SUM] += fx
+    s[ACC_SUM + 1] += fy
+    s[ACC_SUM + 2] += fz
+    s[GYR_SUM] += wx
+    s[GYR_SUM + 1] += wy
+    s[GYR_SUM + 2] += wz
+    s[N_ACC] += 1.0
+    acc_rej = False
+    if t - s[T_GRAV] >= c[C_GRAV_DT]:
+        n = s[N_ACC]
+        nis = gravity_update(s, c, s[ACC_SUM] / n, s[ACC_SUM + 1] / n, s[ACC_SUM + 2] / n)
+        symbol = 0
+        if nis < 0.0:
+            acc_rej = True
+            symbol = 1
+        else:
+            nis_g = nis
+            if nis > c[C_CHI2]:
+                symbol = 1
+        sat = max(abs(gx), abs(gy), abs(gz)) >= c[C_GYR_RANGE] or max(abs(ax), abs(ay), abs(az)) >= c[C_ACC_RANGE]
+        if sat:
+            symbol = 2
+        hmm_step(s, HI, c[C_HSTAY], symbol)
+        if rest:
+            zero_rate_update(s, c, s[GYR_SUM] / n, s[GYR_SUM + 1] / n, s[GYR_SUM + 2] / n)
+        for i in range(3):
+            s[ACC_SUM + i] = 0.0
+            s[GYR_SUM + i] = 0.0
+        s[N_ACC] = 0.0
+        s[T_GRAV] = t
+        s[NIS_G] = nis_g
+    if acc_rej:
+        flags |= F_ACC_REJ
+    flags |= F_INIT
+    # vision staleness: frames stopped arriving altogether -> lost
+    if c[C_USE_VIS] != 0.0 and math.isfinite(s[T_FRAME]) and t - s[T_FRAME] > 0.5:
+        s[HV], s[HV + 1], s[HV + 2] = 0.0, 0.0, 1.0
+    if c[C_USE_VIS] != 0.0 and s[HV + 2] < 0.5 and t - s[T_VIS] < c[C_RECOVER]:
+        flags |= F_VIS_OK
+    if s[HI + 2] < 0.5:
+        flags |= F_IMU_OK
+    if t - s[T_VIS] > c[C_RECOVER]:
+        flags |= F_RECOVER
+    prev = int(s[FLAGS])
+    flags |= prev & (F_VIS_USED | F_VIS_REJ)  # vision events since the previous sample
+    s[FLAGS] = 0.0
+    _write_row(s, c, row, flags, nis_g)
+    return flags
+
+
+@njit(cache=True)
+def _write_row(s, c, row, flags, nis_g):
+    for i in range(4):
+        row[R_Q + i] = s[Q + i]
+    if s[POS_INIT] == 1.0:
+        rx, ry, rz = lever_W(s, c)
+        row[R_TIP] = s[P] - rx
+        row[R_TIP + 1] = s[P + 1] - ry
+        row[R_TIP + 2] = s[P + 2] - rz
+        for i in range(3):
+            row[R_VTIP + i] = s[V + i]
+            row[R_PPDIAG + i] = s[PP + 9 * i]
+    else:
+        for i in range(3):
+            row[R_TIP + i] = math.nan
+            row[R_VTIP + i] = math.nan
+            row[R_PPDIAG + i] = math.nan
+    for i in range(3):
+        row[R_BG + i] = s[BG + i]
+    for i in range(6):
+        row[R_PDIAG + i] = s[PA + 7 * i]
+    row[R_FLAGS] = flags
+    row[R_NISG] = nis_g
+    row[R_HV] = s[HV]
+    row[R_HI] = s[HI]
+
+
+# ---- one vision observation -------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _heading_scan(s, c, alpha, tx, ty, tz):
+    """Fix the heading once from the first good silhouette angle.
+
+    Rotate q about world Z by ψ in 1° steps; among the headings whose predicted angle
+    matches α within 3°, take the one nearest the current (assumed) heading.
+    """
+    best = 1e9
+    best_psi = 0.0
+    for k in range(360):
+        psi = (k - 180) * math.pi / 180.0
+        e = exp_s(0.0, 0.0, 0.5 * psi)
+        w, x, y, z = mul_s(e[0], e[1], e[2], e[3], s[Q], s[Q + 1], s[Q + 2], s[Q + 3])
+        err = abs(_wrap(alpha - predict_angle(c, w, x, y, z, tx, ty, tz)))
+        cost = abs(psi) if err < 0.05 else 1e3 + err
+        if cost < best:
+            best = cost
+            best_psi = psi
+    e = exp_s(0.0, 0.0, 0.5 * best_psi)
+    w, x, y, z = mul_s(e[0], e[1], e[2], e[3], s[Q], s[Q + 1], s[Q + 2], s[Q + 3])
+    s[Q], s[Q + 1], s[Q + 2], s[Q + 3] = normalize_s(w, x, y, z)
+    s[INIT] = 2.0
+
+
+@njit(cache=True)
+def vision_step(s, c, o, d):
+    """Process one frame's observation row ``o`` (layout O_*); diagnostics into ``d``."""
+    for i in range(N_DIAG):
+        d[i] = math.nan
+    d[D_USED] = 0.0
+    t = o[O_T]
+    s[T_FRAME] = t
+    kind = int(o[O_KIND])
+    qual = o[O_QUAL]
+    if c[C_USE_VIS] == 0.0 or s[INIT] == 0.0:
+        return 0
+    if kind == 0 or not (qual >= c[C_MIN_Q]):
+        d[D_SYMBOL] = 2.0
+        hmm_step(s, HV, c[C_HSTAY], 2)
+        return 0
+    recovering = t - s[T_VIS] > c[C_RECOVER]
+    qf = max(qual, 0.05)
+    # orientation extrapolated from the last IMU sample to the frame's capture time
+    dtx = t - s[T_LAST]
+    if not math.isfinite(dtx) or abs(dtx) > 0.1:
+        dtx = 0.0
+    e = exp_s(0.5 * dtx * s[OMEGA], 0.5 * dtx * s[OMEGA + 1], 0.5 * dtx * s[OMEGA + 2])
+    qw, qx, qy, qz = mul_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], e[0], e[1], e[2], e[3])
+    used = False
+    nis = math.nan
+    if kind == 1:
+        if c[C_HAS_CAM] == 0.0:
+            return 0
+        tx, ty, tz = o[O_TIP], o[O_TIP + 1], o[O_TIP + 2]
+        if not math.isfinite(tx):
+            if s[POS_INIT] != 1.0:
+                return 0
+            rx, ry, rz = lever_W(s, c)
+            tx, ty, tz = s[P] - rx, s[P + 1] - ry, s[P + 2] - rz
+        alpha = o[O_ANGLE]
+        if s[INIT] == 1.0:
+            _heading_scan(s, c, alpha, tx, ty, tz)
+            qw, qx, qy, qz = mul_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], e[0], e[1], e[2], e[3])
+        h0 = predict_angle(c, qw, qx, qy, qz, tx, ty, tz)
+        H = np.zeros((1, 6))
+        eps = 1e-6
+        for j in range(3):
+            v0 = 0.5 * eps if j == 0 else 0.0
+            v1 = 0.5 * eps if j == 1 else 0.0
+            v2 = 0.5 * eps if j == 2 else 0.0
+            de = exp_s(v0, v1, v2)
+            w2, x2, y2, z2 = mul_s(qw, qx, qy, qz, de[0], de[1], de[2], de[3])
+            H[0, j] = _wrap(predict_angle(c, w2, x2, y2, z2, tx, ty, tz) - h0) / eps
+        y = np.array([_wrap(alpha - h0)])
+        sig = c[C_VIS_ANGLE] / qf
+        if s[HV + 1] > 0.5:  # degraded: trust it less
+            sig *= 2.0
+        R = np.eye(1) * sig * sig
+        gate = c[C_CHI1] * (25.0 if recovering else 1.0)
+        if s[HV + 2] >= 0.5 and not recovering:
+            gate = c[C_CHI1] * 0.25  # HMM says lost: only unmistakable frames re-open it
+        nis = att_update(s, H, y, R, gate)
+        used = nis <= gate
+        d[D_INNOV] = y[0]
+    else:
+        # marker: y = 2 log(q̂* ⊗ q_meas), H = [I, 0]
+        mw, mx, my, mz = o[O_QWT], o[O_QWT + 1], o[O_QWT + 2], o[O_QWT + 3]
+        if s[INIT] == 1.0:
+            # pose gives the full orientation: adopt it (extrapolated back to now)
+            w2, x2, y2, z2 = mul_s(mw, mx, my, mz, e[0], -e[1], -e[2], -e[3])
+            s[Q], s[Q + 1], s[Q + 2], s[Q + 3] = normalize_s(w2, x2, y2, z2)
+            for i in range(3):
+                for j in range(3):
+                    s[PA + 6 * i + j] = (c[C_VIS_ROT] / qf) ** 2 * (1.0 if i == j else 0.0)
+            s[INIT] = 2.0
+            qw, qx, qy, qz = mul_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], e[0], e[1], e[2], e[3])
+        rw, rx_, ry_, rz_ = mul_s(qw, -qx, -qy, -qz, mw, mx, my, mz)
+        if rw < 0.0:
+            rw, rx_, ry_, rz_ = -rw, -rx_, -ry_, -rz_
+        sn = math.sqrt(rx_ * rx_ + ry_ * ry_ + rz_ * rz_)
+        f = 2.0 if sn < 1e-12 else 2.0 * math.atan2(sn, rw) / sn
+        y = np.array([rx_ * f, ry_ * f, rz_ * f])
+        H = np.zeros((3, 6))
+        H[0, 0] = 1.0
+        H[1, 1] = 1.0
+        H[2, 2] = 1.0
+        R = np.zeros((3, 3))
+        for i in range(3):
+            sr = o[O_SROT + i]
+            if not (math.isfinite(sr) and sr > 0.0):
+                sr = c[C_VIS_ROT]
+            R[i, i] = (sr / qf) ** 2
+        if s[HV + 1] > 0.5:
+            R *= 4.0
+        gate = c[C_CHI3] * (25.0 if recovering else 1.0)
+        if s[HV + 2] >= 0.5 and not recovering:
+            gate = c[C_CHI3] * 0.25
+        nis = att_update(s, H, y, R, gate)
+        used = nis <= gate
+        d[D_INNOV] = y[0]
+        d[D_INNOV + 1] = y[1]
+        d[D_INNOV + 2] = y[2]
+    d[D_NIS] = nis
+    # health symbol: good-looking, doubtful, outlier
+    symbol = 0
+    if not used:
+        symbol = 2
+    elif qual < 0.5 or nis > 0.25 * (c[C_CHI1] if kind == 1 else c[C_CHI3]):
+        symbol = 1
+    d[D_SYMBOL] = symbol
+    hmm_step(s, HV, c[C_HSTAY], symbol)
+    if used:
+        s[T_VIS] = t
+        d[D_USED] = 1.0
+        s[FLAGS] = float(int(s[FLAGS]) | F_VIS_USED)
+        _tip_from_vision(s, c, o, kind, qf, d)
+    else:
+        s[FLAGS] = float(int(s[FLAGS]) | F_VIS_REJ)
+    return 1 if used else 0
+
+
+@njit(cache=True)
+def _tip_from_vision(s, c, o, kind, qf, d):
+    if kind == 1:
+        z0, z1, z2 = o[O_TIP], o[O_TIP + 1], o[O_TIP + 2]
+    else:
+        z0, z1, z2 = o[O_PWT], o[O_PWT + 1], o[O_PWT + 2]
+    if not math.isfinite(z0):
+        return
+    if s[POS_INIT] != 1.0:
+        tip_seed(s, c, z0, z1 if kind == 2 else 0.0, z2)
+        return
+    rx, ry, rz = lever_W(s, c)
+    z = (z0 + rx, z1 + ry, z2 + rz)
+    r = c[C_VIS_POS] / qf
+    if kind == 1:
+        # silhouette: x and z measured on the side plane; y = 0 as a soft prior (aim unobservable)
+        d[D_POS_INNOV] = tip_update_axis(s, 0, z[0], r * r)
+        d[D_POS_INNOV + 2] = tip_update_axis(s, 2, z[2], r * r)
+        d[D_POS_INNOV + 1] = tip_update_axis(s, 1, ry, c[C_AIM_PRIOR] ** 2)
+    else:
+        for i in range(3):
+            sp = o[O_SPOS + i]
+            rr = sp / qf if (math.isfinite(sp) and sp > 0.0) else r
+            d[D_POS_INNOV + i] = tip_update_axis(s, i, z[i], rr * rr)
+
+
+# ---- the batch loop ----------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def run_batch(s, c, t, gyr, acc, obs, stride, out, diag):
+    """All IMU samples and vision rows in time order, through imu_step / vision_step.
+
+    A vision row is processed after the last IMU sample at or before its capture
+    time.  ``out[k]`` receives the row of IMU sample k*stride; ``diag[j]`` frame j's
+    diagnostics.  Returns the number of vision updates used.
+    """
+    n = t.shape[0]
+    m = obs.shape[0]
+    j = 0
+    used = 0
+    row = np.empty(N_ROW)
+    for k in range(n):
+        imu_step(s, c, t[k], gyr[k, 0], gyr[k, 1], gyr[k, 2], acc[k, 0], acc[k, 1], acc[k, 2], row)
+        if k % stride == 0:
+            out[k // stride, :] = row
+        tn = t[k + 1] if k + 1 < n else math.inf
+        while j < m and obs[j, O_T] < tn:
+            used += vision_step(s, c, obs[j], diag[j])
+            j += 1
+    return used

@@ -1,0 +1,126 @@
+"""Where each number lives in the flat state and coefficient arrays of the kernels.
+
+The compiled kernels (:mod:`.kernels`) keep the whole filter in one float64
+array ``s`` (so saving and restoring a state is one copy) and read every
+setting and the rig/camera geometry from one float64 array ``c`` packed once
+by :func:`weldsense.fusion.estimator.pack_coefficients`.  Module-level ints
+are compile-time constants for numba.
+"""
+
+# ---- state s -----------------------------------------------------------------------
+Q = 0  # q_WT [w, x, y, z]
+BG = 4  # gyro bias, expressed in T (b_T = R_TS b_S), rad/s
+PA = 7  # 6x6 covariance of [δθ (T), δb_g (T)], row-major
+P = 43  # IMU position in W, m (the tip is P − R_WT t_TS)
+V = 46  # IMU velocity in W, m/s
+BA = 49  # accelerometer bias in W (absorbs gravity leaking through tilt errors), m/s²
+PP = 52  # 3 blocks of 3x3: covariance of [p_i, v_i, ba_i] for world axis i
+T_LAST = 79  # time of the last IMU sample, s (NaN before the first)
+ACC_SUM = 80  # Σ f_T since the last gravity update (3)
+N_ACC = 83  # number of samples in ACC_SUM
+GYR_SUM = 84  # Σ ω_T (raw, bias not removed) since the last gravity update (3)
+GM = 87  # rest detector: EMA of ω_T raw (3)
+GSQ = 90  # EMA of |ω_T|²
+AM = 91  # EMA of f_T (3)
+ASQ = 94  # EMA of |f_T|²
+OMEGA = 95  # last bias-corrected ω_T (3), for extrapolating to a frame's time
+HV = 98  # vision health probabilities [good, degraded, lost]
+HI = 101  # IMU health probabilities [good, degraded, lost]
+INIT = 104  # 0 nothing, 1 tilt from gravity, 2 heading fixed by vision
+T_VIS = 105  # time of the last accepted vision update, s (−inf: never)
+FLAGS = 106  # bits of settings.FLAG_NAMES at the last IMU sample
+POS_INIT = 107  # 1 once the tip filter has been seeded by a vision tip
+T_GRAV = 108  # time of the last gravity update
+NIS_G = 109  # last gravity NIS
+T_FRAME = 110  # time of the last frame event (any quality)
+N_STATE = 112
+
+# ---- flags (bit positions follow settings.FLAG_NAMES) --------------------------------
+F_INIT = 1
+F_VIS_USED = 2
+F_VIS_REJ = 4
+F_ACC_REJ = 8
+F_REST = 16
+F_RECOVER = 32
+F_VIS_OK = 64
+F_IMU_OK = 128
+
+# ---- coefficients c --------------------------------------------------------------------
+C_GYRO_NOISE = 0
+C_BIAS_WALK = 1
+C_INIT_TILT = 2
+C_INIT_HEADING = 3
+C_INIT_BIAS = 4
+C_G = 5
+C_GRAV_DT = 6
+C_ACC_DIR = 7
+C_ACC_REJ = 8
+C_VIS_ANGLE = 9
+C_VIS_ROT = 10
+C_VIS_POS = 11
+C_MIN_Q = 12
+C_RECOVER = 13
+C_REST_GYR = 14
+C_REST_ACC = 15
+C_REST_TAU = 16
+C_ZR_NOISE = 17
+C_TIP_ACC = 18
+C_TIP_BIAS = 19
+C_SPARE = 20
+C_TIP_V0 = 21
+C_TIP_B0 = 22
+C_AIM_PRIOR = 23
+C_HSTAY = 24
+C_HOK = 25
+C_CHI1 = 26  # chi-square gates for 1, 2, 3 degrees of freedom
+C_CHI2 = 27
+C_CHI3 = 28
+C_R_TS = 29  # 9: mounting rotation R_TS (S -> T), row-major
+C_T_TS = 38  # 3: IMU position in T, m
+C_LEN = 41  # torch length tip -> tail, m
+C_HAS_CAM = 42
+C_FX = 43
+C_FY = 44
+C_CX = 45
+C_CY = 46
+C_DIST = 47  # 5: k1, k2, p1, p2, k3
+C_R_CW = 52  # 9: world -> camera rotation
+C_T_CW = 61  # 3
+C_MARKER = 64  # 1 marker mode (poses), 0 silhouette
+C_USE_VIS = 65  # 0: IMU only
+C_GYR_RANGE = 66  # gyro range: |ω| at or above it counts as saturated, rad/s
+C_ACC_RANGE = 67  # accelerometer range, m/s²
+N_COEF = 68
+
+# ---- vision observation rows (batch input) ------------------------------------------
+O_T = 0  # capture time on the IMU clock (stamp − time offset), s
+O_KIND = 1  # 0 frame without a usable observation, 1 silhouette, 2 marker pose
+O_QUAL = 2
+O_ANGLE = 3
+O_TIP = 4  # 3, NaN if unknown
+O_QWT = 7  # 4, marker pose rotation
+O_PWT = 11  # 3, marker pose translation (the tip)
+O_SROT = 14  # 3, rotation std (rad) from pose_cov, NaN if none
+O_SPOS = 17  # 3, translation std (m), NaN if none
+N_OBS = 20
+
+# ---- per-IMU-sample output rows ---------------------------------------------------------
+R_Q = 0  # 4
+R_TIP = 4  # 3 tip in W (NaN until seeded)
+R_VTIP = 7  # 3 IMU velocity in W
+R_BG = 10  # 3 gyro bias in T
+R_FLAGS = 13
+R_PDIAG = 14  # 6 attitude covariance diagonal
+R_PPDIAG = 20  # 3 position variances
+R_NISG = 23  # gravity NIS at this sample (NaN if no gravity update)
+R_HV = 24  # P(vision good)
+R_HI = 25  # P(IMU good)
+N_ROW = 26
+
+# ---- per-frame diagnostics ------------------------------------------------------------------
+D_INNOV = 0  # 3 innovation (angle: [rad, NaN, NaN]; marker: rotvec)
+D_NIS = 3
+D_USED = 4  # 1 used, 0 rejected/not used
+D_SYMBOL = 5  # health symbol fed to the HMM (0 good, 1 degraded, 2 lost)
+D_POS_INNOV = 6  # 3 tip innovation, m
+N_DIAG = 9

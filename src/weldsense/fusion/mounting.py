@@ -1,0 +1,164 @@
+r"""The IMU-to-torch mounting R_TS, estimated from a motion segment when sensor.yaml lacks T_BS.
+
+Marker mode (full 6-DoF poses) — a hand-eye / Wahba problem on angular velocities:
+between consecutive frames the vision rate in T is ω_T = log(R_WT,kᵀ R_WT,k+1)/Δt and the
+gyro's mean rate over the same interval (shifted by the time offset) is ω̄_S, so
+
+    ω_T ≈ R_TS (ω̄_S − b)     ⇒    min over (R_TS, b) Σ |ω_T − R_TS (ω̄_S − b)|²
+
+started from the Kabsch solution (scipy ``Rotation.align_vectors``) of the de-meaned rates
+and refined with ``scipy.optimize.least_squares`` over (rotation vector, b).
+
+Silhouette mode — the side camera sees one angle per frame, so only the torch axis in the
+sensor frame, u_S = R_ST e_z (two degrees of freedom; the roll about the axis changes none of
+the welding quantities), is observable.  With the IMU's own attitude q_WS(t) (gravity + gyro,
+arbitrary heading), the predicted in-image angle is that of the tip p and the tail
+p − L R_z(ψ) R_WS u_S projected through the camera model; (u_S, ψ) minimise the squared
+angle residuals (multi-start least squares).  R_TS is then the smallest rotation taking u_S
+to e_z.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import quaternion as quat
+
+
+@dataclass
+class Mounting:
+    R_TS: np.ndarray
+    method: str
+    residual_rad: float
+    n: int
+
+
+def _gyro_integral(t, gyr):
+    inc = 0.5 * (gyr[1:] + gyr[:-1]) * np.diff(t)[:, None]
+    return np.vstack([np.zeros((1, 3)), np.cumsum(inc, axis=0)])
+
+
+def _good(observations, time_offset):
+    out = []
+    for it in observations:
+        t, ob = it if isinstance(it, tuple) else ((it.t if it is not None else None), it)
+        if ob is None or t is None or not ob.is_good:
+            continue
+        out.append((float(t) - time_offset, ob))
+    out.sort(key=lambda x: x[0])
+    return out
+
+
+def mounting_from_poses(t, gyr, poses, max_gap_s=0.1) -> Mounting | None:
+    """Wahba/hand-eye on angular velocities; poses: list of (capture time, R_WT 3x3)."""
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    G = _gyro_integral(t, gyr)
+    wT, wS = [], []
+    for (t0, R0), (t1, R1) in zip(poses[:-1], poses[1:], strict=False):
+        dt = t1 - t0
+        if not (0 < dt <= max_gap_s) or t0 < t[0] or t1 > t[-1]:
+            continue
+        wT.append(Rotation.from_matrix(R0.T @ R1).as_rotvec() / dt)
+        wS.append(np.array([np.interp(t1, t, G[:, i]) - np.interp(t0, t, G[:, i]) for i in range(3)]) / dt)
+    if len(wT) < 20:
+        return None
+    wT, wS = np.array(wT), np.array(wS)
+    if np.linalg.matrix_rank(wS - wS.mean(0), tol=1e-3 * max(np.abs(wS).max(), 1e-9)) < 3:
+        return None  # motion about fewer than three axes: rotation not determined
+    R0, _ = Rotation.align_vectors(wT - wT.mean(0), wS - wS.mean(0))
+
+    def resid(x):
+        return (wT - Rotation.from_rotvec(x[:3]).apply(wS - x[3:])).ravel()
+
+    sol = least_squares(resid, np.concatenate([R0.as_rotvec(), np.zeros(3)]), loss="soft_l1", f_scale=0.02)
+    R = Rotation.from_rotvec(sol.x[:3]).as_matrix()
+    r = resid(sol.x).reshape(-1, 3)
+    return Mounting(R, "hand-eye on angular velocities (marker poses)", float(np.sqrt(np.mean(np.sum(r * r, 1)))), len(wT))
+
+
+def _axis_angles(c, q_WS, u_S, psi, tips, L):
+    from .kernels import project
+
+    a = quat.rotate(q_WS, np.broadcast_to(u_S, (len(q_WS), 3)))
+    cz, sz = np.cos(psi), np.sin(psi)
+    a = np.column_stack([cz * a[:, 0] - sz * a[:, 1], sz * a[:, 0] + cz * a[:, 1], a[:, 2]])
+    out = np.empty(len(a))
+    for k in range(len(a)):
+        u1, v1 = project(c, *tips[k])
+        u0, v0 = project(c, *(tips[k] - L * a[k]))
+        out[k] = np.arctan2(v1 - v0, u1 - u0)
+    return out
+
+
+def mounting_from_silhouette(t, gyr, acc, obs, camera, torch_length_m, settings=None) -> Mounting | None:
+    """Torch axis in S from in-image angles and the IMU's own attitude (see module docstring)."""
+    from scipy.optimize import least_squares
+
+    from .estimator import FusionEstimator, Geometry, pack_coefficients
+    from .settings import FusionSettings
+
+    obs = [(tc, ob) for tc, ob in obs if ob.tip_W is not None and t[0] <= tc <= t[-1]]
+    if len(obs) < 30 or camera is None or camera.T_WC is None:
+        return None
+    obs = obs[:: max(1, len(obs) // 400)]
+    est = FusionEstimator(settings or FusionSettings(), Geometry(R_TS=np.eye(3), camera=camera), use_vision=False)
+    fo = est.run(t, gyr, acc)
+    tc = np.array([o[0] for o in obs])
+    k = np.clip(np.searchsorted(t, tc), 0, len(t) - 1)
+    q_WS = fo.q_WT[k]
+    tips = np.array([np.asarray(o[1].tip_W, float) for o in obs])
+    alpha = np.array([o[1].angle_rad for o in obs])
+    c = pack_coefficients(FusionSettings(), Geometry(camera=camera, torch_length_m=torch_length_m))
+
+    def unit(x):
+        th, ph = x[0], x[1]
+        return np.array([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)])
+
+    def resid(x):
+        e = alpha - _axis_angles(c, q_WS, unit(x), x[2], tips, torch_length_m)
+        return (e + np.pi) % (2 * np.pi) - np.pi
+
+    best = None
+    for th in np.radians([20, 60, 90, 120, 160]):
+        for ph in np.radians([0, 90, 180, 270]):
+            for psi in np.radians([0, 90, 180, 270]):
+                x0 = np.array([th, ph, psi])
+                r0 = resid(x0)
+                if best is not None and np.mean(r0 * r0) > 4 * best[0]:
+                    pass
+                sol = least_squares(resid, x0, loss="soft_l1", f_scale=0.02, max_nfev=60)
+                cost = float(np.mean(resid(sol.x) ** 2))
+                if best is None or cost < best[0]:
+                    best = (cost, sol.x)
+    u = unit(best[1])
+    R_TS = _smallest_rotation(u, np.array([0.0, 0.0, 1.0]))
+    return Mounting(R_TS, "torch axis in S from silhouette angles (roll about the axis not observable)", float(np.sqrt(best[0])), len(obs))
+
+
+def _smallest_rotation(u, v):
+    """R with R u = v, rotating about u × v."""
+    u = u / np.linalg.norm(u)
+    v = v / np.linalg.norm(v)
+    ax = np.cross(u, v)
+    s = np.linalg.norm(ax)
+    cth = float(np.dot(u, v))
+    if s < 1e-12:
+        return np.eye(3) if cth > 0 else quat.to_matrix(quat.from_rotvec([np.pi, 0, 0]))
+    return quat.to_matrix(quat.from_rotvec(ax / s * np.arctan2(s, cth)))
+
+
+def estimate_mounting(t, gyr, acc, observations, time_offset, camera, torch_length_m, max_segment_s=30.0) -> Mounting | None:
+    """R_TS from the first ``max_segment_s`` of motion: marker poses if present, else silhouette angles."""
+    t = np.asarray(t, float)
+    good = _good(observations, time_offset)
+    good = [g for g in good if g[0] <= t[0] + max_segment_s]
+    m = np.searchsorted(t, t[0] + max_segment_s + 1.0)
+    ts, gs, as_ = t[:m], np.asarray(gyr, float)[:m], np.asarray(acc, float)[:m]
+    poses = [(tc, np.asarray(ob.pose_WT, float)[:3, :3]) for tc, ob in good if ob.pose_WT is not None]
+    if len(poses) >= 20:
+        return mounting_from_poses(ts, gs, poses)
+    return mounting_from_silhouette(ts, gs, as_, good, camera, torch_length_m)

@@ -1,0 +1,158 @@
+"""Settings of the fusion estimator (units and defaults), and the flags it reports.
+
+Modelled on VQF's parameter struct and x-io Fusion's settings + flags: every
+parameter has its unit and default here; the derived constants the compiled
+kernels need are packed once into a float array by :func:`pack`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from ..errors import ConfigError
+
+
+@dataclass
+class FusionSettings:
+    """Parameters of the error-state Kalman filter and the tip filter.
+
+    Orientation / bias (error state δθ in T, δb_g in T):
+
+    * ``gyro_noise`` — gyro white noise density σ_g, rad/s/√Hz (default 0.003).
+    * ``gyro_bias_walk`` — bias random walk σ_bw, rad/s/√s (default 2e-4; covers thermal
+      drift near the arc).
+    * ``init_tilt_std`` — prior std of tilt after gravity alignment, rad (0.05).
+    * ``init_heading_std`` — prior std of heading, rad (0.5; vision pins it).
+    * ``init_bias_std`` — prior std of the gyro bias, rad/s (0.02).
+
+    Gravity (tilt) update:
+
+    * ``gravity`` — |g|, m/s² (9.81).
+    * ``gravity_rate_hz`` — rate of gravity updates; the accelerometer is averaged
+      over each interval, Hz (50).
+    * ``acc_dir_noise`` — std of the unit gravity direction measured by the averaged
+      accelerometer, rad (0.1: the tangential acceleration of the IMU at the tail of a
+      turning torch, α × r, tilts the measured gravity by several mrad, so vision
+      should dominate the tilt while it is there).
+    * ``acc_reject`` — reject the gravity update when ||f| − g| exceeds this, m/s² (0.8).
+
+    Vision update:
+
+    * ``vision_angle_noise`` — std of the in-image axis angle at quality 1, rad (0.01).
+    * ``vision_pose_rot_noise`` — marker rotation std at quality 1 if no covariance, rad (0.01).
+    * ``vision_pos_noise`` — tip position std at quality 1, m (0.0005).
+    * ``min_quality`` — observations below this quality are not used ([0, 1], 0.3).
+    * ``gate_prob`` — chi-square gate probability of the innovation test (0.999).
+    * ``recover_s`` — after vision has been absent this long the gate opens for
+      re-acquisition (flag *recovering*), s (1.0).
+
+    Rest (zero-rate) update:
+
+    * ``rest_gyr_std`` — gyro std over the window below which the torch is at rest, rad/s (0.01).
+    * ``rest_acc_std`` — accelerometer std over the window for rest, m/s² (0.15).
+    * ``rest_window_s`` — time constant of the rest detector, s (0.25).
+    * ``zero_rate_noise`` — std of the zero-rate measurement, rad/s (0.002).
+
+    Tip filter (per world axis: position, velocity, accelerometer bias in W):
+
+    * ``tip_acc_noise`` — std density of the tip acceleration input, m/s²/√Hz (0.05).
+    * ``tip_acc_bias_walk`` — random walk of the W-frame acceleration bias (absorbs tilt
+      errors leaking gravity), m/s²/√s (0.02).
+    * ``tip_init_vel_std`` — m/s (0.02);
+      ``tip_init_bias_std`` — m/s² (0.1).
+    * ``aim_prior_noise`` — std of the "tip on the side plane" pseudo-measurement of
+      p_y in silhouette mode, m (0.002).
+
+    Sensor health (X1, hidden Markov model):
+
+    * ``health_stay`` — probability of staying in the same health state per step (0.98).
+    * ``health_ok`` — probability of "good" above which a sensor is trusted (0.5).
+
+    IMU health:
+
+    * ``gyro_range`` — |ω| component at or above which the gyro is saturated, rad/s (34.9 = 2000°/s).
+    * ``acc_range`` — accelerometer component at or above which it is saturated, m/s² (156.9 = 16 g).
+
+    Time offset:
+
+    * ``max_time_offset_s`` — the search range of the camera–IMU offset, s (0.2).
+
+    Outputs:
+
+    * ``speed_window_s`` — causal least-squares window of the travel speed (DESIGN §3,
+      at most 0.5), s (0.5).
+    """
+
+    gyro_noise: float = 0.003
+    gyro_bias_walk: float = 2e-4
+    init_tilt_std: float = 0.05
+    init_heading_std: float = 0.5
+    init_bias_std: float = 0.02
+    gravity: float = 9.81
+    gravity_rate_hz: float = 50.0
+    acc_dir_noise: float = 0.1
+    acc_reject: float = 0.8
+    vision_angle_noise: float = 0.01
+    vision_pose_rot_noise: float = 0.01
+    vision_pos_noise: float = 0.0005
+    min_quality: float = 0.3
+    gate_prob: float = 0.999
+    recover_s: float = 1.0
+    rest_gyr_std: float = 0.01
+    rest_acc_std: float = 0.15
+    rest_window_s: float = 0.25
+    zero_rate_noise: float = 0.002
+    tip_acc_noise: float = 0.05
+    tip_acc_bias_walk: float = 0.02
+    tip_init_vel_std: float = 0.02
+    tip_init_bias_std: float = 0.1
+    aim_prior_noise: float = 0.002
+    health_stay: float = 0.98
+    health_ok: float = 0.5
+    gyro_range: float = 34.9
+    acc_range: float = 156.9
+    max_time_offset_s: float = 0.2
+    speed_window_s: float = 0.5
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
+                raise ConfigError(f"fusion settings: {f.name} must be a finite number >= 0, got {v!r}")
+        for name in ("min_quality", "gate_prob", "health_stay", "health_ok"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"fusion settings: {name} must lie in [0, 1], got {getattr(self, name)!r}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> FusionSettings:
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ConfigError(f"fusion settings: unknown key(s) {sorted(unknown)}; expected some of {sorted(known)}")
+        return cls(**d)
+
+
+@dataclass
+class Flags:
+    """What the filter is doing at one instant (x-io Fusion's flags)."""
+
+    initialised: bool = False
+    vision_used: bool = False
+    vision_rejected: bool = False
+    accel_rejected: bool = False
+    at_rest: bool = False
+    recovering: bool = False
+    vision_ok: bool = False
+    imu_ok: bool = True
+
+    @classmethod
+    def from_bits(cls, bits: int) -> Flags:
+        return cls(**{name: bool(int(bits) >> i & 1) for i, name in enumerate(FLAG_NAMES)})
+
+
+FLAG_NAMES = [f.name for f in fields(Flags)]

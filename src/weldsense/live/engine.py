@@ -1,0 +1,568 @@
+"""The real-time engine: merge the sources' events in time order, estimate, publish, record.
+
+::
+
+    sources (threads, bounded queues) --> merge by t_ns --> LiveProcessor.push_imu / push_frame
+                                                   |                     |
+                                                   v                     v
+                                     recorder thread (SessionWriter)   latest estimate row
+                                                                         |-> FeedbackTracker
+                                                                         '-> snapshot() (60 Hz)
+
+Merging.  Each source stamps its events at arrival (``t_ns``).  An event is handed to
+the estimator once every other running source has produced something at least as
+late, or once it is ``hold_s`` old; so events from different threads reach the
+estimator in stamp order, and a quiet or dead source delays nothing by more than
+``hold_s``.  Camera frames are re-stamped ``t - camera_offset_s`` (the camera-IMU
+offset: frames arrive late by the camera's latency) before merging; the hold then
+grows by the offset so an IMU sample never overtakes a frame taken before it.
+
+Passes.  A pass is a recording: :meth:`Engine.start_pass` opens a session folder
+(``SessionWriter``) and a fresh estimator and feedback tracker, so the recorded pass
+reprocesses offline (``weldsense.pipeline.process``) to what was shown live.
+:meth:`Engine.stop_pass` closes the folder, processes it in the background (report.html)
+and enters it into the history.  The writer hands rows to the OS as it goes, so a crash
+or Ctrl-C leaves a readable session.
+"""
+
+from __future__ import annotations
+
+import collections
+import csv
+import logging
+import math
+import queue
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from ..errors import ConfigError
+from .events import FrameEvent, ImuEvent
+
+log = logging.getLogger(__name__)
+
+#: the estimates.csv columns (DESIGN.md §5) the live path records and shows
+EST_COLUMNS = ["t_ns", "q_w", "q_x", "q_y", "q_z", "tip_x_mm", "tip_y_mm", "tip_z_mm", "work_angle_deg",
+               "travel_angle_deg", "travel_speed_mm_s", "ctwd_mm", "aim_mm", "vision_ok", "imu_ok"]
+#: gauges on the dashboard: quantity -> estimates column
+GAUGES = {"travel_angle": "travel_angle_deg", "work_angle": "work_angle_deg",
+          "travel_speed": "travel_speed_mm_s", "ctwd": "ctwd_mm", "aim": "aim_mm"}
+
+
+class Processor(Protocol):
+    """What the engine needs of the estimator (weldsense.pipeline.LiveProcessor has it)."""
+
+    def push_imu(self, t: float, gyr, acc) -> dict | None: ...
+
+    def push_frame(self, t: float, image) -> Any: ...
+
+
+@dataclass
+class EngineSettings:
+    """Engine parameters.
+
+    publish_hz: float = 60 — rate at which subscribers get the latest estimate (Hz).
+    hold_s: float = 0.005 — longest an event waits for the other sources before merging (s).
+    camera_offset_s: float = 0 — frames are re-stamped t - offset before merging (s); the
+        camera's latency relative to the IMU when known from calibration.
+    frames: str = "png" — how a pass records frames ("png" survives a crash; "video" is smaller).
+    record_estimates: bool = True — also write the live estimates to PASS/live_estimates.csv.
+    process_at_end: bool = True — process the pass offline at stop (report.html) and add it to history.
+    """
+
+    publish_hz: float = 60.0
+    hold_s: float = 0.005
+    camera_offset_s: float = 0.0
+    frames: str = "png"
+    record_estimates: bool = True
+    process_at_end: bool = True
+
+    def __post_init__(self):
+        if not (1.0 <= self.publish_hz <= 1000.0):
+            raise ConfigError(f"publish_hz = {self.publish_hz} Hz is out of range [1, 1000]")
+        if not (0.0 <= self.hold_s <= 1.0):
+            raise ConfigError(f"hold_s = {self.hold_s} s is out of range [0, 1]")
+        if not (-1.0 <= self.camera_offset_s <= 1.0):
+            raise ConfigError(f"camera offset = {self.camera_offset_s} s is out of range [-1, 1]")
+        if self.frames not in ("png", "video"):
+            raise ConfigError(f"frames must be png or video, got {self.frames!r}")
+
+
+@dataclass
+class PassInfo:
+    """One pass (recording) as the dashboard shows it."""
+
+    id: str
+    path: Path
+    welder: str | None
+    started_wall: float
+    state: str = "recording"  # recording | processing | done | failed | stopped
+    stopped_wall: float | None = None
+    message: str = ""
+    report: Path | None = None
+    summary: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        end = self.stopped_wall or time.time()
+        return {"id": self.id, "path": str(self.path), "welder": self.welder, "state": self.state,
+                "elapsed_s": round(end - self.started_wall, 1), "message": self.message,
+                "report_url": f"/passes/{self.id}/report.html" if self.report else None,
+                "score": self.summary.get("score")}
+
+
+def _default_processor_factory(camera, rig, imu_sensor, vision: bool):
+    from ..pipeline import LiveProcessor
+
+    sensors = ("imu", "vision") if (vision and camera is not None) else ("imu",)
+    return LiveProcessor(camera, rig, imu_sensor, sensors=sensors)
+
+
+def _jsonable(v):
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        f = float(v)
+        return f if math.isfinite(f) else None
+    return None
+
+
+class _Recorder:
+    """A pass's session folder, written on its own thread so disk never stalls the estimator."""
+
+    def __init__(self, info: PassInfo, rig, imu_sensor, camera, frames: str, record_estimates: bool):
+        from ..session.writer import SessionWriter
+
+        self.info = info
+        self.writer = SessionWriter(info.path, rig=rig, imu_sensor=imu_sensor, camera=camera, frames=frames)
+        self.q: queue.Queue = queue.Queue(maxsize=4096)
+        self.est_file = None
+        self.est_csv = None
+        if record_estimates:
+            self.est_file = open(info.path / "live_estimates.csv", "w", newline="", buffering=1 << 16)
+            self.est_csv = csv.writer(self.est_file)
+            self.est_csv.writerow(EST_COLUMNS)
+        self.error: str | None = None
+        self._last_flush = time.monotonic()
+        self.thread = threading.Thread(target=self._run, name=f"recorder {info.id}", daemon=True)
+        self.thread.start()
+
+    def put(self, item) -> None:
+        self.q.put(item)  # lossless: a recording must be complete
+
+    def _run(self) -> None:
+        w = self.writer
+        while True:
+            try:
+                item = self.q.get(timeout=0.2)
+            except queue.Empty:
+                item = ("tick",)
+            kind = item[0]
+            try:
+                if kind == "imu":
+                    w.add_imu(item[1], item[2], item[3])
+                    if item[4] is not None:
+                        w.add_mag(item[1], item[4])
+                elif kind == "frame":
+                    w.add_frame(item[1], item[2])
+                elif kind == "est" and self.est_csv is not None:
+                    self.est_csv.writerow(item[1])
+                elif kind == "close":
+                    break
+            except Exception as exc:  # a bad row must not end the recording
+                self.error = f"{type(exc).__name__}: {exc}"
+                log.warning("pass %s: %s", self.info.id, self.error)
+            now = time.monotonic()
+            if now - self._last_flush > 0.2:
+                self._last_flush = now
+                if self.est_file is not None:
+                    self.est_file.flush()
+                for a in w._appenders():  # rows to the OS (no fsync): survives a killed process
+                    a.write_pending()
+        w.close()
+        if self.est_file is not None:
+            self.est_file.close()
+
+    def close(self, timeout: float = 30.0) -> None:
+        self.q.put(("close",))
+        self.thread.join(timeout)
+
+
+class Engine:
+    """Sources -> estimator -> subscribers + recording.  See the module docstring."""
+
+    def __init__(
+        self,
+        sources,
+        *,
+        procedure,
+        rig=None,
+        camera=None,
+        imu_sensor=None,
+        record_root=None,
+        settings: EngineSettings | None = None,
+        processor_factory=None,
+        vision: bool = True,
+        history_db=None,
+    ):
+        from ..session.model import ImuSensor, Rig
+        from ..weld.procedures import load_procedure
+
+        self.sources = list(sources)
+        self._check_sources()
+        self.settings = settings or EngineSettings()
+        self.procedure = load_procedure(procedure)
+        self.rig = rig if rig is not None else Rig(process=self.procedure.process, procedure=self.procedure.name)
+        self.camera = camera
+        self.imu_sensor = imu_sensor if imu_sensor is not None else ImuSensor()
+        self.vision = vision and camera is not None
+        self.record_root = None if record_root is None else Path(record_root)
+        self.history_db = history_db
+        self._factory = processor_factory or _default_processor_factory
+        self.wake = threading.Event()
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.finished = threading.Event()  # every finite source ended and everything was processed
+        self._deques = {id(s): collections.deque() for s in self.sources}
+        self._watermark = {id(s): -(1 << 62) for s in self.sources}
+        self._hold_ns = int(round((self.settings.hold_s + max(self.settings.camera_offset_s, 0.0)) * 1e9))
+        self._off_ns = int(round(self.settings.camera_offset_s * 1e9))
+        self.processor = None
+        self.tracker = None
+        self.t0_ns: int | None = None
+        self._last_imu_t = None
+        self._last_frame_t = None
+        self.latest_row: dict | None = None
+        self.latest_wall_ns: int | None = None
+        self.latest_t_ns: int | None = None
+        self.seq = 0
+        self.n_imu = 0
+        self.n_frames = 0
+        self.n_late = 0
+        self.last_observation = None
+        self.events: collections.deque = collections.deque(maxlen=20)
+        self.current: PassInfo | None = None
+        self.passes: list[PassInfo] = []
+        self._recorder: _Recorder | None = None
+        self._finishers: list[threading.Thread] = []
+        self.latency: collections.deque = collections.deque(maxlen=5000)  # ms, reported by pages
+        self.proc_ms: collections.deque = collections.deque(maxlen=2000)  # estimator time per event
+        self._new_processor()
+
+    # -- set-up ---------------------------------------------------------------------------
+    def _check_sources(self) -> None:
+        if not self.sources:
+            raise ConfigError("no source given (e.g. --source sim)")
+        session_clock = [s for s in self.sources if s.clock == "session"]
+        if session_clock and len(self.sources) > 1:
+            raise ConfigError(
+                f"source {session_clock[0].spec!r} plays a recording on its own clock; it cannot be combined with other sources"
+            )
+        imu = [s for s in self.sources if "imu" in s.kind]
+        cam = [s for s in self.sources if "camera" in s.kind]
+        if len(imu) != 1:
+            raise ConfigError(f"exactly one IMU source is needed, got {len(imu)} ({', '.join(s.spec for s in imu) or 'none'})")
+        if len(cam) > 1:
+            raise ConfigError(f"at most one camera source, got {len(cam)}")
+
+    def _new_processor(self) -> None:
+        from ..weld.feedback import FeedbackTracker
+
+        self.processor = self._factory(self.camera, self.rig, self.imu_sensor, self.vision)
+        self.tracker = FeedbackTracker(self.procedure)
+        self.t0_ns = None
+        self._last_imu_t = None
+        self._last_frame_t = None
+
+    def start(self) -> None:
+        for s in self.sources:
+            s.start(self.wake)
+        self._thread = threading.Thread(target=self._run, name="live engine", daemon=True)
+        self._thread.start()
+
+    def stop(self, finish_pass: bool = True, timeout: float = 120.0) -> None:
+        """Stop sources and the engine; end the current pass (processing it when asked)."""
+        for s in self.sources:
+            s._stop.set()
+        for s in self.sources:
+            s.stop(1.0)
+        self._stop.set()
+        self.wake.set()
+        if self._thread is not None:
+            self._thread.join(5.0)
+        if self.current is not None:
+            self.stop_pass(process=finish_pass and self.settings.process_at_end)
+        self.wait_passes(timeout)
+
+    def wait_passes(self, timeout: float = 120.0) -> None:
+        deadline = time.monotonic() + timeout
+        for th in list(self._finishers):
+            th.join(max(0.0, deadline - time.monotonic()))
+
+    # -- passes ---------------------------------------------------------------------------
+    def start_pass(self, welder: str | None = None) -> PassInfo:
+        with self._lock:
+            if self.current is not None:
+                raise ConfigError(f"pass {self.current.id} is still recording; stop it first")
+            if self.record_root is None:
+                raise ConfigError("no recording folder (start with --record DIR)")
+            self.record_root.mkdir(parents=True, exist_ok=True)
+            n = len(self.passes) + 1
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            pid = f"pass-{n:03d}-{stamp}"
+            while (self.record_root / pid).exists():
+                n += 1
+                pid = f"pass-{n:03d}-{stamp}"
+            welder = (welder or self.rig.welder or None)
+            info = PassInfo(pid, self.record_root / pid, welder, time.time())
+            rig = replace(self.rig, welder=welder)
+            camera = self.camera if self.vision else None
+            self._recorder = _Recorder(info, rig, self.imu_sensor, camera, self.settings.frames,
+                                       self.settings.record_estimates)
+            self._new_processor()
+            self.current = info
+            self.passes.append(info)
+            self.events.clear()
+            log.info("pass %s: recording to %s", pid, info.path)
+            return info
+
+    def stop_pass(self, process: bool | None = None) -> PassInfo | None:
+        with self._lock:
+            info, rec = self.current, self._recorder
+            if info is None:
+                return None
+            self.current, self._recorder = None, None
+        info.stopped_wall = time.time()
+        rec.close()
+        if rec.error:
+            info.message = f"recording: {rec.error}"
+        process = self.settings.process_at_end if process is None else process
+        if not process:
+            info.state = "stopped"
+            return info
+        info.state = "processing"
+        th = threading.Thread(target=self._finish, args=(info,), name=f"finish {info.id}", daemon=True)
+        self._finishers.append(th)
+        th.start()
+        return info
+
+    def _finish(self, info: PassInfo) -> None:
+        """Process the recorded pass offline, write its report and enter it into the history."""
+        try:
+            from ..pipeline import process
+            from ..session.reader import load_session
+
+            session = load_session(info.path)
+            sensors = ("imu", "vision") if (self.vision and session.n_frames) else ("imu",)
+            result = process(session, sensors=sensors)
+            out = info.path / "report"
+            result.write(out)
+            info.summary = dict(getattr(result, "summary", {}) or {})
+            rep = out / "report.html"
+            if not rep.exists():
+                try:
+                    from ..report.html import write_report
+
+                    write_report(out)
+                except Exception as exc:
+                    log.warning("pass %s: report: %s", info.id, exc)
+            info.report = rep if rep.exists() else None
+            self._record_history(info, out)
+            info.state = "done"
+        except Exception as exc:
+            info.state = "failed"
+            info.message = f"{type(exc).__name__}: {exc}"
+            log.warning("pass %s: processing failed: %s", info.id, info.message)
+
+    def _record_history(self, info: PassInfo, out: Path) -> None:
+        try:
+            from ..report import history
+        except ImportError:
+            return
+        try:
+            kw = {"welder": info.welder, "procedure": self.procedure.name, "session_path": str(info.path)}
+            if self.history_db is not None:
+                kw["db_path"] = self.history_db
+            history.record_pass(out, **kw)
+        except Exception as exc:
+            log.warning("pass %s: history: %s", info.id, exc)
+            info.message = (info.message + "; " if info.message else "") + f"history: {exc}"
+
+    # -- the loop -------------------------------------------------------------------------
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.wake.wait(0.002)
+            self.wake.clear()
+            try:
+                self._drain()
+                self._merge()
+            except Exception:  # an estimator bug must be seen, but must not stop the sources
+                log.exception("engine: event failed")
+            if all(s.ended for s in self.sources) and all(s.queue.empty() for s in self.sources) and not any(
+                self._deques.values()
+            ):
+                self.finished.set()
+
+    def _drain(self) -> None:
+        for s in self.sources:
+            d = self._deques[id(s)]
+            while True:
+                try:
+                    ev = s.queue.get_nowait()
+                except queue.Empty:
+                    break
+                if isinstance(ev, FrameEvent) and self._off_ns:
+                    ev.t_ns -= self._off_ns
+                d.append(ev)
+                self._watermark[id(s)] = max(self._watermark[id(s)], ev.t_ns)
+
+    def _merge(self) -> None:
+        now = time.monotonic_ns()
+        while True:
+            best, best_t = None, None
+            for s in self.sources:
+                d = self._deques[id(s)]
+                if d and (best_t is None or d[0].t_ns < best_t):
+                    best, best_t = s, d[0].t_ns
+            if best is None:
+                return
+            if len(self.sources) > 1 and best.clock == "host" and now - best_t < self._hold_ns:
+                # wait for the others unless each has already produced something as late
+                waiting = False
+                for s in self.sources:
+                    if s is best or s.ended or s.status()["state"] not in ("ok", "garbage", "connecting"):
+                        continue
+                    if not self._deques[id(s)] and self._watermark[id(s)] < best_t:
+                        waiting = True
+                        break
+                if waiting:
+                    return
+            ev = self._deques[id(best)].popleft()
+            self._handle(ev)
+
+    def _handle(self, ev) -> None:
+        t_start = time.perf_counter()
+        if isinstance(ev, ImuEvent):
+            if self._last_imu_t is not None and ev.t_ns <= self._last_imu_t:
+                self.n_late += 1
+                return
+            if self.t0_ns is None:
+                self.t0_ns = ev.t_ns
+            self._last_imu_t = ev.t_ns
+            t = (ev.t_ns - self.t0_ns) * 1e-9
+            row = self.processor.push_imu(t, ev.gyr, ev.acc)
+            self.n_imu += 1
+            rec = self._recorder
+            if rec is not None:
+                rec.put(("imu", ev.t_ns, ev.gyr, ev.acc, ev.mag))
+            if row is not None:
+                self._publish_row(row, ev, t)
+        else:
+            if self.t0_ns is None or ev.t_ns < self.t0_ns:
+                return  # the session starts with its first IMU sample
+            self._frame(ev)
+        self.proc_ms.append((time.perf_counter() - t_start) * 1e3)
+
+    def _frame(self, ev: FrameEvent) -> None:
+        if self._last_frame_t is not None and ev.t_ns <= self._last_frame_t:
+            self.n_late += 1
+            return
+        if self._last_imu_t is not None and ev.t_ns < self._last_imu_t:
+            self.n_late += 1  # arrived after IMU samples stamped later (counted, still used)
+        self._last_frame_t = ev.t_ns
+        t = (ev.t_ns - self.t0_ns) * 1e-9
+        rec = self._recorder
+        if rec is not None:
+            rec.put(("frame", ev.t_ns, ev.image))
+        if self.vision:
+            self.last_observation = self.processor.push_frame(t, ev.image)
+        self.n_frames += 1
+
+    def _publish_row(self, row: dict, ev: ImuEvent, t: float) -> None:
+        row = dict(row)
+        row["t_ns"] = int(ev.t_ns)
+        events = self.tracker.update(t, row)
+        with self._lock:
+            self.latest_row = row
+            self.latest_wall_ns = ev.wall_ns
+            self.latest_t_ns = ev.t_ns
+            self.seq += 1
+            for e in events:
+                self.events.append(e.to_dict())
+        rec = self._recorder
+        if rec is not None and self.settings.record_estimates:
+            rec.put(("est", [row.get(c) if c != "t_ns" else int(ev.t_ns) for c in EST_COLUMNS]))
+
+    # -- what subscribers see --------------------------------------------------------------
+    def config(self) -> dict:
+        """Static description for the page: the procedure's bands, sources, rates."""
+        bands = {}
+        for q, b in self.procedure.bands.items():
+            if q in GAUGES:
+                bands[q] = {"target": b.target, "low": b.low, "high": b.high, "unit": b.unit}
+        return {"type": "config", "procedure": self.procedure.name, "process": self.procedure.process,
+                "bands": bands, "publish_hz": self.settings.publish_hz,
+                "sources": [s.spec for s in self.sources], "welder": self.rig.welder,
+                "recording": self.record_root is not None}
+
+    def snapshot(self) -> dict:
+        """The latest estimate with band states and correction arrows, health and pass."""
+        with self._lock:
+            row = self.latest_row
+            seq, wall, t_ns = self.seq, self.latest_wall_ns, self.latest_t_ns
+            events = list(self.events)
+            cur = self.current
+            last = self.passes[-1] if self.passes else None
+        q = {}
+        if row is not None:
+            for name, col in GAUGES.items():
+                v = _jsonable(row.get(col))
+                item = {"value": v}
+                if name in self.procedure.bands:
+                    item["state"] = self.tracker.band_state(name, float("nan") if v is None else v)
+                    arrow = self.tracker.arrow(name, float("nan") if v is None else v)
+                    item.update(arrow=arrow["direction"], glyph=arrow["glyph"], advice=arrow["message"])
+                q[name] = item
+        flags = {}
+        if row is not None:
+            for k in ("vision_ok", "imu_ok"):
+                if k in row:
+                    flags[k] = bool(row[k]) if row[k] is not None else False
+        return {
+            "type": "estimate",
+            "seq": seq,
+            "t_ns": t_ns,
+            "wall_ms": None if wall is None else wall / 1e6,
+            "quantities": q,
+            "flags": flags,
+            "alerts": self.tracker.active(),
+            "events": events[-5:],
+            "sources": [s.status() for s in self.sources],
+            "pass": (cur or last).to_dict() if (cur or last) else None,
+            "recording": cur is not None,
+            "late": self.n_late,
+        }
+
+    def report_latency(self, values_ms) -> None:
+        vals = [float(v) for v in values_ms if isinstance(v, (int, float)) and math.isfinite(v) and -1e4 < v < 1e5]
+        with self._lock:
+            self.latency.extend(vals)
+
+    def stats(self) -> dict:
+        with self._lock:
+            lat = np.array(self.latency, dtype=float)
+            pm = np.array(self.proc_ms, dtype=float)
+        out = {"n_imu": self.n_imu, "n_frames": self.n_frames, "late": self.n_late,
+               "latency_n": int(lat.size), "sources": [s.status() for s in self.sources],
+               "passes": [p.to_dict() for p in self.passes]}
+        if lat.size:
+            out.update(latency_median_ms=float(np.median(lat)), latency_p95_ms=float(np.percentile(lat, 95)))
+        if pm.size:
+            out.update(process_median_ms=float(np.median(pm)), process_p95_ms=float(np.percentile(pm, 95)))
+        return out

@@ -1,0 +1,53 @@
+"""``sim`` / ``sim:SCENARIO?seed=N&speed=1&...``: the simulator streamed in real time.
+
+The simulator writes a whole session quickly; this source simulates into a
+temporary folder on its own thread (state ``connecting`` meanwhile), then plays it
+back at ``speed`` (default 1, real time) exactly as ``replay:`` does.  Any other
+option is passed to :func:`weldsense.sim.simulate` as an override (numbers parsed).
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
+
+from .replay import ReplaySource
+
+DEFAULT_SCENARIO = None  # the simulator's default
+
+
+def _value(text: str):
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    if text.lower() in ("true", "false"):
+        return text.lower() == "true"
+    return text
+
+
+class SimSource(ReplaySource):
+    def __init__(self, spec: str, scenario: str | None = None, seed: int = 0, speed: float = 1.0,
+                 overrides: dict | None = None, **kw):
+        self.scenario = scenario
+        self.seed = int(seed)
+        self.overrides = {k: _value(str(v)) for k, v in (overrides or {}).items()}
+        self._tmp = Path(tempfile.mkdtemp(prefix="weldsense-sim-"))
+        session = self._simulate()
+        super().__init__(spec, session, speed=speed, **kw)
+
+    def _simulate(self):
+        from ...session.reader import load_session
+        from ...sim import simulate
+        from ...sim.scenarios import SCENARIOS
+
+        scenario = self.scenario or next(iter(SCENARIOS))
+        self.scenario = scenario
+        out = simulate(scenario, seed=self.seed, out=self._tmp / "session", **self.overrides)
+        return load_session(out)
+
+    def close(self) -> None:
+        if self._done:
+            shutil.rmtree(self._tmp, ignore_errors=True)

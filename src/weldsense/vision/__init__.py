@@ -1,0 +1,24 @@
+"""Vision: calibration (V1), the work plane (V2), the silhouette tracker (V3-V9), the marker tracker.
+
+    tracker = weldsense.vision.TorchTracker(camera, mode="silhouette", rig=rig)
+    obs = tracker.update(image, t)          # Observation | None
+
+``CameraModel`` is :class:`weldsense.geometry.camera.CameraModel`, re-exported.
+"""
+
+from ..geometry.camera import CameraModel
+from .observation import GOOD_QUALITY, REASONS, Observation
+from .settings import TrackerSettings
+from .tracker import TorchTracker
+from .offline import observations_to_frame, track_session
+
+__all__ = [
+    "CameraModel",
+    "Observation",
+    "GOOD_QUALITY",
+    "REASONS",
+    "TrackerSettings",
+    "TorchTracker",
+    "track_session",
+    "observations_to_frame",
+]

@@ -1,0 +1,369 @@
+"""Small numba kernels of the silhouette tracker (one pass over a region each, no allocation).
+
+Every kernel works on a label image from ``cv2.connectedComponentsWithStats`` and one
+label ``lab`` inside a bounding box, so no per-component mask is ever built.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def component_moments(labels, lab, x0, y0, w, h):
+    """Raw and central moments of the pixels == lab in the box: (m00, cx, cy, mu20, mu02, mu11).
+
+    cx = m10 / m00, cy = m01 / m00 (the centroid, V7); μpq = Σ (x - cx)^p (y - cy)^q,
+    accumulated about the box origin and shifted (parallel axis theorem) for precision.
+    """
+    n = 0.0
+    sx = 0.0
+    sy = 0.0
+    sxx = 0.0
+    syy = 0.0
+    sxy = 0.0
+    for y in range(y0, y0 + h):
+        yy = y - y0
+        for x in range(x0, x0 + w):
+            if labels[y, x] == lab:
+                xx = x - x0
+                n += 1.0
+                sx += xx
+                sy += yy
+                sxx += xx * xx
+                syy += yy * yy
+                sxy += xx * yy
+    if n == 0.0:
+        return 0.0, math.nan, math.nan, 0.0, 0.0, 0.0
+    mx = sx / n
+    my = sy / n
+    return n, mx + x0, my + y0, sxx - n * mx * mx, syy - n * my * my, sxy - n * mx * my
+
+
+@njit(cache=True)
+def axis_extent(labels, lab, cx, cy, ux, uy, rmax, gap):
+    """Distance (px) from (cx, cy) along (ux, uy) to the last pixel == lab before a gap > ``gap`` px."""
+    h, w = labels.shape
+    last = 0.0
+    miss = 0.0
+    s = 0.0
+    while s <= rmax:
+        x = int(cx + s * ux + 0.5)
+        y = int(cy + s * uy + 0.5)
+        if x < 0 or y < 0 or x >= w or y >= h:
+            break
+        if labels[y, x] == lab:
+            last = s
+            miss = 0.0
+        else:
+            miss += 0.5
+            if miss > gap:
+                break
+        s += 0.5
+    return last
+
+
+@njit(cache=True)
+def edge_crossing(gray, cx, cy, ux, uy, s0, half, thr, dark):
+    """Sub-pixel end of the object along a ray: where the grey profile crosses ``thr``.
+
+    Searches s in [s0 - half, s0 + half] (px) for the last crossing from object to
+    background (object = below thr when ``dark``), sampling the grey image bilinearly
+    every 0.25 px and interpolating linearly between samples.  Returns s0 when none.
+    """
+    h, w = gray.shape
+    best = s0
+    prev_in = True
+    prev_v = 0.0
+    prev_s = 0.0
+    first = True
+    s = s0 - half
+    while s <= s0 + half:
+        x = cx + s * ux
+        y = cy + s * uy
+        if x < 0.0 or y < 0.0 or x > w - 1.0 or y > h - 1.0:
+            break
+        x0 = int(x)
+        y0 = int(y)
+        x1 = min(x0 + 1, w - 1)
+        y1 = min(y0 + 1, h - 1)
+        fx = x - x0
+        fy = y - y0
+        v = (gray[y0, x0] * (1 - fx) + gray[y0, x1] * fx) * (1 - fy) + (gray[y1, x0] * (1 - fx) + gray[y1, x1] * fx) * fy
+        inside = v < thr if dark else v > thr
+        if not first and prev_in and not inside:
+            # linear interpolation of the crossing between prev_s and s
+            dv = v - prev_v
+            a = (thr - prev_v) / dv if dv != 0.0 else 0.5
+            best = prev_s + a * (s - prev_s)
+        prev_in = inside
+        prev_v = v
+        prev_s = s
+        first = False
+        s += 0.25
+    return best
+
+
+@njit(cache=True)
+def boundary_gradient(gray, labels, lab, x0, y0, w, h):
+    """Mean forward-difference gradient |dx| + |dy| at the object's boundary (V4), and the
+    mean grey level inside the object.
+
+    dx = I(x+1, y) - I(x, y), dy = I(x, y+1) - I(x, y), taken where the label changes
+    between the two pixels (the edge), so the value measures how sharp the silhouette is.
+    """
+    H, W = labels.shape
+    acc = 0.0
+    n = 0
+    inner = 0.0
+    ni = 0
+    for y in range(y0, min(y0 + h, H - 1)):
+        for x in range(x0, min(x0 + w, W - 1)):
+            a = labels[y, x] == lab
+            if a:
+                inner += gray[y, x]
+                ni += 1
+            if a != (labels[y, x + 1] == lab):
+                acc += abs(float(gray[y, x + 1]) - float(gray[y, x]))
+                n += 1
+            if a != (labels[y + 1, x] == lab):
+                acc += abs(float(gray[y + 1, x]) - float(gray[y, x]))
+                n += 1
+    g = acc / n if n > 0 else 0.0
+    m = inner / ni if ni > 0 else math.nan
+    return g, m
+
+
+@njit(cache=True)
+def histogram_levels(hist, noise_k):
+    """Background mode, its noise σ (from the half width at half maximum), and the modes of the
+    bright and dark tails beyond ``noise_k`` σ with their pixel counts.
+
+    hist: (256,) counts.  Returns (mode, sigma, bright_level, bright_count, dark_level, dark_count);
+    a tail level is -1 when that tail is empty.
+    """
+    # smooth with a 5-bin box to find the mode robustly
+    best = 0.0
+    mode = 0
+    for i in range(256):
+        s = 0.0
+        for j in range(max(0, i - 2), min(256, i + 3)):
+            s += hist[j]
+        if s > best:
+            best = s
+            mode = i
+    peak = hist[mode]
+    for j in range(max(0, mode - 2), min(256, mode + 3)):
+        if hist[j] > peak:
+            peak = hist[j]
+            mode = j
+    half = 0.5 * peak
+    lo = mode
+    while lo > 0 and hist[lo - 1] >= half:
+        lo -= 1
+    hi = mode
+    while hi < 255 and hist[hi + 1] >= half:
+        hi += 1
+    hwhm = 0.5 * (hi - lo + 1)
+    sigma = max(0.75, hwhm / 1.1774)
+    cut_hi = int(mode + noise_k * sigma + 1)
+    cut_lo = int(mode - noise_k * sigma - 1)
+    bl = -1
+    bc = 0.0
+    bpk = 0.0
+    for i in range(max(cut_hi, 0), 256):
+        bc += hist[i]
+        if hist[i] > bpk:
+            bpk = hist[i]
+            bl = i
+    dl = -1
+    dc = 0.0
+    dpk = 0.0
+    for i in range(0, min(cut_lo + 1, 256)):
+        dc += hist[i]
+        if hist[i] > dpk:
+            dpk = hist[i]
+            dl = i
+    return mode, sigma, bl, bc, dl, dc
+
+
+def gaussian_weights(ksize: int = 3, sigma: float = 1.5) -> np.ndarray:
+    """V3: G(x, y) = exp(-(x² + y²) / (2σ²)) / (2πσ²), normalised to sum 1 (ksize x ksize)."""
+    r = np.arange(ksize) - (ksize - 1) / 2
+    g = np.exp(-(r[:, None] ** 2 + r[None, :] ** 2) / (2 * sigma**2)) / (2 * np.pi * sigma**2)
+    return g / g.sum()
+
+
+@njit(cache=True)
+def histogram_peaks(hist, mode, sigma, noise_k, dark, out):
+    """Peaks of the tail of the histogram beyond mode ± noise_k σ (dark: below), strongest first.
+
+    The histogram is smoothed with a 5-bin box; a peak is a local maximum holding at
+    least 0.1 % of the pixels.  Writes up to len(out) peak levels into ``out`` and
+    returns how many.  These are the candidate object levels (torch, plate, glove ...).
+    """
+    total = 0.0
+    for i in range(256):
+        total += hist[i]
+    sm = np.zeros(256)
+    for i in range(256):
+        a = 0.0
+        for j in range(max(0, i - 2), min(256, i + 3)):
+            a += hist[j]
+        sm[i] = a
+    if dark:
+        lo = 0
+        hi = int(mode - noise_k * sigma)
+    else:
+        lo = int(mode + noise_k * sigma) + 1
+        hi = 255
+    n = 0
+    k = len(out)
+    levels = np.full(k, -1.0)
+    mass = np.zeros(k)
+    for i in range(max(lo, 0), min(hi, 255) + 1):
+        left = sm[i - 1] if i > 0 else -1.0
+        right = sm[i + 1] if i < 255 else -1.0
+        if sm[i] > 0.001 * total and sm[i] >= left and sm[i] > right:
+            # insert by mass
+            j = min(n, k - 1)
+            if n < k or sm[i] > mass[k - 1]:
+                while j > 0 and mass[j - 1] < sm[i]:
+                    mass[j] = mass[j - 1]
+                    levels[j] = levels[j - 1]
+                    j -= 1
+                mass[j] = sm[i]
+                levels[j] = i
+                if n < k:
+                    n += 1
+    for i in range(n):
+        out[i] = levels[i]
+    return n
+
+
+@njit(cache=True)
+def _bilinear(gray, x, y):
+    h, w = gray.shape
+    if x < 0.0 or y < 0.0 or x > w - 1.0 or y > h - 1.0:
+        return -1.0
+    x0 = int(x)
+    y0 = int(y)
+    x1 = min(x0 + 1, w - 1)
+    y1 = min(y0 + 1, h - 1)
+    fx = x - x0
+    fy = y - y0
+    return (gray[y0, x0] * (1 - fx) + gray[y0, x1] * fx) * (1 - fy) + (gray[y1, x0] * (1 - fx) + gray[y1, x1] * fx) * fy
+
+
+@njit(cache=True)
+def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark):
+    """Line fit on the silhouette's two long edges (the second axis estimator).
+
+    At n stations s in [s0, s1] along the axis (ux, uy) through (cx, cy), the grey
+    profile across the axis (normal (-uy, ux)) is walked outward from the axis up to
+    ``half`` px on each side; the edges are where it crosses ``thr`` (linear
+    interpolation, sub-pixel).  The midpoints m(s) = (e_left + e_right) / 2 are fit by
+    least squares m(s) = a + b s.  Returns (a, b, k, rms, mean_width): offset (px) and
+    slope of the true axis relative to the given one, the number of stations used, the
+    fit residual (px) and the mean edge-to-edge width (px).
+    """
+    nx = -uy
+    ny = ux
+    S = 0.0
+    Ss = 0.0
+    Sss = 0.0
+    Sm = 0.0
+    Ssm = 0.0
+    Smm = 0.0
+    Sw = 0.0
+    k = 0
+    for i in range(n):
+        s = s0 + (s1 - s0) * (i + 0.5) / n
+        px = cx + s * ux
+        py = cy + s * uy
+        v0 = _bilinear(gray, px, py)
+        if v0 < 0.0 or ((v0 >= thr) if dark else (v0 <= thr)):
+            continue
+        edges = np.zeros(2)
+        ok = True
+        for side in range(2):
+            sg = 1.0 if side == 0 else -1.0
+            prev = v0
+            found = False
+            t = 0.5
+            while t <= half:
+                v = _bilinear(gray, px + sg * t * nx, py + sg * t * ny)
+                if v < 0.0:
+                    break
+                if (v >= thr) if dark else (v <= thr):
+                    dv = v - prev
+                    a = (thr - prev) / dv if dv != 0.0 else 0.5
+                    edges[side] = sg * (t - 0.5 + 0.5 * a)
+                    found = True
+                    break
+                prev = v
+                t += 0.5
+            if not found:
+                ok = False
+                break
+        if not ok:
+            continue
+        m = 0.5 * (edges[0] + edges[1])
+        S += 1.0
+        Ss += s
+        Sss += s * s
+        Sm += m
+        Ssm += s * m
+        Smm += m * m
+        Sw += edges[0] - edges[1]
+        k += 1
+    if k < 3:
+        return 0.0, 0.0, k, math.nan, 0.0
+    det = S * Sss - Ss * Ss
+    if det <= 0.0:
+        return 0.0, 0.0, k, math.nan, 0.0
+    b = (S * Ssm - Ss * Sm) / det
+    a = (Sm - b * Ss) / S
+    # residual: Σ (m - a - b s)² / k
+    res = Smm - 2 * a * Sm - 2 * b * Ssm + a * a * S + 2 * a * b * Ss + b * b * Sss
+    return a, b, k, math.sqrt(max(0.0, res) / k), Sw / k
+
+
+@njit(cache=True)
+def rod_end(gray, cx, cy, ux, uy, s_start, s_max, side, k_sigma, sigma):
+    """End of a thin rod (electrode, wire) continuing the axis beyond the silhouette.
+
+    Walks s from ``s_start`` to ``s_max`` (px) along (ux, uy); at each step compares the
+    grey level on the axis with the two levels ``side`` px to either side:
+    contrast = |c - (l + r)/2| - |l - r|/2 (the second term discounts a background
+    gradient).  Returns the last s with contrast > k_sigma σ before a gap of 3 px, or
+    -1 when the rod is not seen at all.
+    """
+    nx = -uy
+    ny = ux
+    last = -1.0
+    gap = 0.0
+    s = s_start
+    while s <= s_max:
+        px = cx + s * ux
+        py = cy + s * uy
+        c = _bilinear(gray, px, py)
+        l = _bilinear(gray, px + side * nx, py + side * ny)
+        r = _bilinear(gray, px - side * nx, py - side * ny)
+        if c < 0.0 or l < 0.0 or r < 0.0:
+            break
+        con = abs(c - 0.5 * (l + r)) - 0.5 * abs(l - r)
+        if con > k_sigma * sigma:
+            last = s
+            gap = 0.0
+        else:
+            gap += 0.5
+            if gap > 3.0 and last >= 0.0:
+                break
+            if gap > 6.0:
+                break
+        s += 0.5
+    return last

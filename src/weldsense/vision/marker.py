@@ -1,0 +1,198 @@
+"""Marker mode: an ArUco marker clipped to the torch gives its full 6-DoF pose.
+
+Detection: ``cv2.aruco.ArucoDetector`` with sub-pixel corner refinement, first in a
+window around the last marker, then on the whole frame.  Pose: ``cv2.solvePnPGeneric``
+with ``SOLVEPNP_IPPE_SQUARE``, which returns both solutions of the planar
+ambiguity; when the second's reprojection error is within ``ambiguity_ratio`` of the
+first's the frame is flagged "ambiguous".
+
+    T_WT = T_WC · T_CM · T_TM⁻¹
+
+Covariance: with J = ∂(projected corners)/∂[r; t] (from ``cv2.projectPoints``) and
+corner noise σ (px), Σ_CM = σ² (JᵀJ)⁻¹ over the rotation vector r and translation t of
+T_CM.  A small change δr of r turns the marker by δθ_C = J_l(r) δr (J_l the left
+Jacobian of SO(3)); the torch's rotation in W turns by δθ_W = R_WC δθ_C and its tip
+p_W = R_WC (R_CM p_MT + t_CM) + t_WC moves by δp_W = R_WC (δt − [R_CM p_MT]× δθ_C).
+So Σ_W = A Σ_CM Aᵀ with A = [[R_WC J_l, 0], [−R_WC [R_CM p_MT]× J_l, R_WC]].
+
+Marker frame M (OpenCV's): origin at the marker's centre, x right, y up (as printed),
+z out of the marker towards the viewer; corners in ArUco's order: top-left, top-right,
+bottom-right, bottom-left = (−s/2, s/2), (s/2, s/2), (s/2, −s/2), (−s/2, −s/2).
+In marker mode ``tip_W`` is the tip's 3-D position from the pose (not a plane point).
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from ..errors import ConfigError
+from ..geometry import pose
+from ..geometry.camera import CameraModel
+from .observation import Observation
+from .settings import TrackerSettings
+
+
+def _skew(v):
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+
+def left_jacobian(r) -> np.ndarray:
+    """J_l(φ) = I + (1 − cos θ)/θ² [φ]× + (θ − sin θ)/θ³ [φ]×², θ = |φ|."""
+    r = np.asarray(r, float).ravel()
+    th = float(np.linalg.norm(r))
+    S = _skew(r)
+    if th < 1e-8:
+        return np.eye(3) + 0.5 * S
+    return np.eye(3) + (1 - math.cos(th)) / th**2 * S + (th - math.sin(th)) / th**3 * (S @ S)
+
+
+def marker_object_points(size_m: float) -> np.ndarray:
+    h = 0.5 * size_m
+    return np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], np.float64)
+
+
+class MarkerTracker:
+    """ArUco + IPPE pose of the torch; see the module docstring."""
+
+    def __init__(self, camera: CameraModel, rig=None, settings: TrackerSettings | None = None):
+        self.camera = camera
+        self.s = settings or TrackerSettings()
+        spec = getattr(rig, "marker", None)
+        if spec is None:
+            raise ConfigError("weld.yaml vision.marker: marker mode needs dictionary, id, size_m and T_TM")
+        name = str(spec.dictionary)
+        if not hasattr(cv2.aruco, name):
+            raise ConfigError(f"weld.yaml vision.marker.dictionary: unknown ArUco dictionary {name!r}")
+        self.marker_id = int(spec.id)
+        self.size_m = float(spec.size_m)
+        self.T_TM = np.asarray(spec.T_TM, float).reshape(4, 4)
+        self.T_MT = pose.inverse(self.T_TM)
+        self.length_m = float(getattr(rig, "torch_length_m", 0.20) or 0.20)
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        self.detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name)), params)
+        self.obj = marker_object_points(self.size_m)
+        self._gray = np.zeros((camera.height, camera.width), np.uint8)
+        self._last = None  # last corners (4, 2)
+
+    def reset(self):
+        self._last = None
+
+    def _detect(self, gray):
+        if self.s.marker_roi and self._last is not None:
+            c = self._last
+            span = float(np.max(np.ptp(c, axis=0)))
+            m = span + 16
+            x0 = int(max(0, c[:, 0].min() - m))
+            y0 = int(max(0, c[:, 1].min() - m))
+            x1 = int(min(gray.shape[1], c[:, 0].max() + m))
+            y1 = int(min(gray.shape[0], c[:, 1].max() + m))
+            if x1 - x0 > 16 and y1 - y0 > 16:
+                found = self._detect_in(gray[y0:y1, x0:x1])
+                if found is not None:
+                    return found + np.array([x0, y0], np.float32)
+        return self._detect_in(gray)
+
+    def _detect_in(self, gray):
+        corners, ids, _ = self.detector.detectMarkers(gray)
+        if ids is None:
+            return None
+        for c, i in zip(corners, ids.ravel(), strict=True):
+            if int(i) == self.marker_id:
+                return c.reshape(4, 2).astype(np.float32)
+        return None
+
+    def update(self, image, t) -> Observation | None:
+        img = np.asarray(image)
+        if img.ndim == 3:
+            cv2.cvtColor(img, cv2.COLOR_BGR2GRAY, dst=self._gray)
+            gray = self._gray
+        else:
+            gray = img if img.dtype == np.uint8 else np.clip(np.nan_to_num(img.astype(float)), 0, 255).astype(np.uint8)
+        corners = self._detect(gray)
+        if corners is None:
+            self._last = None
+            return None
+        self._last = corners
+        cam = self.camera
+        n, rvecs, tvecs, errs = cv2.solvePnPGeneric(
+            self.obj, corners.astype(np.float64), cam.K, cam.dist, flags=cv2.SOLVEPNP_IPPE_SQUARE
+        )
+        if n < 1:
+            return None
+        errs = np.asarray(errs, float).ravel()
+        order = np.argsort(errs)
+        rvec, tvec = rvecs[order[0]].ravel(), tvecs[order[0]].ravel()
+        e1 = float(errs[order[0]])
+        e2 = float(errs[order[1]]) if n > 1 else float("inf")
+        T_CM = pose.make(cv2.Rodrigues(rvec)[0], tvec)
+        T_CT = T_CM @ self.T_MT
+        # covariance of [r; t] of T_CM from the reprojection Jacobian
+        _, jac = cv2.projectPoints(self.obj, rvec, tvec, cam.K, cam.dist)
+        J = jac[:, :6]
+        sig = self.s.pixel_sigma
+        try:
+            cov_cm = sig**2 * np.linalg.inv(J.T @ J)
+        except np.linalg.LinAlgError:
+            cov_cm = np.full((6, 6), np.nan)
+        # tip and tail in the image
+        tip_C = T_CT[:3, 3]
+        tail_C = pose.apply(T_CT, np.array([0.0, 0.0, -self.length_m]))
+        uv = cam.project_camera(np.vstack([tip_C, tail_C]))
+        tip_uv, tail_uv = uv[0], uv[1]
+        ax = tip_uv - tail_uv
+        nrm = float(np.hypot(*ax))
+        axis = ax / nrm if nrm > 0 else np.array([1.0, 0.0])
+        angle = math.atan2(axis[1], axis[0])
+        # quality: ambiguity, reprojection error against the pixel noise, saturation, size
+        quality, reason = 1.0, ""
+        ratio = e2 / max(e1, 1e-9)
+        if ratio < self.s.ambiguity_ratio and e2 < 3 * max(sig, 0.5):
+            quality, reason = 0.3, "ambiguous"
+        if e1 > 4 * max(sig, 0.5):
+            quality, reason = min(quality, 0.3), reason or "features_lost"
+        side = float(np.mean(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1)))
+        if side < 12:
+            quality, reason = min(quality, 0.4), reason or "features_lost"
+        sat = float(np.count_nonzero(gray[:: 4, :: 4] >= 250)) / gray[::4, ::4].size
+        if sat >= self.s.flash_saturated_frac:
+            quality, reason = min(quality, 0.05), "flash"
+        diag = dict(
+            marker_corners=corners.copy(),
+            reprojection_error_px=e1,
+            second_solution_error_px=e2,
+            ambiguity_ratio=ratio,
+            marker_side_px=side,
+            saturated_frac=sat,
+            T_CT=T_CT,
+            cov_CM=cov_cm,
+        )
+        if cam.T_WC is not None:
+            T_WT = cam.T_WC @ T_CT
+            R_WC = cam.T_WC[:3, :3]
+            Jl = left_jacobian(rvec)
+            p_MT_C = T_CM[:3, :3] @ self.T_MT[:3, 3]
+            A = np.zeros((6, 6))
+            A[:3, :3] = R_WC @ Jl
+            A[3:, :3] = -R_WC @ _skew(p_MT_C) @ Jl
+            A[3:, 3:] = R_WC
+            cov = A @ cov_cm @ A.T
+            tip_W = T_WT[:3, 3].copy()
+        else:
+            T_WT, cov, tip_W = None, None, None
+        return Observation(
+            t=float(t),
+            axis_uv=axis,
+            angle_rad=float(angle),
+            tip_uv=tip_uv,
+            tail_uv=tail_uv,
+            tip_W=tip_W,
+            pose_WT=T_WT,
+            pose_cov=cov,
+            quality=float(quality),
+            reason=reason,
+            diagnostics=diag,
+        )

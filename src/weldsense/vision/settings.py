@@ -1,0 +1,60 @@
+"""Parameters of the trackers, with their units and defaults.
+
+No constant here is tied to one scene: thresholds come from each frame's histogram
+(V5) and sizes from the calibration and the rig (torch radius and length and the
+camera's distance to the side plane), or, without a camera pose, from the first
+confident detections.  The numbers below are *relative* tolerances.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class TrackerSettings:
+    """Silhouette (V3-V9) and marker tracker parameters."""
+
+    # -- V3 denoise -------------------------------------------------------------------------
+    blur_ksize: int = 3  # px, Gaussian kernel side (odd)
+    blur_sigma: float = 1.5  # px, Gaussian σ; border mirrored (BORDER_REFLECT)
+
+    # -- V5 segmentation --------------------------------------------------------------------
+    threshold: str = "histogram"  # "histogram" (background mode + object mode) | "otsu"
+    polarity: str = "auto"  # "auto" (chosen per search, kept while tracking) | "bright" | "dark"
+    noise_k: float = 4.0  # threshold at least noise_k σ_bg away from the background mode (σ from the histogram)
+
+    # -- V6 morphology ------------------------------------------------------------------------
+    open_frac: float = 0.15  # ellipse opening element = this fraction of the expected width (>= 3 px)
+    close_px: int = 3  # cross closing element side (px)
+
+    # -- component selection --------------------------------------------------------------------
+    min_area_frac: float = 0.05  # ignore components below this fraction of the expected area
+    width_tol: float = 0.45  # log-width tolerance of the shape score (≈ ±55 %)
+    min_elongation: float = 2.5  # length/width below which a blob cannot be the torch (unless features lost)
+    plate_margin_px: float = 1.0  # pixels beyond the plate's image line (joint line at z = 0) are the work piece
+
+    # -- region of interest (speed) ---------------------------------------------------------------
+    roi: bool = True  # search around the last observation; full frame when lost
+    roi_margin_frac: float = 0.25  # ROI margin as a fraction of the expected torch length
+    max_misses: int = 2  # frames without a good detection before searching the full frame
+
+    # -- quality (honest flags) ---------------------------------------------------------------------
+    flash_saturated_frac: float = 0.05  # fraction of the region at grey >= 250 that means a flash
+    flash_level_jump: float = 0.5  # background level change, as a fraction of the usual contrast, that means a flash
+    smoke_contrast_frac: float = 0.6  # object/background contrast below this fraction of the usual means smoke
+    smoke_edge_frac: float = 0.55  # edge sharpness (V4 gradient) below this fraction of the usual means smoke
+    short_frac: float = 0.8  # visible length below this fraction of the expected: occlusion or features lost
+    features_ratio: float = 0.3  # width/length above this: torch seen end-on (features lost, V9)
+    max_disagreement_deg: float = 1.5  # sweep-line vs moments axis; above: features lost
+    max_jump_deg: float = 12.0  # angle change from the last good frame above this (per frame): not trusted
+    reference_rate: float = 0.05  # EMA rate of the usual contrast / sharpness / length from good frames
+
+    # -- estimators ------------------------------------------------------------------------------------
+    angle_estimator: str = "edges"  # the one in angle_rad: "edges" (line fit on the long edges) | "moments" | "sweep" (V8)
+    sweep_rays: int = 120  # rays over 360° in the coarse sweep
+
+    # -- marker mode --------------------------------------------------------------------------------
+    pixel_sigma: float = 0.3  # px, corner noise for the pose covariance Σ = σ² (JᵀJ)⁻¹
+    ambiguity_ratio: float = 2.0  # second IPPE solution's error / first's below this: ambiguous
+    marker_roi: bool = True  # detect in a window around the last marker first

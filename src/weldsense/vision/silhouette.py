@@ -1,0 +1,634 @@
+"""The thesis's silhouette pipeline (METHODS.md V3-V9) as a per-frame tracker.
+
+Per frame, inside a region of interest (ROI) around the last observation (the
+full frame when lost):
+
+1. V3 denoise: ``cv2.GaussianBlur`` (3x3, σ = 1.5, BORDER_REFLECT) on the grey frame.
+2. V5 threshold from the ROI's histogram: the background is the histogram's mode
+   m with noise σ from its half width at half maximum; the object is the mode of
+   the tail beyond m ± k σ; the threshold sits half way, and at least k σ from m
+   (``threshold="otsu"``: Otsu's threshold instead).  Polarity (bright or dark
+   torch) is chosen by trying both and keeping the better-scoring component, then
+   kept while tracking.
+3. V6 opening with an ellipse (cuts noise and thin bridges, e.g. to a filler rod),
+   closing with a cross (fills pin holes).
+4. Work-piece removal: pixels beyond the plate's image line (the joint line
+   y = z = 0 of W projected with T_WC) are cleared.
+5. Connected components scored by shape against what the calibration expects
+   (width 2 r and length L of the torch at the side plane's distance, in px),
+   elongation and continuity with the last frame: separates the torch from the
+   glove (too wide), a filler rod (too thin), arc glare (round) and the plate.
+6. V7 centroid and the axis by two estimators: the V8 sweep line
+   (:func:`weldsense.vision.sweep.sweep_axis`) and the principal axis of the
+   image moments; the tip is the axis end nearer the plate (or, without a pose,
+   lower in the image / continuing the last frame), located sub-pixel where the
+   grey profile along the axis crosses the threshold.  V4 forward-difference
+   gradients at the silhouette's boundary measure its sharpness.
+7. Quality (honest, see :mod:`weldsense.vision.observation`): flash (saturated
+   fraction, jump of the background level), smoke (contrast or edge sharpness
+   lost against their usual values), occlusion (visible length short of the
+   expected with a slender blob), features lost (V9: foreshortened, end-on
+   blob, or the two axis estimators disagree), large jumps.
+
+Buffers are allocated once for the full frame; the ROI steps work on views of
+them through OpenCV's ``dst=`` arguments.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..geometry import pose
+from ..geometry.camera import CameraModel
+from . import kernels
+from .observation import Observation
+from .settings import TrackerSettings
+from .sweep import GAP, moments_axis, sweep_axis
+
+
+@dataclass
+class _Candidate:
+    lab: int
+    area: float
+    cx: float
+    cy: float
+    theta: float
+    length: float
+    width: float
+    score: float
+    x0: int
+    y0: int
+    w: int
+    h: int
+
+
+@dataclass
+class TrackerState:
+    """What the tracker carries from frame to frame (save with get_state, restore with set_state)."""
+
+    have: bool = False  # a good observation exists
+    tip: tuple = (0.0, 0.0)
+    tail: tuple = (0.0, 0.0)
+    angle: float = 0.0  # rad, last good axis angle (tail -> tip)
+    polarity: str = ""  # "bright" | "dark" | ""
+    misses: int = 0
+    ref_contrast: float = 0.0  # usual |object - background| grey levels
+    ref_edge: float = 0.0  # usual boundary gradient
+    ref_length: float = 0.0  # usual visible length (px)
+    ref_width: float = 0.0  # usual width (px)
+    ref_bg: float = -1.0  # usual background grey level
+    thr: float = 0.0  # last good threshold (grey level)
+    end: tuple = (0.0, 0.0)  # plate-side end of the silhouette (px)
+    centroid: tuple = (0.0, 0.0)  # last good centroid (px)
+    tip_offset: float = 0.0  # learned distance (px) from the silhouette's end to the tip along the axis
+
+
+class SilhouetteTracker:
+    """V3-V9 on each frame; see the module docstring."""
+
+    def __init__(self, camera: CameraModel, rig=None, settings: TrackerSettings | None = None):
+        self.camera = camera
+        self.rig = rig
+        self.s = settings or TrackerSettings()
+        W, H = int(camera.width), int(camera.height)
+        self.W, self.H = W, H
+        self._gray = np.zeros((H, W), np.uint8)
+        self._blur = np.zeros((H, W), np.uint8)
+        self._mask = np.zeros((H, W), np.uint8)
+        self._tmp = np.zeros((H, W), np.uint8)
+        self._labels = np.zeros((H, W), np.int32)
+        self._hist = np.zeros((256, 1), np.float32)
+        self._peaks = np.zeros(4)
+        self._cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (self.s.close_px, self.s.close_px))
+        self.state = TrackerState()
+        self._geometry()
+
+    # -- what the calibration knows ------------------------------------------------------------
+    def _geometry(self):
+        cam, s = self.camera, self.s
+        L = float(getattr(self.rig, "torch_length_m", 0.20) or 0.20)
+        r = float(getattr(self.rig, "torch_radius_m", 0.010) or 0.010)
+        self.px_per_m = None
+        self.keep = None  # uint8 mask, 255 where the torch may be (not the work piece)
+        self.plate_sign = 0.0
+        if cam.T_WC is not None:
+            # scale on the side plane y = 0: depth of the plane point on the principal ray
+            d, c = cam.ray_world(np.array([[cam.cx, cam.cy]]))
+            d = d[0]
+            if abs(d[1]) > 1e-9:
+                lam = -c[1] / d[1]
+                if lam > 0:
+                    p = c + lam * d
+                    zc = pose.apply(cam.T_CW, p)[2]
+                    self.px_per_m = 0.5 * (cam.fx + cam.fy) / zc
+            self._plate_mask()
+        if self.px_per_m is not None:
+            self.exp_length = L * self.px_per_m
+            self.exp_width = 2 * r * self.px_per_m
+        else:
+            self.exp_length = None
+            self.exp_width = None
+        self._set_open_kernel(self.exp_width)
+
+    def _set_open_kernel(self, width_px):
+        k = 3 if not width_px else max(3, int(round(self.s.open_frac * width_px)) | 1)
+        self._ellipse = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+
+    def _plate_mask(self):
+        """Keep-mask: 255 on the torch's side of the joint line's image, 0 on the work piece."""
+        cam = self.camera
+        xs = np.linspace(-2.0, 2.0, 801)
+        P = np.column_stack([xs, np.zeros_like(xs), np.zeros_like(xs)])
+        Pc = pose.apply(cam.T_CW, P)
+        front = Pc[:, 2] > 0.05
+        if front.sum() < 2:
+            return
+        uv = cam.project(P[front])
+        below = cam.project(P[front] + np.array([0.0, 0.0, -0.01]))
+        n = below - uv
+        # the plate side is the side where points below z = 0 project; mostly +v
+        sign = 1.0 if np.median(n[:, 1]) > 0 else -1.0
+        order = np.argsort(uv[:, 0])
+        u, v = uv[order, 0], uv[order, 1]
+        cols = np.arange(self.W, dtype=float)
+        vp = np.interp(cols, u, v)  # plate line row per column
+        rows = np.arange(self.H, dtype=float)[:, None]
+        if sign > 0:
+            keep = rows <= vp[None, :] + self.s.plate_margin_px
+        else:
+            keep = rows >= vp[None, :] - self.s.plate_margin_px
+        self.keep = np.where(keep, 255, 0).astype(np.uint8)
+        self.plate_v = vp
+        self.plate_sign = sign
+
+    # -- state -------------------------------------------------------------------------------------
+    def get_state(self) -> TrackerState:
+        from dataclasses import replace
+
+        return replace(self.state)
+
+    def set_state(self, state: TrackerState):
+        from dataclasses import replace
+
+        self.state = replace(state)
+
+    def reset(self):
+        self.state = TrackerState()
+
+    # -- the pipeline ---------------------------------------------------------------------------------
+    def _roi(self):
+        st, s = self.state, self.s
+        if not (s.roi and st.have and st.misses < s.max_misses):
+            return 0, 0, self.W, self.H, True
+        L = self.exp_length or st.ref_length or 0.5 * max(self.W, self.H)
+        m = s.roi_margin_frac * L + 8
+        u0 = min(st.tip[0], st.tail[0]) - m
+        u1 = max(st.tip[0], st.tail[0]) + m
+        v0 = min(st.tip[1], st.tail[1]) - m
+        v1 = max(st.tip[1], st.tail[1]) + m
+        x0 = int(max(0, math.floor(u0)))
+        y0 = int(max(0, math.floor(v0)))
+        x1 = int(min(self.W, math.ceil(u1)))
+        y1 = int(min(self.H, math.ceil(v1)))
+        if x1 - x0 < 16 or y1 - y0 < 16:
+            return 0, 0, self.W, self.H, True
+        return x0, y0, x1 - x0, y1 - y0, False
+
+    def update(self, image: np.ndarray, t: float) -> Observation | None:
+        """One frame (HxW grey or HxWx3 BGR uint8) at stamp t (s) -> Observation or None (not found)."""
+        obs = self._update(image, t)
+        return obs
+
+    def _to_gray(self, image):
+        img = np.asarray(image)
+        if img.shape[:2] != (self.H, self.W):
+            raise ValueError(f"frame is {img.shape[1]}x{img.shape[0]}, the camera is {self.W}x{self.H}")
+        if img.ndim == 3:
+            if img.shape[2] == 3:
+                cv2.cvtColor(img, cv2.COLOR_BGR2GRAY, dst=self._gray)
+            elif img.shape[2] == 4:
+                cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY, dst=self._gray)
+            else:
+                np.copyto(self._gray, img[:, :, 0])
+        else:
+            if img.dtype != np.uint8:
+                img = np.nan_to_num(np.asarray(img, float))
+                img = np.clip(img, 0, 255).astype(np.uint8)
+            np.copyto(self._gray, img)
+
+    def _update(self, image, t):
+        s, st = self.s, self.state
+        self._to_gray(image)
+        x0, y0, w, h, full = self._roi()
+        obs = self._search(t, x0, y0, w, h)
+        if obs is None and not full:
+            obs = self._search(t, 0, 0, self.W, self.H)
+        if obs is None:
+            st.misses += 1
+            return None
+        if obs.is_good:
+            st.misses = 0
+        else:
+            st.misses += 1
+        return obs
+
+    def _levels(self, x0, y0, w, h):
+        """V5: the ROI's histogram -> background mode, noise σ, saturated fraction, object peaks."""
+        s = self.s
+        blur = self._blur[y0 : y0 + h, x0 : x0 + w]
+        cv2.calcHist([blur], [0], None, [256], [0, 256], hist=self._hist)
+        hist = self._hist[:, 0]
+        mode, sigma, _, _, _, _ = kernels.histogram_levels(hist, s.noise_k)
+        sat = float(hist[250:].sum()) / float(w * h)
+        peaks = {}
+        for pol in ("dark", "bright"):
+            n = kernels.histogram_peaks(hist, mode, sigma, s.noise_k, pol == "dark", self._peaks)
+            peaks[pol] = [float(v) for v in self._peaks[:n]]
+        return dict(mode=float(mode), sigma=float(sigma), sat=sat, peaks=peaks)
+
+    def _thresholds(self, lv, pol, x0, y0, w, h):
+        """Candidate thresholds of one polarity: half way between successive levels of the chain
+        background -> nearest peak -> ... -> farthest peak (so a plate or glove level between
+        the background and the torch gets its own cut), each at least k σ from the background."""
+        s = self.s
+        mode, sigma = lv["mode"], lv["sigma"]
+        lim = s.noise_k * sigma
+        if s.threshold == "otsu":
+            blur = self._blur[y0 : y0 + h, x0 : x0 + w]
+            thr, _ = cv2.threshold(blur, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU, dst=self._tmp[y0 : y0 + h, x0 : x0 + w])
+            thr = float(thr)
+            ok = thr < mode - lim if pol == "dark" else thr > mode + lim
+            return [thr] if ok else []
+        pk = sorted(lv["peaks"][pol], key=lambda v: abs(v - mode))
+        chain = [mode] + pk
+        out = []
+        for a, b in zip(chain[:-1], chain[1:], strict=True):
+            t = 0.5 * (a + b)
+            t = min(t, mode - lim) if pol == "dark" else max(t, mode + lim)
+            if all(abs(t - o) > 1.0 for o in out):
+                out.append(t)
+        return out
+
+    def _segment(self, x0, y0, w, h, pol, thr):
+        """Binary mask of one polarity and threshold in the ROI, V6 morphology, plate removed."""
+        blur = self._blur[y0 : y0 + h, x0 : x0 + w]
+        mask = self._mask[y0 : y0 + h, x0 : x0 + w]
+        cv2.threshold(blur, thr, 255, cv2.THRESH_BINARY_INV if pol == "dark" else cv2.THRESH_BINARY, dst=mask)
+        # V6: opening (ellipse) then closing (cross)
+        tmp = self._tmp[y0 : y0 + h, x0 : x0 + w]
+        cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._ellipse, dst=tmp, borderType=cv2.BORDER_REPLICATE)
+        cv2.morphologyEx(tmp, cv2.MORPH_CLOSE, self._cross, dst=mask, borderType=cv2.BORDER_REPLICATE)
+        if self.keep is not None:
+            cv2.bitwise_and(mask, self.keep[y0 : y0 + h, x0 : x0 + w], dst=mask)
+
+    def _plate_distance(self, u, v):
+        """Signed distance (px, image rows) from (u, v) to the plate line; > 0 on the torch side."""
+        if self.keep is None:
+            return None
+        i = min(max(int(round(u)), 0), self.W - 1)
+        return self.plate_sign * (self.plate_v[i] - v)
+
+    def _candidates(self, x0, y0, w, h):
+        s, st = self.s, self.state
+        mask = self._mask[y0 : y0 + h, x0 : x0 + w]
+        labels = self._labels[y0 : y0 + h, x0 : x0 + w]
+        n, _, stats, _ = cv2.connectedComponentsWithStats(mask, labels=labels, connectivity=8, ltype=cv2.CV_32S)
+        exp_w = self.exp_width or st.ref_width or None
+        exp_l = self.exp_length or None
+        min_area = 20.0
+        if exp_w:
+            min_area = max(min_area, s.min_area_frac * exp_w * exp_w * 2 * s.min_elongation)
+        out = []
+        for k in range(1, n):
+            area = float(stats[k, cv2.CC_STAT_AREA])
+            if area < min_area:
+                continue
+            bx, by, bw, bh = (int(v) for v in stats[k, :4])
+            m00, cx, cy, mu20, mu02, mu11 = kernels.component_moments(labels, k, bx, by, bw, bh)
+            th, length, width = moments_axis(m00, mu20, mu02, mu11)
+            if not math.isfinite(th) or width <= 0:
+                continue
+            elong = length / max(width, 1e-6)
+            # shape: width near the expected (calibration: 2 r at the side plane), slender,
+            # not longer than the whole torch
+            score = 1.0
+            if exp_w:
+                score *= math.exp(-0.5 * (math.log(width / exp_w) / s.width_tol) ** 2)
+            if exp_l:
+                over = max(0.0, math.log(length / exp_l) - 0.15)
+                score *= math.exp(-0.5 * (over / 0.2) ** 2)
+            score *= min(1.0, elong / (2.0 * s.min_elongation))
+            if elong < s.min_elongation:
+                score *= 0.3
+            # the torch reaches toward the work piece: its plate-side end is near the plate line
+            ux, uy = math.cos(th), math.sin(th)
+            ends = ((cx + 0.5 * length * ux + x0, cy + 0.5 * length * uy + y0),
+                    (cx - 0.5 * length * ux + x0, cy - 0.5 * length * uy + y0))
+            dp = [self._plate_distance(*e) for e in ends]
+            if dp[0] is not None and exp_l:
+                near = min(dp)
+                far = max(0.0, near - 0.4 * exp_l)
+                score *= math.exp(-0.5 * (far / (0.15 * exp_l)) ** 2)
+                if near < -0.05 * exp_l:
+                    score *= 0.2
+            # blobs cut by the image border are hoses, arms, the table
+            if bx + x0 <= 0 or by + y0 <= 0 or bx + x0 + bw >= self.W or by + y0 + bh >= self.H:
+                score *= 0.5
+            # continuity with the last good frame
+            if st.have:
+                scale = st.ref_length or exp_l or 100.0
+                d = math.hypot(cx + x0 - st.centroid[0], cy + y0 - st.centroid[1]) / (0.5 * scale)
+                dth = _axis_diff(th, st.angle)
+                score *= math.exp(-0.5 * d * d) * math.exp(-0.5 * (dth / math.radians(20.0)) ** 2)
+                if st.ref_width > 0:
+                    score *= math.exp(-0.5 * (math.log(width / st.ref_width) / 0.25) ** 2)
+            out.append(_Candidate(k, area, cx, cy, th, length, width, score, bx, by, bw, bh))
+        out.sort(key=lambda c: -c.score)
+        return out
+
+    def _search(self, t, x0, y0, w, h):
+        s, st = self.s, self.state
+        blur = self._blur[y0 : y0 + h, x0 : x0 + w]
+        cv2.GaussianBlur(
+            self._gray[y0 : y0 + h, x0 : x0 + w], (s.blur_ksize, s.blur_ksize), s.blur_sigma,
+            dst=blur, borderType=cv2.BORDER_REFLECT,
+        )
+        lv = self._levels(x0, y0, w, h)
+        tracking = bool(st.polarity and st.have and st.misses < s.max_misses)
+        if s.polarity in ("bright", "dark"):
+            pols = [s.polarity]
+        elif tracking:
+            pols = [st.polarity]
+        else:
+            pols = ["dark", "bright"]
+        trials = []
+        for pol in pols:
+            thrs = self._thresholds(lv, pol, x0, y0, w, h)
+            if tracking and thrs and st.thr > 0:
+                thrs = [min(thrs, key=lambda v: abs(v - st.thr))]
+            trials += [(pol, t) for t in thrs]
+        best = None
+        last = None
+        for pol, thr in trials:
+            self._segment(x0, y0, w, h, pol, thr)
+            cands = self._candidates(x0, y0, w, h)
+            last = (pol, thr)
+            if cands and (best is None or cands[0].score > best[0].score):
+                best = (cands[0], pol, thr, len(cands))
+        if best is None:
+            return None
+        c, pol, thr, ncand = best
+        if (pol, thr) != last:  # a later trial overwrote the buffers: redo the winner
+            self._segment(x0, y0, w, h, pol, thr)
+            cands = self._candidates(x0, y0, w, h)
+            c, ncand = cands[0], len(cands)
+        return self._measure(t, c, pol, thr, lv, ncand, x0, y0, w, h)
+
+    def _measure(self, t, c, pol, thr, lv, ncand, x0, y0, w, h):
+        s, st = self.s, self.state
+        labels = self._labels[y0 : y0 + h, x0 : x0 + w]
+        blur = self._blur[y0 : y0 + h, x0 : x0 + w]
+        dark = pol == "dark"
+        # V8 sweep line and the moments axis (both undirected)
+        rmax = 0.6 * c.length + 4 * GAP
+        th_sweep, fmin, _ = sweep_axis(labels, c.lab, c.cx, c.cy, rmax, s.sweep_rays, 1.0, 12)
+        th_mom = c.theta
+        ux, uy = math.cos(th_mom), math.sin(th_mom)
+        e_pos = kernels.axis_extent(labels, c.lab, c.cx, c.cy, ux, uy, rmax + 8, GAP)
+        e_neg = kernels.axis_extent(labels, c.lab, c.cx, c.cy, -ux, -uy, rmax + 8, GAP)
+        # line fit on the two long edges over the middle of the blob (ends are cut by
+        # gloves, hoses and the cup, the long edges are not)
+        half = 0.5 * c.width + 6.0
+        span = e_pos + e_neg
+        fa, fb, fk, frms, fwidth = kernels.midline_fit(
+            blur, c.cx, c.cy, ux, uy, -e_neg + 0.15 * span, e_pos - 0.15 * span, 24, half, thr, dark
+        )
+        th_edge = float("nan")
+        cx, cy = c.cx, c.cy
+        if fk >= 6 and math.isfinite(frms):
+            nx, ny = -uy, ux
+            d = np.array([ux + fb * nx, uy + fb * ny])
+            d /= np.hypot(*d)
+            th_edge = math.atan2(d[1], d[0])
+            cx, cy = c.cx + fa * nx, c.cy + fa * ny
+        est = {"moments": th_mom, "sweep": th_sweep, "edges": th_edge}
+        th = est.get(s.angle_estimator, th_edge)
+        if not math.isfinite(th):
+            th = th_edge if math.isfinite(th_edge) else th_mom
+        ux, uy = math.cos(th), math.sin(th)
+        e_pos = kernels.axis_extent(labels, c.lab, cx, cy, ux, uy, rmax + 8, GAP)
+        e_neg = kernels.axis_extent(labels, c.lab, cx, cy, -ux, -uy, rmax + 8, GAP)
+        e_pos = kernels.edge_crossing(blur, cx, cy, ux, uy, e_pos, 2.0, thr, dark)
+        e_neg = kernels.edge_crossing(blur, cx, cy, -ux, -uy, e_neg, 2.0, thr, dark)
+        p_pos = (cx + e_pos * ux + x0, cy + e_pos * uy + y0)
+        p_neg = (cx - e_neg * ux + x0, cy - e_neg * uy + y0)
+        if self._tip_is_pos(p_pos, p_neg):
+            end, tail, sgn, e_end = p_pos, p_neg, 1.0, e_pos
+        else:
+            end, tail, sgn, e_end = p_neg, p_pos, -1.0, e_neg
+        e = np.array([sgn * ux, sgn * uy])  # tail -> tip
+        angle = math.atan2(e[1], e[0])
+        vis_len = e_pos + e_neg
+        # the tip: a thin electrode/wire may continue the axis beyond the silhouette; where it
+        # is seen (no glare), its end is the tip and the offset from the silhouette's end is
+        # learned; under glare the learned offset places the tip
+        full_blur = self._blur
+        glare = self._glare_near(end, lv)
+        rod = -1.0
+        if not glare:
+            side = 0.5 * (fwidth if fwidth > 0 else c.width) + 3.0
+            rod = kernels.rod_end(full_blur, end[0], end[1], e[0], e[1], 1.0,
+                                  0.5 * (self.exp_length or 2 * vis_len), side, 3.0, max(lv["sigma"], 2.0))
+        if rod > 0:
+            tip_off, tip_src = rod, "rod"
+        elif st.tip_offset > 0:
+            tip_off, tip_src = st.tip_offset, "offset"
+        else:
+            tip_off, tip_src = 0.0, "silhouette"
+        tip = (end[0] + tip_off * e[0], end[1] + tip_off * e[1])
+        edge, inner = kernels.boundary_gradient(blur, labels, c.lab, c.x0, c.y0, c.w, c.h)
+        contrast = abs(float(inner) - float(lv["mode"])) if math.isfinite(inner) else 0.0
+        diag = dict(
+            moments_angle_rad=_directed(th_mom, e),
+            sweep_angle_rad=_directed(th_sweep, e),
+            edges_angle_rad=_directed(th_edge, e),
+            edge_fit_rms_px=float(frms),
+            sweep_min_count=float(fmin),
+            blob_area_px=c.area,
+            length_px=float(vis_len),
+            width_px=float(fwidth if fwidth > 0 else c.width),
+            moments_length_px=float(c.length),
+            threshold=float(thr),
+            polarity=pol,
+            background=float(lv["mode"]),
+            noise_sigma=float(lv["sigma"]),
+            contrast=contrast,
+            edge_gradient=float(edge),
+            saturated_frac=float(lv["sat"]),
+            glare_at_tip=bool(glare),
+            tip_source=tip_src,
+            tip_offset_px=float(tip_off),
+            candidates=int(ncand),
+            score=float(c.score),
+            roi=(int(x0), int(y0), int(w), int(h)),
+            centroid_uv=(float(cx + x0), float(cy + y0)),
+        )
+        quality, reason = self._quality(diag, angle, vis_len, c)
+        obs = Observation(
+            t=float(t),
+            axis_uv=e.copy(),
+            angle_rad=float(angle),
+            tip_uv=np.array(tip, float),
+            tail_uv=np.array(tail, float),
+            tip_W=self._tip_world(tip),
+            quality=float(quality),
+            reason=reason,
+            diagnostics=diag,
+        )
+        if obs.is_good:
+            self._learn(diag, angle, end, tip, tail, vis_len, c, pol, rod)
+        return obs
+
+    def _glare_near(self, p, lv):
+        """Saturated pixels within a window around p (the arc hides the electrode)."""
+        r = int(max(8, 0.6 * (self.exp_width or 20)))
+        u, v = int(round(p[0])), int(round(p[1]))
+        x0, x1 = max(0, u - r), min(self.W, u + r + 1)
+        y0, y1 = max(0, v - r), min(self.H, v + 3 * r + 1)
+        if x1 <= x0 or y1 <= y0:
+            return False
+        return bool(self._gray[y0:y1, x0:x1].max() >= 250)
+
+    def _tip_is_pos(self, p_pos, p_neg):
+        """Is the +axis end the tip?  The tip is the end nearer the work piece (plate line);
+        without a camera pose, the end nearer the last tip, else the lower one."""
+        st = self.state
+        if self.keep is not None:
+            return self._plate_distance(*p_pos) < self._plate_distance(*p_neg)
+        if st.have:
+            d1 = math.hypot(p_pos[0] - st.end[0], p_pos[1] - st.end[1])
+            d2 = math.hypot(p_neg[0] - st.end[0], p_neg[1] - st.end[1])
+            return d1 <= d2
+        return p_pos[1] >= p_neg[1]
+
+    def _quality(self, diag, angle, vis_len, c):
+        s, st = self.s, self.state
+        q, reason = 1.0, ""
+
+        def worse(val, why):
+            nonlocal q, reason
+            if val < q:
+                q, reason = val, why
+
+        # flash: saturation, or the background level jumps far beyond its usual value
+        if diag["saturated_frac"] >= s.flash_saturated_frac:
+            worse(0.05, "flash")
+        if st.ref_bg >= 0 and st.ref_contrast > 0:
+            jump = abs(diag["background"] - st.ref_bg) / st.ref_contrast
+            if jump > s.flash_level_jump:
+                worse(0.1, "flash")
+        # smoke: contrast or sharpness lost against their usual values, or against the noise
+        if st.ref_contrast > 0 and diag["contrast"] < s.smoke_contrast_frac * st.ref_contrast:
+            worse(0.2, "smoke")
+        if st.ref_edge > 0 and diag["edge_gradient"] < s.smoke_edge_frac * st.ref_edge:
+            worse(0.2, "smoke")
+        if diag["contrast"] < s.noise_k * diag["noise_sigma"]:
+            worse(0.25, "smoke")
+        # shape against what this torch usually looks like (learned from good frames) and
+        # what the calibration allows
+        width = diag["width_px"]
+        ratio = width / max(vis_len, 1e-6)
+        exp_w = self.exp_width or st.ref_width
+        if exp_w and not (0.55 * exp_w < width < 1.6 * exp_w):
+            worse(0.3, "occlusion" if width < exp_w else "features_lost")
+        if ratio > 1.0 / s.min_elongation:
+            worse(0.1, "features_lost")
+        if st.ref_length > 0:
+            frac = vis_len / st.ref_length
+            if frac < s.short_frac:
+                # foreshortened (end on, wide for its length) or cut (occluded)
+                worse(0.15, "features_lost" if ratio > 1.3 * st.ref_width / st.ref_length else "occlusion")
+            if frac > 1.0 / s.short_frac:
+                worse(0.3, "occlusion")  # merged with something (a hand, the rod)
+        # the axis estimators must agree (V9 shows as disagreement)
+        angs = [diag[k] for k in ("moments_angle_rad", "sweep_angle_rad", "edges_angle_rad") if math.isfinite(diag[k])]
+        dis = max(abs(_wrap(a - angle)) for a in angs) if angs else math.pi
+        diag["axis_disagreement_rad"] = float(dis)
+        if dis > math.radians(s.max_disagreement_deg):
+            worse(0.3, "features_lost")
+        if not math.isfinite(diag["edges_angle_rad"]) or diag["edge_fit_rms_px"] > 0.15 * width:
+            worse(0.35, "features_lost")
+        if st.have and st.misses == 0:
+            jump = abs(_wrap(angle - st.angle))
+            if jump > math.radians(s.max_jump_deg):
+                worse(0.3, "features_lost")
+        if not st.have and c.score < 0.3:
+            worse(0.4, "ambiguous")
+        q = min(q, 0.5 + 0.5 * min(1.0, c.score / 0.3)) if q >= 0.5 else q
+        return q, reason if q < 0.5 else ""
+
+    def _learn(self, diag, angle, end, tip, tail, vis_len, c, pol, rod):
+        st, a = self.state, self.s.reference_rate
+        first = not st.have
+
+        def ema(old, new):
+            return new if (first or old <= 0) else (1 - a) * old + a * new
+
+        st.ref_contrast = ema(st.ref_contrast, diag["contrast"])
+        st.ref_edge = ema(st.ref_edge, diag["edge_gradient"])
+        st.ref_length = ema(st.ref_length, vis_len)
+        st.ref_width = ema(st.ref_width, diag["width_px"])
+        st.ref_bg = ema(st.ref_bg, diag["background"])
+        if rod > 0:
+            st.tip_offset = rod if st.tip_offset <= 0 else (1 - 4 * a) * st.tip_offset + 4 * a * rod
+        st.have = True
+        st.tip, st.tail, st.end = tuple(tip), tuple(tail), tuple(end)
+        st.centroid = diag["centroid_uv"]
+        st.angle = angle
+        st.polarity = pol
+        st.thr = float(diag["threshold"])
+        if self.exp_width is None:
+            self._set_open_kernel(st.ref_width)
+
+    def _tip_world(self, tip):
+        cam = self.camera
+        if cam.T_WC is None:
+            return None
+        return ray_plane_y0(cam, tip)
+
+
+def ray_plane_y0(camera: CameraModel, uv) -> np.ndarray | None:
+    """Point of the side plane y = 0 of W seen at distorted pixel uv (ray-plane intersection)."""
+    d, c = camera.ray_world(np.asarray(uv, float).reshape(1, 2))
+    d = d[0]
+    if abs(d[1]) < 1e-12:
+        return None
+    lam = -c[1] / d[1]
+    if lam <= 0:
+        return None
+    p = c + lam * d
+    p[1] = 0.0
+    return p
+
+
+def _wrap(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _axis_diff(a, b):
+    """Difference of two undirected axis angles, in (-π/2, π/2]."""
+    d = (a - b) % math.pi
+    return d - math.pi if d > math.pi / 2 else d
+
+
+def _directed(th, e):
+    """Undirected axis angle th turned to point along direction e."""
+    if not math.isfinite(th):
+        return float("nan")
+    if math.cos(th) * e[0] + math.sin(th) * e[1] < 0:
+        th += math.pi
+    return _wrap(th)

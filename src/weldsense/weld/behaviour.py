@@ -1,0 +1,540 @@
+"""Welder behaviour (X3): weave, tremor, drift, habitual offset, sudden shifts and corrections.
+
+The welder is modelled, per quantity x (travel/work angle, speed, CTWD, aim), as
+
+    x(t) = target + offset + drift·(t - t_start)                  habit and fatigue
+         + Σ_i H(t - t_i) [r_i + (Δ_i - r_i) exp(-(t - t_i)/τ_i)]   sudden shifts, corrected with τ_i
+         + A_w sin(2π f_w t + φ_w)                                weave (aim, p_y)
+         + tremor (6-12 Hz, angles) + noise
+
+and :func:`analyse` estimates each term from one pass; the result is a
+:class:`WelderModel`, "the welder's behaviour as a parameter of the system"
+(METHODS.md X3), which a simulator or a predictor can take back.
+
+Methods (all on the longest arc-on run, resampled to a uniform grid):
+
+* weave: Welch PSD of the de-trended aim in 0.3-7 Hz; f_w = the peak (parabolic
+  interpolation); A_w = sqrt(2 ∫ PSD) over f_w ± max(25 % f_w, 3 bins) — the
+  amplitude of the sinusoid with that band power.
+* tremor: the same band power of each angle over 6-12 Hz, less the noise floor
+  seen at 14-20 Hz; amplitude = sqrt(2 P), RMS = sqrt(P).
+* shifts: a windowed mean difference d(t) = mean(s[t, t+w]) - mean(s[t-w, t]) of
+  the smoothed signal s; peaks of |d| above max(k·σ_d, ¼ band width) are
+  change points; each is fitted with the first-order correction model above
+  (variable projection: c, r, Δ linear, t_i and τ searched), time to correct
+  (90 %) = τ ln 10.
+* drift and offset: a least-squares line through x over arc-on time outside the
+  shift recovery windows: slope = drift, intercept at t_start - target = offset.
+* correction (whole pass): an AR(1) model of the smoothed deviation sampled at
+  10 Hz, e_{k+1} = φ e_k + ε, gives the return-to-target time constant
+  τ_AR = -Δt / ln φ.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from scipy import optimize, signal
+from scipy.ndimage import uniform_filter1d
+
+from .arc import arc_on as _arc_on
+from .arc import runs, times_s
+from .procedures import LABELS, QUANTITIES, load_procedure
+
+
+@dataclass
+class BehaviourSettings:
+    """Parameters of :func:`analyse` (units in the names; bands in Hz).
+
+    weave_band_hz = (0.3, 7.0); weave_min_amp_mm = 0.5 (smaller is not called a weave);
+    weave_min_concentration = 0.35 (share of the weave-band power in the peak);
+    tremor_band_hz = (6, 12); tremor_floor_band_hz = (14, 20); tremor_min_amp_deg = 0.15;
+    shift_window_s = 0.15 (w of the step detector); shift_k = 5 (threshold in robust σ of d);
+    shift_min_frac = 0.15 (minimum step as a fraction of the band width);
+    shift_fit_s = 6 (fit window after a shift); ar_rate_hz = 10; min_run_s = 3;
+    speed_window_s = 0.5: the causal window the travel speed was smoothed with (DESIGN §3);
+    the correction model is passed through the same filter before it is fitted to the speed
+    (None: fit the step model to the speed as it is).
+    """
+
+    weave_band_hz: tuple[float, float] = (0.3, 7.0)
+    weave_min_amp_mm: float = 0.5
+    weave_min_concentration: float = 0.35
+    tremor_band_hz: tuple[float, float] = (6.0, 12.0)
+    tremor_floor_band_hz: tuple[float, float] = (14.0, 20.0)
+    tremor_min_amp_deg: float = 0.15
+    shift_window_s: float = 0.15
+    shift_k: float = 5.0
+    shift_min_frac: float = 0.15
+    shift_fit_s: float = 6.0
+    ar_rate_hz: float = 10.0
+    min_run_s: float = 3.0
+    speed_window_s: float | None = 0.5
+
+
+@dataclass
+class WelderModel:
+    """The welder's behaviour as parameters (units in the names), per quantity where it applies."""
+
+    weave_freq_hz: float | None = None
+    weave_amp_mm: float | None = None
+    tremor_freq_hz: float | None = None
+    tremor_amp_deg: float | None = None
+    drift_per_s: dict = field(default_factory=dict)  # quantity -> unit/s
+    offset: dict = field(default_factory=dict)  # quantity -> unit
+    correction_tau_s: dict = field(default_factory=dict)  # quantity -> s (median over shifts, else AR(1))
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _uniform(t, x, fs):
+    """Resample (t, x) to a uniform grid at fs, interpolating over NaNs."""
+    ok = np.isfinite(x)
+    if ok.sum() < 2:
+        return None, None
+    tg = np.arange(t[ok][0], t[ok][-1], 1.0 / fs)
+    return tg, np.interp(tg, t[ok], x[ok])
+
+
+def _welch(x, fs, seg_s=8.0):
+    n = len(x)
+    nper = int(min(n, max(16, round(seg_s * fs))))
+    return signal.welch(x, fs=fs, window="hann", nperseg=nper, detrend="linear", scaling="density")
+
+
+def _peak_freq(f, P, lo, hi):
+    """Frequency of the PSD maximum in [lo, hi], refined by a parabola through 3 bins (log power)."""
+    sel = np.flatnonzero((f >= lo) & (f <= hi))
+    if sel.size < 3:
+        return None, None
+    k = sel[np.argmax(P[sel])]
+    if 0 < k < len(P) - 1 and np.all(P[k - 1 : k + 2] > 0):
+        a, b, c = np.log(P[k - 1 : k + 2])
+        den = a - 2 * b + c
+        delta = 0.5 * (a - c) / den if den != 0 else 0.0
+        delta = float(np.clip(delta, -0.5, 0.5))
+    else:
+        delta = 0.0
+    return float(f[k] + delta * (f[1] - f[0])), int(k)
+
+
+def _band_power(f, P, lo, hi):
+    sel = (f >= lo) & (f <= hi)
+    if sel.sum() < 1:
+        return 0.0
+    return float(np.trapezoid(P[sel], f[sel])) if sel.sum() > 1 else float(P[sel].sum() * (f[1] - f[0]))
+
+
+# --------------------------------------------------------------------------- weave and tremor
+
+
+def weave(t, aim_mm, settings: BehaviourSettings | None = None) -> dict:
+    """Weave frequency (Hz) and amplitude (mm) of the lateral tip position p_y."""
+    s = settings or BehaviourSettings()
+    out = {"detected": False, "frequency_hz": None, "amplitude_mm": None, "concentration": None}
+    fs = _rate(t)
+    tg, x = _uniform(np.asarray(t, float), np.asarray(aim_mm, float), fs)
+    lo, hi = s.weave_band_hz
+    if x is None or len(x) < 2 * fs / lo:
+        return out
+    f, P = _welch(x, fs)
+    f0, k = _peak_freq(f, P, lo, min(hi, 0.45 * fs))
+    if f0 is None:
+        return out
+    half = max(0.25 * f0, 3 * (f[1] - f[0]))
+    p_peak = _band_power(f, P, f0 - half, f0 + half)
+    p_all = _band_power(f, P, 0.5 * lo, min(hi, 0.45 * fs))
+    amp = float(np.sqrt(2.0 * p_peak))
+    conc = p_peak / p_all if p_all > 0 else 0.0
+    out.update(frequency_hz=f0, amplitude_mm=amp, concentration=float(conc))
+    out["detected"] = bool(amp >= s.weave_min_amp_mm and conc >= s.weave_min_concentration)
+    return out
+
+
+def tremor(t, angle_deg, settings: BehaviourSettings | None = None) -> dict:
+    """Tremor of one angle: band power over 6-12 Hz above the noise floor, amplitude and RMS (deg)."""
+    s = settings or BehaviourSettings()
+    out = {"detected": False, "frequency_hz": None, "amplitude_deg": None, "rms_deg": None}
+    fs = _rate(t)
+    lo, hi = s.tremor_band_hz
+    if fs < 2.2 * hi:
+        out["note"] = f"sample rate {fs:.0f} Hz too low for the {lo:g}-{hi:g} Hz tremor band"
+        return out
+    tg, x = _uniform(np.asarray(t, float), np.asarray(angle_deg, float), fs)
+    if x is None or len(x) < 2 * fs:
+        return out
+    f, P = _welch(x, fs, seg_s=2.0)
+    p_band = _band_power(f, P, lo, hi)
+    flo, fhi = s.tremor_floor_band_hz
+    if fhi < 0.45 * fs:
+        sel = (f >= flo) & (f <= fhi)
+        floor = float(np.median(P[sel])) if sel.any() else 0.0
+        p_band = max(p_band - floor * (hi - lo), 0.0)
+    f0, _ = _peak_freq(f, P, lo, hi)
+    amp = float(np.sqrt(2.0 * p_band))
+    out.update(frequency_hz=f0, amplitude_deg=amp, rms_deg=float(np.sqrt(p_band)))
+    out["detected"] = bool(amp >= s.tremor_min_amp_deg)
+    return out
+
+
+def _rate(t):
+    t = np.asarray(t, float)
+    dt = np.diff(t)
+    dt = dt[np.isfinite(dt) & (dt > 0)]
+    return float(1.0 / np.median(dt)) if dt.size else 1.0
+
+
+# --------------------------------------------------------------------------- shifts and corrections
+
+
+def _smooth(x, fs, window_s):
+    n = max(1, int(round(window_s * fs)))
+    return uniform_filter1d(x, n, mode="nearest") if n > 1 else x
+
+
+import os
+SLOPE = os.environ.get("SLOPE") == "1"
+PRE = float(os.environ.get("PRE", "1.0"))
+
+
+def fit_correction(t, x, t_guess, fit_s=6.0, pre_s=1.0, search_s=0.3, prefilter=None):
+    """Fit x = c + H(t - t0)[r + (Δ - r) exp(-(t - t0)/τ)] around a shift near ``t_guess``.
+
+    ``x`` should have the slow drift removed already (see :func:`analyse`).
+    Variable projection: for given (t0, τ) the model is linear in (c, r, Δ - r)
+    and solved by least squares; t0 is searched on a grid (one sample step,
+    ±search_s) and τ by a bounded scalar minimisation of the residual.
+    ``prefilter(t, column)`` — a linear filter the measurement went through (e.g. the
+    causal slope window of the travel speed) — is applied to each model column first,
+    so the fit sees the model exactly as the data were smoothed.
+    Returns dict(t0, size Δ, residual r, tau_s, rms) or None.
+    """
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
+    pre_s = PRE
+    sel = (t >= t_guess - pre_s - search_s) & (t <= t_guess + fit_s)
+    tt, xx = t[sel], x[sel]
+    ok = np.isfinite(xx)
+    tt, xx = tt[ok], xx[ok]
+    if tt.size < 10:
+        return None
+    dt = float(np.median(np.diff(tt)))
+
+    def solve(t0, tau):
+        u = tt - t0
+        h = (u >= 0).astype(float)
+        e = h * np.exp(-np.clip(u, 0, None) / tau)
+        A = np.stack([np.ones_like(tt), np.minimum(u, 0.0) if SLOPE else 0*u, h - e, e], axis=1)  # c, r, Δ
+        if prefilter is not None:
+            A = np.stack([prefilter(tt, A[:, j]) for j in range(4)], axis=1)
+            good = np.isfinite(A).all(axis=1)
+            coef, *_ = np.linalg.lstsq(A[good], xx[good], rcond=None)
+            res = xx[good] - A[good] @ coef
+            return float(res @ res), coef
+        coef, *_ = np.linalg.lstsq(A, xx, rcond=None)
+        res = xx - A @ coef
+        return float(res @ res), coef
+
+    best = None
+    step = max(dt, search_s / 30)
+    for t0 in np.arange(t_guess - search_s, t_guess + search_s + 1e-12, step):
+        r = optimize.minimize_scalar(
+            lambda lt, t0=t0: solve(t0, np.exp(lt))[0], bounds=(np.log(0.05), np.log(60.0)), method="bounded"
+        )
+        if best is None or r.fun < best[0]:
+            best = (r.fun, t0, float(np.exp(r.x)))
+    sse, t0, tau = best
+    _, (c, _g, r, size) = solve(t0, tau)
+    return {
+        "t0": float(t0),
+        "baseline": float(c),
+        "size": float(size),
+        "residual": float(r),
+        "tau_s": float(tau),
+        "time_to_correct_s": float(tau * np.log(10.0)),
+        "rms": float(np.sqrt(sse / tt.size)),
+    }
+
+
+def shifts(t, x, band, settings: BehaviourSettings | None = None, smooth_s=0.1, trend=None,
+           fit_smoothed=False) -> list[dict]:
+    """Sudden shifts of one quantity and the welder's correction of each (see module docstring).
+
+    ``trend`` (same length as x), when given, is subtracted before the corrections are fitted.
+    ``smooth_s``: moving-average window of the detection signal (one weave period for the aim);
+    ``fit_smoothed`` fits the corrections to that signal instead of the raw one.
+    The first and last max(1 s, 2w) of the run are not searched (arc start and stop).
+    """
+    s = settings or BehaviourSettings()
+    t = np.asarray(t, float)
+    fs = _rate(t)
+    x = np.asarray(x, float)
+    if trend is not None:
+        x = x - np.asarray(trend, float)
+    tg, x = _uniform(t, x, fs)
+    ws = s.shift_window_s
+    pre = None
+    if band.quantity == "travel_speed" and s.speed_window_s:
+        ws = max(ws, s.speed_window_s)  # the speed's own smoothing spreads a step over its window
+        pre = _speed_filter(s.speed_window_s)
+    guard = max(1.0, 2 * ws)
+    if x is None or tg[-1] - tg[0] < 2 * guard + 2 * ws:
+        return []
+    xs = _smooth(x, fs, smooth_s)
+    # d_k = mean(s[k, k+w)) - mean(s[k-w, k)): a step of size Δ gives |d| ≈ |Δ| at its onset
+    w = max(2, int(round(ws * fs)))
+    c = np.concatenate([[0.0], np.cumsum(xs)])
+    n = len(xs)
+    k = np.arange(w, n - w)
+    d = np.zeros(n)
+    d[k] = (c[k + w] - c[k]) / w - (c[k] - c[k - w]) / w
+    core = d[w : n - w]
+    sigma = 1.4826 * float(np.median(np.abs(core - np.median(core)))) if core.size else 0.0
+    thr = max(s.shift_k * sigma, s.shift_min_frac * band.width)
+    inner = (tg >= tg[0] + guard) & (tg <= tg[-1] - guard)
+    peaks, _ = signal.find_peaks(np.where(inner, np.abs(d), 0.0), height=thr, distance=max(1, int(0.5 * fs)))
+    out: list[dict] = []
+    skip_until = -np.inf
+    sig = xs if fit_smoothed else x
+    for p in peaks:
+        tp = tg[p]
+        if tp < skip_until:
+            continue
+        search = max(ws, 0.2)
+        fit = fit_correction(tg, sig, tp, fit_s=s.shift_fit_s, search_s=search, prefilter=pre)
+        if fit is not None:  # refit on a window matched to the correction: less wander in it
+            fit_s = float(np.clip(5.0 * fit["tau_s"], 1.5, s.shift_fit_s))
+            fit = fit_correction(tg, sig, fit["t0"], fit_s=fit_s, search_s=min(search, 0.1), prefilter=pre) or fit
+        if fit is None or not (thr <= abs(fit["size"]) <= 20.0 * band.width):
+            continue
+        fit["t"] = fit.pop("t0")
+        fit["quantity"] = band.quantity
+        out.append(fit)
+        # a correction moving back toward the baseline is not a new shift
+        skip_until = fit["t"] + max(3.0 * fit["tau_s"], 2 * ws)
+    return out
+
+
+def _speed_filter(window_s):
+    """The travel speed's smoothing as a linear filter of a speed signal: slope of ∫v over window_s."""
+    from ..geometry.quantities import travel_speed
+
+    def f(t, v):
+        x = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+        return travel_speed(t, x, window_s)
+
+    return f
+
+
+def ar1_time_constant(t, x, rate_hz=10.0):
+    """AR(1) e_{k+1} = φ e_k + ε on the de-trended signal at rate_hz; τ = -Δt/ln φ (s)."""
+    t = np.asarray(t, float)
+    fs = _rate(t)
+    tg, xx = _uniform(t, np.asarray(x, float), fs)
+    if xx is None:
+        return None, None
+    xs = _smooth(xx, fs, 1.0 / rate_hz)
+    step = max(1, int(round(fs / rate_hz)))
+    e = xs[::step]
+    if e.size < 20:
+        return None, None
+    tt = np.arange(e.size) / rate_hz
+    e = e - np.polyval(np.polyfit(tt, e, 1), tt)
+    a, b = e[:-1], e[1:]
+    den = float(a @ a)
+    if den <= 0:
+        return None, None
+    phi = float(a @ b / den)
+    if not 0.0 < phi < 1.0:
+        return phi, None
+    return phi, float(-1.0 / rate_hz / np.log(phi))
+
+
+# --------------------------------------------------------------------------- drift and offset
+
+
+def drift_offset(t, x, target, exclude=None) -> dict:
+    """Least-squares line x = a + g (t - t_start) outside ``exclude``: drift g, offset a - target."""
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
+    ok = np.isfinite(x)
+    if exclude is not None:
+        ok &= ~np.asarray(exclude, bool)
+    if ok.sum() < 10:
+        return {"drift_per_s": None, "drift_per_min": None, "offset": None, "mean_deviation": None}
+    t0 = float(t[ok][0])
+    g, a = np.polyfit(t[ok] - t0, x[ok], 1)
+    span = float(t[ok][-1] - t0)
+    return {
+        "drift_per_s": float(g),
+        "drift_per_min": float(60.0 * g),
+        "change_over_pass": float(g * span),
+        "offset": float(a - target),
+        "mean_deviation": float(np.mean(x[ok]) - target),
+        "first_half_deviation": float(np.mean(x[ok][t[ok] - t0 < span / 2]) - target),
+        "second_half_deviation": float(np.mean(x[ok][t[ok] - t0 >= span / 2]) - target),
+    }
+
+
+# --------------------------------------------------------------------------- the whole pass
+
+
+def _windows(t, sh):
+    """Recovery windows of the shifts: [t_i - 0.2 s, t_i + max(5 τ_i, 1 s)]."""
+    excl = np.zeros(t.size, bool)
+    for e in sh:
+        excl |= (t >= e["t"] - 0.2) & (t <= e["t"] + max(5 * e["tau_s"], 1.0))
+    return excl
+
+
+def analyse(estimates_df, procedure, arc_mask=None, settings: BehaviourSettings | None = None) -> dict:
+    """Welder behaviour over the longest arc-on run of a pass (numbers in deg, mm, mm/s, s, Hz).
+
+    Returns {"weave", "tremor", "quantities": {q: drift/offset/correction}, "shifts": [...],
+    "model": WelderModel.to_dict(), "findings": [plain sentences]}.
+    """
+    s = settings or BehaviourSettings()
+    proc = load_procedure(procedure)
+    df = estimates_df
+    t = times_s(df)
+    mask = _arc_on(df, proc) if arc_mask is None else np.asarray(arc_mask, bool)
+    r = runs(mask)
+    out = {"weave": None, "tremor": None, "quantities": {}, "shifts": [], "model": None, "findings": []}
+    if len(r) == 0:
+        out["findings"].append("No arc-on time was found, so no behaviour could be measured.")
+        return out
+    a, b = max(r, key=lambda ab: t[ab[1] - 1] - t[ab[0]])
+    if t[b - 1] - t[a] < s.min_run_s:
+        out["findings"].append("The arc-on time is too short to measure behaviour.")
+        return out
+    tr = t[a:b]
+
+    def col(q):
+        c = QUANTITIES[q][0]
+        return df[c].to_numpy(dtype=float)[a:b] if c in df.columns else None
+
+    model = WelderModel()
+    aim = col("aim")
+    if aim is not None and np.isfinite(aim).sum() > 10:
+        out["weave"] = weave(tr, aim, s)
+        if out["weave"]["detected"]:
+            model.weave_freq_hz = out["weave"]["frequency_hz"]
+            model.weave_amp_mm = out["weave"]["amplitude_mm"]
+    trem = {}
+    for q in ("travel_angle", "work_angle"):
+        x = col(q)
+        if x is not None and np.isfinite(x).sum() > 10:
+            trem[q] = tremor(tr, x, s)
+    if trem:
+        amps = {q: v["amplitude_deg"] for q, v in trem.items() if v.get("amplitude_deg") is not None}
+        top = max(amps, key=amps.get) if amps else None
+        out["tremor"] = {
+            "per_angle": trem,
+            "detected": any(v["detected"] for v in trem.values()),
+            "amplitude_deg": amps[top] if top else None,
+            "frequency_hz": trem[top]["frequency_hz"] if top else None,
+        }
+        if out["tremor"]["detected"]:
+            model.tremor_amp_deg = out["tremor"]["amplitude_deg"]
+            model.tremor_freq_hz = out["tremor"]["frequency_hz"]
+
+    for q, band in proc.bands.items():
+        x = col(q)
+        if x is None or np.isfinite(x).sum() < 10:
+            continue
+        # two passes: shifts on the raw signal, drift outside their recovery windows,
+        # then the shifts again with that drift removed (so drift does not bias τ)
+        kw = {}
+        if q == "aim" and model.weave_freq_hz:  # average over one weave period: the weave vanishes
+            kw = {"smooth_s": 1.0 / model.weave_freq_hz, "fit_smoothed": True}
+        sh = shifts(tr, x, band, s, **kw)
+        excl = _windows(tr, sh)
+        do = drift_offset(tr, x, band.target, excl)
+        if sh and do["drift_per_s"] is not None:
+            trend = do["drift_per_s"] * (tr - tr[np.isfinite(x)][0])
+            sh = shifts(tr, x, band, s, trend=trend, **kw)
+            excl = _windows(tr, sh)
+            do = drift_offset(tr, x, band.target, excl)
+        phi, tau_ar = ar1_time_constant(tr[~excl] if (~excl).sum() > 20 else tr, x[~excl] if (~excl).sum() > 20 else x, s.ar_rate_hz)
+        taus = [e["tau_s"] for e in sh]
+        qd = dict(do)
+        qd.update(
+            unit=band.unit,
+            n_shifts=len(sh),
+            correction_tau_s=float(np.median(taus)) if taus else None,
+            time_to_correct_s=float(np.median(taus) * np.log(10)) if taus else None,
+            ar1_phi=phi,
+            ar1_tau_s=tau_ar,
+        )
+        # habitual: the offset is at least a quarter of the half band and the same sign in both halves
+        # habitual: the line's offset at the start and the mean deviation are both at least
+        # 1/8 of the band width, with the same sign (a pure drift has an offset near zero)
+        qd["habitual_offset"] = bool(
+            do["offset"] is not None
+            and abs(do["offset"]) >= 0.125 * band.width
+            and abs(do["mean_deviation"]) >= 0.125 * band.width
+            and np.sign(do["offset"]) == np.sign(do["mean_deviation"])
+        )
+        out["quantities"][q] = qd
+        out["shifts"].extend(sh)
+        if do["drift_per_s"] is not None:
+            model.drift_per_s[q] = do["drift_per_s"]
+            model.offset[q] = do["offset"]
+        tau = qd["correction_tau_s"] if qd["correction_tau_s"] is not None else tau_ar
+        if tau is not None:
+            model.correction_tau_s[q] = tau
+    out["shifts"].sort(key=lambda e: e["t"])
+    for e in out["shifts"]:
+        e["t"] = float(e["t"])
+    out["model"] = model.to_dict()
+    out["findings"] = findings(out, proc)
+    return out
+
+
+def findings(res: dict, proc) -> list[str]:
+    """Behaviour in plain words for the report."""
+    f: list[str] = []
+    w = res.get("weave")
+    if w and w["detected"]:
+        f.append(
+            f"Weave: the tip swings side to side at {w['frequency_hz']:.2f} Hz with an amplitude of "
+            f"{w['amplitude_mm']:.1f} mm."
+        )
+    elif w:
+        f.append("No weave: the tip travels straight along the joint (stringer bead).")
+    tr = res.get("tremor")
+    if tr and tr["detected"]:
+        f.append(
+            f"Hand tremor of {tr['amplitude_deg']:.2f}° at about {tr['frequency_hz']:.1f} Hz in the torch angle."
+        )
+    elif tr and tr.get("amplitude_deg") is not None:
+        f.append("No noticeable hand tremor.")
+    for q, d in res.get("quantities", {}).items():
+        band = proc.bands[q]
+        unit = "°" if band.unit == "deg" else f" {band.unit}"
+        label = LABELS[q].lower()
+        if d.get("change_over_pass") is not None and abs(d["change_over_pass"]) >= 0.25 * band.width:
+            way = "rose" if d["change_over_pass"] > 0 else "fell"
+            f.append(
+                f"The {label} {way} steadily by {abs(d['change_over_pass']):.1f}{unit} over the pass "
+                f"({d['drift_per_min']:+.2f}{unit} per minute) — a sign of fatigue or a changing grip."
+            )
+        if d.get("habitual_offset"):
+            way = "above" if d["offset"] > 0 else "below"
+            f.append(
+                f"Habit: the {label} is held {abs(d['offset']):.1f}{unit} {way} the target "
+                f"({band.target:g}{unit}) from the start of the pass."
+            )
+        if d.get("n_shifts"):
+            f.append(
+                f"{d['n_shifts']} sudden change(s) of the {label}; the welder brought it back with a time "
+                f"constant of {d['correction_tau_s']:.1f} s (90 % corrected after {d['time_to_correct_s']:.1f} s)."
+            )
+    if not f:
+        f.append("Steady pass: no weave, tremor, drift, habit or sudden change stood out.")
+    return f

@@ -1,0 +1,123 @@
+"""The engine's merge: stamp order across source threads, camera offset, dead sources."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+from weldsense.geometry.camera import CameraModel
+from weldsense.live.engine import Engine, EngineSettings
+from weldsense.live.events import FrameEvent, ImuEvent
+from weldsense.live.sources.base import EndOfSource, Source
+
+
+class LogProcessor:
+    """Records what reached the estimator, in order."""
+
+    def __init__(self):
+        self.log = []
+        self.lock = threading.Lock()
+
+    def push_imu(self, t, gyr, acc):
+        with self.lock:
+            self.log.append(("imu", t, time.monotonic_ns()))
+        return {"travel_angle_deg": 17.5, "work_angle_deg": 90.0, "imu_ok": True}
+
+    def push_frame(self, t, image):
+        with self.lock:
+            self.log.append(("frame", t, time.monotonic_ns()))
+
+
+class Ticker(Source):
+    """A device: ``n`` events at ``rate_hz`` stamped at creation, queued ``delay()`` later."""
+
+    clock = "host"
+
+    def __init__(self, kind, rate_hz, n, delay, seed):
+        super().__init__(f"fake-{kind}")
+        self.kind = kind
+        self.rate, self.n, self.delay = rate_hz, n, delay
+        self.rng = np.random.default_rng(seed)
+        self.k = 0
+        self._next = None
+        self.stamps = []
+
+    def open(self):
+        self._next = time.monotonic()
+
+    def read(self):
+        if self.k >= self.n:
+            raise EndOfSource()
+        time.sleep(max(0.0, self._next - time.monotonic()))
+        self._next += 1.0 / self.rate
+        t = time.monotonic_ns()
+        self.stamps.append(t)
+        time.sleep(self.delay(self.rng))  # the thread is scheduled late: queued after its stamp
+        self.k += 1
+        if self.kind == "imu":
+            return [ImuEvent(t, time.time_ns(), np.zeros(3), np.array([0, 0, 9.81]), None, self.name)]
+        return [FrameEvent(t, time.time_ns(), np.zeros((4, 4), np.uint8), self.name)]
+
+
+def _run(sources, settings, seconds):
+    proc = LogProcessor()
+    camera = CameraModel.from_intrinsics(500.0, 500.0, 320.0, 240.0)
+    eng = Engine(sources, procedure="gtaw-flat-butt", camera=camera, processor_factory=lambda *a: proc,
+                 settings=settings)
+    eng.start()
+    eng.finished.wait(seconds)
+    eng.status_at_end = [src.status() for src in sources]
+    eng.stop(finish_pass=False)
+    return eng, proc
+
+
+def test_events_from_different_threads_reach_the_estimator_in_stamp_order():
+    imu = Ticker("imu", 200.0, 300, lambda r: r.uniform(0, 0.003), seed=1)
+    cam = Ticker("camera", 30.0, 45, lambda r: r.uniform(0, 0.003), seed=2)
+    eng, proc = _run([imu, cam], EngineSettings(hold_s=0.005), 5.0)
+    assert eng.finished.is_set()
+    kinds = [k for k, _, _ in proc.log]
+    t = np.array([t for _, t, _ in proc.log])
+    assert kinds.count("imu") == 300 and kinds.count("frame") >= 40
+    assert np.all(np.diff(t) >= 0), "events out of stamp order"
+    assert eng.n_late == 0
+
+
+def test_camera_offset_restamps_frames_and_keeps_order():
+    off = 0.030
+    imu = Ticker("imu", 200.0, 300, lambda r: 0.0, seed=3)
+    # a camera whose frames arrive 30 ms after capture: stamped at arrival
+    cam = Ticker("camera", 30.0, 40, lambda r: 0.0, seed=4)
+    eng, proc = _run([imu, cam], EngineSettings(hold_s=0.005, camera_offset_s=off), 5.0)
+    frames = [t for k, t, _ in proc.log if k == "frame"]
+    t0 = eng.t0_ns
+    assert t0 == imu.stamps[0]
+    want = (np.array(cam.stamps) - int(off * 1e9) - t0) * 1e-9
+    want = want[want >= 0]  # frames captured before the first IMU sample are not used
+    np.testing.assert_allclose(frames, want, atol=1e-9)
+    t = np.array([t for _, t, _ in proc.log])
+    assert np.all(np.diff(t) >= 0)
+
+
+class Dead(Source):
+    """A camera that never opens: down, reconnecting for ever."""
+
+    kind = "camera"
+
+    def open(self):
+        raise OSError("no such device")
+
+
+def test_a_dead_source_delays_nothing_and_is_reported():
+    imu = Ticker("imu", 200.0, 200, lambda r: 0.0, seed=5)
+    dead = Dead("camera:9")
+    eng, proc = _run([imu, dead], EngineSettings(hold_s=0.005), 3.0)
+    st = eng.status_at_end[1]
+    assert st["state"] == "down" and "no such device" in st["message"] and st["reconnects"] >= 2
+    # each IMU sample reached the estimator within the hold time (+ scheduling slack)
+    stamps = np.array(imu.stamps)
+    handled = np.array([h for k, _, h in proc.log if k == "imu"])
+    assert len(handled) == 200
+    assert np.median(handled - stamps) < 10e6
