@@ -9,7 +9,8 @@ skipped.  Inclination does not depend on the heading offset.
 
     /work/venv/bin/python benchmarks/broad.py [--data DIR] [--out benchmarks/results/broad.json]
 
-Prints a table (6D inclination RMSE per trial, mean, samples/s of each batch call)
+Prints a table (6D inclination RMSE per trial, mean, samples/s of each batch call,
+the fastest of --repeat runs per trial)
 and writes the JSON.  Cite BROAD (doi:10.3390/data6070072) when reporting.
 """
 
@@ -33,8 +34,14 @@ G = 9.81
 
 def load(p):
     with h5py.File(p, "r") as f:
-        return dict(gyr=np.ascontiguousarray(f["imu_gyr"][:]), acc=np.ascontiguousarray(f["imu_acc"][:]),
-                    ref=f["opt_quat"][:], mov=f["movement"][:].astype(bool), rate=float(f.attrs["sampling_rate"]))
+        return dict(
+            gyr=np.ascontiguousarray(f["imu_gyr"][:]),
+            mag=np.ascontiguousarray(f["imu_mag"][:]),
+            acc=np.ascontiguousarray(f["imu_acc"][:]),
+            ref=f["opt_quat"][:],
+            mov=f["movement"][:].astype(bool),
+            rate=float(f.attrs["sampling_rate"]),
+        )
 
 
 def errors_deg(q_est, q_ref, mov):
@@ -107,6 +114,31 @@ def run_mahony(d):
     return Mahony(gyr=d["gyr"], acc=d["acc"], frequency=d["rate"]).Q
 
 
+def run_ours_9d(d):
+    return estimate_orientation(d["gyr"], d["acc"], d["rate"], mag=d["mag"])
+
+
+def run_vqf_9d(d):
+    import vqf
+
+    return vqf.VQF(1.0 / d["rate"]).updateBatch(d["gyr"], d["acc"], d["mag"])["quat9D"]
+
+
+METHODS_9D = {"weldsense 9D": run_ours_9d, "vqf.VQF 9D": run_vqf_9d}
+
+
+def errors_9d_deg(q_est, q_ref, mov):
+    """Inclination and absolute heading RMSE (no offset removed: the field gives north), degrees."""
+    ok = mov & np.all(np.isfinite(q_ref), axis=1) & np.all(np.isfinite(q_est), axis=1)
+    e = quat.multiply(q_est[ok], quat.conjugate(q_ref[ok]))
+    inc = 2.0 * np.arccos(np.clip(np.sqrt(e[:, 0] ** 2 + e[:, 3] ** 2), 0.0, 1.0))
+    hd = 2.0 * np.arctan(np.abs(e[:, 3] / e[:, 0]))
+    r = lambda a: float(np.rad2deg(np.sqrt(np.mean(a**2))))  # noqa: E731
+    return r(inc), r(hd)
+
+
+SLOW = {"imufusion.Ahrs", "ahrs.Madgwick", "ahrs.Mahony"}  # per-sample Python loops: timed once
+
 METHODS = {
     "weldsense": run_ours,
     "vqf.VQF": run_vqf,
@@ -122,24 +154,40 @@ def main(argv=None):
     ap.add_argument("--data", default=str(REPO.parent / "shared" / "data" / "broad"))
     ap.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "broad.json"))
     ap.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset")
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=3,
+        help="time each batch call this often and keep the fastest (the machine is shared)",
+    )
     args = ap.parse_args(argv)
     files = sorted(Path(args.data).glob("*.hdf5"))
     if not files:
         raise SystemExit(f"no BROAD trials in {args.data}")
     trials = {p.stem: load(p) for p in files}
     names = [m for m in args.methods.split(",") if m]
-    run_ours({k: v[:100] if isinstance(v, np.ndarray) else v for k, v in next(iter(trials.values())).items()})  # compile
-    res = {m: {"inclination_deg": {}, "heading_deg": {}, "seconds": 0.0, "samples": 0} for m in names}
+    run_ours(
+        {
+            k: v[:100] if isinstance(v, np.ndarray) else v
+            for k, v in next(iter(trials.values())).items()
+        }
+    )  # compile
+    res = {
+        m: {"inclination_deg": {}, "heading_deg": {}, "seconds": 0.0, "samples": 0} for m in names
+    }
     for name in names:
         fn = METHODS[name]
         for tname, d in trials.items():
-            t0 = time.perf_counter()
             try:
-                q = np.asarray(fn(d), dtype=float)
+                best = np.inf
+                for _ in range(args.repeat if name not in SLOW else 1):
+                    t0 = time.perf_counter()
+                    q = np.asarray(fn(d), dtype=float)
+                    best = min(best, time.perf_counter() - t0)
             except ImportError as exc:
                 print(f"{name}: not installed ({exc}); pip install -e '.[bench]'")
                 break
-            res[name]["seconds"] += time.perf_counter() - t0
+            res[name]["seconds"] += best
             res[name]["samples"] += len(d["gyr"])
             q = z_up(q, d["acc"])
             inc, hd = errors_deg(q, d["ref"], d["mov"])
@@ -157,12 +205,44 @@ def main(argv=None):
         r["mean_inclination_deg"] = float(np.mean(inc))
         r["mean_heading_deg"] = float(np.mean([r["heading_deg"][t] for t in tn]))
         r["samples_per_s"] = r["samples"] / r["seconds"]
-        print(f"{name:16s} " + " ".join(f"{v:6.3f}" for v in inc)
-              + f" {r['mean_inclination_deg']:6.3f} {r['mean_heading_deg']:8.2f} {r['samples_per_s']:10.3g}")
-    meta = {"machine": platform.machine(), "processor": platform.processor(), "python": platform.python_version(),
-            "cpus": __import__("os").cpu_count(), "trials": tn}
+        print(
+            f"{name:16s} "
+            + " ".join(f"{v:6.3f}" for v in inc)
+            + f" {r['mean_inclination_deg']:6.3f} {r['mean_heading_deg']:8.2f} {r['samples_per_s']:10.3g}"
+        )
+    print(
+        "\n9D (magnetometer on): heading RMSE (deg, absolute, ENU north) per trial, mean; inclination mean"
+    )
+    res9 = {}
+    for name, fn in METHODS_9D.items():
+        try:
+            rows = [
+                errors_9d_deg(z_up(np.asarray(fn(d), float), d["acc"]), d["ref"], d["mov"])
+                for d in trials.values()
+            ]
+        except ImportError as exc:
+            print(f"{name}: not installed ({exc})")
+            continue
+        res9[name] = {
+            "heading_deg": dict(zip(tn, [h for _, h in rows], strict=True)),
+            "inclination_deg": dict(zip(tn, [i for i, _ in rows], strict=True)),
+        }
+        print(
+            f"{name:16s} "
+            + " ".join(f"{h:6.2f}" for _, h in rows)
+            + f" {np.mean([h for _, h in rows]):6.2f}  incl {np.mean([i for i, _ in rows]):.3f}"
+        )
+    meta = {
+        "machine": platform.machine(),
+        "processor": platform.processor(),
+        "python": platform.python_version(),
+        "cpus": __import__("os").cpu_count(),
+        "trials": tn,
+    }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps({"meta": meta, "results": res}, indent=2))
+    Path(args.out).write_text(
+        json.dumps({"meta": meta, "results": res, "results_9d": res9}, indent=2)
+    )
     print(f"wrote {args.out}")
 
 

@@ -51,7 +51,7 @@ def main(argv=None) -> int:
             token = lp.token
             with sync_playwright() as p:
                 browser = p.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS)
-                page = browser.new_page(viewport={"width": 1600, "height": 1000})
+                page = browser.new_page(viewport={"width": 1600, "height": 1000}, bypass_csp=True)
                 page.goto(lp.url)
                 page.wait_for_function("document.querySelector('#latency').textContent.includes('latency')",
                                        timeout=60000)

@@ -24,8 +24,18 @@ def heading(q_est, q_ref):
     return 2.0 * np.arctan(np.abs(e[..., 3] / e[..., 0]))
 
 
-def motion(rate_hz=100.0, duration_s=40.0, rest_s=8.0, seed=0, bias_dps=(0.6, -0.4, 0.3),
-           gyr_noise=0.004, acc_noise=0.03, mag_field=None, amp_deg=40.0, acc_amp=1.0):
+def motion(
+    rate_hz=100.0,
+    duration_s=40.0,
+    rest_s=8.0,
+    seed=0,
+    bias_dps=(0.6, -0.4, 0.3),
+    gyr_noise=0.004,
+    acc_noise=0.03,
+    mag_field=None,
+    amp_deg=40.0,
+    acc_amp=1.0,
+):
     """Closed-form motion: rest, then smooth rotation (sums of sines) and translation.
 
     q(t) = exp(φ(t)/2), φ a sum of sinusoids with seeded phases (heading included);
@@ -42,8 +52,15 @@ def motion(rate_hz=100.0, duration_s=40.0, rest_s=8.0, seed=0, bias_dps=(0.6, -0
     ph = rng.uniform(0, 2 * np.pi, (3, 2))
     amp = np.deg2rad(amp_deg)
     phi = np.stack(
-        [amp * ramp * (np.sin(2 * np.pi * freqs[i, 0] * t + ph[i, 0]) + 0.5 * np.sin(2 * np.pi * freqs[i, 1] * t + ph[i, 1]))
-         for i in range(3)],
+        [
+            amp
+            * ramp
+            * (
+                np.sin(2 * np.pi * freqs[i, 0] * t + ph[i, 0])
+                + 0.5 * np.sin(2 * np.pi * freqs[i, 1] * t + ph[i, 1])
+            )
+            for i in range(3)
+        ],
         axis=1,
     )
     phi[:, 2] *= 3.0  # larger heading swings
@@ -53,8 +70,13 @@ def motion(rate_hz=100.0, duration_s=40.0, rest_s=8.0, seed=0, bias_dps=(0.6, -0
     w = np.vstack([w[:1], w])
     # position p = A sin(2π f t) per axis (during motion), p'' closed form
     fa = np.array([0.5, 0.7, 0.9])
-    acc_w = -acc_amp * (2 * np.pi * fa) ** 2 / (2 * np.pi * fa).max() ** 2 * ramp[:, None] * np.sin(
-        2 * np.pi * fa * t[:, None] + ph[:, :1].T)
+    acc_w = (
+        -acc_amp
+        * (2 * np.pi * fa) ** 2
+        / (2 * np.pi * fa).max() ** 2
+        * ramp[:, None]
+        * np.sin(2 * np.pi * fa * t[:, None] + ph[:, :1].T)
+    )
     f_w = acc_w + G * EZ
     acc = quat.rotate_inverse(q, f_w)
     b = np.deg2rad(np.asarray(bias_dps))
@@ -62,14 +84,17 @@ def motion(rate_hz=100.0, duration_s=40.0, rest_s=8.0, seed=0, bias_dps=(0.6, -0
     acc = acc + acc_noise * rng.standard_normal(acc.shape)
     out = dict(t=t, q=q, gyr=gyr, acc=acc, bias=b, rate=rate_hz, rest_s=rest_s)
     if mag_field is not None:
-        out["mag"] = quat.rotate_inverse(q, np.asarray(mag_field, float)) + 0.2 * rng.standard_normal(acc.shape)
+        out["mag"] = quat.rotate_inverse(
+            q, np.asarray(mag_field, float)
+        ) + 0.2 * rng.standard_normal(acc.shape)
     return out
 
 
-def test_numba_batch_equals_python_reference_and_per_sample():
+@pytest.mark.parametrize("gyro_forward", [False, True])
+def test_numba_batch_equals_python_reference_and_per_sample(gyro_forward):
     m = motion(duration_s=14.0, rest_s=5.0, mag_field=[0.0, 20.0, -40.0], seed=3)
     n = len(m["t"])
-    s = att.AttitudeSettings(mag=True)
+    s = att.AttitudeSettings(mag=True, gyro_forward=gyro_forward)
     acc = m["acc"].copy()
     acc[900:1300] += np.array([4.0, 0.0, 2.0])  # a sustained push: rejection, then recovery
     m["acc"] = acc
@@ -88,9 +113,10 @@ def test_numba_batch_equals_python_reference_and_per_sample():
     assert f.flags == a.flags[-1]
 
 
-def test_split_run_equals_unsplit_run():
+@pytest.mark.parametrize("gyro_forward", [False, True])
+def test_split_run_equals_unsplit_run(gyro_forward):
     m = motion(duration_s=20.0, seed=4)
-    s = att.AttitudeSettings()
+    s = att.AttitudeSettings(gyro_forward=gyro_forward)
     whole = att.AttitudeFilter(s).update_batch(m["gyr"], m["acc"], 0.01)
     f1 = att.AttitudeFilter(s)
     k = 1234
@@ -102,6 +128,18 @@ def test_split_run_equals_unsplit_run():
     np.testing.assert_array_equal(np.vstack([first.bias, second.bias]), whole.bias)
     with pytest.raises(ConfigError, match="state"):
         f2.set_state(att.AttitudeState(np.zeros(3)))
+
+
+def test_gyro_forward_indexing_matches_integrate_gyro():
+    """gyro_forward=True: sample k covers [t_k, t_k+1], as quaternion.integrate_gyro (I1)."""
+    m = motion(duration_s=10.0, seed=10, gyr_noise=0.0, bias_dps=(0, 0, 0))
+    w_fwd = np.vstack([m["gyr"][1:], m["gyr"][-1:]])  # the same motion, forward-indexed
+    off = dict(motion_bias=False, rest_bias=False)
+    a = att.AttitudeFilter(att.AttitudeSettings(gyro_forward=True, **off)).update_batch(
+        w_fwd, m["acc"], 0.01
+    )
+    b = att.AttitudeFilter(att.AttitudeSettings(**off)).update_batch(m["gyr"], m["acc"], 0.01)
+    assert quat.angle_between(a.q, b.q).max() < 1e-9
 
 
 def test_tilt_under_one_degree_and_bias_converges_at_rest():
@@ -126,9 +164,12 @@ def test_tilt_under_one_degree_and_bias_converges_at_rest():
 
 def test_motion_bias_estimation_without_rest():
     m = motion(rest_s=0.0, duration_s=120.0, seed=6, bias_dps=(0.8, -0.6, 0.5))
-    on = att.AttitudeFilter(att.AttitudeSettings(rest_bias=False)).update_batch(m["gyr"], m["acc"], 0.01)
+    on = att.AttitudeFilter(att.AttitudeSettings(rest_bias=False)).update_batch(
+        m["gyr"], m["acc"], 0.01
+    )
     off = att.AttitudeFilter(att.AttitudeSettings(rest_bias=False, motion_bias=False)).update_batch(
-        m["gyr"], m["acc"], 0.01)
+        m["gyr"], m["acc"], 0.01
+    )
     late = m["t"] > 60
     e_on = np.rad2deg(np.linalg.norm(on.bias - m["bias"], axis=1))
     assert e_on[late].mean() < 0.25 * np.rad2deg(np.linalg.norm(m["bias"]))
@@ -163,7 +204,9 @@ def test_sustained_acceleration_is_rejected_then_recovered():
     acc[push] += quat.rotate_inverse(m["q"][push], np.array([4.0, 0.0, 4.0]))  # forward and up
     res = att.AttitudeFilter().update_batch(m["gyr"], acc, 0.01)
     assert res.acc_rejected[push].any()
-    after = (m["t"] > 20) & (m["t"] < 30)  # the low-passed force stays off longer than acc_reject_max_s
+    after = (m["t"] > 20) & (
+        m["t"] < 30
+    )  # the low-passed force stays off longer than acc_reject_max_s
     assert np.any(res.flags[after] & att.RECOVERING)
     assert not np.any(res.flags[m["t"] > 32] & (att.RECOVERING | att.ACC_REJECTED))
 
@@ -183,12 +226,18 @@ def test_magnetometer_heading_and_disturbance_rejection():
     dist = (m["t"] > 30) & (m["t"] < 40)
     mag[dist] += quat.rotate_inverse(m["q"][dist], np.array([25.0, 0.0, 0.0]))  # a magnet nearby
     q_true_enu = m["q"]  # truth is already in a north = +Y frame
-    res = att.AttitudeFilter(att.AttitudeSettings(mag=True)).update_batch(m["gyr"], m["acc"], 0.01, mag=mag)
+    res = att.AttitudeFilter(att.AttitudeSettings(mag=True)).update_batch(
+        m["gyr"], m["acc"], 0.01, mag=mag
+    )
     hd = np.rad2deg(heading(res.q, q_true_enu))
     assert np.all(res.flags[dist & (m["t"] > 30.5)] & att.MAG_REJECTED)
     assert hd[(m["t"] > 10)].max() < 3.0
-    naive = att.AttitudeFilter(att.AttitudeSettings(mag=True, mag_norm_th=10.0, mag_dip_th_deg=180.0))
-    hd_naive = np.rad2deg(heading(naive.update_batch(m["gyr"], m["acc"], 0.01, mag=mag).q, q_true_enu))
+    naive = att.AttitudeFilter(
+        att.AttitudeSettings(mag=True, mag_norm_th=10.0, mag_dip_th_deg=180.0)
+    )
+    hd_naive = np.rad2deg(
+        heading(naive.update_batch(m["gyr"], m["acc"], 0.01, mag=mag).q, q_true_enu)
+    )
     assert hd_naive[dist].max() > 3 * hd[dist].max()
     # without magnetometer the heading is free but the tilt is the same quality
     q6 = att.estimate_orientation(m["gyr"], m["acc"], m["rate"])
@@ -208,3 +257,20 @@ def test_settings_validation_and_estimate_orientation_shapes():
     import weldsense as ws
 
     assert ws.estimate_orientation is att.estimate_orientation
+
+
+def test_missing_samples_are_bridged():
+    m = motion(seed=11)
+    gyr, acc = m["gyr"].copy(), m["acc"].copy()
+    acc[0] = np.nan  # nothing to start from: skipped
+    acc[1500:1520] = np.nan  # an accelerometer dropout
+    gyr[2500] = np.nan  # one lost gyro sample
+    res = att.AttitudeFilter().update_batch(gyr, acc, 0.01)
+    ref = att.AttitudeFilter().update_batch(m["gyr"], m["acc"], 0.01)
+    assert np.all(np.isfinite(res.q)) and np.all(np.isfinite(res.bias))
+    assert res.acc_rejected[1500:1520].all() and res.acc_rejected[0]
+    inc = np.rad2deg(inclination(res.q, m["q"]))
+    assert inc[m["t"] > 3.5].max() < 1.0
+    assert np.rad2deg(quat.angle_between(res.q[3000:], ref.q[3000:])).max() < 0.5
+    py = att.AttitudeFilter().update_batch(gyr[:1600], acc[:1600], 0.01, reference=True)
+    np.testing.assert_allclose(py.q, res.q[:1600], atol=1e-12, rtol=0)

@@ -12,14 +12,26 @@ from weldsense.imu import calibration as cal
 G = 9.80665
 
 
-def static_recording(n_pos=12, rate=200.0, hold=4.0, move=2.0, seed=0, bias_w=(0.01, -0.02, 0.005),
-                     bias_a=(0.12, -0.08, 0.15), noise=True):
+def static_recording(
+    n_pos=12,
+    rate=200.0,
+    hold=4.0,
+    move=2.0,
+    seed=0,
+    bias_w=(0.01, -0.02, 0.005),
+    bias_a=(0.12, -0.08, 0.15),
+    noise=True,
+):
     """Holds in n_pos orientations (the 6 axis-up/down poses first, then random ones),
     joined by smooth rotations; measured a = S_a f + b_a + noise, ω = S_w ω + b_w + noise."""
     rng = np.random.default_rng(seed)
     S_a = np.eye(3) + np.diag(rng.uniform(-0.02, 0.02, 3))
-    S_a += np.triu(rng.uniform(-0.01, 0.01, (3, 3)), 1) + np.tril(rng.uniform(-0.01, 0.01, (3, 3)), -1)
-    six = quat.from_rotvec(np.pi / 2 * np.array([[0, 0, 0], [2, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0]]))
+    S_a += np.triu(rng.uniform(-0.01, 0.01, (3, 3)), 1) + np.tril(
+        rng.uniform(-0.01, 0.01, (3, 3)), -1
+    )
+    six = quat.from_rotvec(
+        np.pi / 2 * np.array([[0, 0, 0], [2, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0]])
+    )
     rnd = rng.normal(size=(max(0, n_pos - 6), 4))
     poses = np.vstack([six, rnd / np.linalg.norm(rnd, axis=1, keepdims=True)])[:n_pos]
     dt = 1.0 / rate
@@ -44,8 +56,17 @@ def static_recording(n_pos=12, rate=200.0, hold=4.0, move=2.0, seed=0, bias_w=(0
     if noise:
         acc = acc + 0.02 * rng.standard_normal(acc.shape)
         gyr = gyr + 0.002 * rng.standard_normal(gyr.shape)
-    return dict(gyr=gyr, acc=acc, rate=rate, S_a=S_a, b_a=np.asarray(bias_a), b_w=np.asarray(bias_w),
-                rest=np.concatenate(rest), q=q, w=w)
+    return dict(
+        gyr=gyr,
+        acc=acc,
+        rate=rate,
+        S_a=S_a,
+        b_a=np.asarray(bias_a),
+        b_w=np.asarray(bias_w),
+        rest=np.concatenate(rest),
+        q=q,
+        w=w,
+    )
 
 
 def upper_factor(C):
@@ -128,7 +149,11 @@ def test_yaml_round_trip_and_errors(tmp_path):
     c = cal.calibrate_imu(r["gyr"], r["acc"], r["rate"], g=G)
     p = c.save(tmp_path / "imu.yaml")
     d = cal.load_imu_calibration(p)
-    for a, b in ((d.gyro_bias, c.gyro_bias), (d.acc_bias, c.acc_bias), (d.acc_matrix, c.acc_matrix)):
+    for a, b in (
+        (d.gyro_bias, c.gyro_bias),
+        (d.acc_bias, c.acc_bias),
+        (d.acc_matrix, c.acc_matrix),
+    ):
         np.testing.assert_array_equal(a, b)
     assert d.info["positions"] == 12
     bad = tmp_path / "bad.yaml"
@@ -162,7 +187,9 @@ def test_cli_calibrate_imu_writes_yaml(tmp_path, capsys):
     c = cal.load_imu_calibration(out)
     assert np.abs(c.acc_bias - r["b_a"]).max() < 0.01
     assert "12 orientations" in capsys.readouterr().out
-    assert main(["calibrate-imu", str(sess), "--out", str(out)]) == 2  # no overwrite without --force
+    assert (
+        main(["calibrate-imu", str(sess), "--out", str(out)]) == 2
+    )  # no overwrite without --force
     assert "exists" in capsys.readouterr().err
     assert main(["calibrate-imu", str(sess), "--out", str(out), "--force"]) == 0
     with pytest.raises(SystemExit) as e:

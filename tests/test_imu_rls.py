@@ -26,7 +26,9 @@ def test_rls_lambda_one_equals_batch_least_squares():
     for u, y in zip(U, d, strict=True):
         f.update(u, y)
     sw = np.sqrt(lam ** np.arange(n - 1, -1, -1))
-    np.testing.assert_allclose(f.W, np.linalg.lstsq(U * sw[:, None], d * sw, rcond=None)[0], atol=1e-7)
+    np.testing.assert_allclose(
+        f.W, np.linalg.lstsq(U * sw[:, None], d * sw, rcond=None)[0], atol=1e-7
+    )
 
 
 def test_rls_complex_and_vector_outputs():
@@ -56,7 +58,11 @@ def test_batch_equals_per_sample_reference():
     rng = np.random.default_rng(2)
     x = np.cumsum(rng.normal(size=2000)) * 0.1 + rng.normal(size=2000) * 0.3
     for threshold in (None, 0.8):
-        cls = rls.ARPredictor(4, 0.95, 1e-2) if threshold is None else rls.SwitchingPredictor(4, 0.95, 1e-2, threshold)
+        cls = (
+            rls.ARPredictor(4, 0.95, 1e-2)
+            if threshold is None
+            else rls.SwitchingPredictor(4, 0.95, 1e-2, threshold)
+        )
         ref = np.array([cls.update(v) for v in x])
         np.testing.assert_allclose(rls.filter_signal(x, 4, 0.95, 1e-2, threshold), ref, atol=1e-9)
     two = rls.filter_signal(np.stack([x, -x], axis=1), 4, 0.95, 1e-2)
@@ -71,7 +77,9 @@ def angle_signal(seed, fs=100.0, noise_deg=0.5, step_deg=15.0):
     """A torch angle: slow sway, a step (the welder re-grips) at 30 s, seeded sensor noise."""
     rng = np.random.default_rng(seed)
     t = np.arange(0, 60, 1 / fs)
-    clean = 10 * np.sin(2 * np.pi * 0.05 * t + rng.uniform(0, 2 * np.pi)) + 2 * np.sin(2 * np.pi * 0.3 * t)
+    clean = 10 * np.sin(2 * np.pi * 0.05 * t + rng.uniform(0, 2 * np.pi)) + 2 * np.sin(
+        2 * np.pi * 0.3 * t
+    )
     clean = clean + step_deg * (t >= 30)
     return t, clean, clean + noise_deg * rng.standard_normal(len(t))
 

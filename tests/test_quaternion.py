@@ -169,3 +169,15 @@ def test_gyro_integration_matches_scipy_and_numba():
     np.testing.assert_allclose(step, q_exp[1], atol=1e-15)
     with pytest.raises(ValueError, match="method"):
         quat.integrate_gyro(q_true[0], w, dt, method="euler")
+
+
+def test_numba_exp_series_branch_matches_sin_cos():
+    # both sides of the Taylor threshold |v| = 0.02, against the closed form in long double
+    for a in np.concatenate(
+        [np.logspace(-12, np.log10(0.0199999), 40), np.linspace(0.02, 0.5, 20)]
+    ):
+        v = a * np.array([0.6, -0.48, 0.64])
+        w, x, y, z = qnb.exp_s(*v)
+        al = np.longdouble(a)
+        assert abs(w - float(np.cos(al))) < 2e-16
+        assert abs(x - float(np.sin(al) / al * np.longdouble(v[0]))) < 2e-16

@@ -79,7 +79,9 @@ def test_messages_and_arrows(proc, q, value, msg):
 def test_aim_sign_follows_the_world_frame():
     """+Y is the welder's left looking along travel (X forward, Z up): a tip at +Y must move right."""
     b = load_procedure("gmaw-flat-butt").bands["aim"]
-    assert np.allclose(np.cross([1, 0, 0], [0, 1, 0]), [0, 0, 1])  # X x Y = Z: Y is left of X seen from above
+    assert np.allclose(
+        np.cross([1, 0, 0], [0, 1, 0]), [0, 0, 1]
+    )  # X x Y = Z: Y is left of X seen from above
     assert advice(b, +1) == "aim right"
 
 
@@ -92,7 +94,11 @@ def test_arc_off_clears_and_columns_accepted():
 
 
 def test_offline_events_equal_live_loop_and_split_state():
-    spec = PassSpec(duration_s=20, rate_hz=100, shifts=[Shift(5, "travel_angle", 15, 1.0), Shift(12, "ctwd", -2.0, 1.5)])
+    spec = PassSpec(
+        duration_s=20,
+        rate_hz=100,
+        shifts=[Shift(5, "travel_angle", 15, 1.0), Shift(12, "ctwd", -2.0, 1.5)],
+    )
     df = synthetic_pass("gtaw-flat-butt", spec, seed=2)
     ev = events(df, "gtaw-flat-butt")
     msgs = [e.message for e in ev if e.kind == "correct"]

@@ -58,7 +58,10 @@ def test_every_preset_value_has_a_source_comment():
         text = f.read_text()
         for line in text.splitlines():
             if line.startswith("[") and line.strip() != "[procedure]":
-                assert "#" in line and any(k in line for k in ("Lincoln", "Miller", "AWS")), (f.name, line)
+                assert "#" in line and any(k in line for k in ("Lincoln", "Miller", "AWS")), (
+                    f.name,
+                    line,
+                )
 
 
 def test_load_from_path_and_weights(tmp_path):
@@ -106,3 +109,9 @@ def test_procedure_for_process():
     assert procedure_for("GMAW").name == "gmaw-flat-butt"
     assert procedure_for("smaw").name == "smaw-flat-butt"
     assert procedure_for("GTAW", "fillet").name == "gtaw-fillet"
+
+
+def test_relative_path_from_the_session_folder(tmp_path):
+    (tmp_path / "procs").mkdir()
+    (tmp_path / "procs" / "mine.toml").write_text(GOOD)
+    assert load_procedure("procs/mine.toml", base_dir=tmp_path).name == "my-proc"

@@ -14,7 +14,7 @@ def _flat(n=1000, fs=100.0):
     t = np.arange(n) / fs
     p = load_procedure("gtaw-flat-butt")
     df = pd.DataFrame({"t_ns": (5_000_000_000 + np.round(t * 1e9)).astype(np.int64)})
-    for q, b in p.bands.items():
+    for b in p.bands.values():
         df[b.column] = b.target
     df["arc_on"] = True
     return t, df
@@ -43,8 +43,10 @@ def test_closed_form_stats_and_score():
 
 def test_weights_nan_and_arc_mask(tmp_path):
     p = tmp_path / "w.toml"
-    p.write_text("[travel_angle]\ntarget = 17.5\nlow = 10\nhigh = 25\nweight = 3\n"
-                 "[ctwd]\ntarget = 2.4\nlow = 1.6\nhigh = 3.2\n")
+    p.write_text(
+        "[travel_angle]\ntarget = 17.5\nlow = 10\nhigh = 25\nweight = 3\n"
+        "[ctwd]\ntarget = 2.4\nlow = 1.6\nhigh = 3.2\n"
+    )
     t, df = _flat()
     x = np.full(t.size, 17.5)
     x[t >= 8.0] = 40.0  # last 2 s out
@@ -76,7 +78,9 @@ def test_missing_quantity_is_left_out_of_the_score():
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_arc_on_detection_finds_the_pass(seed):
     rng = np.random.default_rng(seed)
-    spec = PassSpec(duration_s=float(rng.uniform(10, 20)), lead_s=float(rng.uniform(1.5, 3.0)), rate_hz=100)
+    spec = PassSpec(
+        duration_s=float(rng.uniform(10, 20)), lead_s=float(rng.uniform(1.5, 3.0)), rate_hz=100
+    )
     df = synthetic_pass("gtaw-flat-butt", spec, seed=seed)
     t = (df.t_ns - df.t_ns[0]).to_numpy() * 1e-9
     m = arc_on(df, load_procedure("gtaw-flat-butt"))
@@ -97,8 +101,13 @@ def test_no_position_means_all_arc_on():
 def test_score_of_a_pass_with_a_known_excursion():
     """A corrected shift of travel angle: the time out of band follows from the exponential."""
     size, tau = 20.0, 2.0
-    spec = PassSpec(duration_s=30, rate_hz=200, shifts=[Shift(10.0, "travel_angle", size, tau)],
-                    noise={}, tremor_amp_deg=0.0)
+    spec = PassSpec(
+        duration_s=30,
+        rate_hz=200,
+        shifts=[Shift(10.0, "travel_angle", size, tau)],
+        noise={},
+        tremor_amp_deg=0.0,
+    )
     df = synthetic_pass("gtaw-flat-butt", spec, seed=0)
     r = scoring.score(df, "gtaw-flat-butt")
     b = load_procedure("gtaw-flat-butt").bands["travel_angle"]

@@ -27,7 +27,8 @@ def add_arguments(p):
     pl.add_argument("--plane", metavar="IMAGE", help="a view of the board lying in the side plane y = 0")
     pl.add_argument("--plane-frame", type=int, metavar="N", help="use frame N of --session as the plane view")
     pl.add_argument("--plane-origin", default="0,0,0", metavar="X,Y,Z",
-                    help="W position (mm) of the board's first inner corner (top-left in the image); board x "
+                    help="W position (mm) of the board's first inner corner (top-left in the image), write "
+                         "--plane-origin=-80,0,150 for negative values; board x "
                          "runs along +X_W, board y along -Z_W (default 0,0,0)")
     p.add_argument("--debug-dir", metavar="DIR", help="write images of the detected corners and the undistorted views")
     p.add_argument("--force", action="store_true", help="overwrite an existing --out file")

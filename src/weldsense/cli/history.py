@@ -13,8 +13,11 @@ weldsense history --welder alice --history ~/welds/history.db
 def add_arguments(p):
     p.add_argument("--welder", help="only this welder's passes")
     p.add_argument("--procedure", help="only passes on this procedure")
-    p.add_argument("--history", metavar="PATH", help="database file (default: $WELDSENSE_HISTORY or "
-                   "~/.local/share/weldsense/history.db)")
+    p.add_argument(
+        "--history",
+        metavar="PATH",
+        help="database file (default: $WELDSENSE_HISTORY or ~/.local/share/weldsense/history.db)",
+    )
     p.add_argument("--limit", type=int, default=30, help="show the last N passes (default 30)")
 
 
@@ -24,13 +27,22 @@ def format_table(rows, limit=30) -> str:
     head = ["id", "date", "welder", "procedure", "score"] + [f"{q}%" for q in QUANTITY_NAMES]
     body = []
     for r in rows[-limit:]:
+
         def f(v, spec=".0f"):
             return "–" if v is None else format(v, spec)
 
         body.append([str(r["id"]), str(r["date"])[:16].replace("T", " "), str(r["welder"]), str(r["procedure"] or "–"),
                      f(r["score"], ".1f")] + [f(r.get(f"{q}_pct")) for q in QUANTITY_NAMES])  # fmt: skip
-    widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
-    line = lambda cells: "  ".join(c.rjust(w) if i >= 4 or i == 0 else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths, strict=True)))  # noqa: E731
+    widths = [
+        max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)
+    ]
+
+    def line(cells):
+        return "  ".join(
+            c.rjust(w) if i >= 4 or i == 0 else c.ljust(w)
+            for i, (c, w) in enumerate(zip(cells, widths, strict=True))
+        )
+
     return "\n".join([line(head), line(["-" * w for w in widths])] + [line(b) for b in body])
 
 
@@ -57,5 +69,7 @@ def run(args) -> int:
         tr = score_trend(sc)
         trend = "–" if tr is None else f"{tr:+.2f} points per pass"
         n = sum(s is not None for s in sc)
-        print(f"{w}: {n} scored pass(es), last {sc[-1] if sc[-1] is None else round(sc[-1], 1)}, trend {trend}")
+        print(
+            f"{w}: {n} scored pass(es), last {sc[-1] if sc[-1] is None else round(sc[-1], 1)}, trend {trend}"
+        )
     return 0

@@ -46,6 +46,7 @@ def run(args) -> int:
     import ipaddress
     import logging
     import signal
+    import sys
     import tempfile
     import threading
     from pathlib import Path
@@ -56,6 +57,9 @@ def run(args) -> int:
     from ..live.sources import open_source
 
     log = logging.getLogger("weldsense.live")
+    # source, engine, recorder and server threads share the GIL: switch often so the
+    # socket thread is never held up for long by a frame being tracked
+    sys.setswitchinterval(0.001)
     sensors = tuple(s.strip() for s in args.sensors.split(",") if s.strip())
     if not set(sensors) <= {"imu", "vision"} or "imu" not in sensors:
         raise ConfigError(f"--sensors: expected imu or imu,vision, got {args.sensors!r}")

@@ -11,11 +11,21 @@ weldsense report OUT --procedure gmaw-fillet --history ~/welds/history.db
 
 
 def add_arguments(p):
-    p.add_argument("out", help="output folder of 'weldsense process' (holds estimates.csv, summary.json)")
-    p.add_argument("--procedure", help="procedure preset name or TOML file (default: the one in summary.json)")
-    p.add_argument("--history", metavar="PATH", help="history database for the comparison with previous passes "
-                   "(default: $WELDSENSE_HISTORY or ~/.local/share/weldsense/history.db)")
-    p.add_argument("--no-history", action="store_true", help="leave out the comparison with previous passes")
+    p.add_argument(
+        "out", help="output folder of 'weldsense process' (holds estimates.csv, summary.json)"
+    )
+    p.add_argument(
+        "--procedure", help="procedure preset name or TOML file (default: the one in summary.json)"
+    )
+    p.add_argument(
+        "--history",
+        metavar="PATH",
+        help="history database for the comparison with previous passes "
+        "(default: $WELDSENSE_HISTORY or ~/.local/share/weldsense/history.db)",
+    )
+    p.add_argument(
+        "--no-history", action="store_true", help="leave out the comparison with previous passes"
+    )
 
 
 def run(args) -> int:
@@ -26,7 +36,9 @@ def run(args) -> int:
 
     out = Path(args.out)
     if not out.is_dir():
-        raise SessionError(f"{out}: no such output folder (expected the --out folder of 'weldsense process')")
+        raise SessionError(
+            f"{out}: no such output folder (expected the --out folder of 'weldsense process')"
+        )
     history = False if args.no_history else (args.history or None)
     path = write_report(out, procedure=args.procedure, history=history)
     import json

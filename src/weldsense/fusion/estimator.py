@@ -66,6 +66,8 @@ def pack_coefficients(settings: FusionSettings, geometry: Geometry, use_vision: 
     c[L.C_TIP_V0] = s.tip_init_vel_std
     c[L.C_TIP_B0] = s.tip_init_bias_std
     c[L.C_AIM_PRIOR] = s.aim_prior_noise
+    c[L.C_TIP_HOLD] = s.tip_hold_s
+    c[L.C_HEADING_SCAN] = 1.0 if s.heading_scan else 0.0
     c[L.C_HSTAY] = s.health_stay
     c[L.C_HOK] = s.health_ok
     c[L.C_CHI1] = chi2.ppf(s.gate_prob, 1)
@@ -99,6 +101,7 @@ def new_state() -> np.ndarray:
     s[L.HV : L.HV + 3] = [0.05, 0.15, 0.80]  # vision: not seen yet
     s[L.HI : L.HI + 3] = [0.90, 0.08, 0.02]
     s[L.NIS_G] = np.nan
+    s[L.T_TIP] = -np.inf
     return s
 
 

@@ -43,16 +43,19 @@ Corrections:
   (pinhole + Brown–Conrady distortion); H by finite differences of h over δθ.
 * marker: z = q_meas, y = 2 log(q̂* ⊗ q_meas), H = [I, 0].
 
-Tip filter (per world axis i, state [p_i, v_i, β_i] of the IMU point, β = acc bias in W):
+When no vision tip has come for ``tip_hold_s`` the tip coasts at constant velocity
+(u − β := 0) instead of double-integrating the accelerometer, whose bias and the
+gravity leaking through tilt errors would make it run away.
 
-    u = R_WT f_T − g e_z                           (gravity-free IMU acceleration in W)
+Tip filter (per world axis i, state [p_i, v_i, β_i] of the tip, β = acc bias in W):
+
+    u = R_WT (f_T − α × r − ω × (ω × r)) − g e_z     (tip acceleration; r = t_TS, the IMU
+                                                    in T, α = dω/dt by differences)
     p ← p + v Δt + ½ (u − β) Δt²,  v ← v + (u − β) Δt
     F = [[1, Δt, −Δt²/2], [0, 1, −Δt], [0, 0, 1]]
     Q = σ_a² [[Δt³/3, Δt²/2, 0], [Δt²/2, Δt, 0], [0, 0, 0]] + diag(0, 0, σ_β² Δt)
 
-The IMU sits at t_TS in T (the lever arm); a vision tip z_tip measures
-p_IMU − R_WT t_TS, so the filter is corrected with z_tip + R_WT t_TS and reports
-the tip as p − R_WT t_TS (no differentiated gyro needed for the lever arm).
+A vision tip measures p directly (H = [1, 0, 0] per axis).
 
 Sensor health (X1): per sensor a 3-state hidden Markov model (good, degraded, lost),
 forward-filtered: π ← normalise(B[:, o] ⊙ Aᵀ π), with sticky A (stay = health_stay).
@@ -164,6 +167,9 @@ from .layout import (
     R_VTIP,
     T_FRAME,
     T_GRAV,
+    T_TIP,
+    C_TIP_HOLD,
+    C_HEADING_SCAN,
     T_LAST,
     T_VIS,
     P,
@@ -515,8 +521,8 @@ def lever_W(s, c):
 
 @njit(cache=True)
 def tip_seed(s, c, x, y, z):
-    rx, ry, rz = lever_W(s, c)
-    s[P], s[P + 1], s[P + 2] = x + rx, y + ry, z + rz
+    s[P], s[P + 1], s[P + 2] = x, y, z
+    s[T_TIP] = s[T_LAST]
     for i in range(3):
         s[V + i] = 0.0
         s[BA + i] = 0.0
@@ -577,8 +583,26 @@ def imu_step(s, c, t, gx, gy, gz, ax, ay, az, row):
         # (using ω_{k-1} alone would lag the orientation by half a sample)
         att_propagate(s, c, 0.5 * (s[OMEGA] + ox), 0.5 * (s[OMEGA + 1] + oy), 0.5 * (s[OMEGA + 2] + oz), dt)
         if s[POS_INIT] == 1.0:
-            bx, by, bz = rotate_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], fx, fy, fz)
-            tip_propagate(s, c, bx, by, bz - c[C_G], dt)
+            if t - s[T_TIP] <= c[C_TIP_HOLD]:
+                # tip acceleration: f_T minus the IMU's motion about the tip,
+                # α × r + ω × (ω × r) with r = t_TS (α by differences of ω; its
+                # integral telescopes, so the differencing noise does not accumulate)
+                rx_, ry_, rz_ = c[C_T_TS], c[C_T_TS + 1], c[C_T_TS + 2]
+                alx = (ox - s[OMEGA]) / dt
+                aly = (oy - s[OMEGA + 1]) / dt
+                alz = (oz - s[OMEGA + 2]) / dt
+                wrx = oy * rz_ - oz * ry_
+                wry = oz * rx_ - ox * rz_
+                wrz = ox * ry_ - oy * rx_
+                ex = aly * rz_ - alz * ry_ + (oy * wrz - oz * wry)
+                ey = alz * rx_ - alx * rz_ + (oz * wrx - ox * wrz)
+                ez = alx * ry_ - aly * rx_ + (ox * wry - oy * wrx)
+                bx, by, bz = rotate_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], fx - ex, fy - ey, fz - ez)
+                tip_propagate(s, c, bx, by, bz - c[C_G], dt)
+            else:
+                # vision tip lost for a while: the double-integrated accelerometer would
+                # run away (bias, tilt leaking gravity), so coast at constant velocity
+                tip_propagate(s, c, s[BA], s[BA + 1], s[BA + 2], dt)
     s[OMEGA], s[OMEGA + 1], s[OMEGA + 2] = ox, oy, oz
     # rest detector: EMA of mean and mean square over rest_window_s
     al = min(1.0, dt / c[C_REST_TAU]) if dt > 0.0 else 0.0
@@ -656,10 +680,9 @@ def _write_row(s, c, row, flags, nis_g):
     for i in range(4):
         row[R_Q + i] = s[Q + i]
     if s[POS_INIT] == 1.0:
-        rx, ry, rz = lever_W(s, c)
-        row[R_TIP] = s[P] - rx
-        row[R_TIP + 1] = s[P + 1] - ry
-        row[R_TIP + 2] = s[P + 2] - rz
+        row[R_TIP] = s[P]
+        row[R_TIP + 1] = s[P + 1]
+        row[R_TIP + 2] = s[P + 2]
         for i in range(3):
             row[R_VTIP + i] = s[V + i]
             row[R_PPDIAG + i] = s[PP + 9 * i]
@@ -738,10 +761,9 @@ def vision_step(s, c, o, d):
         if not math.isfinite(tx):
             if s[POS_INIT] != 1.0:
                 return 0
-            rx, ry, rz = lever_W(s, c)
-            tx, ty, tz = s[P] - rx, s[P + 1] - ry, s[P + 2] - rz
+            tx, ty, tz = s[P], s[P + 1], s[P + 2]
         alpha = o[O_ANGLE]
-        if s[INIT] == 1.0:
+        if s[INIT] == 1.0 and c[C_HEADING_SCAN] != 0.0:
             _heading_scan(s, c, alpha, tx, ty, tz)
             qw, qx, qy, qz = mul_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], e[0], e[1], e[2], e[3])
         h0 = predict_angle(c, qw, qx, qy, qz, tx, ty, tz)
@@ -833,14 +855,14 @@ def _tip_from_vision(s, c, o, kind, qf, d):
     if s[POS_INIT] != 1.0:
         tip_seed(s, c, z0, z1 if kind == 2 else 0.0, z2)
         return
-    rx, ry, rz = lever_W(s, c)
-    z = (z0 + rx, z1 + ry, z2 + rz)
+    z = (z0, z1, z2)
     r = c[C_VIS_POS] / qf
+    s[T_TIP] = o[O_T]
     if kind == 1:
         # silhouette: x and z measured on the side plane; y = 0 as a soft prior (aim unobservable)
         d[D_POS_INNOV] = tip_update_axis(s, 0, z[0], r * r)
         d[D_POS_INNOV + 2] = tip_update_axis(s, 2, z[2], r * r)
-        d[D_POS_INNOV + 1] = tip_update_axis(s, 1, ry, c[C_AIM_PRIOR] ** 2)
+        d[D_POS_INNOV + 1] = tip_update_axis(s, 1, 0.0, c[C_AIM_PRIOR] ** 2)
     else:
         for i in range(3):
             sp = o[O_SPOS + i]

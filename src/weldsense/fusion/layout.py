@@ -11,8 +11,8 @@ are compile-time constants for numba.
 Q = 0  # q_WT [w, x, y, z]
 BG = 4  # gyro bias, expressed in T (b_T = R_TS b_S), rad/s
 PA = 7  # 6x6 covariance of [δθ (T), δb_g (T)], row-major
-P = 43  # IMU position in W, m (the tip is P − R_WT t_TS)
-V = 46  # IMU velocity in W, m/s
+P = 43  # tip position in W, m
+V = 46  # tip velocity in W, m/s
 BA = 49  # accelerometer bias in W (absorbs gravity leaking through tilt errors), m/s²
 PP = 52  # 3 blocks of 3x3: covariance of [p_i, v_i, ba_i] for world axis i
 T_LAST = 79  # time of the last IMU sample, s (NaN before the first)
@@ -33,6 +33,7 @@ POS_INIT = 107  # 1 once the tip filter has been seeded by a vision tip
 T_GRAV = 108  # time of the last gravity update
 NIS_G = 109  # last gravity NIS
 T_FRAME = 110  # time of the last frame event (any quality)
+T_TIP = 111  # time of the last vision tip update
 N_STATE = 112
 
 # ---- flags (bit positions follow settings.FLAG_NAMES) --------------------------------
@@ -66,7 +67,7 @@ C_REST_TAU = 16
 C_ZR_NOISE = 17
 C_TIP_ACC = 18
 C_TIP_BIAS = 19
-C_SPARE = 20
+C_TIP_HOLD = 20  # s without a vision tip after which the tip coasts
 C_TIP_V0 = 21
 C_TIP_B0 = 22
 C_AIM_PRIOR = 23
@@ -90,7 +91,8 @@ C_MARKER = 64  # 1 marker mode (poses), 0 silhouette
 C_USE_VIS = 65  # 0: IMU only
 C_GYR_RANGE = 66  # gyro range: |ω| at or above it counts as saturated, rad/s
 C_ACC_RANGE = 67  # accelerometer range, m/s²
-N_COEF = 68
+C_HEADING_SCAN = 68  # 1: fix the heading from the first silhouette angle
+N_COEF = 70
 
 # ---- vision observation rows (batch input) ------------------------------------------
 O_T = 0  # capture time on the IMU clock (stamp − time offset), s

@@ -51,14 +51,25 @@ def _good(observations, time_offset):
     return out
 
 
-def mounting_from_poses(t, gyr, poses, max_gap_s=0.1) -> Mounting | None:
-    """Wahba/hand-eye on angular velocities; poses: list of (capture time, R_WT 3x3)."""
+def mounting_from_poses(t, gyr, poses, baseline_s=0.2) -> Mounting | None:
+    """Wahba/hand-eye on angular velocities; poses: list of (capture time, R_WT 3x3).
+
+    Rates are taken over a baseline of ~``baseline_s`` (several frames) so that the pose
+    noise, divided by the baseline, stays below the welder's angular rates.
+    """
     from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation
 
     G = _gyro_integral(t, gyr)
     wT, wS = [], []
-    for (t0, R0), (t1, R1) in zip(poses[:-1], poses[1:], strict=False):
+    tp = np.array([p[0] for p in poses])
+    max_gap_s = 2.0 * baseline_s
+    pairs = []
+    for i, t0 in enumerate(tp):
+        j = int(np.searchsorted(tp, t0 + baseline_s))
+        if j < len(tp):
+            pairs.append((poses[i], poses[j]))
+    for (t0, R0), (t1, R1) in pairs:
         dt = t1 - t0
         if not (0 < dt <= max_gap_s) or t0 < t[0] or t1 > t[-1]:
             continue
@@ -127,9 +138,6 @@ def mounting_from_silhouette(t, gyr, acc, obs, camera, torch_length_m, settings=
         for ph in np.radians([0, 90, 180, 270]):
             for psi in np.radians([0, 90, 180, 270]):
                 x0 = np.array([th, ph, psi])
-                r0 = resid(x0)
-                if best is not None and np.mean(r0 * r0) > 4 * best[0]:
-                    pass
                 sol = least_squares(resid, x0, loss="soft_l1", f_scale=0.02, max_nfev=60)
                 cost = float(np.mean(resid(sol.x) ** 2))
                 if best is None or cost < best[0]:

@@ -21,7 +21,7 @@ class FusionSettings:
     Orientation / bias (error state δθ in T, δb_g in T):
 
     * ``gyro_noise`` — gyro white noise density σ_g, rad/s/√Hz (default 0.003).
-    * ``gyro_bias_walk`` — bias random walk σ_bw, rad/s/√s (default 2e-4; covers thermal
+    * ``gyro_bias_walk`` — bias random walk σ_bw, rad/s/√s (default 5e-4; covers thermal
       drift near the arc).
     * ``init_tilt_std`` — prior std of tilt after gravity alignment, rad (0.05).
     * ``init_heading_std`` — prior std of heading, rad (0.5; vision pins it).
@@ -37,6 +37,10 @@ class FusionSettings:
       turning torch, α × r, tilts the measured gravity by several mrad, so vision
       should dominate the tilt while it is there).
     * ``acc_reject`` — reject the gravity update when ||f| − g| exceeds this, m/s² (0.8).
+
+    * ``heading_scan`` — 1: replace the assumed initial heading by the one that best
+      explains the first good silhouette angle (nearest the assumption); 0: keep the
+      assumption and let the updates refine it (default 1).
 
     Vision update:
 
@@ -62,6 +66,8 @@ class FusionSettings:
       errors leaking gravity), m/s²/√s (0.02).
     * ``tip_init_vel_std`` — m/s (0.02);
       ``tip_init_bias_std`` — m/s² (0.1).
+    * ``tip_hold_s`` — after this long without a vision tip the tip coasts at constant
+      velocity instead of integrating the accelerometer, s (0.3).
     * ``aim_prior_noise`` — std of the "tip on the side plane" pseudo-measurement of
       p_y in silhouette mode, m (0.002).
 
@@ -86,10 +92,11 @@ class FusionSettings:
     """
 
     gyro_noise: float = 0.003
-    gyro_bias_walk: float = 2e-4
+    gyro_bias_walk: float = 5e-4
     init_tilt_std: float = 0.05
     init_heading_std: float = 0.5
     init_bias_std: float = 0.02
+    heading_scan: float = 1.0
     gravity: float = 9.81
     gravity_rate_hz: float = 50.0
     acc_dir_noise: float = 0.1
@@ -108,6 +115,7 @@ class FusionSettings:
     tip_acc_bias_walk: float = 0.02
     tip_init_vel_std: float = 0.02
     tip_init_bias_std: float = 0.1
+    tip_hold_s: float = 0.3
     aim_prior_noise: float = 0.002
     health_stay: float = 0.98
     health_ok: float = 0.5

@@ -198,3 +198,44 @@ def to_session(run: SyntheticRun, T_BS_known=True, path="synthetic"):
         truth=truth,
         t0_ns=t0_ns,
     )
+
+
+def observations_from_sim_truth(session, pixel_noise=0.3, rot_noise=0.003, pos_noise=0.0003, seed=0):
+    """Ideal-tracker observations of a simulated session, from its ``mav0/cam0/truth.csv``.
+
+    Test and benchmark support only (the estimators never read simulator truth): the
+    true tip and tail pixels plus Gaussian pixel noise, the tip on the side plane from
+    the camera ray, and in marker mode the true pose plus noise.  Frames that are not
+    visible or that lie in a vision event give None.  Returns (stamp, Observation|None).
+    """
+    import pandas as pd
+
+    Observation = _observation_class()
+    rng = np.random.default_rng(seed)
+    df = pd.read_csv(session.path / "mav0" / "cam0" / "truth.csv")
+    cam = session.camera
+    tr = session.truth
+    marker = session.rig.vision_mode == "marker"
+    out = []
+    for row in df.itertuples(index=False):
+        stamp = (int(row.t_ns) - session.t0_ns) * 1e-9
+        ev = row.event if isinstance(row.event, str) else ""
+        if not int(row.visible) or ev:
+            out.append((stamp, None))
+            continue
+        uv = np.array([[row.tip_u, row.tip_v], [row.tail_u, row.tail_v]]) + pixel_noise * rng.standard_normal((2, 2))
+        axis = uv[0] - uv[1]
+        axis /= np.linalg.norm(axis)
+        ray, c0 = cam.ray_world(uv[:1])
+        tip_W = c0 + (-c0[1] / ray[0, 1]) * ray[0]
+        pose_WT = cov = None
+        if marker:
+            tc = (int(row.t_capture_ns) - session.t0_ns) * 1e-9
+            k = int(np.clip(np.searchsorted(tr.t, tc), 1, len(tr.t) - 1))
+            w = (tc - tr.t[k - 1]) / (tr.t[k] - tr.t[k - 1])
+            q = quat.normalize((1 - w) * tr.q[k - 1] + w * tr.q[k])
+            p = (1 - w) * tr.p[k - 1] + w * tr.p[k]
+            pose_WT = pose.from_quat(quat.multiply(quat.from_rotvec(rot_noise * rng.standard_normal(3)), q), p + pos_noise * rng.standard_normal(3))
+            cov = np.diag([rot_noise**2] * 3 + [pos_noise**2] * 3)
+        out.append((stamp, Observation(t=stamp, axis_uv=axis, angle_rad=float(np.arctan2(axis[1], axis[0])), tip_uv=uv[0], tail_uv=uv[1], tip_W=tip_W, pose_WT=pose_WT, pose_cov=cov, quality=0.9)))
+    return out

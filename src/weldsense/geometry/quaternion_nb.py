@@ -38,13 +38,21 @@ def mul_s(aw, ax, ay, az, bw, bx, by, bz):
 
 @njit(cache=True, inline="always")
 def exp_s(vx, vy, vz):
-    """exp([0, v]) = [cos|v|, v sin|v|/|v|]; Taylor form of sin|v|/|v| below 1e-8."""
-    a = math.sqrt(vx * vx + vy * vy + vz * vz)
-    if a < 1e-8:
-        s = 1.0 - a * a / 6.0
+    """exp([0, v]) = [cos|v|, v sin|v|/|v|].
+
+    Below |v| = 0.02 (a gyro step of up to ~1°) the Taylor series to a⁶ is used,
+    cos a = 1 − a²/2 + a⁴/24 − a⁶/720 and sin a / a = 1 − a²/6 + a⁴/120 − a⁶/5040;
+    the first omitted terms are below 1e-17, and it spares the sin/cos calls.
+    """
+    a2 = vx * vx + vy * vy + vz * vz
+    if a2 < 4e-4:
+        c = 1.0 - a2 * (0.5 - a2 * (1.0 / 24.0 - a2 * (1.0 / 720.0)))
+        s = 1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0 - a2 * (1.0 / 5040.0)))
     else:
+        a = math.sqrt(a2)
+        c = math.cos(a)
         s = math.sin(a) / a
-    return math.cos(a), vx * s, vy * s, vz * s
+    return c, vx * s, vy * s, vz * s
 
 
 @njit(cache=True, inline="always")
@@ -63,8 +71,8 @@ def rotate_s(w, x, y, z, vx, vy, vz):
 @njit(cache=True, inline="always")
 def normalize_s(w, x, y, z):
     """q / |q| (sign kept)."""
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    return w / n, x / n, y / n, z / n
+    r = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    return w * r, x * r, y * r, z * r
 
 
 # --- array functions ----------------------------------------------------------------

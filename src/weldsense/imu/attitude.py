@@ -29,11 +29,16 @@ inertial frame comes from VQF, Laidig & Seel 2023):
 4. **Bias** — a Kalman filter over b (3 states, covariance P):
    * prediction: P ← P + Q·Ts, Q = σ_init² / T_forget (each diagonal element capped
      at σ_init²: no information is never worse than the initial guess);
-   * in motion: the tilt correction's rate r = 2·vec(q_acc)_xy / Ts is what a bias
-     error δb = b − b̂ makes the frame I drift by: r = −[R_ES δb]_xy.  So z = r with
-     H = −R_ES[0:2, :], R = σ_motion², and the error-state update b̂ ← b̂ + K z;
-   * at rest: z = low-passed gyro (the bias itself), H = I, R = σ_rest².
-   Bias components are clipped to ±bias_max.
+   * in motion: the tilt correction's rate r = 2·vec(q_acc)_xy / Ts is how fast a
+     bias error makes the frame I drift, r = −[R_ES (b − b̂)]_xy, seen through the
+     gravity low-pass.  R_ES and R_ES b̂ go through the same low-pass LP, so
+         z = LP(R_ES b̂)_xy − r ≈ LP(R_ES)_xy b,   H = LP(R_ES)[0:2, :]
+     and the measurement's lag matches its model's (a plain error-state update
+     with the instantaneous R_ES overshoots and diverges);
+   * at rest: z = low-passed gyro (the bias itself), H = I.
+   Measurement noise is given per second of data: the per-sample variance is
+   σ² · (1 s) / Ts, so the gain does not depend on the sampling rate.  Bias
+   components are clipped to ±bias_max.
 
 5. **Rest detection.**  First-order low-pass (τ_rest) of gyro and accelerometer;
    rest when |ω − ω̄| < th_gyr, |a − ā| < th_acc and |ω̄| < th_rest_rate hold
@@ -91,8 +96,8 @@ class AttitudeSettings:
     rest_bias: estimate the gyro bias from the gyro itself at rest.
     bias_sigma_init_dps: initial bias uncertainty (1σ), also the cap of the covariance.
     bias_forgetting_s: time in which the bias covariance grows from 0 to σ_init².
-    bias_sigma_motion_dps: measurement noise (1σ) of the in-motion bias update.
-    bias_sigma_rest_dps: measurement noise (1σ) of the at-rest bias update.
+    bias_sigma_motion_dps: measurement noise (1σ of one second of data) of the in-motion update.
+    bias_sigma_rest_dps: measurement noise (1σ of one second of data) of the at-rest update.
     bias_max_dps: bias estimates are clipped to ±this per axis.
     rest_tau_s: low-pass time constant of the rest detector.
     rest_th_gyr_dps: max gyro deviation from its low-passed mean at rest.
@@ -108,6 +113,11 @@ class AttitudeSettings:
     mag_dip_th_deg: dip deviation that marks the field as disturbed.
     tau_mag_ref_s: low-pass time constant of the reference norm and dip.
     mag_reject_max_s: after this long rejecting, the current field becomes the reference.
+    gyro_forward: which step a gyro sample covers.  False (default): the step ending at
+        t_k, so output k includes ω_k (BROAD and most IMUs, which average over the last
+        interval).  True: the step starting at t_k, the indexing of METHODS.md I1's
+        q_{k+1} = q_k ⊗ exp(Ts/2 ω_k) and of the simulator; ω_k is then integrated at
+        sample k+1 and output k is the orientation at t_k exactly.
     """
 
     tau_acc_s: float = 3.0
@@ -122,7 +132,7 @@ class AttitudeSettings:
     rest_th_gyr_dps: float = 2.0
     rest_th_acc: float = 0.5
     rest_th_rate_dps: float = 5.0
-    rest_min_t_s: float = 1.5
+    rest_min_t_s: float = 1.0
     acc_reject_th: float = 1.0
     acc_reject_max_s: float = 2.0
     gravity: float = 9.81
@@ -132,6 +142,7 @@ class AttitudeSettings:
     mag_dip_th_deg: float = 10.0
     tau_mag_ref_s: float = 20.0
     mag_reject_max_s: float = 60.0
+    gyro_forward: bool = False
 
     def __post_init__(self):
         for f in fields(self):
@@ -139,7 +150,9 @@ class AttitudeSettings:
             if isinstance(v, bool) or f.type in ("bool", bool):
                 continue
             if not (v > 0):  # also refuses NaN; inf is allowed (a switched-off threshold)
-                raise ConfigError(f"attitude settings: {f.name} must be a positive number, got {v!r}")
+                raise ConfigError(
+                    f"attitude settings: {f.name} must be a positive number, got {v!r}"
+                )
 
     def coefficients(self) -> np.ndarray:
         """The constant coefficient vector the compiled step reads (SI units)."""
@@ -167,6 +180,7 @@ class AttitudeSettings:
         c[C_MAG_DIP_TH] = d(self.mag_dip_th_deg)
         c[C_TAU_MAG_REF] = self.tau_mag_ref_s
         c[C_MAG_REJ_MAX] = self.mag_reject_max_s
+        c[C_GYRO_FWD] = float(self.gyro_forward)
         return c
 
 
@@ -194,8 +208,9 @@ class AttitudeSettings:
     C_MAG_DIP_TH,
     C_TAU_MAG_REF,
     C_MAG_REJ_MAX,
-) = range(22)
-_NC = 22
+    C_GYRO_FWD,
+) = range(23)
+_NC = 23
 
 # state indices (one flat float64 vector, so saving/restoring is a copy)
 S_QG = 0  # q_IS, 4
@@ -222,12 +237,13 @@ S_MAG_REJ_T = 49
 S_MAG_INIT = 50  # 0: no reference yet
 S_K_MAG = 51
 S_ALPHA_MAG_REF = 52
-S_INNOV = 53  # correction rate r_E x, y (rad/s), tilt correction angle (rad)
+S_INNOV = 53  # tilt-correction rate r_E x, y (rad/s); slot 55 unused
 S_HEAD = 56  # last heading error (rad)
 S_N = 57
 S_RLP = 58  # Butterworth states (z1, z2) of R_ES rows 0-1 (6 channels)
 S_BLP = 70  # Butterworth states (z1, z2) of [R_ES b̂]_xy (2 channels)
-_NS = 74
+S_GPREV = 74  # previous gyro sample (3) and its step, for gyro_forward
+_NS = 78
 
 
 def initial_state() -> np.ndarray:
@@ -243,7 +259,14 @@ def _bias_update_2(s, h00, h01, h02, h10, h11, h12, z0, z1, var):
 
     S = H P Hᵀ + R;  K = P Hᵀ S⁻¹;  b̂ += K (z − H b̂);  P ← P − K H P.
     """
-    pxx, pxy, pxz, pyy, pyz, pzz = s[S_P], s[S_P + 1], s[S_P + 2], s[S_P + 3], s[S_P + 4], s[S_P + 5]
+    pxx, pxy, pxz, pyy, pyz, pzz = (
+        s[S_P],
+        s[S_P + 1],
+        s[S_P + 2],
+        s[S_P + 3],
+        s[S_P + 4],
+        s[S_P + 5],
+    )
     # PHᵀ (3x2)
     a0 = pxx * h00 + pxy * h01 + pxz * h02
     a1 = pxy * h00 + pyy * h01 + pyz * h02
@@ -277,7 +300,14 @@ def _bias_update_2(s, h00, h01, h02, h10, h11, h12, z0, z1, var):
 @njit(cache=True, inline="always")
 def _bias_update_rest(s, z0, z1, z2, var):
     """Kalman update with z = b + v (H = I, R = var·I): K = P (P + R)⁻¹, b̂ += K (z − b̂), P ← P − K P."""
-    pxx, pxy, pxz, pyy, pyz, pzz = s[S_P], s[S_P + 1], s[S_P + 2], s[S_P + 3], s[S_P + 4], s[S_P + 5]
+    pxx, pxy, pxz, pyy, pyz, pzz = (
+        s[S_P],
+        s[S_P + 1],
+        s[S_P + 2],
+        s[S_P + 3],
+        s[S_P + 4],
+        s[S_P + 5],
+    )
     # S = P + R (symmetric 3x3) and its inverse by cofactors
     axx, axy, axz, ayy, ayz, azz = pxx + var, pxy, pxz, pyy + var, pyz, pzz + var
     cxx = ayy * azz - ayz * ayz
@@ -369,6 +399,15 @@ def _step(s, c, gx, gy, gz, ax, ay, az, mx, my, mz, dt):
         _coeffs_for_dt(s, c, dt)
     flags = 0
     first = s[S_N] == 0.0
+    # a missing (NaN) sample: no gyro -> no rotation over the step; no accelerometer ->
+    # the gravity filter holds its value (substituted below) and nothing is corrected
+    if math.isnan(gx + gy + gz):
+        gx, gy, gz = s[S_B], s[S_B + 1], s[S_B + 2]
+    acc_missing = math.isnan(ax + ay + az)
+    if acc_missing:
+        if first:
+            return ACC_REJECTED  # nothing to start from yet: the state stays untouched
+        ax, ay, az = s[S_ALP], s[S_ALP + 1], s[S_ALP + 2]
 
     # 5. rest detection: first-order low-passes ȳ += α (y − ȳ) of gyro and acc
     if first:
@@ -408,14 +447,29 @@ def _step(s, c, gx, gy, gz, ax, ay, az, mx, my, mz, dt):
     if rest and c[C_REST_BIAS] != 0.0:
         _bias_update_rest(s, s[S_GLP], s[S_GLP + 1], s[S_GLP + 2], c[C_VAR_REST] / dt)
 
-    # 1. strapdown: q_IS ← q_IS ⊗ exp(Ts/2 (ω − b̂))
-    e = exp_s(0.5 * dt * (gx - s[S_B]), 0.5 * dt * (gy - s[S_B + 1]), 0.5 * dt * (gz - s[S_B + 2]))
+    # 1. strapdown: q_IS ← q_IS ⊗ exp(Ts/2 (ω − b̂)), ω the sample covering the step to t_k
+    if c[C_GYRO_FWD] != 0.0:
+        if first:
+            ux, uy, uz, udt = 0.0, 0.0, 0.0, dt
+        else:
+            ux, uy, uz, udt = s[S_GPREV], s[S_GPREV + 1], s[S_GPREV + 2], s[S_GPREV + 3]
+        s[S_GPREV], s[S_GPREV + 1], s[S_GPREV + 2], s[S_GPREV + 3] = gx, gy, gz, dt
+        if first:  # nothing to integrate before the first sample
+            ux, uy, uz = s[S_B], s[S_B + 1], s[S_B + 2]
+    else:
+        ux, uy, uz, udt = gx, gy, gz, dt
+    e = exp_s(
+        0.5 * udt * (ux - s[S_B]), 0.5 * udt * (uy - s[S_B + 1]), 0.5 * udt * (uz - s[S_B + 2])
+    )
     w, x, y, z = mul_s(s[S_QG], s[S_QG + 1], s[S_QG + 2], s[S_QG + 3], e[0], e[1], e[2], e[3])
     w, x, y, z = normalize_s(w, x, y, z)
     s[S_QG], s[S_QG + 1], s[S_QG + 2], s[S_QG + 3] = w, x, y, z
 
     # 2. gravity in I: a_I = q_IS ⊗ a ⊗ q_IS*, low-passed
-    aix, aiy, aiz = rotate_s(w, x, y, z, ax, ay, az)
+    if acc_missing:
+        aix, aiy, aiz = s[S_AF], s[S_AF + 1], s[S_AF + 2]
+    else:
+        aix, aiy, aiz = rotate_s(w, x, y, z, ax, ay, az)
     s[S_T] += dt
     b0, b1, b2, a1, a2 = s[S_BW], s[S_BW + 1], s[S_BW + 2], s[S_BW + 3], s[S_BW + 4]
     startup = s[S_T] <= c[C_TAU_ACC]
@@ -449,7 +503,9 @@ def _step(s, c, gx, gy, gz, ax, ay, az, mx, my, mz, dt):
     # 6. rejection: every sample enters the low-pass (a tap's velocity change is tiny, and
     # leaving samples out would bias the integral); but while the *filtered* specific force
     # is not gravity, |‖ā_I‖ − g| > th (sustained acceleration), the tilt is not corrected.
-    use_acc = True
+    use_acc = not acc_missing
+    if acc_missing:
+        flags |= ACC_REJECTED
     prev_rejected = (int(s[S_FLAGS]) & ACC_REJECTED) != 0
     if abs(math.sqrt(fx * fx + fy * fy + fz * fz) - c[C_G]) > c[C_ACC_REJ] and not startup:
         s[S_REJ_T] += dt
@@ -466,7 +522,7 @@ def _step(s, c, gx, gy, gz, ax, ay, az, mx, my, mz, dt):
     vx, vy, vz = rotate_s(cw, cx, cy, cz, fx, fy, fz)
     vn = math.sqrt(vx * vx + vy * vy + vz * vz)
     r0, r1 = 0.0, 0.0
-    s[S_INNOV], s[S_INNOV + 1], s[S_INNOV + 2] = 0.0, 0.0, 0.0
+    s[S_INNOV], s[S_INNOV + 1] = 0.0, 0.0
     if vn > 0.0 and use_acc:
         vx, vy, vz = vx / vn, vy / vn, vz / vn
         if 1.0 + vz > 1e-9:
@@ -480,7 +536,6 @@ def _step(s, c, gx, gy, gz, ax, ay, az, mx, my, mz, dt):
         r0 = 2.0 * rx / (rw * dt) if rw > 0.0 else 0.0
         r1 = 2.0 * ry / (rw * dt) if rw > 0.0 else 0.0
         s[S_INNOV], s[S_INNOV + 1] = r0, r1
-        s[S_INNOV + 2] = 2.0 * math.atan2(math.sqrt(rx * rx + ry * ry), rw)
 
     # 4c. motion update.  A bias error drifts I at r = −[R_ES (b − b̂)]_xy, seen through
     # the gravity low-pass.  Passing R_ES and R_ES b̂ through the same low-pass makes
@@ -566,7 +621,16 @@ def _step(s, c, gx, gy, gz, ax, ay, az, mx, my, mz, dt):
 @njit(cache=True)
 def _orientation(s):
     """q_ES = q_EI ⊗ q_IS."""
-    return mul_s(s[S_QC], s[S_QC + 1], s[S_QC + 2], s[S_QC + 3], s[S_QG], s[S_QG + 1], s[S_QG + 2], s[S_QG + 3])
+    return mul_s(
+        s[S_QC],
+        s[S_QC + 1],
+        s[S_QC + 2],
+        s[S_QC + 3],
+        s[S_QG],
+        s[S_QG + 1],
+        s[S_QG + 2],
+        s[S_QG + 3],
+    )
 
 
 def _batch_loop(step, s, c, gyr, acc, mag, dt, q, bias, flags, innov):
@@ -574,17 +638,34 @@ def _batch_loop(step, s, c, gyr, acc, mag, dt, q, bias, flags, innov):
     n = gyr.shape[0]
     for k in range(n):
         f = step(
-            s, c, gyr[k, 0], gyr[k, 1], gyr[k, 2], acc[k, 0], acc[k, 1], acc[k, 2],
-            mag[k, 0], mag[k, 1], mag[k, 2], dt[k],
+            s,
+            c,
+            gyr[k, 0],
+            gyr[k, 1],
+            gyr[k, 2],
+            acc[k, 0],
+            acc[k, 1],
+            acc[k, 2],
+            mag[k, 0],
+            mag[k, 1],
+            mag[k, 2],
+            dt[k],
         )
         # q_ES = q_EI ⊗ q_IS
         qw, qx, qy, qz = mul_s(
-            s[S_QC], s[S_QC + 1], s[S_QC + 2], s[S_QC + 3], s[S_QG], s[S_QG + 1], s[S_QG + 2], s[S_QG + 3]
+            s[S_QC],
+            s[S_QC + 1],
+            s[S_QC + 2],
+            s[S_QC + 3],
+            s[S_QG],
+            s[S_QG + 1],
+            s[S_QG + 2],
+            s[S_QG + 3],
         )
         q[k, 0], q[k, 1], q[k, 2], q[k, 3] = qw, qx, qy, qz
         bias[k, 0], bias[k, 1], bias[k, 2] = s[S_B], s[S_B + 1], s[S_B + 2]
         flags[k] = f
-        innov[k, 0], innov[k, 1], innov[k, 2] = s[S_INNOV], s[S_INNOV + 1], s[S_INNOV + 2]
+        innov[k, 0], innov[k, 1] = s[S_INNOV], s[S_INNOV + 1]
 
 
 @njit(cache=True)
@@ -592,16 +673,33 @@ def _batch_nb(s, c, gyr, acc, mag, dt, q, bias, flags, innov):
     n = gyr.shape[0]
     for k in range(n):
         f = _step(
-            s, c, gyr[k, 0], gyr[k, 1], gyr[k, 2], acc[k, 0], acc[k, 1], acc[k, 2],
-            mag[k, 0], mag[k, 1], mag[k, 2], dt[k],
+            s,
+            c,
+            gyr[k, 0],
+            gyr[k, 1],
+            gyr[k, 2],
+            acc[k, 0],
+            acc[k, 1],
+            acc[k, 2],
+            mag[k, 0],
+            mag[k, 1],
+            mag[k, 2],
+            dt[k],
         )
         qw, qx, qy, qz = mul_s(
-            s[S_QC], s[S_QC + 1], s[S_QC + 2], s[S_QC + 3], s[S_QG], s[S_QG + 1], s[S_QG + 2], s[S_QG + 3]
+            s[S_QC],
+            s[S_QC + 1],
+            s[S_QC + 2],
+            s[S_QC + 3],
+            s[S_QG],
+            s[S_QG + 1],
+            s[S_QG + 2],
+            s[S_QG + 3],
         )
         q[k, 0], q[k, 1], q[k, 2], q[k, 3] = qw, qx, qy, qz
         bias[k, 0], bias[k, 1], bias[k, 2] = s[S_B], s[S_B + 1], s[S_B + 2]
         flags[k] = f
-        innov[k, 0], innov[k, 1], innov[k, 2] = s[S_INNOV], s[S_INNOV + 1], s[S_INNOV + 2]
+        innov[k, 0], innov[k, 1] = s[S_INNOV], s[S_INNOV + 1]
 
 
 @dataclass
@@ -626,7 +724,11 @@ class AttitudeState:
         """Largest 1σ of the bias covariance (rad/s)."""
         v = self.vector
         P = np.array(
-            [[v[S_P], v[S_P + 1], v[S_P + 2]], [v[S_P + 1], v[S_P + 3], v[S_P + 4]], [v[S_P + 2], v[S_P + 4], v[S_P + 5]]]
+            [
+                [v[S_P], v[S_P + 1], v[S_P + 2]],
+                [v[S_P + 1], v[S_P + 3], v[S_P + 4]],
+                [v[S_P + 2], v[S_P + 4], v[S_P + 5]],
+            ]
         )
         return float(np.sqrt(max(np.linalg.eigvalsh(P).max(), 0.0)))
 
@@ -671,7 +773,9 @@ class AttitudeFilter:
     def set_state(self, state: AttitudeState) -> None:
         v = np.asarray(state.vector, dtype=float)
         if v.shape != (_NS,):
-            raise ConfigError(f"attitude state: expected a vector of {_NS} numbers, got shape {v.shape}")
+            raise ConfigError(
+                f"attitude state: expected a vector of {_NS} numbers, got shape {v.shape}"
+            )
         self._s = v.copy()
 
     def reset(self) -> None:
@@ -699,9 +803,18 @@ class AttitudeFilter:
         m = (np.nan, np.nan, np.nan) if mag is None else mag
         self.flags = int(
             _step(
-                self._s, self._c, float(gyr[0]), float(gyr[1]), float(gyr[2]),
-                float(acc[0]), float(acc[1]), float(acc[2]),
-                float(m[0]), float(m[1]), float(m[2]), float(dt),
+                self._s,
+                self._c,
+                float(gyr[0]),
+                float(gyr[1]),
+                float(gyr[2]),
+                float(acc[0]),
+                float(acc[1]),
+                float(acc[2]),
+                float(m[0]),
+                float(m[1]),
+                float(m[2]),
+                float(dt),
             )
         )
         return self.q
@@ -719,6 +832,8 @@ class AttitudeFilter:
             _batch_loop(_step.py_func, self._s, self._c, gyr, acc, mag, dts, q, bias, flags, innov)
         else:
             _batch_nb(self._s, self._c, gyr, acc, mag, dts, q, bias, flags, innov)
+        # the correction angle of each sample, |r| Ts (small-angle), outside the hot loop
+        innov[:, 2] = np.hypot(innov[:, 0], innov[:, 1]) * dts
         if n:
             self.flags = int(flags[-1])
         return BatchResult(q, bias, flags, innov)
@@ -762,7 +877,9 @@ def settings_from_dict(d: dict) -> AttitudeSettings:
     known = {f.name for f in fields(AttitudeSettings)}
     for k in d:
         if k not in known:
-            raise ConfigError(f"attitude settings: unknown key {k!r} (known: {', '.join(sorted(known))})")
+            raise ConfigError(
+                f"attitude settings: unknown key {k!r} (known: {', '.join(sorted(known))})"
+            )
     return AttitudeSettings(**d)
 
 

@@ -88,7 +88,9 @@ def detect_rest(gyr, acc, rate_hz, settings: RestSettings | None = None) -> np.n
     if gyr.ndim != 2 or gyr.shape[1] != 3 or acc.shape != gyr.shape:
         raise ValueError(f"gyr and acc must both be (N, 3); got {gyr.shape} and {acc.shape}")
     w = max(2, int(round(s.window_s * rate_hz)))
-    still = (_moving_deviation(gyr, w) < np.deg2rad(s.th_gyr_dps)) & (_moving_deviation(acc, w) < s.th_acc)
+    still = (_moving_deviation(gyr, w) < np.deg2rad(s.th_gyr_dps)) & (
+        _moving_deviation(acc, w) < s.th_acc
+    )
     out = np.zeros(len(gyr), dtype=bool)
     for a, b in _runs(still):
         if (b - a) / rate_hz >= s.min_duration_s:
@@ -114,7 +116,9 @@ def static_gyro_bias(gyr, mask=None) -> np.ndarray:
     gyr = np.asarray(gyr, dtype=float)
     sel = gyr if mask is None else gyr[np.asarray(mask, bool)]
     if len(sel) == 0:
-        raise CalibrationError("static gyro bias: no rest samples (hold the IMU still for a few seconds)")
+        raise CalibrationError(
+            "static gyro bias: no rest samples (hold the IMU still for a few seconds)"
+        )
     return sel.mean(axis=0)
 
 
@@ -171,7 +175,9 @@ def calibrate_accelerometer(means, g=G_STANDARD, full=None):
         c0[diag_idx] = s0
     else:
         c0 = np.full(3, s0)
-    sol = least_squares(resid, np.concatenate([np.zeros(3), c0]), method="lm", xtol=1e-14, ftol=1e-14)
+    sol = least_squares(
+        resid, np.concatenate([np.zeros(3), c0]), method="lm", xtol=1e-14, ftol=1e-14
+    )
     b, C = unpack(sol.x)
     if np.any(np.diag(C) <= 0):  # the sign of each row is free; fix it positive
         C = np.diag(np.sign(np.diag(C))) @ C
@@ -244,8 +250,15 @@ class ImuCalibration:
     @classmethod
     def from_dict(cls, d: dict, where: str = "IMU calibration") -> ImuCalibration:
         if not isinstance(d, dict):
-            raise ConfigError(f"{where}: expected a mapping with gyro_bias_rad_s, acc_bias_m_s2, ...")
-        shapes = {"gyro_bias_rad_s": (3,), "acc_bias_m_s2": (3,), "acc_matrix": (3, 3), "gyro_scale": (3, 3)}
+            raise ConfigError(
+                f"{where}: expected a mapping with gyro_bias_rad_s, acc_bias_m_s2, ..."
+            )
+        shapes = {
+            "gyro_bias_rad_s": (3,),
+            "acc_bias_m_s2": (3,),
+            "acc_matrix": (3, 3),
+            "gyro_scale": (3, 3),
+        }
         known = set(shapes) | {"info"}
         for k in d:
             if k not in known:
@@ -260,18 +273,27 @@ class ImuCalibration:
             except (TypeError, ValueError) as exc:
                 raise ConfigError(f"{where}: {k} must be numbers, got {d[k]!r}") from exc
             if v.shape != shp or not np.all(np.isfinite(v)):
-                raise ConfigError(f"{where}: {k} must be {'3 numbers' if shp == (3,) else 'a 3x3 matrix'}, got {d[k]!r}")
+                raise ConfigError(
+                    f"{where}: {k} must be {'3 numbers' if shp == (3,) else 'a 3x3 matrix'}, got {d[k]!r}"
+                )
             vals[k] = v
-        return cls(vals["gyro_bias_rad_s"], vals["acc_bias_m_s2"], vals["acc_matrix"], vals["gyro_scale"],
-                   dict(d.get("info") or {}))
+        return cls(
+            vals["gyro_bias_rad_s"],
+            vals["acc_bias_m_s2"],
+            vals["acc_matrix"],
+            vals["gyro_scale"],
+            dict(d.get("info") or {}),
+        )
 
     def save(self, path) -> Path:
         import yaml
 
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text("# weldsense IMU calibration: w = G (w_meas - b_w), a = C (a_meas - b_a)\n"
-                     + yaml.safe_dump(self.to_dict(), sort_keys=False))
+        p.write_text(
+            "# weldsense IMU calibration: w = G (w_meas - b_w), a = C (a_meas - b_a)\n"
+            + yaml.safe_dump(self.to_dict(), sort_keys=False)
+        )
         return p
 
     @classmethod
@@ -305,8 +327,9 @@ def _plain(x):
     return x
 
 
-def calibrate_imu(gyr, acc, rate_hz, g=G_STANDARD, rest: RestSettings | None = None,
-                  rotations=None, full=None) -> ImuCalibration:
+def calibrate_imu(
+    gyr, acc, rate_hz, g=G_STANDARD, rest: RestSettings | None = None, rotations=None, full=None
+) -> ImuCalibration:
     """Whole static calibration from one recording held still in several orientations.
 
     Rest segments are found automatically (:func:`detect_rest`); the gyro bias is the
@@ -320,7 +343,9 @@ def calibrate_imu(gyr, acc, rate_hz, g=G_STANDARD, rest: RestSettings | None = N
     mask = detect_rest(gyr, acc, rate_hz, rest)
     segs = rest_segments(mask, rate_hz, rest.trim_s)
     if not segs:
-        raise CalibrationError("IMU calibration: no rest found (hold the IMU still, then turn it, several times)")
+        raise CalibrationError(
+            "IMU calibration: no rest found (hold the IMU still, then turn it, several times)"
+        )
     sel = np.zeros(len(gyr), dtype=bool)
     for a, b in segs:
         sel[a:b] = True

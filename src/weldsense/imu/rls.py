@@ -43,8 +43,14 @@ def _check(order, lam, sigma):
 class RLS:
     """Exponentially weighted RLS: d ≈ Wᴴ U, W (n,) for scalar d or (n, m) for d in C^m."""
 
-    def __init__(self, n: int, lam: float = 0.99, sigma: float = 1e-2, outputs: int | None = None,
-                 dtype=float):
+    def __init__(
+        self,
+        n: int,
+        lam: float = 0.99,
+        sigma: float = 1e-2,
+        outputs: int | None = None,
+        dtype=float,
+    ):
         _check(n, lam, sigma)
         self.n = int(n)
         self.lam = float(lam)
@@ -138,7 +144,9 @@ class SwitchingPredictor(ARPredictor):
 
     switching = True
 
-    def __init__(self, order: int = 4, lam: float = 0.99, sigma: float = 1e-2, threshold: float = 1.0):
+    def __init__(
+        self, order: int = 4, lam: float = 0.99, sigma: float = 1e-2, threshold: float = 1.0
+    ):
         super().__init__(order, lam, sigma)
         if not threshold > 0:
             raise ConfigError(f"switching predictor: threshold must be > 0, got {threshold!r}")
@@ -236,7 +244,11 @@ def filter_signal(x, order=4, lam=0.99, sigma=1e-2, threshold=None):
     th = float(threshold) if sw else 0.0
     if x.ndim == 1:
         return _filter_nb(np.ascontiguousarray(x), int(order), float(lam), float(sigma), th, sw)[0]
-    cols = [_filter_nb(np.ascontiguousarray(x[:, j]), int(order), float(lam), float(sigma), th, sw)[0]
-            for j in range(x.shape[1])]
+    cols = [
+        _filter_nb(np.ascontiguousarray(x[:, j]), int(order), float(lam), float(sigma), th, sw)[0]
+        for j in range(x.shape[1])
+    ]
     return np.stack(cols, axis=1)
+
+
 SwitchingRLS = SwitchingPredictor

@@ -72,6 +72,9 @@ class EngineSettings:
     frames: str = "png" — how a pass records frames ("png" survives a crash; "video" is smaller).
     record_estimates: bool = True — also write the live estimates to PASS/live_estimates.csv.
     process_at_end: bool = True — process the pass offline at stop (report.html) and add it to history.
+    max_frame_lag_s: float = 0.2 — a live frame older than this (s since it arrived) when its turn
+        comes is recorded but not tracked: the engine has fallen behind and the IMU must not wait
+        for vision.  Recordings that must equal offline processing (``replay:``) are never skipped.
     """
 
     publish_hz: float = 60.0
@@ -80,6 +83,7 @@ class EngineSettings:
     frames: str = "png"
     record_estimates: bool = True
     process_at_end: bool = True
+    max_frame_lag_s: float = 0.2
 
     def __post_init__(self):
         if not (1.0 <= self.publish_hz <= 1000.0):
@@ -245,6 +249,8 @@ class Engine:
         self.n_imu = 0
         self.n_frames = 0
         self.n_late = 0
+        self.n_skipped = 0
+        self._by_name = {s.name: s for s in self.sources}
         self.last_observation = None
         self.events: collections.deque = collections.deque(maxlen=20)
         self.current: PassInfo | None = None
@@ -480,9 +486,14 @@ class Engine:
         rec = self._recorder
         if rec is not None:
             rec.put(("frame", ev.t_ns, ev.image))
-        if self.vision:
-            self.last_observation = self.processor.push_frame(t, ev.image)
         self.n_frames += 1
+        if not self.vision:
+            return
+        src = self._by_name.get(ev.source)
+        if src is not None and not src.exact and time.time_ns() - ev.wall_ns > self.settings.max_frame_lag_s * 1e9:
+            self.n_skipped += 1  # behind: keep the IMU real time, this frame is only recorded
+            return
+        self.last_observation = self.processor.push_frame(t, ev.image)
 
     def _publish_row(self, row: dict, ev: ImuEvent, t: float) -> None:
         row = dict(row)
@@ -547,6 +558,7 @@ class Engine:
             "pass": (cur or last).to_dict() if (cur or last) else None,
             "recording": cur is not None,
             "late": self.n_late,
+            "skipped": self.n_skipped,
         }
 
     def report_latency(self, values_ms) -> None:
@@ -558,7 +570,7 @@ class Engine:
         with self._lock:
             lat = np.array(self.latency, dtype=float)
             pm = np.array(self.proc_ms, dtype=float)
-        out = {"n_imu": self.n_imu, "n_frames": self.n_frames, "late": self.n_late,
+        out = {"n_imu": self.n_imu, "n_frames": self.n_frames, "late": self.n_late, "skipped_frames": self.n_skipped,
                "latency_n": int(lat.size), "sources": [s.status() for s in self.sources],
                "passes": [p.to_dict() for p in self.passes]}
         if lat.size:

@@ -27,6 +27,7 @@ import asyncio
 import hmac
 import json
 import logging
+import math
 import secrets
 import time
 from http.cookies import SimpleCookie
@@ -146,8 +147,19 @@ class _BadRequest(Exception):
     pass
 
 
+def _finite(obj):
+    """NaN / inf -> None, recursively (JSON has no NaN; the page shows a dash)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
+
+
 def _dumps(obj) -> str:
-    return json.dumps(obj, separators=(",", ":"), allow_nan=False, default=str)
+    return json.dumps(_finite(obj), separators=(",", ":"), allow_nan=False, default=str)
 
 
 def create_app(engine, *, token: str | None = None, network: bool = False, allowed_hosts=None):
@@ -173,12 +185,16 @@ def create_app(engine, *, token: str | None = None, network: bool = False, allow
             await asyncio.sleep(next_t - now)
             if not clients:
                 continue
-            snap = engine.snapshot()
-            if snap["seq"] == last_seq and now - last_health < 0.25:
-                continue  # nothing new; health still goes out 4 times a second
-            last_seq, last_health = snap["seq"], now
-            snap["sent_ms"] = time.time() * 1e3
-            text = _dumps(snap)
+            try:
+                snap = engine.snapshot()
+                if snap["seq"] == last_seq and now - last_health < 0.25:
+                    continue  # nothing new; health still goes out 4 times a second
+                last_seq, last_health = snap["seq"], now
+                snap["sent_ms"] = time.time() * 1e3
+                text = _dumps(snap)
+            except Exception:  # never let one bad snapshot stop the stream
+                log.exception("dashboard: snapshot failed")
+                continue
             for q in list(clients):
                 if q.full():
                     try:

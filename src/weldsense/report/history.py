@@ -96,10 +96,21 @@ class History:
             self._db = None
 
     # -- writing --------------------------------------------------------------------------
-    def add_pass(self, welder: str, procedure: str | None = None, score: float | None = None,
-                 quantities: dict | None = None, date: str | None = None, duration_s=None,
-                 arc_on_s=None, weave: dict | None = None, vision_pct=None, session_path=None,
-                 out_dir=None, summary: dict | None = None) -> int:
+    def add_pass(
+        self,
+        welder: str,
+        procedure: str | None = None,
+        score: float | None = None,
+        quantities: dict | None = None,
+        date: str | None = None,
+        duration_s=None,
+        arc_on_s=None,
+        weave: dict | None = None,
+        vision_pct=None,
+        session_path=None,
+        out_dir=None,
+        summary: dict | None = None,
+    ) -> int:
         """Insert one pass in one transaction; returns its id.
 
         ``quantities``: {name: {"mean", "std", "pct_in_tolerance", "longest_excursion_s"}}
@@ -139,7 +150,9 @@ class History:
             raise
         return int(cur.lastrowid)
 
-    def add_summary(self, summary: dict, welder: str | None = None, out_dir=None, session_path=None) -> int:
+    def add_summary(
+        self, summary: dict, welder: str | None = None, out_dir=None, session_path=None
+    ) -> int:
         """Insert a pass from a summary.json dict (see :func:`weldsense.report.summary.build_summary`)."""
         proc = summary.get("procedure")
         if isinstance(proc, dict):
@@ -148,7 +161,8 @@ class History:
             welder=welder or summary.get("welder") or "unknown",
             procedure=proc,
             score=summary.get("score"),
-            quantities=summary.get("quantities"),
+            quantities=(summary.get("scoring") or {}).get("quantities")
+            or summary.get("quantities"),
             date=summary.get("date"),
             duration_s=summary.get("duration_s"),
             arc_on_s=summary.get("arc_on_s"),
@@ -160,7 +174,9 @@ class History:
         )
 
     # -- reading --------------------------------------------------------------------------
-    def passes(self, welder: str | None = None, procedure: str | None = None, with_summary: bool = False) -> list[dict]:
+    def passes(
+        self, welder: str | None = None, procedure: str | None = None, with_summary: bool = False
+    ) -> list[dict]:
         """Passes in the order they were added (date, then id), optionally of one welder / procedure."""
         cols = [c for c in COLUMNS if with_summary or c != "summary_json"]
         sql = f"SELECT {', '.join(cols)} FROM passes"
@@ -177,7 +193,9 @@ class History:
         return [dict(r) for r in self._db.execute(sql, args)]
 
     def welders(self) -> list[str]:
-        return [r[0] for r in self._db.execute("SELECT DISTINCT welder FROM passes ORDER BY welder")]
+        return [
+            r[0] for r in self._db.execute("SELECT DISTINCT welder FROM passes ORDER BY welder")
+        ]
 
     def trend(self, welder: str | None = None, procedure: str | None = None) -> float | None:
         """Slope of the score per pass (points/pass) over the selected passes."""
@@ -193,8 +211,16 @@ def open_existing(path=None) -> History | None:
     return History(p) if p.is_file() else None
 
 
-def record_pass(result_summary=None, out_dir=None, session_path=None, welder=None, history_path=None,
-                *, procedure=None, db_path=None) -> int:
+def record_pass(
+    result_summary=None,
+    out_dir=None,
+    session_path=None,
+    welder=None,
+    history_path=None,
+    *,
+    procedure=None,
+    db_path=None,
+) -> int:
     """Enter a processed pass into the history; returns the pass id.
 
     ``result_summary`` is the summary dict (``Result.summary``) or, when it is a folder
@@ -205,12 +231,16 @@ def record_pass(result_summary=None, out_dir=None, session_path=None, welder=Non
     if isinstance(result_summary, str | os.PathLike) and out_dir is None:
         out_dir, result_summary = result_summary, None
     summary = dict(result_summary or {})
-    if out_dir is not None and (not summary or "quantities" not in summary):
+    if out_dir is not None and (not summary or "scoring" not in summary):
         p = Path(out_dir) / "summary.json"
         if p.is_file():
             disk = json.loads(p.read_text(encoding="utf-8"))
             summary = {**summary, **disk} if summary else disk
-    if "quantities" not in summary and out_dir is not None and (Path(out_dir) / "estimates.csv").is_file():
+    if (
+        "scoring" not in summary
+        and out_dir is not None
+        and (Path(out_dir) / "estimates.csv").is_file()
+    ):
         import pandas as pd
 
         from .summary import build_summary

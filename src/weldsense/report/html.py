@@ -92,7 +92,14 @@ def _load_diagnostics(out: Path):
         try:
             with np.load(p, allow_pickle=False) as z:
                 keys = list(z.keys())
-                bkey = next((k for k in keys if "bias" in k and "acc" not in k and z[k].ndim == 2 and z[k].shape[1] == 3), None)
+                bkey = next(
+                    (
+                        k
+                        for k in keys
+                        if "bias" in k and "acc" not in k and z[k].ndim == 2 and z[k].shape[1] == 3
+                    ),
+                    None,
+                )
                 if bkey is not None:
                     b = z[bkey]
                     for tk in ("t", "t_s", "bias_t", "t_bias"):
@@ -113,7 +120,11 @@ def _bias_from_columns(df, t):
         if len(cols) >= 3:
             cols = sorted(cols)[:3]
             b = df[cols].to_numpy(float)
-            scale = np.deg2rad(1 / 3600.0) if cols[0].endswith("deg_h") else (np.deg2rad(1.0) if cols[0].endswith("deg_s") else 1.0)
+            scale = (
+                np.deg2rad(1 / 3600.0)
+                if cols[0].endswith("deg_h")
+                else (np.deg2rad(1.0) if cols[0].endswith("deg_s") else 1.0)
+            )
             return t, b * scale
     return None, None
 
@@ -153,35 +164,54 @@ def render(summary: dict, df, diag=(None, None)) -> str:
     pr = s.get("procedure") or {}
     meta = [
         ("Welder", s.get("welder") or "–"),
-        ("Procedure", f"{pr.get('name', '–')} ({pr.get('process', '')}) — {pr.get('description', '')}"),
+        (
+            "Procedure",
+            f"{pr.get('name', '–')} ({pr.get('process', '')}) — {pr.get('description', '')}",
+        ),
         ("Date", s.get("date") or s.get("generated") or "–"),
         ("Session", s.get("session") or "–"),
     ]
-    w("<table class='meta'>" + "".join(f"<tr><td>{_esc(a)}</td><td>{_esc(b)}</td></tr>" for a, b in meta) + "</table>")
+    w(
+        "<table class='meta'>"
+        + "".join(f"<tr><td>{_esc(a)}</td><td>{_esc(b)}</td></tr>" for a, b in meta)
+        + "</table>"
+    )
 
     # -- score
     w("<section><div class='scorebox'>")
     w(f"<div class='score'>{num(s, 'score', '{:.0f}')}<small> / 100</small></div>")
     w(f"<div><b>Overall score.</b> {_esc(s.get('score_formula', ''))}<br>")
-    w(f"Pass length {num(s, 'duration_s')} s, of which welding (arc on) {num(s, 'arc_on_s')} s "
-      f"({num(s, 'arc_on_pct', '{:.0f}')} %). Feedback given {num(s, 'feedback.n_events', '{:.0f}')} times.</div>")
+    w(
+        f"Pass length {num(s, 'duration_s')} s, of which welding (arc on) {num(s, 'arc_on_s')} s "
+        f"({num(s, 'arc_on_pct', '{:.0f}')} %). Feedback given {num(s, 'feedback.n_events', '{:.0f}')} times."
+    )
+    how = s.get("arc_on_method")
+    if how and how not in ("detected", "column"):
+        w(f"<br><span class='note'>Arc-on time: {_esc(how)} — every sample was scored.</span>")
+    w("</div>")
     w("</div></section>")
 
     # -- quantities
     w("<section><h2>Torch quantities against the procedure</h2>")
-    w("<table class='data'><tr><th>Quantity</th><th>Target</th><th>Band</th><th>Mean</th><th>Std</th>"
-      "<th>% in tolerance</th><th>Longest excursion [s]</th></tr>")
-    for q, st in (s.get("quantities") or {}).items():
+    w(
+        "<table class='data'><tr><th>Quantity</th><th>Target</th><th>Band</th><th>Mean</th><th>Std</th>"
+        "<th>% in tolerance</th><th>Longest excursion [s]</th></tr>"
+    )
+    for q, st in ((s.get("scoring") or {}).get("quantities") or {}).items():
         u = st.get("unit", "")
-        k = f"quantities.{q}"
-        w(f"<tr><td>{_esc(LABELS.get(q, q))} [{_esc(u)}]</td><td>{num(s, k + '.target', '{:g}')}</td>"
-          f"<td>{num(s, k + '.low', '{:g}')} … {num(s, k + '.high', '{:g}')}</td>"
-          f"<td>{num(s, k + '.mean', '{:.2f}')}</td><td>{num(s, k + '.std', '{:.2f}')}</td>"
-          f"<td class='{_grade(st.get('pct_in_tolerance'))}'>{num(s, k + '.pct_in_tolerance')}</td>"
-          f"<td>{num(s, k + '.longest_excursion_s', '{:.2f}')}</td></tr>")
+        k = f"scoring.quantities.{q}"
+        w(
+            f"<tr><td>{_esc(LABELS.get(q, q))} [{_esc(u)}]</td><td>{num(s, k + '.target', '{:g}')}</td>"
+            f"<td>{num(s, k + '.low', '{:g}')} … {num(s, k + '.high', '{:g}')}</td>"
+            f"<td>{num(s, k + '.mean', '{:.2f}')}</td><td>{num(s, k + '.std', '{:.2f}')}</td>"
+            f"<td class='{_grade(st.get('pct_in_tolerance'))}'>{num(s, k + '.pct_in_tolerance')}</td>"
+            f"<td>{num(s, k + '.longest_excursion_s', '{:.2f}')}</td></tr>"
+        )
     w("</table>")
-    w("<p class='note'>Blue: arc on; grey background: arc off; green band: tolerance, dashed: target; "
-      "red: out of band; orange dotted: a sudden change found in the welder's behaviour.</p>")
+    w(
+        "<p class='note'>Blue: arc on; grey background: arc off; green band: tolerance, dashed: target; "
+        "red: out of band; orange dotted: a sudden change found in the welder's behaviour.</p>"
+    )
     w(_img(plots.quantities_figure(t, df, s, mask) if len(df) else None, "quantities over time"))
     w("</section>")
 
@@ -191,20 +221,31 @@ def render(summary: dict, df, diag=(None, None)) -> str:
     for f in beh.get("findings") or ["No behaviour analysis available."]:
         w(f"<li>{_esc(f)}</li>")
     w("</ul>")
-    w("<table class='data'><tr><th>Quantity</th><th>Drift [/min]</th><th>Offset from target</th>"
-      "<th>Sudden changes</th><th>Correction τ [s]</th><th>Return-to-target τ, AR(1) [s]</th></tr>")
+    w(
+        "<table class='data'><tr><th>Quantity</th><th>Drift [/min]</th><th>Offset from target</th>"
+        "<th>Sudden changes</th><th>Correction τ [s]</th><th>Return-to-target τ, AR(1) [s]</th></tr>"
+    )
     for q, d in (beh.get("quantities") or {}).items():
         k = f"behaviour.quantities.{q}"
-        w(f"<tr><td>{_esc(LABELS.get(q, q))} [{_esc(d.get('unit', ''))}]</td><td>{num(s, k + '.drift_per_min', '{:+.2f}')}</td>"
-          f"<td>{num(s, k + '.offset', '{:+.2f}')}</td><td>{num(s, k + '.n_shifts', '{:.0f}')}</td>"
-          f"<td>{num(s, k + '.correction_tau_s', '{:.2f}')}</td><td>{num(s, k + '.ar1_tau_s', '{:.2f}')}</td></tr>")
+        w(
+            f"<tr><td>{_esc(LABELS.get(q, q))} [{_esc(d.get('unit', ''))}]</td><td>{num(s, k + '.drift_per_min', '{:+.2f}')}</td>"
+            f"<td>{num(s, k + '.offset', '{:+.2f}')}</td><td>{num(s, k + '.n_shifts', '{:.0f}')}</td>"
+            f"<td>{num(s, k + '.correction_tau_s', '{:.2f}')}</td><td>{num(s, k + '.ar1_tau_s', '{:.2f}')}</td></tr>"
+        )
     w("</table>")
-    w(f"<p>Weave: {num(s, 'weave.detected')}; frequency {num(s, 'weave.frequency_hz', '{:.2f}')} Hz, "
-      f"amplitude {num(s, 'weave.amplitude_mm', '{:.2f}')} mm. "
-      f"Tremor (6–12 Hz) amplitude {num(s, 'behaviour.tremor.amplitude_deg', '{:.2f}')}° at "
-      f"{num(s, 'behaviour.tremor.frequency_hz', '{:.1f}')} Hz.</p>")
+    w(
+        f"<p>Weave: {num(s, 'weave.detected')}; frequency {num(s, 'weave.frequency_hz', '{:.2f}')} Hz, "
+        f"amplitude {num(s, 'weave.amplitude_mm', '{:.2f}')} mm. "
+        f"Tremor (6–12 Hz) amplitude {num(s, 'behaviour.tremor.amplitude_deg', '{:.2f}')}° at "
+        f"{num(s, 'behaviour.tremor.frequency_hz', '{:.1f}')} Hz.</p>"
+    )
     if "aim_mm" in df.columns and len(df):
-        w(_img(plots.weave_figure(t, df["aim_mm"].to_numpy(float), mask, s.get("weave")), "weave spectrum"))
+        w(
+            _img(
+                plots.weave_figure(t, df["aim_mm"].to_numpy(float), mask, s.get("weave")),
+                "weave spectrum",
+            )
+        )
     w("</section>")
 
     # -- feedback
@@ -217,30 +258,52 @@ def render(summary: dict, df, diag=(None, None)) -> str:
             w(f"<tr><td>{_esc(msg)}</td><td>{num(s, 'feedback.counts.' + msg, '{:.0f}')}</td></tr>")
         w("</table>")
         first = [e for e in fb.get("events", []) if e.get("kind") == "correct"][:12]
-        w("<p class='note'>First events: " + "; ".join(f"{e['t']:.1f} s {_esc(e['message'])}" for e in first) + "</p>")
+        w(
+            "<p class='note'>First events: "
+            + "; ".join(f"{e['t']:.1f} s {_esc(e['message'])}" for e in first)
+            + "</p>"
+        )
     else:
-        w("<p>No corrections were needed: every quantity stayed within its band (with hysteresis).</p>")
+        w(
+            "<p>No corrections were needed: every quantity stayed within its band (with hysteresis).</p>"
+        )
     w("</section>")
 
     # -- sensors and estimator
-    w("<section><h2>Sensors and estimator</h2><table class='data'><tr><th>Item</th><th>Value</th></tr>")
+    w(
+        "<section><h2>Sensors and estimator</h2><table class='data'><tr><th>Item</th><th>Value</th></tr>"
+    )
     w(f"<tr><td>Vision used [% of time]</td><td>{num(s, 'sensor_use_pct.vision_pct')}</td></tr>")
     w(f"<tr><td>IMU used [% of time]</td><td>{num(s, 'sensor_use_pct.imu_pct')}</td></tr>")
     for k, v in (s.get("sensor_health") or {}).items():
-        if isinstance(v, int | float) and not isinstance(v, bool) and k not in ("vision_pct", "imu_pct"):
-            w(f"<tr><td>Sensor health: {_esc(k.replace('_', ' '))}</td><td>{num(s, 'sensor_health.' + k, '{:.1f}')}</td></tr>")
-    w(f"<tr><td>Camera–IMU time offset [ms]</td><td>{num(s, 'time_offset_s', '{:.1f}', 1000.0)}</td></tr>")
-    gb = _fmt_bias(s.get("gyro_bias"))
+        if (
+            isinstance(v, int | float)
+            and not isinstance(v, bool)
+            and k not in ("vision_pct", "imu_pct")
+        ):
+            w(
+                f"<tr><td>Sensor health: {_esc(k.replace('_', ' '))}</td><td>{num(s, 'sensor_health.' + k, '{:.1f}')}</td></tr>"
+            )
+    w(
+        f"<tr><td>Camera–IMU time offset [ms]</td><td>{num(s, 'time_offset_s', '{:.1f}', 1000.0)}</td></tr>"
+    )
+    gb = _fmt_bias(
+        s.get("gyro_bias_rad_s") if s.get("gyro_bias_rad_s") is not None else s.get("gyro_bias")
+    )
     if gb is not None:
         gbh = [float(np.rad2deg(v) * 3600.0) for v in gb]
-        w(f"<tr><td>Gyro bias [deg/h] (x, y, z)</td><td>{', '.join(f'{v:+.1f}' for v in gbh)}</td></tr>")
+        w(
+            f"<tr><td>Gyro bias [deg/h] (x, y, z)</td><td>{', '.join(f'{v:+.1f}' for v in gbh)}</td></tr>"
+        )
     else:
         w("<tr><td>Gyro bias</td><td>–</td></tr>")
     mnt = s.get("mounting")
     if isinstance(mnt, dict):
         for k, v in mnt.items():
             if isinstance(v, int | float) and not isinstance(v, bool):
-                w(f"<tr><td>Mounting: {_esc(k.replace('_', ' '))}</td><td>{num(s, 'mounting.' + k, '{:.3g}')}</td></tr>")
+                w(
+                    f"<tr><td>Mounting: {_esc(k.replace('_', ' '))}</td><td>{num(s, 'mounting.' + k, '{:.3g}')}</td></tr>"
+                )
     w("</table>")
     w(_img(plots.health_figure(t, df) if len(df) else None, "sensor health timeline"))
     tb, bb = diag
@@ -254,26 +317,43 @@ def render(summary: dict, df, diag=(None, None)) -> str:
     h = s.get("history")
     w("<section><h2>Compared with previous passes</h2>")
     if h and h.get("n_previous"):
-        w(f"<p>{num(s, 'history.n_previous', '{:.0f}')} previous pass(es) of this welder on this procedure; "
-          f"their mean score {num(s, 'history.previous_mean_score')}, best {num(s, 'history.best_previous_score')}; "
-          f"change from the last pass {num(s, 'history.change_from_last', '{:+.1f}')}; "
-          f"trend {num(s, 'history.trend_per_pass', '{:+.2f}')} points per pass.</p>")
+        w(
+            f"<p>{num(s, 'history.n_previous', '{:.0f}')} previous pass(es) of this welder on this procedure; "
+            f"their mean score {num(s, 'history.previous_mean_score')}, best {num(s, 'history.best_previous_score')}; "
+            f"change from the last pass {num(s, 'history.change_from_last', '{:+.1f}')}; "
+            f"trend {num(s, 'history.trend_per_pass', '{:+.2f}')} points per pass.</p>"
+        )
         prev = h.get("previous") or []
-        w(_img(plots.history_figure([r.get("score") for r in prev], s.get("score")), "score history"))
-        w("<table class='data'><tr><th>Date</th><th>Score</th>" + "".join(
-            f"<th>{_esc(LABELS[q].split(' (')[0])} %</th>" for q in QUANTITIES) + "</tr>")
+        w(
+            _img(
+                plots.history_figure([r.get("score") for r in prev], s.get("score")),
+                "score history",
+            )
+        )
+        w(
+            "<table class='data'><tr><th>Date</th><th>Score</th>"
+            + "".join(f"<th>{_esc(LABELS[q].split(' (')[0])} %</th>" for q in QUANTITIES)
+            + "</tr>"
+        )
         for r in prev[-8:]:
-            cells = "".join(f"<td>{'–' if r.get(q + '_pct') is None else format(r[q + '_pct'], '.0f')}</td>" for q in QUANTITIES)
+            cells = "".join(
+                f"<td>{'–' if r.get(q + '_pct') is None else format(r[q + '_pct'], '.0f')}</td>"
+                for q in QUANTITIES
+            )
             sc = "–" if r.get("score") is None else format(r["score"], ".0f")
-            w(f"<tr><td style='white-space:nowrap'>{_esc(str(r.get('date', ''))[:16].replace('T', ' '))}</td><td>{sc}</td>{cells}</tr>")
+            w(
+                f"<tr><td style='white-space:nowrap'>{_esc(str(r.get('date', ''))[:16].replace('T', ' '))}</td><td>{sc}</td>{cells}</tr>"
+            )
         w("</table>")
     else:
         w("<p class='note'>No previous passes of this welder in the history.</p>")
     w("</section>")
     from .. import __version__
 
-    w(f"<footer>weldsense {__version__} — generated {_dt.datetime.now(_dt.UTC).isoformat(timespec='seconds')}; "
-      f"procedure sources: {_esc('; '.join(_sources(proc)))}</footer>")
+    w(
+        f"<footer>weldsense {__version__} — generated {_dt.datetime.now(_dt.UTC).isoformat(timespec='seconds')}; "
+        f"procedure sources: {_esc('; '.join(_sources(proc)))}</footer>"
+    )
     w("</body></html>")
     return "\n".join(P)
 
@@ -302,13 +382,17 @@ def write_report(out_dir, procedure=None, history=None, update_summary: bool = T
     out = Path(out_dir)
     est = out / "estimates.csv"
     if not est.is_file():
-        raise SessionError(f"{est}: missing (expected the estimates.csv written by 'weldsense process')")
+        raise SessionError(
+            f"{est}: missing (expected the estimates.csv written by 'weldsense process')"
+        )
     try:
         df = pd.read_csv(est)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise SessionError(f"{est}: not a readable CSV ({exc})") from None
     if "t_ns" not in df.columns:
-        raise SessionError(f"{est}: no 't_ns' column (header: {', '.join(map(str, df.columns[:6]))} ...)")
+        raise SessionError(
+            f"{est}: no 't_ns' column (header: {', '.join(map(str, df.columns[:6]))} ...)"
+        )
     base = {}
     sj = out / "summary.json"
     if sj.is_file():

@@ -30,7 +30,14 @@ def to_png(fig, dpi=110) -> bytes:
 
 def _shade_mask(ax, t, mask, color, alpha, label=None):
     for k, (a, b) in enumerate(runs(mask)):
-        ax.axvspan(t[a], t[min(b, len(t) - 1)], color=color, alpha=alpha, lw=0, label=label if k == 0 else None)
+        ax.axvspan(
+            t[a],
+            t[min(b, len(t) - 1)],
+            color=color,
+            alpha=alpha,
+            lw=0,
+            label=label if k == 0 else None,
+        )
 
 
 def quantities_figure(t, df, summary, arc_mask) -> bytes | None:
@@ -40,7 +47,9 @@ def quantities_figure(t, df, summary, arc_mask) -> bytes | None:
           and np.isfinite(df[QUANTITIES[q][0]].to_numpy(float)).any()]  # fmt: skip
     if not qs:
         return None
-    fig, axes = plt.subplots(len(qs), 1, figsize=(_W, 1.55 * len(qs) + 0.4), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(
+        len(qs), 1, figsize=(_W, 1.55 * len(qs) + 0.4), sharex=True, squeeze=False
+    )
     shifts = (summary.get("behaviour") or {}).get("shifts") or []
     for ax, q in zip(axes[:, 0], qs, strict=True):
         b = summary["procedure"]["bands"][q]
@@ -86,7 +95,11 @@ def health_figure(t, df) -> bytes | None:
         for a, b in runs(v):
             ax.broken_barh([(t[a], t[min(b, len(t) - 1)] - t[a])], (i - 0.35, 0.7), color="#43a047")
         for a, b in runs(~v):
-            ax.broken_barh([(t[a], max(t[min(b, len(t) - 1)] - t[a], t[1] - t[0]))], (i - 0.35, 0.7), color="#e53935")
+            ax.broken_barh(
+                [(t[a], max(t[min(b, len(t) - 1)] - t[a], t[1] - t[0]))],
+                (i - 0.35, 0.7),
+                color="#e53935",
+            )
     ax.set_yticks(range(len(keys)), [k.replace("_ok", "") for k in keys], fontsize=8)
     ax.set_xlim(t[0], t[-1])
     ax.set_xlabel("time [s]  (green: used, red: not used)", fontsize=8)

@@ -119,8 +119,41 @@ def _history_part(history, welder, procedure_name, out_dir, score):
     }
 
 
-def build_summary(estimates_df, base_summary=None, procedure=None, history=None, out_dir=None,
-                  max_events: int = 200) -> dict:
+def _column_stats(existing, scored) -> dict:
+    """summary["quantities"], keyed by estimates.csv column as the pipeline writes it.
+
+    The pipeline's own entries (mean/std over all samples, percent_known) are kept;
+    each gets the band and the percent of arc-on time in it (``percent_in_band``) and
+    the arc-on mean/std/longest excursion from the scoring.  Missing entries are made
+    from the scoring alone.
+    """
+    from ..weld.procedures import QUANTITIES
+
+    out = {k: dict(v) for k, v in (existing or {}).items() if isinstance(v, dict)}
+    for q, st in scored.items():
+        col = QUANTITIES[q][0]
+        e = out.setdefault(
+            col, {"label": st.get("label"), "mean": st.get("mean"), "std": st.get("std")}
+        )
+        e.update(
+            band=[st.get("low"), st.get("high")],
+            target=st.get("target"),
+            percent_in_band=st.get("pct_in_tolerance"),
+            arc_on_mean=st.get("mean"),
+            arc_on_std=st.get("std"),
+            longest_excursion_s=st.get("longest_excursion_s"),
+        )
+    return out
+
+
+def build_summary(
+    estimates_df,
+    base_summary=None,
+    procedure=None,
+    history=None,
+    out_dir=None,
+    max_events: int = 200,
+) -> dict:
     """summary.json for a pass; see the module docstring.
 
     ``estimates_df`` may also be a pipeline ``Result`` (then its ``.estimates`` and
@@ -128,7 +161,7 @@ def build_summary(estimates_df, base_summary=None, procedure=None, history=None,
     previous pass rows.  Numbers in deg, mm, mm/s, s, Hz, as named.
     """
     from ..weld import behaviour, feedback, scoring
-    from ..weld.arc import arc_on, times_s
+    from ..weld.arc import arc_on, arc_on_detail, times_s
 
     if hasattr(estimates_df, "estimates") and hasattr(estimates_df, "summary"):
         base_summary = estimates_df.summary if base_summary is None else base_summary
@@ -150,7 +183,9 @@ def build_summary(estimates_df, base_summary=None, procedure=None, history=None,
     s["score_formula"] = sc["score_formula"]
     s["arc_on_s"] = sc["arc_on_s"]
     s["arc_on_pct"] = sc["arc_on_pct"]
-    s["quantities"] = sc["quantities"]
+    s["arc_on_method"] = arc_on_detail(df, proc)[1] if len(df) else "none"
+    s["scoring"] = sc  # per quantity name, over arc-on time: mean, std, pct_in_tolerance, ...
+    s["quantities"] = _column_stats(s.get("quantities"), sc["quantities"])
     if len(df):
         s["arc_on_start_s"] = float(t[mask][0]) if mask.any() else None
         s["arc_on_end_s"] = float(t[mask][-1]) if mask.any() else None

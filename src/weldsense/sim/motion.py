@@ -112,7 +112,7 @@ def weld_motion(scn: Scenario, rng: np.random.Generator, events=()):
     event turns the torch toward the camera (work angle +55°, roll +60°) for its span.
     """
     D = float(scn.duration_s)
-    fs = max(1000.0, 4.0 * float(scn.imu_rate_hz))
+    fs = 2000.0  # internal grid, independent of the IMU rate (same welder at any rate)
     tg = np.arange(-0.5, D + 0.5 + 0.5 / fs, 1.0 / fs)
     tl = weld_timeline(scn)
     r0, app, lift = tl.t_rest_end, tl.t_on - tl.t_rest_end, tl.t_lifted - tl.t_off
@@ -156,7 +156,7 @@ def weld_motion(scn: Scenario, rng: np.random.Generator, events=()):
     m_pass = bump(tg, tl.t_on, tl.t_off, 0.5)
     rf = scn.rest_tremor_factor
     m_trem = rf + (1 - rf) * bump(tg, r0 - 0.3, tl.t_lifted + 0.3, 0.3)
-    t_in = np.clip(tg - tl.t_on, 0.0, t_pass)
+    t_in = np.cumsum(m_pass) / fs  # elapsed pass time, smooth at both ends (drifts have no kinks)
 
     def shift_curve(channel):
         out = np.zeros_like(tg)

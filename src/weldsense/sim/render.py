@@ -56,7 +56,7 @@ def torch_sections(process: str, length: float, radius: float, ctwd: float):
             Section(-0.93 * L, -0.55 * L, 1.15 * R, 1.2 * R, (42, 42, 48), 0.25, 25, ribs=0.008),  # handle
             Section(-0.55 * L, -0.28 * L, 0.7 * R, 0.7 * R, (70, 70, 75), 0.5, 40),  # neck
             Section(-0.28 * L, -0.23 * L, 0.9 * R, 0.9 * R, (30, 30, 32), 0.2),  # insulator
-            Section(-0.23 * L, 0.015, 0.95 * R, 0.75 * R, (95, 120, 150), 0.9, 60),  # brass nozzle
+            Section(-0.23 * L, 0.015, 0.95 * R, 0.75 * R, (105, 122, 140), 0.9, 60),  # copper nozzle
             Section(0.015, max(0.8 * ctwd, 0.02), 0.0006, 0.0006, (70, 120, 175), 0.8, 60),  # wire stub
         ]
     return [
@@ -91,10 +91,10 @@ class SceneRenderer:
         self.bead_h = 0.0012 if process == "GTAW" else 0.0022
         self.bg = self._background(x_end)
         self.glare = glare_sprite()
-        self.glow = glow_sprite()
+        self.glow = np.repeat(glow_sprite()[:, :, None], 3, axis=2)
         yy, xx = np.mgrid[0 : self.H, 0 : self.W].astype(np.float32)
         r2 = ((xx - self.W / 2) ** 2 + (yy - self.H / 2) ** 2) / ((self.W / 2) ** 2 + (self.H / 2) ** 2)
-        self.vignette = (1.0 - 0.28 * r2)[:, :, None].astype(np.float32)
+        self.vignette = np.repeat((1.0 - 0.28 * r2)[:, :, None], 3, axis=2).astype(np.float32)
         self.noise_bank = [rng.standard_normal((self.H + 40, self.W + 40, 3)).astype(np.float32) for _ in range(2)]
         self.smoke_tex = 0.5 + 0.5 * np.tanh(
             1.2 * fractal_noise(rng, 2 * self.H, self.W + 200, ((4, 1.0), (12, 0.6), (40, 0.25)))
@@ -203,6 +203,21 @@ class SceneRenderer:
         wdir = _cross(e, axis)
         if wdir @ view > 0:
             wdir = -wdir
+        # keep the part of the axis that projects inside the drawable box (hoses leave the image)
+        g = np.linspace(0.0, 1.0, 21)
+        Pa = A + np.outer(g, B - A)
+        ra = (rA + g * (rB - rA))[:, None]
+        ok = self.proj.inside(self.proj.to_camera(np.concatenate([Pa + ra * e, Pa - ra * e])))
+        ok = ok[:21] & ok[21:]
+        if not ok.all():
+            if not ok.any():
+                return None
+            i0 = int(np.argmax(ok))
+            i1 = i0 + int(np.argmin(ok[i0:])) - 1 if not ok[i0:].all() else 20
+            if i1 <= i0:
+                return None
+            A, B, rA, rB = Pa[i0], Pa[i1], float(ra[i0, 0]), float(ra[i1, 0])
+            length = float(np.sqrt((B - A) @ (B - A)))
         s = np.linspace(-1.0, 1.0, n_strips + 1)
         n_ax = max(2, int(np.ceil(length / 0.02)) + 1)
         g = np.linspace(0.0, 1.0, n_ax)
@@ -263,7 +278,7 @@ class SceneRenderer:
                     ri = np.round(r * 16).astype(np.int32).reshape(-1, 2, 2)
                     cv2.polylines(img, list(ri), False, tuple(dark.tolist()), max(1, SS), cv2.LINE_AA, 4)
 
-    def _blob(self, img, center_W, axes_W, color, n=14):
+    def _blob(self, img, center_W, axes_W, color, n=14, levels=6):
         """Shaded ellipsoid (axes_W: 3x3, columns = semi-axes in W)."""
         u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 2 * n, endpoint=False), np.linspace(0.05, np.pi - 0.05, n))
         unit = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)], -1).reshape(-1, 3)
@@ -272,13 +287,16 @@ class SceneRenderer:
         # nested, shrinking ellipsoids shifted toward the light: inner ones stay inside the outer
         l_loc = np.linalg.solve(axes_W, 0.6 * _LIGHT + 0.4 * to_cam)
         l_loc /= np.linalg.norm(l_loc)
-        for sc, shade in ((1.0, 0.55), (0.88, 0.64), (0.76, 0.72), (0.62, 0.8), (0.48, 0.87), (0.32, 0.93)):
-            pts = center_W + (1.0 - sc) * 0.9 * (axes_W @ l_loc) + sc * unit @ axes_W.T
-            pts_C = self.proj.to_camera(pts)
-            if not np.all(self.proj.inside(pts_C)):
-                return
-            uv = self.proj.pixels(pts_C).astype(np.float32)
-            hull = cv2.convexHull(uv)
+        steps = ((1.0, 0.55), (0.88, 0.64), (0.76, 0.72), (0.62, 0.8), (0.48, 0.87), (0.32, 0.93))
+        steps = steps[:: max(1, len(steps) // levels)]
+        shell = unit @ axes_W.T
+        pts = np.concatenate([center_W + (1.0 - sc) * 0.9 * (axes_W @ l_loc) + sc * shell for sc, _ in steps])
+        pts_C = self.proj.to_camera(pts)
+        if not np.all(self.proj.inside(pts_C)):
+            return
+        uv = self.proj.pixels(pts_C).astype(np.float32).reshape(len(steps), -1, 2)
+        for k, (_, shade) in enumerate(steps):
+            hull = cv2.convexHull(uv[k])
             self._poly(img, hull.reshape(-1, 2), tuple(float(c) * shade for c in color))
 
     def _bead(self, img, x_tip, t, heat):
@@ -322,6 +340,16 @@ class SceneRenderer:
 
     marker_border = 0.006  # white margin around the marker (m)
 
+    def _rays_C(self):
+        """Undistorted ray (x, y, 1) in C of every supersampled pixel, computed once."""
+        if getattr(self, "_rays", None) is None:
+            h, w = self.H * SS, self.W * SS
+            yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+            pix = np.column_stack([(xx.ravel() - 0.5 * (SS - 1)) / SS, (yy.ravel() - 0.5 * (SS - 1)) / SS])
+            xy = self.cam.undistort_points(pix)
+            self._rays = np.column_stack([xy, np.ones(len(xy))]).reshape(h, w, 3)
+        return self._rays
+
     def _marker(self, img, T_WT):
         """The marker plate by exact inverse mapping (undistort pixel -> ray -> plate plane)."""
         mk = self.marker
@@ -339,9 +367,9 @@ class SceneRenderer:
         x1, y1 = min(x1, img.shape[1]), min(y1, img.shape[0])
         if x1 <= x0 or y1 <= y0:
             return
-        yy, xx = np.mgrid[y0:y1, x0:x1].astype(np.float64)
-        pix = np.column_stack([(xx.ravel() - 0.5 * (SS - 1)) / SS, (yy.ravel() - 0.5 * (SS - 1)) / SS])
-        d_W, c_W = self.cam.ray_world(pix)
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        d_W = (self._rays_C()[y0:y1, x0:x1].reshape(-1, 3)) @ self.cam.T_WC[:3, :3].T
+        c_W = self.proj.center_W
         o = T_WM[:3, 3]
         s = ((o - c_W) @ n_W) / (d_W @ n_W)
         X_W = c_W + s[:, None] * d_W
@@ -378,7 +406,7 @@ class SceneRenderer:
         T_WT[:3, :3], T_WT[:3, 3] = R, p_tip
         glow_col = None
         if arc > 0:
-            glow_col = np.array([40, 70, 110]) * arc if self.process == "GTAW" else np.array([30, 80, 130]) * arc
+            glow_col = np.array([20, 40, 70]) * arc if self.process == "GTAW" else np.array([8, 20, 35]) * arc
 
         def W(pt_T):
             return R @ np.asarray(pt_T, float) + p_tip
@@ -426,9 +454,12 @@ class SceneRenderer:
         # the glove holding the handle (a shaded leather blob in front of the handle)
         axes_T = np.diag([0.024, 0.022, 0.034])
         self._blob(img, hand, R @ axes_T, (75, 98, 118))
+        for k in range(4):  # fingers wrapped round the handle on the camera side
+            f_T = [0.012 - 0.002 * k, -(self.R + 0.008), -0.69 * self.L + 0.022 - 0.015 * k]
+            self._blob(img, W(f_T), R @ np.diag([0.014, 0.008, 0.0085]), (80, 104, 124), levels=3)
         # -- to the final resolution, photometry --
         small = cv2.resize(img, (self.W, self.H), interpolation=cv2.INTER_AREA).astype(np.float32)
-        small *= self.vignette * exposure
+        small = cv2.multiply(small, self.vignette, scale=float(exposure))
         if arc > 0 or any(k == "flash" for k, _, _ in events):
             arc_W = p_tip + a * (0.5 * p_tip[2] / max(-a[2], 0.2)) if self.process == "GTAW" else \
                 p_tip + a * 0.85 * p_tip[2] / max(-a[2], 0.2)
@@ -461,8 +492,8 @@ class SceneRenderer:
         oy, ox = int(rng.integers(0, 40)), int(rng.integers(0, 40))
         n = nb[oy : oy + self.H, ox : ox + self.W]
         np.clip(small, 0, 255, out=small)
-        small += np.sqrt(2.0 + 0.04 * small) * n
-        out = np.clip(small, 0, 255).astype(np.uint8)
+        sigma = cv2.sqrt(cv2.addWeighted(small, 0.04, small, 0.0, 2.0))
+        out = cv2.add(small, cv2.multiply(sigma, n)).clip(0, 255).astype(np.uint8)
         if not self.color:
             out = cv2.cvtColor(out, cv2.COLOR_BGR2GRAY)
         return out

@@ -76,7 +76,7 @@ class Scenario:
     tremor_freq_hz: Range = (8.0, 12.0)  # physiological tremor
     tremor_amp_deg: Range = (0.1, 0.3)
     tremor_amp_mm: Range = (0.03, 0.07)
-    rest_tremor_factor: float = 0.03  # torch resting on its support at start and end
+    rest_tremor_factor: float = 0.01  # torch resting on its support at start and end
     weave_freq_hz: float = 0.0  # 0 = no weave; 2-6 Hz
     weave_amp_mm: float = 0.0  # 1-3 mm
     n_shifts: int = 2  # sudden shifts, corrected by the welder

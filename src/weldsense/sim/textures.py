@@ -59,12 +59,15 @@ def add_sprite(img, sprite, u, v, gain):
 
 
 def mul_sprite(img, sprite, u, v, gain):
-    """img *= 1 + gain * sprite, centred at (u, v)."""
+    """img *= 1 + gain * sprite, centred at (u, v) (sprite (h, w) or (h, w, 3) float32)."""
     h, w = img.shape[:2]
-    sh, sw = sprite.shape
+    sh, sw = sprite.shape[:2]
     x0, y0 = int(round(u)) - sw // 2, int(round(v)) - sh // 2
     xa, ya, xb, yb = max(x0, 0), max(y0, 0), min(x0 + sw, w), min(y0 + sh, h)
     if xa >= xb or ya >= yb:
         return
-    s = 1.0 + gain * sprite[ya - y0 : yb - y0, xa - x0 : xb - x0]
-    img[ya:yb, xa:xb] *= s[:, :, None] if img.ndim == 3 else s
+    s = sprite[ya - y0 : yb - y0, xa - x0 : xb - x0]
+    roi = img[ya:yb, xa:xb]
+    if s.ndim == 2 and roi.ndim == 3:
+        s = np.repeat(s[:, :, None], roi.shape[2], axis=2)
+    img[ya:yb, xa:xb] = cv2.scaleAdd(cv2.multiply(roi, np.ascontiguousarray(s)), float(gain), roi)

@@ -109,8 +109,8 @@ def edge_crossing(gray, cx, cy, ux, uy, s0, half, thr, dark):
 
 @njit(cache=True)
 def boundary_gradient(gray, labels, lab, x0, y0, w, h):
-    """Mean forward-difference gradient |dx| + |dy| at the object's boundary (V4), and the
-    mean grey level inside the object.
+    """Mean forward-difference gradient |dx| + |dy| at the object's boundary (V4), the mean
+    grey level inside the object and the mean level of the pixels just outside it.
 
     dx = I(x+1, y) - I(x, y), dy = I(x, y+1) - I(x, y), taken where the label changes
     between the two pixels (the edge), so the value measures how sharp the silhouette is.
@@ -120,21 +120,30 @@ def boundary_gradient(gray, labels, lab, x0, y0, w, h):
     n = 0
     inner = 0.0
     ni = 0
-    for y in range(y0, min(y0 + h, H - 1)):
-        for x in range(x0, min(x0 + w, W - 1)):
+    outer = 0.0
+    no = 0
+    for y in range(max(y0 - 1, 0), min(y0 + h + 1, H - 1)):
+        for x in range(max(x0 - 1, 0), min(x0 + w + 1, W - 1)):
             a = labels[y, x] == lab
             if a:
                 inner += gray[y, x]
                 ni += 1
-            if a != (labels[y, x + 1] == lab):
+            b = labels[y, x + 1] == lab
+            c = labels[y + 1, x] == lab
+            if a != b:
                 acc += abs(float(gray[y, x + 1]) - float(gray[y, x]))
                 n += 1
-            if a != (labels[y + 1, x] == lab):
+                outer += gray[y, x + 1] if a else gray[y, x]
+                no += 1
+            if a != c:
                 acc += abs(float(gray[y + 1, x]) - float(gray[y, x]))
                 n += 1
+                outer += gray[y + 1, x] if a else gray[y, x]
+                no += 1
     g = acc / n if n > 0 else 0.0
     m = inner / ni if ni > 0 else math.nan
-    return g, m
+    o = outer / no if no > 0 else math.nan
+    return g, m, o
 
 
 @njit(cache=True)
@@ -259,27 +268,75 @@ def _bilinear(gray, x, y):
 
 
 @njit(cache=True)
-def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark):
+def _edge_at(gray, px, py, nx, ny, v0, sg, half, thr, dark):
+    # signed distance along ±(nx, ny) where the profile crosses thr (nan when not found)
+    prev = v0
+    t = 0.5
+    while t <= half:
+        v = _bilinear(gray, px + sg * t * nx, py + sg * t * ny)
+        if v < 0.0:
+            return math.nan
+        if (v >= thr) if dark else (v <= thr):
+            dv = v - prev
+            a = (thr - prev) / dv if dv != 0.0 else 0.5
+            return sg * (t - 0.5 + 0.5 * a)
+        prev = v
+        t += 0.5
+    return math.nan
+
+
+@njit(cache=True)
+def _line_fit(ss, mm, use, n):
+    S = 0.0
+    Ss = 0.0
+    Sss = 0.0
+    Sm = 0.0
+    Ssm = 0.0
+    for i in range(n):
+        if use[i]:
+            S += 1.0
+            Ss += ss[i]
+            Sss += ss[i] * ss[i]
+            Sm += mm[i]
+            Ssm += ss[i] * mm[i]
+    det = S * Sss - Ss * Ss
+    if S < 3 or det <= 0.0:
+        return 0.0, 0.0, 0, math.nan
+    b = (S * Ssm - Ss * Sm) / det
+    a = (Sm - b * Ss) / S
+    r = 0.0
+    for i in range(n):
+        if use[i]:
+            e = mm[i] - a - b * ss[i]
+            r += e * e
+    return a, b, int(S), math.sqrt(r / S)
+
+
+@njit(cache=True)
+def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf):
     """Line fit on the silhouette's two long edges (the second axis estimator).
 
     At n stations s in [s0, s1] along the axis (ux, uy) through (cx, cy), the grey
     profile across the axis (normal (-uy, ux)) is walked outward from the axis up to
     ``half`` px on each side; the edges are where it crosses ``thr`` (linear
     interpolation, sub-pixel).  The midpoints m(s) = (e_left + e_right) / 2 are fit by
-    least squares m(s) = a + b s.  Returns (a, b, k, rms, mean_width): offset (px) and
-    slope of the true axis relative to the given one, the number of stations used, the
-    fit residual (px) and the mean edge-to-edge width (px).
+    least squares m(s) = a + b s, then refit without the stations whose residual is
+    above 2.5x the rms (a rib, a glove's edge).  ``buf`` is scratch, shape (3, >= n).
+    Returns (a, b, k, rms, mean_width, inside, outside): offset (px) and slope of the
+    true axis relative to the given one, the stations used, the fit residual (px), the
+    mean edge-to-edge width (px), and the mean grey levels on the axis and ``out`` px
+    beyond the edges (the local surround).
     """
     nx = -uy
     ny = ux
-    S = 0.0
-    Ss = 0.0
-    Sss = 0.0
-    Sm = 0.0
-    Ssm = 0.0
-    Smm = 0.0
-    Sw = 0.0
-    k = 0
+    ss = buf[0]
+    mm = buf[1]
+    ww = buf[2]
+    use = np.zeros(n, np.bool_)
+    Sin = 0.0
+    Sout = 0.0
+    nin = 0
+    nout = 0
     for i in range(n):
         s = s0 + (s1 - s0) * (i + 0.5) / n
         px = cx + s * ux
@@ -287,83 +344,113 @@ def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark):
         v0 = _bilinear(gray, px, py)
         if v0 < 0.0 or ((v0 >= thr) if dark else (v0 <= thr)):
             continue
-        edges = np.zeros(2)
-        ok = True
-        for side in range(2):
-            sg = 1.0 if side == 0 else -1.0
-            prev = v0
-            found = False
-            t = 0.5
-            while t <= half:
-                v = _bilinear(gray, px + sg * t * nx, py + sg * t * ny)
-                if v < 0.0:
-                    break
-                if (v >= thr) if dark else (v <= thr):
-                    dv = v - prev
-                    a = (thr - prev) / dv if dv != 0.0 else 0.5
-                    edges[side] = sg * (t - 0.5 + 0.5 * a)
-                    found = True
-                    break
-                prev = v
-                t += 0.5
-            if not found:
-                ok = False
-                break
-        if not ok:
+        e0 = _edge_at(gray, px, py, nx, ny, v0, 1.0, half, thr, dark)
+        e1 = _edge_at(gray, px, py, nx, ny, v0, -1.0, half, thr, dark)
+        if not (math.isfinite(e0) and math.isfinite(e1)):
             continue
-        m = 0.5 * (edges[0] + edges[1])
-        S += 1.0
-        Ss += s
-        Sss += s * s
-        Sm += m
-        Ssm += s * m
-        Smm += m * m
-        Sw += edges[0] - edges[1]
-        k += 1
-    if k < 3:
-        return 0.0, 0.0, k, math.nan, 0.0
-    det = S * Sss - Ss * Ss
-    if det <= 0.0:
-        return 0.0, 0.0, k, math.nan, 0.0
-    b = (S * Ssm - Ss * Sm) / det
-    a = (Sm - b * Ss) / S
-    # residual: Σ (m - a - b s)² / k
-    res = Smm - 2 * a * Sm - 2 * b * Ssm + a * a * S + 2 * a * b * Ss + b * b * Sss
-    return a, b, k, math.sqrt(max(0.0, res) / k), Sw / k
+        ss[i] = s
+        mm[i] = 0.5 * (e0 + e1)
+        ww[i] = e0 - e1
+        use[i] = True
+        Sin += v0
+        nin += 1
+        for e, sg in ((e0, 1.0), (e1, -1.0)):
+            v = _bilinear(gray, px + (e + sg * out) * nx, py + (e + sg * out) * ny)
+            if v >= 0.0:
+                Sout += v
+                nout += 1
+    vin = Sin / nin if nin > 0 else math.nan
+    vout = Sout / nout if nout > 0 else math.nan
+    a, b, k, rms = _line_fit(ss, mm, use, n)
+    if k >= 5 and rms > 0.0:
+        lim = 2.5 * max(rms, 0.05)
+        for i in range(n):
+            if use[i] and abs(mm[i] - a - b * ss[i]) > lim:
+                use[i] = False
+        a, b, k, rms = _line_fit(ss, mm, use, n)
+    wsum = 0.0
+    for i in range(n):
+        if use[i]:
+            wsum += ww[i]
+    width = wsum / k if k > 0 else 0.0
+    return a, b, k, rms, width, vin, vout
 
 
 @njit(cache=True)
-def rod_end(gray, cx, cy, ux, uy, s_start, s_max, side, k_sigma, sigma):
-    """End of a thin rod (electrode, wire) continuing the axis beyond the silhouette.
+def rod_tip(gray, ex, ey, ux, uy, nx, ny, s_far, side, thr, prof):
+    """Tip of a thin rod (electrode, wire) continuing the axis beyond the silhouette's end.
 
-    Walks s from ``s_start`` to ``s_max`` (px) along (ux, uy); at each step compares the
-    grey level on the axis with the two levels ``side`` px to either side:
-    contrast = |c - (l + r)/2| - |l - r|/2 (the second term discounts a background
-    gradient).  Returns the last s with contrast > k_sigma σ before a gap of 3 px, or
-    -1 when the rod is not seen at all.
+    The contrast of the axis against its two sides ``side`` px away,
+    con(s) = |c − (l + r)/2| − |l − r|/2 (the second term discounts a background
+    gradient), l and r taken ``side`` px along ±(nx, ny), is sampled every 0.5 px from
+    the silhouette's end (ex, ey) out to ``s_far`` along (ux, uy) into ``prof``.  Searching back from ``s_far``, the rod's end
+    is the last run of three samples above ``thr``; it is refined to where con falls
+    half way from the rod's level (median of the last 3 px) to the level beyond it.
+    Returns s (px from the end), or -1 when no rod is seen.
     """
-    nx = -uy
-    ny = ux
-    last = -1.0
-    gap = 0.0
-    s = s_start
-    while s <= s_max:
-        px = cx + s * ux
-        py = cy + s * uy
+    n = min(int(s_far / 0.5) + 1, len(prof))
+    for i in range(n):
+        s = 0.5 * i
+        px = ex + s * ux
+        py = ey + s * uy
         c = _bilinear(gray, px, py)
         l = _bilinear(gray, px + side * nx, py + side * ny)
         r = _bilinear(gray, px - side * nx, py - side * ny)
         if c < 0.0 or l < 0.0 or r < 0.0:
-            break
-        con = abs(c - 0.5 * (l + r)) - 0.5 * abs(l - r)
-        if con > k_sigma * sigma:
-            last = s
-            gap = 0.0
+            prof[i] = 0.0
         else:
-            gap += 0.5
-            if gap > 3.0 and last >= 0.0:
-                break
-            if gap > 6.0:
-                break
-        s += 0.5
-    return last
+            prof[i] = abs(c - 0.5 * (l + r)) - 0.5 * abs(l - r)
+    iend = -1
+    for i in range(n - 1, 1, -1):
+        if prof[i] > thr and prof[i - 1] > thr and prof[i - 2] > thr:
+            iend = i
+            break
+    if iend < 0:
+        return -1.0
+    # rod level: median of the 7 samples up to the end (insertion sort of a small window)
+    win = np.empty(7)
+    k = 0
+    for i in range(max(0, iend - 6), iend + 1):
+        win[k] = prof[i]
+        k += 1
+    win = np.sort(win[:k])
+    rod = win[k // 2]
+    beyond = 0.0
+    m = 0
+    for i in range(iend + 3, min(n, iend + 9)):
+        beyond += max(prof[i], 0.0)
+        m += 1
+    beyond = beyond / m if m > 0 else 0.0
+    level = 0.5 * (rod + beyond)
+    for j in range(iend, n):
+        if prof[j] < level:
+            a = prof[j - 1] - prof[j]
+            f = (prof[j - 1] - level) / a if a > 0 else 0.5
+            return 0.5 * (j - 1) + 0.5 * f
+    return 0.5 * iend
+
+
+@njit(cache=True)
+def noise_sigma(gray, blur, x0, y0, w, h, step):
+    """Sensor noise σ (grey levels) from the residual of the 3x3 blur: I − G*I has
+    σ_r = σ √(1 − 2 g₀ + Σ g²) = 0.904 σ for σ_G = 1.5; σ_r from the median absolute
+    residual (1.4826 MAD), on every ``step``-th pixel."""
+    hist = np.zeros(256)
+    n = 0
+    for y in range(y0, y0 + h, step):
+        for x in range(x0, x0 + w, step):
+            d = int(abs(np.int64(gray[y, x]) - np.int64(blur[y, x])))
+            hist[int(min(d, 255))] += 1
+            n += 1
+    if n == 0:
+        return 1.0
+    half = 0.5 * n
+    acc = 0.0
+    for i in range(256):
+        acc += hist[i]
+        if acc >= half:
+            # median of |d| (integers): interpolate within the bin
+            prev = acc - hist[i]
+            med = i - 0.5 + (half - prev) / max(hist[i], 1.0)
+            return max(0.5, 1.4826 * max(med, 0.25) / 0.904)
+    return 1.0

@@ -20,6 +20,8 @@ class TrackerSettings:
     blur_sigma: float = 1.5  # px, Gaussian σ; border mirrored (BORDER_REFLECT)
 
     # -- V5 segmentation --------------------------------------------------------------------
+    normalize: bool = False  # divide by the local mean (box of normalize_widths torch widths) before V5
+    normalize_widths: float = 3.0
     threshold: str = "histogram"  # "histogram" (background mode + object mode) | "otsu"
     polarity: str = "auto"  # "auto" (chosen per search, kept while tracking) | "bright" | "dark"
     noise_k: float = 4.0  # threshold at least noise_k σ_bg away from the background mode (σ from the histogram)
@@ -32,26 +34,28 @@ class TrackerSettings:
     min_area_frac: float = 0.05  # ignore components below this fraction of the expected area
     width_tol: float = 0.45  # log-width tolerance of the shape score (≈ ±55 %)
     min_elongation: float = 2.5  # length/width below which a blob cannot be the torch (unless features lost)
+    min_plate_angle_deg: float = 30.0  # the torch's image axis makes at least this angle with the plate line
     plate_margin_px: float = 1.0  # pixels beyond the plate's image line (joint line at z = 0) are the work piece
 
     # -- region of interest (speed) ---------------------------------------------------------------
     roi: bool = True  # search around the last observation; full frame when lost
-    roi_margin_frac: float = 0.25  # ROI margin as a fraction of the expected torch length
-    max_misses: int = 2  # frames without a good detection before searching the full frame
+    roi_margin_frac: float = 0.12  # ROI margin as a fraction of the expected torch length
+    keep_score_frac: float = 0.5  # tracking keeps last frame's threshold while the blob scores >= this x usual
+    max_misses: int = 10  # frames without a good detection before searching the full frame
 
     # -- quality (honest flags) ---------------------------------------------------------------------
     flash_saturated_frac: float = 0.05  # fraction of the region at grey >= 250 that means a flash
-    flash_level_jump: float = 0.5  # background level change, as a fraction of the usual contrast, that means a flash
+    flash_level_jump: float = 0.35  # the frame's mean grey level above (1 + this) x its usual value means a flash
     smoke_contrast_frac: float = 0.6  # object/background contrast below this fraction of the usual means smoke
     smoke_edge_frac: float = 0.55  # edge sharpness (V4 gradient) below this fraction of the usual means smoke
     short_frac: float = 0.8  # visible length below this fraction of the expected: occlusion or features lost
     features_ratio: float = 0.3  # width/length above this: torch seen end-on (features lost, V9)
-    max_disagreement_deg: float = 1.5  # sweep-line vs moments axis; above: features lost
+    max_disagreement_deg: float = 2.5  # sweep line vs edge fit; above: features lost (moments: 2x this)
     max_jump_deg: float = 12.0  # angle change from the last good frame above this (per frame): not trusted
     reference_rate: float = 0.05  # EMA rate of the usual contrast / sharpness / length from good frames
 
     # -- estimators ------------------------------------------------------------------------------------
-    angle_estimator: str = "edges"  # the one in angle_rad: "edges" (line fit on the long edges) | "moments" | "sweep" (V8)
+    angle_estimator: str = "edges"  # in angle_rad: "combined" (mean of sweep and edges) | "edges" | "sweep" (V8) | "moments"
     sweep_rays: int = 120  # rays over 360° in the coarse sweep
 
     # -- marker mode --------------------------------------------------------------------------------

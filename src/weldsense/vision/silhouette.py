@@ -80,11 +80,13 @@ class TrackerState:
     ref_edge: float = 0.0  # usual boundary gradient
     ref_length: float = 0.0  # usual visible length (px)
     ref_width: float = 0.0  # usual width (px)
-    ref_bg: float = -1.0  # usual background grey level
+    ref_bg: float = -1.0  # usual mean grey level of the frame
     thr: float = 0.0  # last good threshold (grey level)
     end: tuple = (0.0, 0.0)  # plate-side end of the silhouette (px)
     centroid: tuple = (0.0, 0.0)  # last good centroid (px)
     tip_offset: float = 0.0  # learned distance (px) from the silhouette's end to the tip along the axis
+    tip_n: int = 0  # rod measurements behind tip_offset
+    ref_score: float = 0.0  # usual shape/continuity score of the torch's blob
 
 
 class SilhouetteTracker:
@@ -98,11 +100,15 @@ class SilhouetteTracker:
         self.W, self.H = W, H
         self._gray = np.zeros((H, W), np.uint8)
         self._blur = np.zeros((H, W), np.uint8)
+        self._local = np.zeros((H, W), np.uint8)
+        self._seg = np.zeros((H, W), np.uint8)  # the image segmentation works on (normalised)
         self._mask = np.zeros((H, W), np.uint8)
         self._tmp = np.zeros((H, W), np.uint8)
         self._labels = np.zeros((H, W), np.int32)
         self._hist = np.zeros((256, 1), np.float32)
         self._peaks = np.zeros(4)
+        self._prof = np.zeros(4 * (W + H))
+        self._fitbuf = np.zeros((3, 64))
         self._cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (self.s.close_px, self.s.close_px))
         self.state = TrackerState()
         self._geometry()
@@ -203,29 +209,38 @@ class SilhouetteTracker:
         obs = self._update(image, t)
         return obs
 
-    def _to_gray(self, image):
+    def _check(self, image):
         img = np.asarray(image)
         if img.shape[:2] != (self.H, self.W):
             raise ValueError(f"frame is {img.shape[1]}x{img.shape[0]}, the camera is {self.W}x{self.H}")
+        if img.dtype != np.uint8:
+            img = np.clip(np.nan_to_num(np.asarray(img, float)), 0, 255).astype(np.uint8)
+        if img.ndim == 3 and img.shape[2] == 1:
+            img = img[:, :, 0]
+        return img
+
+    def _to_gray(self, x0, y0, w, h):
+        """Grey levels of the region (BGR -> grey only where it is needed)."""
+        img = self._img
+        dst = self._gray[y0 : y0 + h, x0 : x0 + w]
+        src = img[y0 : y0 + h, x0 : x0 + w]
         if img.ndim == 3:
-            if img.shape[2] == 3:
-                cv2.cvtColor(img, cv2.COLOR_BGR2GRAY, dst=self._gray)
-            elif img.shape[2] == 4:
-                cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY, dst=self._gray)
-            else:
-                np.copyto(self._gray, img[:, :, 0])
+            cv2.cvtColor(src, cv2.COLOR_BGR2GRAY if img.shape[2] == 3 else cv2.COLOR_BGRA2GRAY, dst=dst)
         else:
-            if img.dtype != np.uint8:
-                img = np.nan_to_num(np.asarray(img, float))
-                img = np.clip(img, 0, 255).astype(np.uint8)
-            np.copyto(self._gray, img)
+            np.copyto(dst, src)
 
     def _update(self, image, t):
         s, st = self.s, self.state
-        self._to_gray(image)
+        self._img = self._check(image)
+        # whole-frame photometry for the flash test (every 4th pixel; green ~ luminance)
+        sub = self._img[::4, ::4, 1] if self._img.ndim == 3 else self._img[::4, ::4]
+        self._frame_mean = float(sub.mean())
+        self._frame_sat = float(np.count_nonzero(sub >= 250)) / sub.size
         x0, y0, w, h, full = self._roi()
+        self._to_gray(x0, y0, w, h)
         obs = self._search(t, x0, y0, w, h)
         if obs is None and not full:
+            self._to_gray(0, 0, self.W, self.H)
             obs = self._search(t, 0, 0, self.W, self.H)
         if obs is None:
             st.misses += 1
@@ -239,26 +254,29 @@ class SilhouetteTracker:
     def _levels(self, x0, y0, w, h):
         """V5: the ROI's histogram -> background mode, noise σ, saturated fraction, object peaks."""
         s = self.s
-        blur = self._blur[y0 : y0 + h, x0 : x0 + w]
+        blur = self._seg[y0 : y0 + h, x0 : x0 + w]
         cv2.calcHist([blur], [0], None, [256], [0, 256], hist=self._hist)
         hist = self._hist[:, 0]
         mode, sigma, _, _, _, _ = kernels.histogram_levels(hist, s.noise_k)
         sat = float(hist[250:].sum()) / float(w * h)
+        # sensor noise from the blur residual (the histogram's width is mostly texture)
+        noise = kernels.noise_sigma(self._gray, self._blur, x0, y0, w, h, 3) * self._seg_gain
         peaks = {}
         for pol in ("dark", "bright"):
-            n = kernels.histogram_peaks(hist, mode, sigma, s.noise_k, pol == "dark", self._peaks)
+            # object levels: peaks beyond the background's own spread (2 σ_hist)
+            n = kernels.histogram_peaks(hist, mode, sigma, 2.0, pol == "dark", self._peaks)
             peaks[pol] = [float(v) for v in self._peaks[:n]]
-        return dict(mode=float(mode), sigma=float(sigma), sat=sat, peaks=peaks)
+        return dict(mode=float(mode), sigma=float(sigma), noise=float(noise), sat=sat, peaks=peaks)
 
     def _thresholds(self, lv, pol, x0, y0, w, h):
         """Candidate thresholds of one polarity: half way between successive levels of the chain
         background -> nearest peak -> ... -> farthest peak (so a plate or glove level between
         the background and the torch gets its own cut), each at least k σ from the background."""
         s = self.s
-        mode, sigma = lv["mode"], lv["sigma"]
-        lim = s.noise_k * sigma
+        mode = lv["mode"]
+        lim = s.noise_k * lv["noise"]
         if s.threshold == "otsu":
-            blur = self._blur[y0 : y0 + h, x0 : x0 + w]
+            blur = self._seg[y0 : y0 + h, x0 : x0 + w]
             thr, _ = cv2.threshold(blur, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU, dst=self._tmp[y0 : y0 + h, x0 : x0 + w])
             thr = float(thr)
             ok = thr < mode - lim if pol == "dark" else thr > mode + lim
@@ -275,7 +293,7 @@ class SilhouetteTracker:
 
     def _segment(self, x0, y0, w, h, pol, thr):
         """Binary mask of one polarity and threshold in the ROI, V6 morphology, plate removed."""
-        blur = self._blur[y0 : y0 + h, x0 : x0 + w]
+        blur = self._seg[y0 : y0 + h, x0 : x0 + w]
         mask = self._mask[y0 : y0 + h, x0 : x0 + w]
         cv2.threshold(blur, thr, 255, cv2.THRESH_BINARY_INV if pol == "dark" else cv2.THRESH_BINARY, dst=mask)
         # V6: opening (ellipse) then closing (cross)
@@ -335,6 +353,12 @@ class SilhouetteTracker:
                 score *= math.exp(-0.5 * (far / (0.15 * exp_l)) ** 2)
                 if near < -0.05 * exp_l:
                     score *= 0.2
+            # a torch never lies along the weld axis: blobs parallel to the plate line are the
+            # plate, the bead, the table's edge
+            if self.keep is not None:
+                du, dv = self._plate_dir(cx + x0)
+                cross = abs(du * uy - dv * ux)  # sin of the angle to the plate line
+                score *= min(1.0, (cross / math.sin(math.radians(s.min_plate_angle_deg))) ** 4)
             # blobs cut by the image border are hoses, arms, the table
             if bx + x0 <= 0 or by + y0 <= 0 or bx + x0 + bw >= self.W or by + y0 + bh >= self.H:
                 score *= 0.5
@@ -346,6 +370,8 @@ class SilhouetteTracker:
                 score *= math.exp(-0.5 * d * d) * math.exp(-0.5 * (dth / math.radians(20.0)) ** 2)
                 if st.ref_width > 0:
                     score *= math.exp(-0.5 * (math.log(width / st.ref_width) / 0.25) ** 2)
+                if st.ref_length > 0:
+                    score *= math.exp(-0.5 * (math.log(length / st.ref_length) / 0.3) ** 2)
             out.append(_Candidate(k, area, cx, cy, th, length, width, score, bx, by, bw, bh))
         out.sort(key=lambda c: -c.score)
         return out
@@ -357,6 +383,18 @@ class SilhouetteTracker:
             self._gray[y0 : y0 + h, x0 : x0 + w], (s.blur_ksize, s.blur_ksize), s.blur_sigma,
             dst=blur, borderType=cv2.BORDER_REFLECT,
         )
+        seg = self._seg[y0 : y0 + h, x0 : x0 + w]
+        if s.normalize:
+            # illumination normalisation: I / (box mean over ~3 torch widths) x 128, so the
+            # arc's glow (multiplicative) and exposure changes leave the torch's contrast
+            k = int(s.normalize_widths * (self.exp_width or st.ref_width or 20.0)) | 1
+            local = self._local[y0 : y0 + h, x0 : x0 + w]
+            cv2.blur(blur, (k, k), dst=local, borderType=cv2.BORDER_REFLECT)
+            cv2.divide(blur, local, dst=seg, scale=128.0)
+            self._seg_gain = 128.0 / max(cv2.mean(blur)[0], 1.0)
+        else:
+            np.copyto(seg, blur)
+            self._seg_gain = 1.0
         lv = self._levels(x0, y0, w, h)
         tracking = bool(st.polarity and st.have and st.misses < s.max_misses)
         if s.polarity in ("bright", "dark"):
@@ -365,12 +403,21 @@ class SilhouetteTracker:
             pols = [st.polarity]
         else:
             pols = ["dark", "bright"]
+        best = None
+        last = None
+        if tracking and st.thr > 0:
+            # continuity first: last frame's winning threshold; the histogram's candidates
+            # only when the torch does not come out as it looked
+            self._segment(x0, y0, w, h, st.polarity, st.thr)
+            cands = self._candidates(x0, y0, w, h)
+            last = (st.polarity, st.thr)
+            if cands:
+                best = (cands[0], st.polarity, st.thr, len(cands))
+                if cands[0].score >= s.keep_score_frac * st.ref_score:
+                    return self._measure(t, *best, lv, x0, y0, w, h)
         trials = []
         for pol in pols:
-            thrs = self._thresholds(lv, pol, x0, y0, w, h)
-            if tracking and thrs and st.thr > 0:
-                thrs = [min(thrs, key=lambda v: abs(v - st.thr))]
-            trials += [(pol, t) for t in thrs]
+            trials += [(pol, v) for v in self._thresholds(lv, pol, x0, y0, w, h) if (pol, v) != last]
         best = None
         last = None
         for pol, thr in trials:
@@ -386,12 +433,12 @@ class SilhouetteTracker:
             self._segment(x0, y0, w, h, pol, thr)
             cands = self._candidates(x0, y0, w, h)
             c, ncand = cands[0], len(cands)
-        return self._measure(t, c, pol, thr, lv, ncand, x0, y0, w, h)
+        return self._measure(t, c, pol, thr, ncand, lv, x0, y0, w, h)
 
-    def _measure(self, t, c, pol, thr, lv, ncand, x0, y0, w, h):
+    def _measure(self, t, c, pol, thr, ncand, lv, x0, y0, w, h):
         s, st = self.s, self.state
         labels = self._labels[y0 : y0 + h, x0 : x0 + w]
-        blur = self._blur[y0 : y0 + h, x0 : x0 + w]
+        blur = self._seg[y0 : y0 + h, x0 : x0 + w]
         dark = pol == "dark"
         # V8 sweep line and the moments axis (both undirected)
         rmax = 0.6 * c.length + 4 * GAP
@@ -404,8 +451,9 @@ class SilhouetteTracker:
         # gloves, hoses and the cup, the long edges are not)
         half = 0.5 * c.width + 6.0
         span = e_pos + e_neg
-        fa, fb, fk, frms, fwidth = kernels.midline_fit(
-            blur, c.cx, c.cy, ux, uy, -e_neg + 0.15 * span, e_pos - 0.15 * span, 24, half, thr, dark
+        fa, fb, fk, frms, fwidth, v_in, v_out = kernels.midline_fit(
+            blur, c.cx, c.cy, ux, uy, -e_neg + 0.15 * span, e_pos - 0.15 * span, 24, half, thr, dark, 4.0,
+            self._fitbuf,
         )
         th_edge = float("nan")
         cx, cy = c.cx, c.cy
@@ -415,10 +463,19 @@ class SilhouetteTracker:
             d /= np.hypot(*d)
             th_edge = math.atan2(d[1], d[0])
             cx, cy = c.cx + fa * nx, c.cy + fa * ny
-        est = {"moments": th_mom, "sweep": th_sweep, "edges": th_edge}
-        th = est.get(s.angle_estimator, th_edge)
+        # the combined estimate: the mean of the sweep line (V8) and the edge fit, which agree
+        # when the silhouette is clean (their disagreement is checked in _quality)
+        th_comb = th_mom
+        if math.isfinite(th_sweep) and math.isfinite(th_edge):
+            th_comb = th_edge + 0.5 * _axis_diff(th_sweep, th_edge)
+        elif math.isfinite(th_edge):
+            th_comb = th_edge
+        elif math.isfinite(th_sweep):
+            th_comb = th_sweep
+        est = {"moments": th_mom, "sweep": th_sweep, "edges": th_edge, "combined": th_comb}
+        th = est.get(s.angle_estimator, th_comb)
         if not math.isfinite(th):
-            th = th_edge if math.isfinite(th_edge) else th_mom
+            th = th_comb
         ux, uy = math.cos(th), math.sin(th)
         e_pos = kernels.axis_extent(labels, c.lab, cx, cy, ux, uy, rmax + 8, GAP)
         e_neg = kernels.axis_extent(labels, c.lab, cx, cy, -ux, -uy, rmax + 8, GAP)
@@ -436,13 +493,28 @@ class SilhouetteTracker:
         # the tip: a thin electrode/wire may continue the axis beyond the silhouette; where it
         # is seen (no glare), its end is the tip and the offset from the silhouette's end is
         # learned; under glare the learned offset places the tip
-        full_blur = self._blur
         glare = self._glare_near(end, lv)
         rod = -1.0
         if not glare:
-            side = 0.5 * (fwidth if fwidth > 0 else c.width) + 3.0
-            rod = kernels.rod_end(full_blur, end[0], end[1], e[0], e[1], 1.0,
-                                  0.5 * (self.exp_length or 2 * vis_len), side, 3.0, max(lv["sigma"], 2.0))
+            side = max(3.0, 0.15 * (self.exp_width or c.width))
+            s_far = 0.5 * (self.exp_length or 2 * vis_len)
+            dpl = self._plate_distance(*end)
+            if dpl is not None and abs(e[1]) > 0.2:
+                s_far = min(s_far, max(4.0, (dpl + 4.0) / abs(e[1])))
+            sig = lv["noise"]
+            diag_noise = sig
+            # sideways along the plate line's direction: lines on the work piece (joint,
+            # ground strips, bead) run along X_W and cancel in the contrast
+            nx, ny = self._plate_dir(end[0]) if self.keep is not None else (-e[1], e[0])
+            if abs(nx * e[1] - ny * e[0]) < 0.3:
+                nx, ny = -e[1], e[0]
+            rod = kernels.rod_tip(self._blur, end[0], end[1], e[0], e[1], nx, ny, s_far, side, 4.0 * sig, self._prof)
+        else:
+            diag_noise = float("nan")
+        # a rigid torch: once learned, the electrode's length beyond the silhouette changes
+        # only slowly (foreshortening); a rod end far from it is the bead, the puddle or the filler
+        if rod > 0 and st.tip_n >= 3 and abs(rod - st.tip_offset) > max(3.0, 0.1 * st.tip_offset):
+            rod = -1.0
         if rod > 0:
             tip_off, tip_src = rod, "rod"
         elif st.tip_offset > 0:
@@ -450,8 +522,10 @@ class SilhouetteTracker:
         else:
             tip_off, tip_src = 0.0, "silhouette"
         tip = (end[0] + tip_off * e[0], end[1] + tip_off * e[1])
-        edge, inner = kernels.boundary_gradient(blur, labels, c.lab, c.x0, c.y0, c.w, c.h)
-        contrast = abs(float(inner) - float(lv["mode"])) if math.isfinite(inner) else 0.0
+        edge, inner, outer = kernels.boundary_gradient(blur, labels, c.lab, c.x0, c.y0, c.w, c.h)
+        # contrast against the immediate surround (pixels just outside the boundary sit
+        # on the blurred edge, so this is about half the full step)
+        contrast = abs(float(v_in) - float(v_out)) if math.isfinite(v_in) and math.isfinite(v_out) else 0.0
         diag = dict(
             moments_angle_rad=_directed(th_mom, e),
             sweep_angle_rad=_directed(th_sweep, e),
@@ -467,11 +541,22 @@ class SilhouetteTracker:
             background=float(lv["mode"]),
             noise_sigma=float(lv["sigma"]),
             contrast=contrast,
+            inner_level=float(inner),
+            outer_level=float(outer),
+            axis_level=float(v_in),
+            surround_level=float(v_out),
             edge_gradient=float(edge),
-            saturated_frac=float(lv["sat"]),
+            saturated_frac=self._frame_sat,
+            roi_saturated_frac=float(lv["sat"]),
+            frame_mean=self._frame_mean,
             glare_at_tip=bool(glare),
             tip_source=tip_src,
+            # the tip is seen ("rod": the electrode's end) or placed at the learned distance
+            # beyond the silhouette ("offset", under the arc's glare): its uncertainty differs
+            tip_observed=tip_src == "rod",
+            tip_sigma_px=1.0 if tip_src == "rod" else (0.1 * tip_off + 2.0),
             tip_offset_px=float(tip_off),
+            sensor_noise=float(lv["noise"]),
             candidates=int(ncand),
             score=float(c.score),
             roi=(int(x0), int(y0), int(w), int(h)),
@@ -493,6 +578,13 @@ class SilhouetteTracker:
             self._learn(diag, angle, end, tip, tail, vis_len, c, pol, rod)
         return obs
 
+    def _plate_dir(self, u):
+        """Unit image direction of the plate line (the weld axis X_W) at column u."""
+        i = min(max(int(round(u)), 2), self.W - 3)
+        d = np.array([4.0, self.plate_v[i + 2] - self.plate_v[i - 2]])
+        d /= np.hypot(*d)
+        return float(d[0]), float(d[1])
+
     def _glare_near(self, p, lv):
         """Saturated pixels within a window around p (the arc hides the electrode)."""
         r = int(max(8, 0.6 * (self.exp_width or 20)))
@@ -501,7 +593,7 @@ class SilhouetteTracker:
         y0, y1 = max(0, v - r), min(self.H, v + 3 * r + 1)
         if x1 <= x0 or y1 <= y0:
             return False
-        return bool(self._gray[y0:y1, x0:x1].max() >= 250)
+        return bool(self._img[y0:y1, x0:x1].max() >= 250)
 
     def _tip_is_pos(self, p_pos, p_neg):
         """Is the +axis end the tip?  The tip is the end nearer the work piece (plate line);
@@ -527,16 +619,14 @@ class SilhouetteTracker:
         # flash: saturation, or the background level jumps far beyond its usual value
         if diag["saturated_frac"] >= s.flash_saturated_frac:
             worse(0.05, "flash")
-        if st.ref_bg >= 0 and st.ref_contrast > 0:
-            jump = abs(diag["background"] - st.ref_bg) / st.ref_contrast
-            if jump > s.flash_level_jump:
-                worse(0.1, "flash")
+        if st.ref_bg > 0 and diag["frame_mean"] > (1.0 + s.flash_level_jump) * st.ref_bg:
+            worse(0.1, "flash")
         # smoke: contrast or sharpness lost against their usual values, or against the noise
         if st.ref_contrast > 0 and diag["contrast"] < s.smoke_contrast_frac * st.ref_contrast:
             worse(0.2, "smoke")
         if st.ref_edge > 0 and diag["edge_gradient"] < s.smoke_edge_frac * st.ref_edge:
             worse(0.2, "smoke")
-        if diag["contrast"] < s.noise_k * diag["noise_sigma"]:
+        if diag["contrast"] < 2 * s.noise_k * lv_noise(diag):
             worse(0.25, "smoke")
         # shape against what this torch usually looks like (learned from good frames) and
         # what the calibration allows
@@ -554,11 +644,14 @@ class SilhouetteTracker:
                 worse(0.15, "features_lost" if ratio > 1.3 * st.ref_width / st.ref_length else "occlusion")
             if frac > 1.0 / s.short_frac:
                 worse(0.3, "occlusion")  # merged with something (a hand, the rod)
-        # the axis estimators must agree (V9 shows as disagreement)
-        angs = [diag[k] for k in ("moments_angle_rad", "sweep_angle_rad", "edges_angle_rad") if math.isfinite(diag[k])]
-        dis = max(abs(_wrap(a - angle)) for a in angs) if angs else math.pi
+        # the axis estimators must agree (V9 shows as disagreement): sweep line and edge fit
+        # closely, the moments (biased by cut ends) loosely
+        sw, ed, mo = diag["sweep_angle_rad"], diag["edges_angle_rad"], diag["moments_angle_rad"]
+        dis = abs(_wrap(sw - ed)) if math.isfinite(sw) and math.isfinite(ed) else math.pi
         diag["axis_disagreement_rad"] = float(dis)
         if dis > math.radians(s.max_disagreement_deg):
+            worse(0.3, "features_lost")
+        if not math.isfinite(mo) or abs(_wrap(mo - angle)) > math.radians(2 * s.max_disagreement_deg):
             worse(0.3, "features_lost")
         if not math.isfinite(diag["edges_angle_rad"]) or diag["edge_fit_rms_px"] > 0.15 * width:
             worse(0.35, "features_lost")
@@ -582,15 +675,17 @@ class SilhouetteTracker:
         st.ref_edge = ema(st.ref_edge, diag["edge_gradient"])
         st.ref_length = ema(st.ref_length, vis_len)
         st.ref_width = ema(st.ref_width, diag["width_px"])
-        st.ref_bg = ema(st.ref_bg, diag["background"])
+        st.ref_bg = ema(st.ref_bg, diag["frame_mean"])
         if rod > 0:
             st.tip_offset = rod if st.tip_offset <= 0 else (1 - 4 * a) * st.tip_offset + 4 * a * rod
+            st.tip_n += 1
         st.have = True
         st.tip, st.tail, st.end = tuple(tip), tuple(tail), tuple(end)
         st.centroid = diag["centroid_uv"]
         st.angle = angle
         st.polarity = pol
         st.thr = float(diag["threshold"])
+        st.ref_score = ema(st.ref_score, diag["score"])
         if self.exp_width is None:
             self._set_open_kernel(st.ref_width)
 
@@ -613,6 +708,11 @@ def ray_plane_y0(camera: CameraModel, uv) -> np.ndarray | None:
     p = c + lam * d
     p[1] = 0.0
     return p
+
+
+def lv_noise(diag):
+    n = diag.get("sensor_noise", float("nan"))
+    return n if math.isfinite(n) else 0.5 * diag["noise_sigma"]
 
 
 def _wrap(a):

@@ -6,12 +6,15 @@ near the work *and* the torch travels along the joint:
 
     near_k       = ctwd_k <= near_mm      (tip_z_k when CTWD is missing)
     travelling_k = travel_speed_k >= min_speed_mm_s
-    arc_on       = close_gaps(near & travelling, gap_s) then drop runs < min_on_s
+    steady_k     = |d ctwd/dt| <= max_approach_mm_s   (causal slope over 0.25 s: not
+                                                       approaching or leaving the work)
+    arc_on       = close_gaps(near & travelling & steady, gap_s) then drop runs < min_on_s
 
 ``near_mm`` defaults to max(3 x the procedure's CTWD high limit, high + 10 mm), and
 ``min_speed_mm_s`` to a quarter of the procedure's low speed limit — thresholds
 derived from the procedure, not from one scene.  With no position at all
-(``--sensors imu``) every sample counts as arc-on.
+(``--sensors imu``) every sample counts as arc-on, and so does every sample when
+the position is there but no arc-on run is found (see :func:`arc_on_detail`).
 """
 
 from __future__ import annotations
@@ -27,12 +30,15 @@ class ArcSettings:
 
     near_mm: float | None — tip within this distance of the work (mm); None: from the procedure.
     min_speed_mm_s: float | None — minimum travel speed (mm/s); None: from the procedure.
+    max_approach_mm_s: float = 8.0 — faster changes of the tip-to-work distance (mm/s) are
+        the torch coming down to the work or lifting off, not welding.
     gap_s: float = 0.5 — off-gaps shorter than this (s) are filled.
     min_on_s: float = 1.0 — on-runs shorter than this (s) are dropped.
     """
 
     near_mm: float | None = None
     min_speed_mm_s: float | None = None
+    max_approach_mm_s: float = 8.0
     gap_s: float = 0.5
     min_on_s: float = 1.0
 
@@ -91,13 +97,32 @@ def _col(df, name):
 
 def arc_on(df, procedure=None, settings: ArcSettings | None = None):
     """Boolean array, one per row of ``df``: True while welding (see module docstring)."""
+    return arc_on_detail(df, procedure, settings)[0]
+
+
+def arc_on_detail(df, procedure=None, settings: ArcSettings | None = None):
+    """(mask, how): how = "column" | "detected" | "all: no position" | "all: no arc found".
+
+    When the position is there but no arc-on run is found (a failed tip estimate, a pass
+    shorter than ``min_on_s``), every sample counts, so a pass is still scored; ``how``
+    says so and the report shows it.
+    """
+    m = _arc_on(df, procedure, settings)
+    if isinstance(m, tuple):
+        return m
+    if len(m) and not m.any():
+        return np.ones(len(df), dtype=bool), "all: no arc found"
+    return m, "detected"
+
+
+def _arc_on(df, procedure=None, settings: ArcSettings | None = None):
     s = settings or ArcSettings()
     n = len(df)
     if "arc_on" in df.columns:
         v = df["arc_on"]
         if v.dtype == object:
             v = v.astype(str).str.lower().isin(["1", "true", "yes"])
-        return np.asarray(v.fillna(False) if hasattr(v, "fillna") else v, dtype=bool)
+        return np.asarray(v.fillna(False) if hasattr(v, "fillna") else v, dtype=bool), "column"
     t = times_s(df)
     dist = _col(df, "ctwd_mm")
     if dist is None or not np.isfinite(dist).any():
@@ -106,7 +131,7 @@ def arc_on(df, procedure=None, settings: ArcSettings | None = None):
     have_d = dist is not None and np.isfinite(dist).any()
     have_v = speed is not None and np.isfinite(speed).any()
     if not have_d and not have_v:
-        return np.ones(n, dtype=bool)
+        return np.ones(n, dtype=bool), "all: no position"
     bands = procedure.bands if procedure is not None else {}
     near_mm = s.near_mm
     if near_mm is None:
@@ -120,6 +145,10 @@ def arc_on(df, procedure=None, settings: ArcSettings | None = None):
     with np.errstate(invalid="ignore"):
         if have_d:
             m &= np.isfinite(dist) & (dist <= near_mm) & (dist > -5.0)
+            from ..geometry.quantities import travel_speed
+
+            vz = travel_speed(t, dist, 0.25)  # the same causal slope, applied to the distance
+            m &= ~(np.abs(vz) > s.max_approach_mm_s)
         if have_v:
             m &= np.isfinite(speed) & (speed >= min_v)
     return clean_mask(t, m, s.gap_s, s.min_on_s)

@@ -32,7 +32,7 @@ Methods (all on the longest arc-on run, resampled to a uniform grid):
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field
 
 import numpy as np
 from scipy import optimize, signal
@@ -83,10 +83,31 @@ class WelderModel:
     tremor_amp_deg: float | None = None
     drift_per_s: dict = field(default_factory=dict)  # quantity -> unit/s
     offset: dict = field(default_factory=dict)  # quantity -> unit
-    correction_tau_s: dict = field(default_factory=dict)  # quantity -> s (median over shifts, else AR(1))
+    correction_tau_s: dict = field(
+        default_factory=dict
+    )  # quantity -> s (shifts' median, else AR(1))
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> WelderModel:
+        return cls(**{k: d.get(k, v.default if v.default is not MISSING else v.default_factory())
+                      for k, v in cls.__dataclass_fields__.items()})  # fmt: skip
+
+    def shift_tau_s(self) -> float | None:
+        """The welder's correction time constant: median over the quantities that have one."""
+        v = [x for x in self.correction_tau_s.values() if x is not None]
+        return float(np.median(v)) if v else None
+
+    def feedback_dwell_s(self, lo: float = 0.3, hi: float = 1.5) -> float:
+        """A feedback dwell matched to this welder: half the correction time constant, in [lo, hi] s.
+
+        A welder who corrects a slip by themselves within τ should not be told to before
+        about τ/2 has passed; one who does not correct (no τ) gets the shortest dwell.
+        """
+        tau = self.shift_tau_s()
+        return float(np.clip(0.5 * tau, lo, hi)) if tau is not None else lo
 
 
 # --------------------------------------------------------------------------- helpers
@@ -127,7 +148,11 @@ def _band_power(f, P, lo, hi):
     sel = (f >= lo) & (f <= hi)
     if sel.sum() < 1:
         return 0.0
-    return float(np.trapezoid(P[sel], f[sel])) if sel.sum() > 1 else float(P[sel].sum() * (f[1] - f[0]))
+    return (
+        float(np.trapezoid(P[sel], f[sel]))
+        if sel.sum() > 1
+        else float(P[sel].sum() * (f[1] - f[0]))
+    )
 
 
 # --------------------------------------------------------------------------- weave and tremor
@@ -197,12 +222,9 @@ def _smooth(x, fs, window_s):
     return uniform_filter1d(x, n, mode="nearest") if n > 1 else x
 
 
-import os
-SLOPE = os.environ.get("SLOPE") == "1"
-PRE = float(os.environ.get("PRE", "1.0"))
-
-
-def fit_correction(t, x, t_guess, fit_s=6.0, pre_s=1.0, search_s=0.3, prefilter=None):
+def fit_correction(
+    t, x, t_guess, fit_s=6.0, pre_s=1.0, search_s=0.3, prefilter=None, free_residual=False
+):
     """Fit x = c + H(t - t0)[r + (Δ - r) exp(-(t - t0)/τ)] around a shift near ``t_guess``.
 
     ``x`` should have the slow drift removed already (see :func:`analyse`).
@@ -216,7 +238,6 @@ def fit_correction(t, x, t_guess, fit_s=6.0, pre_s=1.0, search_s=0.3, prefilter=
     """
     t = np.asarray(t, float)
     x = np.asarray(x, float)
-    pre_s = PRE
     sel = (t >= t_guess - pre_s - search_s) & (t <= t_guess + fit_s)
     tt, xx = t[sel], x[sel]
     ok = np.isfinite(xx)
@@ -229,9 +250,11 @@ def fit_correction(t, x, t_guess, fit_s=6.0, pre_s=1.0, search_s=0.3, prefilter=
         u = tt - t0
         h = (u >= 0).astype(float)
         e = h * np.exp(-np.clip(u, 0, None) / tau)
-        A = np.stack([np.ones_like(tt), np.minimum(u, 0.0) if SLOPE else 0*u, h - e, e], axis=1)  # c, r, Δ
+        A = np.stack([np.ones_like(tt), h - e, e], axis=1)  # c, r, Δ
+        if not free_residual:
+            A = A[:, [0, 2]]
         if prefilter is not None:
-            A = np.stack([prefilter(tt, A[:, j]) for j in range(4)], axis=1)
+            A = np.stack([prefilter(tt, A[:, j]) for j in range(A.shape[1])], axis=1)
             good = np.isfinite(A).all(axis=1)
             coef, *_ = np.linalg.lstsq(A[good], xx[good], rcond=None)
             res = xx[good] - A[good] @ coef
@@ -241,15 +264,29 @@ def fit_correction(t, x, t_guess, fit_s=6.0, pre_s=1.0, search_s=0.3, prefilter=
         return float(res @ res), coef
 
     best = None
-    step = max(dt, search_s / 30)
-    for t0 in np.arange(t_guess - search_s, t_guess + search_s + 1e-12, step):
-        r = optimize.minimize_scalar(
-            lambda lt, t0=t0: solve(t0, np.exp(lt))[0], bounds=(np.log(0.05), np.log(60.0)), method="bounded"
-        )
-        if best is None or r.fun < best[0]:
-            best = (r.fun, t0, float(np.exp(r.x)))
+
+    def search(grid):
+        nonlocal best
+        for t0 in grid:
+            r = optimize.minimize_scalar(
+                lambda lt, t0=t0: solve(t0, np.exp(lt))[0],
+                bounds=(np.log(0.05), np.log(60.0)),
+                method="bounded",
+                options={"xatol": 1e-3},
+            )
+            if best is None or r.fun < best[0]:
+                best = (r.fun, t0, float(np.exp(r.x)))
+
+    # coarse grid over ±search_s, then one-sample steps around the best coarse point
+    step = max(dt, search_s / 8)
+    search(np.arange(t_guess - search_s, t_guess + search_s + 1e-12, step))
+    if step > dt:
+        c0 = best[1]
+        search(np.arange(c0 - step, c0 + step + 1e-12, dt))
     sse, t0, tau = best
-    _, (c, _g, r, size) = solve(t0, tau)
+    _, coef = solve(t0, tau)
+    c, size = coef[0], coef[-1]
+    r = coef[1] if free_residual else 0.0
     return {
         "t0": float(t0),
         "baseline": float(c),
@@ -261,14 +298,37 @@ def fit_correction(t, x, t_guess, fit_s=6.0, pre_s=1.0, search_s=0.3, prefilter=
     }
 
 
-def shifts(t, x, band, settings: BehaviourSettings | None = None, smooth_s=0.1, trend=None,
-           fit_smoothed=False) -> list[dict]:
+def correction_curve(t, fit, prefilter=None):
+    """The fitted shift H(t - t0)[r + (Δ - r) exp(-(t - t0)/τ)] on the grid t (through ``prefilter``)."""
+    u = np.asarray(t, float) - fit["t0"]
+    h = (u >= 0).astype(float)
+    e = h * np.exp(-np.clip(u, 0, None) / fit["tau_s"])
+    y = fit["residual"] * (h - e) + fit["size"] * e
+    if prefilter is not None:
+        y = np.nan_to_num(prefilter(np.asarray(t, float), y))
+    return y
+
+
+def shifts(
+    t,
+    x,
+    band,
+    settings: BehaviourSettings | None = None,
+    smooth_s=0.1,
+    trend=None,
+    fit_smoothed=False,
+    max_shifts: int = 20,
+) -> list[dict]:
     """Sudden shifts of one quantity and the welder's correction of each (see module docstring).
 
+    Shifts are peeled off one at a time, earliest first: detect change points on the
+    residual, fit the earliest (its window ends before the next candidate), subtract
+    the fitted correction, repeat — so shifts that overlap, or a correction's own
+    return slope, do not fool the detector.
     ``trend`` (same length as x), when given, is subtracted before the corrections are fitted.
     ``smooth_s``: moving-average window of the detection signal (one weave period for the aim);
     ``fit_smoothed`` fits the corrections to that signal instead of the raw one.
-    The first and last max(1 s, 2w) of the run are not searched (arc start and stop).
+    The first and last max(1 s, 2w) + w of the run are not searched (arc start and stop).
     """
     s = settings or BehaviourSettings()
     t = np.asarray(t, float)
@@ -282,41 +342,67 @@ def shifts(t, x, band, settings: BehaviourSettings | None = None, smooth_s=0.1, 
     if band.quantity == "travel_speed" and s.speed_window_s:
         ws = max(ws, s.speed_window_s)  # the speed's own smoothing spreads a step over its window
         pre = _speed_filter(s.speed_window_s)
-    guard = max(1.0, 2 * ws)
+    ws = max(ws, smooth_s)  # a detector shorter than the smoothing would see a blurred step
+    guard = max(1.0, 2 * ws) + ws
     if x is None or tg[-1] - tg[0] < 2 * guard + 2 * ws:
         return []
-    xs = _smooth(x, fs, smooth_s)
-    # d_k = mean(s[k, k+w)) - mean(s[k-w, k)): a step of size Δ gives |d| ≈ |Δ| at its onset
     w = max(2, int(round(ws * fs)))
-    c = np.concatenate([[0.0], np.cumsum(xs)])
-    n = len(xs)
-    k = np.arange(w, n - w)
-    d = np.zeros(n)
-    d[k] = (c[k + w] - c[k]) / w - (c[k] - c[k - w]) / w
-    core = d[w : n - w]
+    n = len(x)
+    inner = (tg >= tg[0] + guard) & (tg <= tg[-1] - guard)
+
+    def detector(sig):
+        # d_k = mean(s[k, k+w)) - mean(s[k-w, k)): a step of size Δ gives |d| ≈ |Δ| at its onset
+        c = np.concatenate([[0.0], np.cumsum(sig)])
+        k = np.arange(w, n - w)
+        d = np.zeros(n)
+        d[k] = (c[k + w] - c[k]) / w - (c[k] - c[k - w]) / w
+        return d
+
+    resid = x.copy()
+    d0 = detector(_smooth(resid, fs, smooth_s))
+    core = d0[w : n - w]
     sigma = 1.4826 * float(np.median(np.abs(core - np.median(core)))) if core.size else 0.0
     thr = max(s.shift_k * sigma, s.shift_min_frac * band.width)
-    inner = (tg >= tg[0] + guard) & (tg <= tg[-1] - guard)
-    peaks, _ = signal.find_peaks(np.where(inner, np.abs(d), 0.0), height=thr, distance=max(1, int(0.5 * fs)))
     out: list[dict] = []
-    skip_until = -np.inf
-    sig = xs if fit_smoothed else x
-    for p in peaks:
-        tp = tg[p]
-        if tp < skip_until:
-            continue
-        search = max(ws, 0.2)
-        fit = fit_correction(tg, sig, tp, fit_s=s.shift_fit_s, search_s=search, prefilter=pre)
+    done: list[float] = []  # times already explained or rejected
+    search = max(ws, 0.2)
+    for _ in range(max_shifts):
+        xs = _smooth(resid, fs, smooth_s)
+        d = detector(xs)
+        peaks, _ = signal.find_peaks(
+            np.where(inner, np.abs(d), 0.0), height=thr, distance=max(1, int(0.5 * fs))
+        )
+        cand = [tg[p] for p in peaks if all(abs(tg[p] - u) > 2 * ws for u in done)]
+        if not cand:
+            break
+        tp = cand[0]
+        later = [u for u in cand[1:] if u > tp + search]
+        room = (later[0] - search - tp) if later else s.shift_fit_s
+        fit_s = float(np.clip(room, 0.5, s.shift_fit_s))
+        sig = xs if fit_smoothed else resid
+        fpre = pre
+        fit = fit_correction(tg, sig, tp, fit_s=fit_s, search_s=search, prefilter=fpre)
         if fit is not None:  # refit on a window matched to the correction: less wander in it
-            fit_s = float(np.clip(5.0 * fit["tau_s"], 1.5, s.shift_fit_s))
-            fit = fit_correction(tg, sig, fit["t0"], fit_s=fit_s, search_s=min(search, 0.1), prefilter=pre) or fit
-        if fit is None or not (thr <= abs(fit["size"]) <= 20.0 * band.width):
+            fit_s2 = float(np.clip(5.0 * fit["tau_s"], 1.5, fit_s))
+            fit = (
+                fit_correction(
+                    tg, sig, fit["t0"], fit_s=fit_s2, search_s=min(search, 0.1), prefilter=fpre
+                )
+                or fit
+            )
+        done.append(tp)
+        if (
+            fit is None
+            or not (thr <= abs(fit["size"]) <= 20.0 * band.width)
+            or not (tg[0] + guard - search <= fit["t0"] <= tg[-1] - guard)
+        ):
             continue
+        resid = resid - correction_curve(tg, fit, pre)  # the raw residual: unsmoothed model
+        done.append(fit["t0"])
         fit["t"] = fit.pop("t0")
         fit["quantity"] = band.quantity
         out.append(fit)
-        # a correction moving back toward the baseline is not a new shift
-        skip_until = fit["t"] + max(3.0 * fit["tau_s"], 2 * ws)
+    out.sort(key=lambda e: e["t"])
     return out
 
 
@@ -358,6 +444,10 @@ def ar1_time_constant(t, x, rate_hz=10.0):
 # --------------------------------------------------------------------------- drift and offset
 
 
+def _mean_or_none(v, target):
+    return float(np.mean(v) - target) if v.size else None
+
+
 def drift_offset(t, x, target, exclude=None) -> dict:
     """Least-squares line x = a + g (t - t_start) outside ``exclude``: drift g, offset a - target."""
     t = np.asarray(t, float)
@@ -367,17 +457,18 @@ def drift_offset(t, x, target, exclude=None) -> dict:
         ok &= ~np.asarray(exclude, bool)
     if ok.sum() < 10:
         return {"drift_per_s": None, "drift_per_min": None, "offset": None, "mean_deviation": None}
-    t0 = float(t[ok][0])
+    fin = np.isfinite(x)
+    t0 = float(t[fin][0])  # t_start: the start of the run, excluded samples or not
     g, a = np.polyfit(t[ok] - t0, x[ok], 1)
-    span = float(t[ok][-1] - t0)
+    span = float(t[fin][-1] - t0)
     return {
         "drift_per_s": float(g),
         "drift_per_min": float(60.0 * g),
         "change_over_pass": float(g * span),
         "offset": float(a - target),
         "mean_deviation": float(np.mean(x[ok]) - target),
-        "first_half_deviation": float(np.mean(x[ok][t[ok] - t0 < span / 2]) - target),
-        "second_half_deviation": float(np.mean(x[ok][t[ok] - t0 >= span / 2]) - target),
+        "first_half_deviation": _mean_or_none(x[ok][t[ok] - t0 < span / 2], target),
+        "second_half_deviation": _mean_or_none(x[ok][t[ok] - t0 >= span / 2], target),
     }
 
 
@@ -392,7 +483,9 @@ def _windows(t, sh):
     return excl
 
 
-def analyse(estimates_df, procedure, arc_mask=None, settings: BehaviourSettings | None = None) -> dict:
+def analyse(
+    estimates_df, procedure, arc_mask=None, settings: BehaviourSettings | None = None
+) -> dict:
     """Welder behaviour over the longest arc-on run of a pass (numbers in deg, mm, mm/s, s, Hz).
 
     Returns {"weave", "tremor", "quantities": {q: drift/offset/correction}, "shifts": [...],
@@ -404,7 +497,14 @@ def analyse(estimates_df, procedure, arc_mask=None, settings: BehaviourSettings 
     t = times_s(df)
     mask = _arc_on(df, proc) if arc_mask is None else np.asarray(arc_mask, bool)
     r = runs(mask)
-    out = {"weave": None, "tremor": None, "quantities": {}, "shifts": [], "model": None, "findings": []}
+    out = {
+        "weave": None,
+        "tremor": None,
+        "quantities": {},
+        "shifts": [],
+        "model": None,
+        "findings": [],
+    }
     if len(r) == 0:
         out["findings"].append("No arc-on time was found, so no behaviour could be measured.")
         return out
@@ -431,7 +531,9 @@ def analyse(estimates_df, procedure, arc_mask=None, settings: BehaviourSettings 
         if x is not None and np.isfinite(x).sum() > 10:
             trem[q] = tremor(tr, x, s)
     if trem:
-        amps = {q: v["amplitude_deg"] for q, v in trem.items() if v.get("amplitude_deg") is not None}
+        amps = {
+            q: v["amplitude_deg"] for q, v in trem.items() if v.get("amplitude_deg") is not None
+        }
         top = max(amps, key=amps.get) if amps else None
         out["tremor"] = {
             "per_angle": trem,
@@ -452,15 +554,23 @@ def analyse(estimates_df, procedure, arc_mask=None, settings: BehaviourSettings 
         kw = {}
         if q == "aim" and model.weave_freq_hz:  # average over one weave period: the weave vanishes
             kw = {"smooth_s": 1.0 / model.weave_freq_hz, "fit_smoothed": True}
+        # the run's first and last second (plus the speed's smoothing window) are the
+        # welder settling in and lifting off: left out of drift and offset
+        edge = 1.0 + (s.speed_window_s or 0.0 if q == "travel_speed" else 0.0)
+        edges = (tr < tr[0] + edge) | (tr > tr[-1] - edge)
         sh = shifts(tr, x, band, s, **kw)
-        excl = _windows(tr, sh)
+        excl = _windows(tr, sh) | edges
         do = drift_offset(tr, x, band.target, excl)
         if sh and do["drift_per_s"] is not None:
             trend = do["drift_per_s"] * (tr - tr[np.isfinite(x)][0])
             sh = shifts(tr, x, band, s, trend=trend, **kw)
-            excl = _windows(tr, sh)
+            excl = _windows(tr, sh) | edges
             do = drift_offset(tr, x, band.target, excl)
-        phi, tau_ar = ar1_time_constant(tr[~excl] if (~excl).sum() > 20 else tr, x[~excl] if (~excl).sum() > 20 else x, s.ar_rate_hz)
+        phi, tau_ar = ar1_time_constant(
+            tr[~excl] if (~excl).sum() > 20 else tr,
+            x[~excl] if (~excl).sum() > 20 else x,
+            s.ar_rate_hz,
+        )
         taus = [e["tau_s"] for e in sh]
         qd = dict(do)
         qd.update(
@@ -518,7 +628,10 @@ def findings(res: dict, proc) -> list[str]:
         band = proc.bands[q]
         unit = "°" if band.unit == "deg" else f" {band.unit}"
         label = LABELS[q].lower()
-        if d.get("change_over_pass") is not None and abs(d["change_over_pass"]) >= 0.25 * band.width:
+        if (
+            d.get("change_over_pass") is not None
+            and abs(d["change_over_pass"]) >= 0.25 * band.width
+        ):
             way = "rose" if d["change_over_pass"] > 0 else "fell"
             f.append(
                 f"The {label} {way} steadily by {abs(d['change_over_pass']):.1f}{unit} over the pass "

@@ -46,6 +46,18 @@ class FeedbackSettings:
     exit_margin: float = 0.1
     near_fraction: float = 0.25
 
+    @classmethod
+    def for_welder(cls, model, **kw) -> FeedbackSettings:
+        """Settings whose dwell follows a welder's correction time constant (X3).
+
+        ``model``: a :class:`weldsense.weld.behaviour.WelderModel` or its dict (summary.json's
+        ``behaviour.model``).
+        """
+        from .behaviour import WelderModel
+
+        m = model if isinstance(model, WelderModel) else WelderModel.from_dict(model or {})
+        return cls(dwell_s=m.feedback_dwell_s(), **kw)
+
     def __post_init__(self):
         from ..errors import ConfigError
 
@@ -100,7 +112,7 @@ _GLYPH = {"aim": {+1: "←", -1: "→"}}
 
 
 def band_state_of(band: Band, value, near_fraction: float = 0.25) -> str:
-    """"in" inside [low, high]; "near" within near_fraction·width outside it; "out" beyond (or NaN)."""
+    """ "in" inside [low, high]; "near" within near_fraction·width outside it; "out" beyond (or NaN)."""
     v = float(value)
     if not np.isfinite(v):
         return "out"
@@ -191,9 +203,17 @@ class FeedbackTracker:
                 continue
             b = self.procedure.bands[q]
             w = b.width
-            side = -1 if v < b.low - st.enter_margin * w else (+1 if v > b.high + st.enter_margin * w else 0)
+            side = (
+                -1
+                if v < b.low - st.enter_margin * w
+                else (+1 if v > b.high + st.enter_margin * w else 0)
+            )
             if s.active:
-                back = v >= b.low + st.exit_margin * w if s.active < 0 else v <= b.high - st.exit_margin * w
+                back = (
+                    v >= b.low + st.exit_margin * w
+                    if s.active < 0
+                    else v <= b.high - st.exit_margin * w
+                )
                 if back:
                     s.active, s.pending = 0, 0
                     out.append(Event(t, q, "ok", f"{q.replace('_', ' ')} back in band", 0, v))
@@ -210,7 +230,9 @@ class FeedbackTracker:
         return out
 
 
-def events(estimates_df, procedure, settings: FeedbackSettings | None = None, arc_mask=None) -> list[Event]:
+def events(
+    estimates_df, procedure, settings: FeedbackSettings | None = None, arc_mask=None
+) -> list[Event]:
     """Offline: run :class:`FeedbackTracker` over every row; ``t`` in s from the first row."""
     proc = load_procedure(procedure)
     tr = FeedbackTracker(proc, settings or FeedbackSettings())

@@ -109,7 +109,13 @@ class Procedure:
             "description": self.description,
             "path": self.path,
             "bands": {
-                q: {"target": b.target, "low": b.low, "high": b.high, "weight": b.weight, "unit": b.unit}
+                q: {
+                    "target": b.target,
+                    "low": b.low,
+                    "high": b.high,
+                    "weight": b.weight,
+                    "unit": b.unit,
+                }
                 for q, b in self.bands.items()
             },
         }
@@ -145,11 +151,15 @@ def parse_procedure(data: dict, where: str = "<procedure>") -> Procedure:
         raise ConfigError(f"{where}: 'procedure' must be a table")
     bad = set(meta) - _META_KEYS
     if bad:
-        raise ConfigError(f"{where}: unknown key 'procedure.{sorted(bad)[0]}' (expected {sorted(_META_KEYS)})")
+        raise ConfigError(
+            f"{where}: unknown key 'procedure.{sorted(bad)[0]}' (expected {sorted(_META_KEYS)})"
+        )
     name = meta.get("name", Path(where).stem)
     process = str(meta.get("process", "GTAW")).upper()
     if process not in PROCESSES:
-        raise ConfigError(f"{where}: key 'procedure.process' must be one of {PROCESSES}, got {process!r}")
+        raise ConfigError(
+            f"{where}: key 'procedure.process' must be one of {PROCESSES}, got {process!r}"
+        )
     sources = meta.get("sources", [])
     if not isinstance(sources, list) or not all(isinstance(s, str) for s in sources):
         raise ConfigError(f"{where}: key 'procedure.sources' must be a list of strings")
@@ -162,14 +172,18 @@ def parse_procedure(data: dict, where: str = "<procedure>") -> Procedure:
             raise ConfigError(f"{where}: '{q}' must be a table with target, low, high")
         bad = set(sec) - _BAND_KEYS
         if bad:
-            raise ConfigError(f"{where}: unknown key '{q}.{sorted(bad)[0]}' (expected {sorted(_BAND_KEYS)})")
+            raise ConfigError(
+                f"{where}: unknown key '{q}.{sorted(bad)[0]}' (expected {sorted(_BAND_KEYS)})"
+            )
         for k in ("target", "low", "high"):
             if k not in sec:
                 raise ConfigError(f"{where}: missing key '{q}.{k}'")
         vals = {k: _number(where, f"{q}.{k}", sec[k]) for k in ("target", "low", "high")}
         for k, v in vals.items():
             if not vmin <= v <= vmax:
-                raise ConfigError(f"{where}: key '{q}.{k}' = {v:g} {unit} is out of range [{vmin:g}, {vmax:g}]")
+                raise ConfigError(
+                    f"{where}: key '{q}.{k}' = {v:g} {unit} is out of range [{vmin:g}, {vmax:g}]"
+                )
         if not vals["low"] <= vals["target"] <= vals["high"] or vals["low"] == vals["high"]:
             raise ConfigError(
                 f"{where}: key '{q}': expected low < high and low <= target <= high, got "
@@ -183,18 +197,28 @@ def parse_procedure(data: dict, where: str = "<procedure>") -> Procedure:
         raise ConfigError(f"{where}: no quantity section (expected any of {', '.join(QUANTITIES)})")
     if sum(b.weight for b in bands.values()) <= 0:
         raise ConfigError(f"{where}: the weights of all quantities are zero")
-    return Procedure(str(name), process, bands, str(meta.get("description", "")), tuple(sources), where)
+    return Procedure(
+        str(name), process, bands, str(meta.get("description", "")), tuple(sources), where
+    )
 
 
-def load_procedure(name_or_path) -> Procedure:
+def load_procedure(name_or_path, base_dir=None) -> Procedure:
     """A built-in preset by name (``gtaw-flat-butt``) or a TOML file by path.
 
-    weld.yaml's ``procedure:`` value is passed here unchanged.
+    weld.yaml's ``procedure:`` value is passed here unchanged; a relative path is
+    looked up in ``base_dir`` (e.g. the session folder) when it is not found as given.
     """
     if isinstance(name_or_path, Procedure):
         return name_or_path
     s = str(name_or_path)
     p = Path(s).expanduser()
+    if (
+        base_dir is not None
+        and not p.is_absolute()
+        and not p.is_file()
+        and (Path(base_dir) / p).is_file()
+    ):
+        p = Path(base_dir) / p
     if s in preset_names() and not p.is_file():
         res = resources.files("weldsense.weld") / "procedures" / f"{s}.toml"
         where = f"weld/procedures/{s}.toml"

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .arc import ArcSettings, arc_on, runs, sample_dt, times_s
+from .arc import ArcSettings, arc_on_detail, runs, sample_dt, times_s
 from .procedures import LABELS, QUANTITIES, Procedure, load_procedure
 
 SCORE_SENTENCE = (
@@ -96,14 +96,17 @@ def overall_score(quantities: dict) -> float | None:
 def score(estimates_df, procedure, arc_mask=None, arc_settings: ArcSettings | None = None) -> dict:
     """Score a pass.
 
-    Returns ``{"score", "score_formula", "arc_on_s", "arc_on_pct", "procedure",
+    Returns ``{"score", "score_formula", "arc_on_s", "arc_on_pct", "arc_on_method", "procedure",
     "quantities": {q: quantity_stats(...)}}``; numbers in the procedure's units
     (deg, mm, mm/s).  ``procedure`` is a :class:`Procedure` or a preset name/path.
     """
     proc: Procedure = load_procedure(procedure)
     df = estimates_df
     t = times_s(df)
-    mask = arc_on(df, proc, arc_settings) if arc_mask is None else np.asarray(arc_mask, dtype=bool)
+    if arc_mask is None:
+        mask, how = arc_on_detail(df, proc, arc_settings)
+    else:
+        mask, how = np.asarray(arc_mask, dtype=bool), "given"
     dt = sample_dt(t)
     quantities = {}
     for q, band in proc.bands.items():
@@ -118,5 +121,6 @@ def score(estimates_df, procedure, arc_mask=None, arc_settings: ArcSettings | No
         "procedure": proc.name,
         "arc_on_s": on,
         "arc_on_pct": float(100.0 * on / total) if total > 0 else 0.0,
+        "arc_on_method": how,
         "quantities": quantities,
     }

@@ -47,12 +47,18 @@ class PassSpec:
     drift_per_s: dict = field(default_factory=dict)
     offset: dict = field(default_factory=dict)
     shifts: list = field(default_factory=list)
-    noise: dict = field(default_factory=lambda: {"travel_angle": 0.2, "work_angle": 0.2, "ctwd": 0.05, "aim": 0.05})
+    noise: dict = field(
+        default_factory=lambda: {"travel_angle": 0.2, "work_angle": 0.2, "ctwd": 0.05, "aim": 0.05}
+    )
     vision_dropouts: list = field(default_factory=list)  # (t_start, t_end) with vision_ok = False
-    wander: dict = field(default_factory=dict)  # quantity -> std of a 0.05-0.5 Hz band-limited wander
+    wander: dict = field(
+        default_factory=dict
+    )  # quantity -> std of a 0.05-0.5 Hz band-limited wander
 
 
-def synthetic_pass(procedure, spec: PassSpec | None = None, seed: int = 0, t0_ns: int = 1_000_000_000) -> pd.DataFrame:
+def synthetic_pass(
+    procedure, spec: PassSpec | None = None, seed: int = 0, t0_ns: int = 1_000_000_000
+) -> pd.DataFrame:
     """A DataFrame with the estimates.csv columns and a known welder behaviour."""
     spec = spec or PassSpec()
     proc = load_procedure(procedure)
@@ -69,7 +75,13 @@ def synthetic_pass(procedure, spec: PassSpec | None = None, seed: int = 0, t0_ns
         return b.target if b is not None else default
 
     x = {}
-    for q, default in (("travel_angle", 10.0), ("work_angle", 90.0), ("travel_speed", 4.0), ("ctwd", 5.0), ("aim", 0.0)):
+    for q, default in (
+        ("travel_angle", 10.0),
+        ("work_angle", 90.0),
+        ("travel_speed", 4.0),
+        ("ctwd", 5.0),
+        ("aim", 0.0),
+    ):
         v = target(q, default) + spec.offset.get(q, 0.0) + spec.drift_per_s.get(q, 0.0) * u
         for sh in spec.shifts:
             if sh.quantity == q:
@@ -82,7 +94,9 @@ def synthetic_pass(procedure, spec: PassSpec | None = None, seed: int = 0, t0_ns
         x[q] = x[q] + sd * np.sqrt(2 / 10) * np.sin(2 * np.pi * np.outer(t, f) + ph).sum(axis=1)
     phase_w = rng.uniform(0, 2 * np.pi)
     if spec.weave_amp_mm > 0:
-        x["aim"] = x["aim"] + spec.weave_amp_mm * np.sin(2 * np.pi * spec.weave_freq_hz * t + phase_w)
+        x["aim"] = x["aim"] + spec.weave_amp_mm * np.sin(
+            2 * np.pi * spec.weave_freq_hz * t + phase_w
+        )
     if spec.tremor_amp_deg > 0:
         for q in ("travel_angle", "work_angle"):
             ph = rng.uniform(0, 2 * np.pi)

@@ -25,7 +25,9 @@ def truth_estimates(session, rate_hz=None) -> pd.DataFrame:
         session = load_session(session)
     gt = session.truth
     if gt is None:
-        raise SessionError(f"{session.path}: no mav0/state_groundtruth_estimate0/data.csv (truth) in the session")
+        raise SessionError(
+            f"{session.path}: no mav0/state_groundtruth_estimate0/data.csv (truth) in the session"
+        )
     t_ns = np.asarray(gt.t_ns, dtype=np.int64)
     p = np.asarray(gt.p, float)
     q = np.asarray(gt.q, float)

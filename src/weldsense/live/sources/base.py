@@ -42,6 +42,7 @@ class Source:
 
     kind = "imu"  # "imu" | "camera" | "imu+camera"
     clock = "host"  # "host": stamps on the host monotonic clock; "session": a recording's stamps
+    exact = False  # True: every event must reach the estimator (a replay that must equal process)
 
     def __init__(
         self,

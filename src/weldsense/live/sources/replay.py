@@ -18,6 +18,7 @@ from .base import EndOfSource, Source
 class ReplaySource(Source):
     kind = "imu+camera"
     clock = "session"
+    exact = True
 
     def __init__(self, spec: str, session, speed: float = 1.0, vision: bool = True, **kw):
         kw.setdefault("queue_size", 256)

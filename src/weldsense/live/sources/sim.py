@@ -29,6 +29,8 @@ def _value(text: str):
 
 
 class SimSource(ReplaySource):
+    exact = False  # a live stand-in: like a camera, its frames may be skipped when the engine falls behind
+
     def __init__(self, spec: str, scenario: str | None = None, seed: int = 0, speed: float = 1.0,
                  overrides: dict | None = None, **kw):
         self.scenario = scenario

@@ -80,8 +80,12 @@
 
   function draw() {
     const m = latest;
-    if (!m || m.seq === drawn) return;
+    if (!m) return;
+    health(m);
+    passState(m);
+    if (m.seq === drawn) return;  // nothing new to plot: health and pass state only
     drawn = m.seq;
+    if (m.t_ns === null) return;  // nothing estimated yet
     const now = Date.now();
     if (m.wall_ms) {
       const lat = now - m.wall_ms;
@@ -108,8 +112,6 @@
     const aim = m.quantities.aim;
     document.getElementById("aim").textContent = aim && aim.value !== null ?
       "aim " + aim.value.toFixed(1) + " mm " + (aim.glyph || "") : "";
-    health(m);
-    passState(m);
     const t = m.t_ns / 1e9;
     const v = {};
     for (const q of Q) v[q] = m.quantities[q] ? m.quantities[q].value : null;

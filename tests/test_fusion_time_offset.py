@@ -1,0 +1,56 @@
+"""Camera-IMU time offset and IMU mounting, estimated from the data."""
+
+import numpy as np
+import pytest
+import yaml
+
+from weldsense.fusion import FusionEstimator, FusionSettings, Geometry
+from weldsense.fusion.mounting import mounting_from_poses
+from weldsense.fusion.synthetic import make_run, observations_from_sim_truth
+from weldsense.fusion.time_offset import estimate_time_offset, refine_time_offset_filter
+from weldsense.geometry import quaternion as quat
+from weldsense.session.reader import load_session
+
+
+def _refine(r, marker):
+    g = Geometry(R_TS=r.R_TS, t_TS=r.t_TS, torch_length_m=r.torch_length_m, camera=r.camera, marker=marker)
+    tau, curve = refine_time_offset_filter(lambda: FusionEstimator(FusionSettings(), g), r.t, r.gyr, r.acc, r.observations, -0.02, 0.12)
+    return tau
+
+
+@pytest.mark.parametrize("seed,latency,marker", [(41, 0.034, False), (42, 0.052, True)])
+def test_time_offset_synthetic(seed, latency, marker):
+    r = make_run(duration_s=10.0, seed=seed, latency_s=latency, marker=marker)
+    tau = _refine(r, marker)
+    assert abs(tau - latency) < 0.003
+
+
+@pytest.mark.parametrize("scenario,seed", [("gtaw-side", 3), ("gmaw-marker", 4)])
+def test_time_offset_on_simulator_sessions(sim_session, scenario, seed):
+    path = sim_session(scenario, seed=seed, duration_s=10.0)
+    s = load_session(path)
+    truth = yaml.safe_load((path / "sim_truth.yaml").read_text())
+    obs = observations_from_sim_truth(s, seed=seed)
+    T = s.imu_sensor.T_BS
+    g = Geometry(R_TS=T[:3, :3], t_TS=T[:3, 3], torch_length_m=s.rig.torch_length_m, camera=s.camera, marker=scenario == "gmaw-marker")
+    coarse = estimate_time_offset(s.imu.t, s.imu.gyr, obs)
+    tau, _ = refine_time_offset_filter(lambda: FusionEstimator(FusionSettings(), g), s.imu.t, s.imu.gyr, s.imu.acc, obs, -0.02, 0.2)
+    lat = truth["camera"]["latency_s"]
+    assert abs(tau - lat) < 0.003
+    assert abs(coarse.offset_s - lat) < 0.03  # the cross-correlation is the coarse stage
+
+
+def test_time_offset_without_motion_reports_no_information():
+    r = make_run(duration_s=4.0, seed=43, rest_s=10.0)  # never moves
+    to = estimate_time_offset(r.t, r.gyr, r.observations)
+    assert to.quality < 0.2
+
+
+@pytest.mark.parametrize("seed", [51, 52])
+def test_mounting_from_marker_poses(seed):
+    R_TS = quat.to_matrix(quat.from_rotvec(np.random.default_rng(seed).normal(0, 0.6, 3)))
+    r = make_run(duration_s=10.0, seed=seed, marker=True, R_TS=R_TS)
+    poses = [(st - r.latency_s, ob.pose_WT[:3, :3]) for st, ob in r.observations if ob is not None]
+    m = mounting_from_poses(r.t, r.gyr, poses)
+    err = np.degrees(quat.angle_between(quat.from_matrix(m.R_TS), quat.from_matrix(R_TS)))
+    assert err < 2.0

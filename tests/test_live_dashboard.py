@@ -1,0 +1,138 @@
+"""End to end: ``weldsense live --source sim`` driven in headless Chromium.
+
+The simulated welder's push angle drifts up by 2.5 deg/s (fatigue), so during the
+10 s the page is watched the travel angle gauge must go from green to red with a
+"decrease" arrow ("less push"); the other gauges must keep updating.  At the end
+the pass is stopped from the page, the report link must appear and serve the
+report, and the recorded session must reprocess offline to the estimates shown.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from weldsense.live.launcher import LiveProcess
+from weldsense.session.reader import load_session
+from weldsense.weld.procedures import load_procedure
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--no-first-run"]
+SPEC = "sim:gtaw-side?seed=3&duration_s=16&drift_travel_deg_s=2.5&habit_travel_deg=0"
+Q = ("travel_angle", "work_angle", "travel_speed", "ctwd")
+
+READ_PAGE = """() => {
+  const out = {};
+  for (const q of %s) {
+    const el = document.getElementById('g-' + q);
+    out[q] = {state: el.dataset.state, arrow: el.dataset.arrow, text: el.querySelector('.num').textContent,
+              advice: el.querySelector('.text').textContent};
+  }
+  const m = window.weldsense.latest();
+  out.seq = m ? m.seq : null;
+  out.values = m ? Object.fromEntries(Object.entries(m.quantities).map(([k, v]) => [k, v.value])) : {};
+  out.latency = document.getElementById('latency').textContent;
+  out.health = Array.from(document.querySelectorAll('#health .light')).map(e => e.dataset.state);
+  return out;
+}""" % json.dumps(list(Q))
+
+
+def _wrap_deg(d):
+    return (np.asarray(d) + 180.0) % 360.0 - 180.0
+
+
+@pytest.mark.slow
+def test_dashboard_shows_a_live_simulated_pass(tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    rec = tmp_path / "rec"
+    env = {"WELDSENSE_HISTORY": str(tmp_path / "history.db")}
+    band = load_procedure("gtaw-flat-butt").bands["travel_angle"]
+    with LiveProcess(["--source", SPEC, "--record", str(rec), "--welder", "Ada"], env=env, timeout=240) as lp:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": 1600, "height": 1000}, bypass_csp=True)
+            errors = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(lp.url)
+            page.wait_for_function("window.weldsense && window.weldsense.latest() !== null", timeout=30000)
+            samples = []
+            shot = None
+            t_end = time.monotonic() + 10.0
+            while time.monotonic() < t_end:
+                s = page.evaluate(READ_PAGE)
+                samples.append(s)
+                if shot is None and s["travel_angle"]["state"] == "out":
+                    time.sleep(0.3)
+                    shot = tmp_path / "dashboard.png"
+                    page.screenshot(path=str(shot))
+                    if os.environ.get("WELDSENSE_DOCS_SCREENSHOT"):
+                        shutil.copy(shot, os.environ["WELDSENSE_DOCS_SCREENSHOT"])
+                time.sleep(0.1)
+            assert not errors, errors
+
+            # the gauges update: many distinct estimates and displayed values
+            seqs = [s["seq"] for s in samples]
+            assert len(set(seqs)) > 50 and seqs == sorted(seqs)
+            for q in ("travel_angle", "work_angle"):
+                assert len({s[q]["text"] for s in samples}) >= 5, q
+            # the drift takes the travel angle out of its band: red, with the "decrease" arrow
+            ta = [s["travel_angle"] for s in samples]
+            assert ta[0]["state"] in ("in", "near") and any(x["state"] == "in" for x in ta)
+            assert any(x["state"] == "out" for x in ta), [(s["seq"], s["values"].get("travel_angle")) for s in samples]
+            assert shot is not None and shot.stat().st_size > 10_000
+            for s in samples:
+                v = s["values"].get("travel_angle")
+                st = s["travel_angle"]
+                if v is None:
+                    continue
+                if st["state"] == "out":
+                    # red means beyond the band by more than the near margin, arrow pointing back into it
+                    assert v > band.high or v < band.low
+                    assert st["arrow"] == ("down" if v > band.high else "up")
+                    assert st["advice"] == ("LESS PUSH" if v > band.high else "MORE PUSH ANGLE")
+                if st["state"] == "in":
+                    assert band.low <= v <= band.high and st["arrow"] == "none"
+            assert any(s["travel_angle"]["arrow"] == "down" for s in samples)
+            # sensor health lights and the latency corner
+            assert "ok" in samples[-1]["health"]
+            lat = [float(s["latency"].split()[1]) for s in samples if s["latency"].startswith("latency")]
+            assert lat and 0 < np.median(lat) < 1000
+
+            # stop the pass from the page: it is processed and the report link appears
+            page.click("#stop")
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < 300:
+                req = urllib.request.Request(lp.base + "/api/stats", headers={"X-Weldsense-Token": lp.token})
+                p0 = json.loads(urllib.request.urlopen(req, timeout=10).read())["passes"][0]
+                if p0["state"] not in ("recording", "processing"):
+                    break
+                time.sleep(0.5)
+            assert p0["state"] == "done", p0
+            page.wait_for_selector("#report:not([hidden])", timeout=10000)
+            href = page.get_attribute("#report", "href")
+            resp = page.request.get(lp.base + href)
+            assert resp.status == 200 and b"<html" in resp.body().lower()
+            browser.close()
+
+    (pass_dir,) = list(rec.iterdir())
+    # the recording reprocesses offline to the estimates shown live
+    live = pd.read_csv(pass_dir / "live_estimates.csv")
+    offline = pd.read_csv(pass_dir / "report" / "estimates.csv")
+    m = live.merge(offline, on="t_ns", suffixes=("_live", "_offline"))
+    assert len(m) >= 0.95 * len(offline)
+    for col in ("travel_angle_deg", "work_angle_deg"):
+        d = np.abs(_wrap_deg(m[col + "_live"] - m[col + "_offline"]))
+        assert np.nanmax(d) <= 0.1, f"{col}: live and offline differ by up to {np.nanmax(d):.3f} deg"
+    s = load_session(pass_dir)
+    assert s.rig.welder == "Ada" and s.n_frames > 200
+    assert Path(pass_dir / "report" / "report.html").is_file()

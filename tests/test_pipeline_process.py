@@ -1,0 +1,132 @@
+"""ws.process end to end on simulator sessions: the table, the summary, the files, the CLI, live."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from weldsense import pipeline
+from weldsense.cli import main
+from weldsense.fusion.synthetic import observations_from_sim_truth
+from weldsense.session.reader import load_session
+
+COLUMNS = "t_ns,q_w,q_x,q_y,q_z,tip_x_mm,tip_y_mm,tip_z_mm,work_angle_deg,travel_angle_deg,travel_speed_mm_s,ctwd_mm,aim_mm,vision_ok,imu_ok".split(",")
+
+
+@pytest.fixture(scope="module")
+def side(sim_session):
+    path = sim_session("gtaw-side", seed=5, duration_s=8.0)
+    s = load_session(path)
+    from weldsense.vision import track_session
+
+    return s, track_session(s)
+
+
+def test_process_writes_the_contract(side, tmp_path):
+    s, obs = side
+    res = pipeline.process(s, observations=obs)
+    df = res.estimates
+    assert list(df.columns[: len(COLUMNS)]) == COLUMNS
+    assert len(df) == len(s.imu.t)
+    np.testing.assert_array_equal(df.t_ns.to_numpy(), s.imu.t_ns)  # IMU clock, not re-based
+    q = df[["q_w", "q_x", "q_y", "q_z"]].to_numpy()
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-9)
+    assert df.aim_mm.isna().all()  # silhouette: aim not observable
+    for key in ("duration_s", "time_offset_s", "gyro_bias_rad_s", "mounting", "sensor_health", "quantities"):
+        assert key in res.summary
+    assert 0.0 <= res.summary["sensor_health"]["vision"] <= 100.0
+    res.write(tmp_path)
+    back = pd.read_csv(tmp_path / "estimates.csv")
+    assert list(back.columns[: len(COLUMNS)]) == COLUMNS and len(back) == len(df)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["duration_s"] == pytest.approx(s.imu.t[-1] - s.imu.t[0])
+    assert "frame_nis" in res.diagnostics and "gyro_bias_S" in res.diagnostics
+
+
+def test_single_sensor_and_thesis_modes(side):
+    s, obs = side
+    imu = pipeline.process(s, sensors=("imu",), observations=obs).estimates
+    assert len(imu) == len(s.imu.t) and imu.tip_x_mm.isna().all() and np.isfinite(imu.travel_angle_deg).all()
+    assert (imu.vision_ok == 0).all()
+    vis = pipeline.process(s, sensors=("vision",), observations=obs).estimates
+    assert len(vis) == s.n_frames and (vis.imu_ok == 0).all()
+    assert vis.travel_angle_deg[vis.vision_ok == 0].isna().all()
+    th = pipeline.process(s, method="thesis", observations=obs).estimates
+    assert list(th.columns[: len(COLUMNS)]) == COLUMNS and len(th) == len(s.imu.t)
+    with pytest.raises(Exception, match="sensors"):
+        pipeline.process(s, sensors=("sonar",))
+
+
+def _truth_errors(s, df):
+    from weldsense.geometry import quantities as Q
+    from weldsense.geometry import quaternion as quat
+
+    tr = s.truth
+    tt = (df.t_ns.to_numpy() - s.t0_ns) * 1e-9
+    qt = quat.normalize(np.column_stack([np.interp(tt, tr.t, tr.q[:, i]) for i in range(4)]))
+    pt = np.column_stack([np.interp(tt, tr.t, tr.p[:, i]) for i in range(3)])
+    m = tt > tt[0] + 3.0
+
+    def rmse(e):
+        e = np.asarray(e)[m]
+        e = e[np.isfinite(e)]
+        return float(np.sqrt(np.mean(e**2)))
+
+    return {
+        "travel": rmse(df.travel_angle_deg - np.degrees(Q.travel_angle(qt))),
+        "work": rmse(df.work_angle_deg - np.degrees(Q.work_angle(qt))),
+        "ctwd": rmse(df.ctwd_mm - 1000 * Q.ctwd(qt, pt)),
+    }
+
+
+@pytest.mark.parametrize("scenario,seed", [("gtaw-side", 6), ("gmaw-marker", 7), ("dropouts", 8)])
+def test_fused_accuracy_with_an_ideal_tracker(sim_session, scenario, seed):
+    """The estimator's own accuracy: observations straight from the simulator's pixels + noise."""
+    s = load_session(sim_session(scenario, seed=seed, duration_s=12.0))
+    obs = observations_from_sim_truth(s, seed=seed)
+    res = pipeline.process(s, observations=obs)
+    e = _truth_errors(s, res.estimates)
+    assert len(res.estimates) == len(s.imu.t)
+    assert e["travel"] <= 0.5 and e["work"] <= 1.0, e
+    imu = _truth_errors(s, pipeline.process(s, sensors=("imu",)).estimates)
+    assert e["travel"] < 0.5 * imu["travel"], (e, imu)
+
+
+def test_live_processor_matches_batch(side):
+    s, obs = side
+    lat = 0.045
+    res = pipeline.process(s, observations=obs)
+    lp = pipeline.LiveProcessor(s.camera, s.rig, s.imu_sensor, time_offset_s=res.summary["time_offset_s"], t0_ns=s.t0_ns)
+    stamps = {round(o.t, 6): o for o in obs}
+    frame_t = list(s.frame_t)
+    j = 0
+    rows = []
+    for k in range(len(s.imu.t)):
+        while j < len(frame_t) and frame_t[j] <= s.imu.t[k] + 1e-12 and frame_t[j] - lat < s.imu.t[k]:
+            lp.push_observation(frame_t[j], stamps.get(round(frame_t[j], 6)))
+            j += 1
+        rows.append(lp.push_imu(s.imu.t[k], s.imu.gyr[k], s.imu.acc[k]))
+    last = lp.latest()
+    assert set(COLUMNS) <= set(last)
+    b = res.estimates.iloc[-1]
+    assert last["t_ns"] == b.t_ns
+    assert last["travel_angle_deg"] == pytest.approx(b.travel_angle_deg, abs=1e-6)
+    assert last["work_angle_deg"] == pytest.approx(b.work_angle_deg, abs=1e-6)
+
+
+def test_cli_process(side, tmp_path):
+    s, _ = side
+    out = tmp_path / "out"
+    assert main(["process", str(s.path), "--out", str(out), "--sensors", "imu", "--rate", "50"]) == 0
+    df = pd.read_csv(out / "estimates.csv")
+    assert list(df.columns[: len(COLUMNS)]) == COLUMNS
+    assert abs(len(df) - len(s.imu.t) * 50 / s.imu.rate_hz) <= 2
+    assert main(["process", str(s.path), "--out", str(out), "--sensors", "imu"]) == 2  # not empty, no --force
+    assert main(["process", str(s.path), "--out", str(out), "--sensors", "lidar", "--force"]) == 2
+
+
+def test_cli_process_help_has_an_example(capsys):
+    with pytest.raises(SystemExit):
+        main(["process", "--help"])
+    assert "example" in capsys.readouterr().out

@@ -1,0 +1,193 @@
+"""report.html and summary.json agree, the report is self-contained, and it survives missing data."""
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+from weldsense.cli import main
+from weldsense.report.history import History
+from weldsense.report.html import write_report
+from weldsense.report.summary import build_summary
+from weldsense.weld.synthetic import PassSpec, Shift, synthetic_pass
+
+PROC = "gtaw-flat-butt"
+
+
+def _spec():
+    return PassSpec(duration_s=16, rate_hz=100, weave_freq_hz=1.5, weave_amp_mm=1.8, tremor_amp_deg=0.5,
+                    drift_per_s={"travel_angle": 0.3}, offset={"work_angle": 4.0},
+                    shifts=[Shift(6.0, "travel_angle", 12.0, 1.0)], vision_dropouts=[(5.0, 6.5)])  # fmt: skip
+
+
+def _out(tmp_path, df, base=None, name="out"):
+    out = tmp_path / name
+    out.mkdir()
+    df.to_csv(out / "estimates.csv", index=False)
+    if base is not None:
+        (out / "summary.json").write_text(json.dumps(base))
+    return out
+
+
+def _numbers(html):
+    """data-key -> (shown text, scale) of every number in the report."""
+    return {m[0]: (m[2], float(m[1] or 1)) for m in
+            re.findall(r'data-key="([^"]+)"(?: data-scale="([^"]+)")?>([^<]*)<', html)}  # fmt: skip
+
+
+def _get(d, key):
+    for k in key.split("."):
+        d = d[k]
+    return d
+
+
+BASE = {"welder": "ana", "time_offset_s": 0.0321, "gyro_bias": [0.002, -0.001, 0.0005],
+        "sensor_health": {"vision_pct": 90.6, "imu_pct": 100.0}, "process": "GTAW", "procedure": PROC}  # fmt: skip
+
+
+def test_report_and_summary_agree(tmp_path):
+    df = synthetic_pass(PROC, _spec(), seed=1)
+    out = _out(tmp_path, df, BASE)
+    rp = write_report(out, history=False)
+    html = rp.read_text()
+    s = json.loads((out / "summary.json").read_text())
+    nums = _numbers(html)
+    must = ["score", "duration_s", "arc_on_s", "time_offset_s", "weave.frequency_hz", "weave.amplitude_mm",
+            "sensor_use_pct.vision_pct", "behaviour.tremor.amplitude_deg"]  # fmt: skip
+    for q in ("travel_angle", "work_angle", "travel_speed", "ctwd", "aim"):
+        must += [
+            f"scoring.quantities.{q}.{k}"
+            for k in ("mean", "std", "pct_in_tolerance", "longest_excursion_s")
+        ]
+    checked = 0
+    for key, (text, scale) in nums.items():
+        if text in ("–", "yes", "no"):
+            continue
+        shown = float(text.replace("+", ""))
+        v = _get(s, key) * scale
+        decimals = len(text.split(".")[1]) if "." in text else 0
+        assert shown == pytest.approx(v, abs=0.5 * 10**-decimals + 1e-9), key
+        checked += 1
+    for key in must:
+        assert key in nums and nums[key][0] != "–", key
+    assert checked >= 40
+    # the summary carries DESIGN §5's numbers
+    for k in (
+        "duration_s",
+        "score",
+        "quantities",
+        "weave",
+        "sensor_health",
+        "time_offset_s",
+        "gyro_bias",
+    ):
+        assert s[k] is not None, k
+    assert (
+        s["welder"] == "ana" and s["sensor_health"]["vision_pct"] == 90.6
+    )  # pipeline's own numbers kept
+    # the vision dropout of 1.5 s in an 19 s session
+    assert s["sensor_use_pct"]["vision_pct"] == pytest.approx(100 * (1 - 1.5 / 19.0), abs=0.2)
+    assert s["weave"]["detected"] and s["weave"]["frequency_hz"] == pytest.approx(1.5, rel=0.05)
+    assert "less push" in s["feedback"]["counts"]
+
+
+def test_report_is_self_contained_and_printable(tmp_path):
+    df = synthetic_pass(PROC, _spec(), seed=2)
+    out = _out(tmp_path, df, BASE)
+    html = write_report(out, history=False).read_text()
+    assert "<script" not in html.lower()
+    assert not re.search(r'(src|href)\s*=\s*["\']?(https?:|//)', html, re.I)
+    assert "<link" not in html.lower()
+    assert html.count("data:image/png;base64,") >= 3  # quantities, health, weave spectrum
+    assert "@page" in html and "A4" in html and "@media print" in html
+    assert "Weave" in html and "tremor" in html.lower()
+
+
+def test_missing_optional_columns_and_summary(tmp_path):
+    """IMU-only output: empty position columns, no health columns, no summary.json."""
+    df = synthetic_pass(PROC, PassSpec(duration_s=8, rate_hz=100), seed=0)
+    for c in ("tip_x_mm", "tip_y_mm", "tip_z_mm", "travel_speed_mm_s", "ctwd_mm", "aim_mm"):
+        df[c] = np.nan
+    df = df.drop(columns=["vision_ok"])
+    out = _out(tmp_path, df)
+    html = write_report(out, history=False).read_text()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["scoring"]["quantities"]["ctwd"]["pct_in_tolerance"] is None
+    assert s["scoring"]["quantities"]["travel_angle"]["pct_in_tolerance"] is not None
+    assert s["score"] is not None and "vision_pct" not in s["sensor_use_pct"]
+    assert "weldsense pass report" in html
+    # even only t_ns and one angle
+    out2 = _out(tmp_path, df[["t_ns", "travel_angle_deg"]], name="out2")
+    write_report(out2, history=False)
+    assert (
+        json.loads((out2 / "summary.json").read_text())["scoring"]["quantities"]["travel_angle"][
+            "mean"
+        ]
+        is not None
+    )
+
+
+def test_bad_inputs_are_one_line_errors(tmp_path, capsys):
+    out = tmp_path / "o"
+    out.mkdir()
+    assert main(["report", str(out), "--no-history"]) == 2
+    assert "estimates.csv" in capsys.readouterr().err
+    (out / "estimates.csv").write_text("a,b\n1,2\n")
+    assert main(["report", str(out), "--no-history"]) == 2
+    assert "t_ns" in capsys.readouterr().err
+    assert main(["report", str(tmp_path / "nope")]) == 2
+
+
+def test_history_comparison_and_cli(tmp_path, monkeypatch, capsys):
+    db = tmp_path / "h.db"
+    monkeypatch.setenv("WELDSENSE_HISTORY", str(db))
+    with History() as h:
+        for i, sc in enumerate([40.0, 50.0, 60.0]):
+            h.add_pass("ana", PROC, sc, date=f"2026-12-0{i + 1}T09:00:00+00:00")
+        h.add_pass("bob", PROC, 99.0)
+    df = synthetic_pass(PROC, _spec(), seed=3)
+    out = _out(tmp_path, df, BASE)
+    assert main(["report", str(out)]) == 0
+    assert "score" in capsys.readouterr().out
+    s = json.loads((out / "summary.json").read_text())
+    h = s["history"]
+    assert h["n_previous"] == 3  # bob's pass is not ana's
+    assert h["previous_mean_score"] == pytest.approx(50.0)
+    assert h["change_from_last"] == pytest.approx(s["score"] - 60.0)
+    expect = np.polyfit(np.arange(4), [40, 50, 60, s["score"]], 1)[0]
+    assert h["trend_per_pass"] == pytest.approx(expect)
+    html = (out / "report.html").read_text()
+    assert "previous pass(es)" in html and _numbers(html)["history.n_previous"][0] == "3"
+
+
+def test_build_summary_accepts_a_result_like_object():
+    df = synthetic_pass(PROC, PassSpec(duration_s=6, rate_hz=100), seed=0)
+
+    class R:
+        estimates = df
+        summary = {"duration_s": 9.0, "welder": "x"}
+
+    s = build_summary(R())
+    assert s["duration_s"] == 9.0 and s["procedure"]["name"] == PROC and s["score"] > 90
+    json.dumps(s, allow_nan=False)
+
+
+def test_pipeline_summary_layout_is_kept(tmp_path):
+    """The pipeline's own summary.json entries survive write_report; bands are merged into them."""
+    df = synthetic_pass(PROC, _spec(), seed=4)
+    base = dict(BASE, quantities={"travel_angle_deg": {"mean": 1.0, "std": 2.0, "percent_known": 99.0}},
+                gyro_bias_rad_s=[0.001, 0.0, 0.0], sensor_health={"vision": 88.0, "imu": 100.0})  # fmt: skip
+    out = _out(tmp_path, df, base)
+    html = write_report(out, history=False).read_text()
+    s = json.loads((out / "summary.json").read_text())
+    ta = s["quantities"]["travel_angle_deg"]
+    assert (ta["mean"], ta["std"], ta["percent_known"]) == (1.0, 2.0, 99.0)
+    assert ta["percent_in_band"] == s["scoring"]["quantities"]["travel_angle"]["pct_in_tolerance"]
+    assert ta["band"] == [10.0, 25.0]
+    assert (
+        s["quantities"]["ctwd_mm"]["percent_in_band"]
+        == s["scoring"]["quantities"]["ctwd"]["pct_in_tolerance"]
+    )
+    assert s["sensor_health"] == {"vision": 88.0, "imu": 100.0}
+    assert "+206.3" in html  # 0.001 rad/s = 206.3 deg/h, from gyro_bias_rad_s

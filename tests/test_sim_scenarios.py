@@ -1,0 +1,213 @@
+"""Every scenario writes a readable session; frames, events, marker, chessboard and static IMU are right."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from weldsense.cli import main
+from weldsense.errors import ConfigError
+from weldsense.geometry import pose
+from weldsense.session.reader import load_session
+from weldsense.sim import SCENARIOS, simulate
+
+FAST = {
+    "chessboard": dict(board_views=4, duration_s=4.0),
+    "imu-static": dict(duration_s=20.0),
+}
+
+
+def _truth(path):
+    return yaml.safe_load((path / "sim_truth.yaml").read_text())
+
+
+def _frames(path):
+    return pd.read_csv(path / "mav0/cam0/truth.csv", keep_default_na=False)
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_every_scenario_writes_a_session_the_reader_loads(name, sim_session):
+    path = sim_session(name, seed=1, **FAST.get(name, dict(duration_s=3.0, camera_fps=5.0)))
+    s = load_session(path)
+    assert len(s.imu.t) > 100 and np.all(np.isfinite(s.imu.gyr)) and np.all(np.isfinite(s.imu.acc))
+    assert s.truth is not None and len(s.truth.t) == len(s.imu.t)
+    assert s.imu_sensor.rate_hz == pytest.approx(s.imu.rate_hz, rel=1e-3)
+    truth = _truth(path)
+    assert truth["scenario"] == name and truth["seed"] == 1
+    if SCENARIOS[name].vision_mode == "none":
+        assert s.camera is None and s.n_frames == 0
+        return
+    assert s.camera is not None and s.camera.T_WC is not None and s.n_frames >= 3
+    t, img = next(iter(s.frames()))
+    assert img.shape[:2] == (480, 640) and img.dtype == np.uint8 and img.std() > 10
+
+
+def test_unknown_scenario_or_parameter_is_a_clear_error(tmp_path):
+    with pytest.raises(ConfigError, match="unknown scenario"):
+        simulate("nope", out=tmp_path / "a")
+    with pytest.raises(ConfigError, match="wobble"):
+        simulate("gtaw-side", out=tmp_path / "b", wobble=3)
+
+
+def test_cli_simulate_writes_and_refuses_a_full_folder(tmp_path, capsys):
+    out = tmp_path / "s"
+    args = ["simulate", "--scenario", "gtaw-side", "--seed", "2", "--out", str(out), "--duration", "2",
+            "--fps", "5", "--imu-rate", "400"]
+    assert main(args) == 0
+    s = load_session(out)
+    assert s.imu_sensor.rate_hz == 400.0 and s.n_frames > 3
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not empty" in err[-1]
+    assert main(args + ["--force"]) == 0
+    with pytest.raises(Exception):
+        simulate("gtaw-side", out=out, duration_s=2)  # the library refuses too
+
+
+def test_cli_simulate_lists_scenarios(capsys):
+    assert main(["simulate", "--list"]) == 0
+    out = capsys.readouterr().out
+    for name in SCENARIOS:
+        assert name in out
+
+
+def test_video_frames_match_png_frames(tmp_path):
+    kw = dict(duration_s=1.5, camera_fps=5.0)
+    a = load_session(simulate("gtaw-side", seed=4, out=tmp_path / "png", **kw))
+    b = load_session(simulate("gtaw-side", seed=4, out=tmp_path / "vid", frames="video", **kw))
+    assert a.n_frames == b.n_frames
+    fa = [im for _, im in a.frames()]
+    fb = [im for _, im in b.frames()]
+    assert np.abs(fa[-1].astype(int) - fb[-1].astype(int)).mean() < 2.0  # lossless FFV1 (or close)
+
+
+def test_torch_is_drawn_where_the_truth_projects_it(sim_session):
+    path = sim_session("gtaw-side", seed=1, duration_s=3.0, camera_fps=5.0)
+    s = load_session(path)
+    fr = _frames(path)
+    img = next(iter(s.frames()))[1].astype(float).mean(axis=2)  # at rest, arc off
+    tip = fr.loc[0, ["tip_u", "tip_v"]].to_numpy(float)
+    tail = fr.loc[0, ["tail_u", "tail_v"]].to_numpy(float)
+    axis = (tail - tip) / np.linalg.norm(tail - tip)
+    side = np.array([-axis[1], axis[0]])
+    for f in (0.3, 0.4):  # the black torch head
+        p = tip + f * (tail - tip)
+        on = img[int(round(p[1])), int(round(p[0]))]
+        off = np.mean([img[int(round(q[1])), int(round(q[0]))] for q in (p + 40 * side, p - 40 * side)])
+        assert on < off - 30
+
+
+def test_vision_events_show_in_the_frames(sim_session):
+    path = sim_session("dropouts", seed=2, duration_s=14.0, camera_fps=6.0)
+    s = load_session(path)
+    fr = _frames(path)
+    imgs = {}
+    for k, (_, im) in enumerate(s.frames()):
+        imgs[k] = im.astype(float).mean(axis=2)
+    ev = fr["event"].to_numpy()
+    normal = [k for k in range(len(fr)) if ev[k] == "" and fr.visible[k] == 1]
+    base = np.mean([imgs[k].mean() for k in normal])
+    flash = [k for k in range(len(fr)) if ev[k] == "flash"]
+    assert flash and max(imgs[k].mean() for k in flash) > base + 60
+    occ = [k for k in range(len(fr)) if ev[k] == "occlusion"]
+    assert len(occ) >= 11  # a 2 s dropout at 6 fps
+    assert all(fr.visible[k] == 0 for k in occ + flash)
+    for k in occ[::5]:
+        u, v = int(fr.tip_u[k]), int(fr.tip_v[k])
+        assert imgs[k][v - 60 : v - 20, u - 10 : u + 10].mean() < 70  # the tip region is covered
+    smoke = [k for k in range(len(fr)) if ev[k] == "smoke"]
+    assert smoke and all(fr.visible[k] == 1 for k in smoke)
+
+    def contrast(k):
+        u, v = int(fr.tip_u[k]), int(fr.tip_v[k])
+        return imgs[k][max(v - 250, 0) : v - 30, max(u - 120, 0) : u + 120].std()
+
+    assert np.median([contrast(k) for k in smoke]) < 0.8 * np.median([contrast(k) for k in normal])
+    lost = [k for k in range(len(fr)) if ev[k] == "features_lost"]
+    length = np.hypot(fr.tip_u - fr.tail_u, fr.tip_v - fr.tail_v)
+    assert lost and length[lost].min() < 0.6 * np.median(length[normal])
+    truth = _truth(path)
+    kinds = {e["kind"] for e in truth["vision_events"]}
+    assert {"flash", "occlusion", "smoke", "features_lost"} <= kinds
+    occ_ev = [e for e in truth["vision_events"] if e["kind"] == "occlusion"]
+    assert max(e["t1_s"] - e["t0_s"] for e in occ_ev) >= 2.0 - 1e-9
+
+
+def test_marker_is_detected_where_the_truth_puts_it(sim_session):
+    path = sim_session("gmaw-marker", seed=3, duration_s=4.0, camera_fps=5.0)
+    s = load_session(path)
+    m = s.rig.marker
+    assert s.rig.vision_mode == "marker" and m is not None and m.id == 7
+    h = 0.5 * m.size_m
+    obj = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]])
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50), params)
+    fr = _frames(path)
+    found = 0
+    for k, (_, img) in enumerate(s.frames()):
+        corners, ids, _ = det.detectMarkers(img)
+        if ids is None or 7 not in ids.ravel():
+            continue
+        found += 1
+        c = np.asarray(corners[list(ids.ravel()).index(7)], float).reshape(4, 2)
+        tc = (fr.t_capture_ns[k] - s.t0_ns) * 1e-9
+        p = np.array([np.interp(tc, s.truth.t, s.truth.p[:, j]) for j in range(3)])
+        q = s.truth.q[np.argmin(np.abs(s.truth.t - tc))]
+        uv = s.camera.project(pose.apply(pose.from_quat(q, p) @ m.T_TM, obj))
+        assert np.abs(c - uv).max() < 1.5
+    assert found >= 0.8 * s.n_frames
+
+
+def test_chessboard_session_calibrates_to_the_true_intrinsics(sim_session):
+    path = sim_session("chessboard", seed=2, board_views=10, duration_s=10.0)
+    s = load_session(path)
+    truth = _truth(path)
+    b = truth["board"]
+    obj = np.zeros((b["cols"] * b["rows"], 3), np.float32)
+    obj[:, :2] = np.mgrid[0 : b["cols"], 0 : b["rows"]].T.reshape(-1, 2) * b["square_m"]
+    ops, ips = [], []
+    for _, img in s.frames():
+        g = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        ok, c = cv2.findChessboardCorners(g, (b["cols"], b["rows"]))
+        if ok:
+            c = cv2.cornerSubPix(g, c, (5, 5), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 40, 1e-4))
+            ops.append(obj)
+            ips.append(c)
+    assert len(ops) >= 9
+    rms, K, dist, _, _ = cv2.calibrateCamera(ops, ips, (640, 480), None, None)
+    assert rms < 0.3
+    assert K[0, 0] == pytest.approx(s.camera.fx, rel=0.01) and K[1, 1] == pytest.approx(s.camera.fy, rel=0.01)
+    assert abs(K[0, 2] - s.camera.cx) < 3 and abs(K[1, 2] - s.camera.cy) < 3
+    # the plane view lies in the side plane y = 0
+    k = truth["plane_view_frame"]
+    T_WB = np.asarray(truth["T_WB_plane"]["data"]).reshape(4, 4)
+    assert np.allclose(pose.apply(T_WB, obj.astype(float))[:, 1], 0.0, atol=1e-12)
+    T_CB = np.asarray(truth["boards"][k]["T_CB"]["data"]).reshape(4, 4)
+    assert np.allclose(s.camera.T_WC @ T_CB, T_WB, atol=1e-9)
+
+
+def test_imu_static_holds_read_scaled_gravity_plus_bias(sim_session):
+    path = sim_session("imu-static", seed=4)
+    s = load_session(path)
+    truth = _truth(path)
+    S_a = np.asarray(truth["imu"]["S_a"])
+    b_a = np.asarray(truth["imu"]["b_a0_m_s2"])
+    assert 0.05 <= np.abs(b_a).max() <= 0.2
+    assert 0.005 <= np.abs(np.diag(S_a) - 1).max() <= 0.02
+    pos = truth["static_positions"]
+    assert len(pos) >= 9
+    ups = []
+    for p in pos:
+        m = (s.imu.t > p["t0_s"] + 0.1) & (s.imu.t < p["t1_s"] - 0.1)
+        g_S = np.asarray(p["gravity_S_m_s2"])
+        expect = S_a @ g_S + s.truth.b_a[m].mean(0)
+        assert np.allclose(s.imu.acc[m].mean(0), expect, atol=0.01)
+        assert np.abs(s.imu.gyr[m] - s.truth.b_w[m]).max() < 0.02  # still: only bias and noise
+        ups.append(g_S / 9.81)
+    ups = np.array(ups)
+    for axis in range(3):  # each axis pointed up and down
+        assert ups[:, axis].max() > 0.99 and ups[:, axis].min() < -0.99

@@ -1,0 +1,73 @@
+"""Trackers against the simulator's truth (mav0/cam0/truth.csv): accuracy on good frames and
+honest quality during flash, occlusion, smoke and features lost."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from weldsense.session.reader import load_session
+from weldsense.vision import observations_to_frame, track_session
+
+
+def _joined(root, mode=None):
+    s = load_session(root)
+    obs = track_session(s, mode=mode)
+    df = observations_to_frame(obs)
+    truth = pd.read_csv(root / "mav0" / "cam0" / "truth.csv")
+    truth["t"] = (truth["t_ns"] - s.t0_ns) / 1e9
+    m = truth.merge(df, on="t", how="left", suffixes=("_true", ""))
+    m["err_deg"] = np.degrees((m["angle_rad"] - m["axis_angle_rad"] + np.pi) % (2 * np.pi) - np.pi)
+    m["tip_err_px"] = np.hypot(m["tip_u"] - m["tip_u_true"], m["tip_v"] - m["tip_v_true"])
+    m["good"] = m["good"].fillna(False).astype(bool)
+    return s, obs, m
+
+
+CASES = [("gtaw-side", 1, dict(duration_s=6.0)), ("gtaw-side", 2, dict(duration_s=6.0)),
+         ("dropouts", 1, dict(duration_s=12.0))]
+
+
+@pytest.fixture(scope="module", params=CASES, ids=lambda c: f"{c[0]}-{c[1]}")
+def silhouette_run(request, sim_session):
+    name, seed, ov = request.param
+    return (name,) + _joined(sim_session(name, seed=seed, **ov))
+
+
+def test_good_frames_are_accurate(silhouette_run):
+    name, s, obs, m = silhouette_run
+    g = m[m["good"]]
+    assert len(g) >= 0.15 * len(m), f"only {len(g)} of {len(m)} frames good"
+    assert math.sqrt(np.mean(g["err_deg"] ** 2)) < 0.3
+    # the tip where the electrode is seen (no glare over it)
+    seen = [o.diagnostics.get("tip_observed", False) for o in obs]
+    tips = observations_to_frame([o for o, v in zip(obs, seen, strict=True) if v and o.is_good])
+    mm = m.set_index("t").loc[tips["t"]]
+    err = np.hypot(tips["tip_u"].to_numpy() - mm["tip_u_true"].to_numpy(), tips["tip_v"].to_numpy() - mm["tip_v_true"].to_numpy())
+    assert len(err) >= 10
+    assert math.sqrt(np.mean(err**2)) < 1.0
+
+
+def test_no_frame_wrong_yet_marked_good(silhouette_run):
+    name, s, obs, m = silhouette_run
+    bad_good = m[m["good"] & (m["err_deg"].abs() > 5.0)]
+    assert len(bad_good) == 0, bad_good[["t", "event", "err_deg", "quality", "reason"]].to_string()
+    # during the flash, the occlusion and smoke the frame is flagged (or right)
+    ev = m[m["event"].isin(["flash", "occlusion", "smoke"])]
+    assert len(ev) > 0
+    assert not ((ev["good"]) & (ev["err_deg"].abs() > 5.0)).any()
+    assert all(0.0 <= o.quality <= 1.0 and o.reason in ("", "flash", "occlusion", "smoke", "features_lost",
+                                                         "not_found", "ambiguous") for o in obs)
+    flashed = m[m["event"] == "flash"]
+    assert not flashed["good"].any()
+
+
+def test_observation_table(silhouette_run):
+    name, s, obs, m = silhouette_run
+    df = observations_to_frame(obs)
+    assert list(df.columns[:5]) == ["t", "angle_rad", "angle_deg", "axis_u", "axis_v"]
+    assert len(df) == len(obs) and df["t"].is_monotonic_increasing
+    assert df.loc[df["good"], ["angle_rad", "tip_u", "tip_v", "tip_x", "tip_z"]].notna().all().all()
+    assert (df["tip_y"].dropna().abs() < 1e-9).all()  # on the side plane

@@ -1,0 +1,219 @@
+"""Silhouette tracker (V3-V9) on tiny hand-made images with exact answers."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+from vision_scene import render, side_camera
+
+from weldsense.session.model import Rig
+from weldsense.vision import GOOD_QUALITY, CameraModel, Observation, TorchTracker, TrackerSettings
+from weldsense.vision import kernels as K
+from weldsense.vision.sweep import moments_axis, sweep_axis, sweep_axis_py
+
+
+def _angdiff(a, b):
+    return math.degrees((a - b + math.pi) % (2 * math.pi) - math.pi)
+
+
+# -- V3 denoise ---------------------------------------------------------------------------------
+def test_gaussian_weights_match_the_thesis():
+    g = K.gaussian_weights(3, 1.5)
+    assert g[1, 1] == pytest.approx(0.1478, abs=5e-5)
+    for v in (g[0, 1], g[1, 0], g[1, 2], g[2, 1]):
+        assert v == pytest.approx(0.1183, abs=5e-5)
+    for v in (g[0, 0], g[0, 2], g[2, 0], g[2, 2]):
+        assert v == pytest.approx(0.0947, abs=5e-5)
+    # OpenCV's blur with the reflect border is the same kernel: an impulse gives it back
+    img = np.zeros((7, 7), np.float64)
+    img[3, 3] = 1.0
+    out = cv2.GaussianBlur(img, (3, 3), 1.5, borderType=cv2.BORDER_REFLECT)
+    np.testing.assert_allclose(out[2:5, 2:5], g, atol=1e-12)
+    # at the corner the mirrored neighbours add up: centre + 2 edges + corner
+    img = np.zeros((5, 5), np.float64)
+    img[0, 0] = 1.0
+    out = cv2.GaussianBlur(img, (3, 3), 1.5, borderType=cv2.BORDER_REFLECT)
+    assert out[0, 0] == pytest.approx(g[1, 1] + 2 * g[0, 1] + g[0, 0], abs=1e-12)
+
+
+# -- V4 forward differences -------------------------------------------------------------------------
+def test_boundary_gradient_is_the_forward_difference_at_the_edge():
+    gray = np.full((20, 20), 50, np.uint8)
+    gray[:, 10:] = 150
+    labels = np.zeros((20, 20), np.int32)
+    labels[:, 10:] = 1
+    g, inner, outer = K.boundary_gradient(gray, labels, 1, 10, 0, 10, 20)
+    assert g == pytest.approx(100.0)  # I(x+1) - I(x) across the step
+    assert inner == pytest.approx(150.0) and outer == pytest.approx(50.0)
+
+
+# -- V8 sweep line and the moments axis -------------------------------------------------------------
+def _bar(angle_deg, size=200, length=120, width=14, center=(100.3, 99.6)):
+    m = np.zeros((size, size), np.uint8)
+    box = cv2.boxPoints((center, (length, width), angle_deg))
+    cv2.fillPoly(m, [np.round(box * 16).astype(np.int32)], 255, lineType=cv2.LINE_8, shift=4)
+    return m
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.4, 30.0, 45.0, 89.6, 90.0, 90.5, 135.0, 179.5, 180.0])
+def test_sweep_line_on_a_drawn_bar(angle):
+    m = _bar(angle)
+    M = cv2.moments(m, True)
+    cx, cy = M["m10"] / M["m00"], M["m01"] / M["m00"]
+    th, fmin, counts = sweep_axis(m, 255, cx, cy, 100.0)
+    # undirected axis angle in (-90, 90]; the rasterised bar is good to a degree
+    assert abs(((math.degrees(th) - angle + 90) % 180) - 90) < 1.0
+    assert fmin == pytest.approx(14.0, abs=2.5)  # the minimum count is the bar's width
+    assert counts.shape == (120,) and np.all(np.isfinite(counts))
+    th_py, fmin_py, counts_py = sweep_axis_py(m, 255, cx, cy, 100.0)
+    assert th == pytest.approx(th_py, abs=1e-9)
+    np.testing.assert_allclose(counts, counts_py, atol=1e-9)
+    tm, length, width = moments_axis(M["m00"], M["mu20"], M["mu02"], M["mu11"])
+    assert abs(((math.degrees(tm) - angle + 90) % 180) - 90) < 1.0
+    assert length == pytest.approx(120, rel=0.03) and width == pytest.approx(14, rel=0.12)
+
+
+def test_sweep_line_exact_on_axis_aligned_bars():
+    for angle, want in ((0.0, 0.0), (90.0, 90.0)):
+        m = _bar(angle, center=(100.0, 100.0), length=121, width=15)
+        th, _, _ = sweep_axis(m, 255, 100.0, 100.0, 100.0)
+        assert math.degrees(th) == pytest.approx(want, abs=1e-6)
+
+
+def test_sweep_line_on_empty_mask_is_nan():
+    th, fmin, counts = sweep_axis(np.zeros((50, 50), np.uint8), 255, 25.0, 25.0, 20.0)
+    assert math.isnan(th) and np.all(counts == 0)
+
+
+# -- the tracker on synthetic side views ---------------------------------------------------------------
+@pytest.fixture()
+def cam():
+    return side_camera()
+
+
+def _run(cam, frames, settings=None):
+    tr = TorchTracker(cam, mode="silhouette", rig=Rig(), settings=settings)
+    return tr, [tr.update(img, k / 30.0) for k, (img, _) in enumerate(frames)]
+
+
+@pytest.mark.parametrize("color", [False, True])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_axis_and_tip_on_clean_views(cam, color, seed):
+    rng = np.random.default_rng(seed)
+    frames = [render(cam, (0.03 + 0.001 * k, 0, 0.003), 10 + 15 * math.sin(k / 5 + seed), rng=rng, color=color)
+              for k in range(12)]
+    _, obs = _run(cam, frames)
+    for o, (_, truth) in zip(obs, frames, strict=True):
+        assert isinstance(o, Observation) and o.is_good
+        assert abs(_angdiff(o.angle_rad, truth["angle_rad"])) < 0.1
+        assert np.hypot(*(o.tip_uv - truth["tip_uv"])) < 0.7
+        assert o.axis_uv @ (truth["tip_uv"] - truth["tail_uv"]) > 0  # tail -> tip
+        assert o.angle_rad == pytest.approx(math.atan2(o.axis_uv[1], o.axis_uv[0]))
+        # tip on the side plane y = 0 from the ray through the tip pixel
+        assert o.tip_W is not None and abs(o.tip_W[1]) < 1e-12
+        assert np.all(np.isfinite([o.quality, *o.tip_uv, *o.tail_uv]))
+        d = o.diagnostics
+        for k in ("moments_angle_rad", "sweep_angle_rad", "edges_angle_rad"):
+            assert abs(_angdiff(d[k], truth["angle_rad"])) < 0.5
+
+
+def test_tip_W_is_the_true_point_on_the_side_plane(cam):
+    img, truth = render(cam, (0.05, 0.0, 0.003), 15.0)
+    o = TorchTracker(cam, rig=Rig()).update(img, 0.0)
+    p = cam.project(o.tip_W[None])[0]
+    np.testing.assert_allclose(p, o.tip_uv, atol=1e-6)
+    assert np.linalg.norm(o.tip_W - np.array([0.05, 0.0, 0.003])) < 1e-3
+
+
+def test_bright_torch_on_dark_background(cam):
+    frames = [render(cam, (0.04, 0, 0.003), 12.0 + k, bg=40, torch=200, plate=90, rng=np.random.default_rng(k))
+              for k in range(5)]
+    _, obs = _run(cam, frames)
+    for o, (_, truth) in zip(obs, frames, strict=True):
+        assert o.is_good and o.diagnostics["polarity"] == "bright"
+        assert abs(_angdiff(o.angle_rad, truth["angle_rad"])) < 0.1
+
+
+def test_clutter_glove_rod_and_glare_do_not_steal_the_track(cam):
+    def clutter(big, ss):
+        # a glove: a wide dark ellipse near the top; a filler rod: a thin line; glare: a bright disc
+        cv2.ellipse(big, (240 * ss, 60 * ss), (60 * ss, 45 * ss), 20, 0, 360, 80.0, -1)
+        cv2.line(big, (380 * ss, 200 * ss), (560 * ss, 330 * ss), 60.0, 2 * ss)
+        cv2.circle(big, (420 * ss, 120 * ss), 18 * ss, 255.0, -1)
+
+    frames = [render(cam, (0.03, 0, 0.003), 14.0 + 0.5 * k, extra=clutter, rng=np.random.default_rng(k))
+              for k in range(6)]
+    _, obs = _run(cam, frames)
+    for o, (_, truth) in zip(obs, frames, strict=True):
+        assert o is not None
+        err = abs(_angdiff(o.angle_rad, truth["angle_rad"]))
+        assert err < 0.3 or not o.is_good
+
+
+def test_flash_smoke_and_occlusion_are_flagged(cam):
+    rng = np.random.default_rng(3)
+    clean = [render(cam, (0.03, 0, 0.003), 15.0, rng=rng) for _ in range(4)]
+    tr, obs = _run(cam, clean)
+    assert all(o.is_good for o in obs)
+    img, truth = render(cam, (0.03, 0, 0.003), 15.0, rng=rng)
+    flash = np.clip(img.astype(float) * 2.5 + 160, 0, 255).astype(np.uint8)
+    o = tr.update(flash, 1.0)
+    assert o is None or (not o.is_good and o.reason in ("flash", "not_found", "smoke"))
+    smoke, _ = render(cam, (0.03, 0, 0.003), 15.0, rng=rng, contrast=0.25, blur=2.5)
+    o = tr.update(smoke, 1.1)
+    assert o is None or not o.is_good
+
+    def hand(big, ss):  # a dark hand over the torch's lower half
+        cv2.ellipse(big, (300 * ss, 260 * ss), (70 * ss, 60 * ss), 0, 0, 360, 30.0, -1)
+
+    occ, truth = render(cam, (0.03, 0, 0.003), 15.0, rng=rng, extra=hand)
+    o = tr.update(occ, 1.2)
+    assert o is None or not o.is_good or abs(_angdiff(o.angle_rad, truth["angle_rad"])) < 1.0
+
+
+@pytest.mark.parametrize("frame", [
+    np.full((480, 640), 128, np.uint8),
+    np.zeros((480, 640, 3), np.uint8),
+    np.zeros((0, 0), np.uint8),
+    np.full((480, 640), np.nan),
+])
+def test_constant_empty_and_nan_frames_give_none(cam, frame):
+    tr = TorchTracker(cam, rig=Rig())
+    assert tr.update(frame, 0.0) is None
+    assert tr.last_reason == "not_found"
+
+
+def test_without_camera_pose_the_tracker_still_works():
+    cam0 = side_camera()
+    cam = CameraModel(K=cam0.K, dist=cam0.dist, width=640, height=480)  # no T_WC
+    frames = [render(cam0, (0.03, 0, 0.003), 15.0, rng=np.random.default_rng(k)) for k in range(4)]
+    _, obs = _run(cam, frames)
+    for o, (_, truth) in zip(obs, frames, strict=True):
+        assert o is not None and o.tip_W is None
+        assert abs(_angdiff(o.angle_rad, truth["angle_rad"])) < 0.2
+
+
+def test_state_roundtrip_split_equals_unsplit(cam):
+    rng = np.random.default_rng(7)
+    frames = [render(cam, (0.03 + 0.0005 * k, 0, 0.003), 12 + k * 0.7, rng=rng) for k in range(10)]
+    _, whole = _run(cam, frames)
+    tr1 = TorchTracker(cam, rig=Rig())
+    first = [tr1.update(img, k / 30) for k, (img, _) in enumerate(frames[:5])]
+    tr2 = TorchTracker(cam, rig=Rig())
+    tr2.set_state(tr1.get_state())
+    second = [tr2.update(img, (k + 5) / 30) for k, (img, _) in enumerate(frames[5:])]
+    for a, b in zip(whole, first + second, strict=True):
+        assert a.angle_rad == pytest.approx(b.angle_rad, abs=1e-12)
+        np.testing.assert_allclose(a.tip_uv, b.tip_uv, atol=1e-9)
+        assert a.quality == b.quality
+
+
+def test_otsu_option_and_settings(cam):
+    frames = [render(cam, (0.03, 0, 0.003), 15.0, rng=np.random.default_rng(k)) for k in range(3)]
+    _, obs = _run(cam, frames, TrackerSettings(threshold="otsu", polarity="dark", roi=False))
+    for o, (_, truth) in zip(obs, frames, strict=True):
+        assert o is not None and abs(_angdiff(o.angle_rad, truth["angle_rad"])) < 0.3
+    assert GOOD_QUALITY == 0.5
