@@ -191,3 +191,13 @@ def test_pipeline_summary_layout_is_kept(tmp_path):
     )
     assert s["sensor_health"] == {"vision": 88.0, "imu": 100.0}
     assert "+206.3" in html  # 0.001 rad/s = 206.3 deg/h, from gyro_bias_rad_s
+
+
+def test_welder_comes_from_the_session_when_the_summary_lacks_it(tmp_path):
+    sess = tmp_path / "session"
+    sess.mkdir()
+    (sess / "weld.yaml").write_text("process: GTAW\nprocedure: gtaw-flat-butt\nwelder: dana\n")
+    df = synthetic_pass(PROC, PassSpec(duration_s=6, rate_hz=100), seed=0)
+    s = build_summary(df, {"session": str(sess)})
+    assert s["welder"] == "dana"
+    assert build_summary(df, {"session": str(tmp_path / "gone")})["welder"] is None

@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from weldsense.cli import main
-from weldsense.errors import ConfigError
+from weldsense.errors import ConfigError, SessionError
 from weldsense.geometry import pose
 from weldsense.session.reader import load_session
 from weldsense.sim import SCENARIOS, simulate
@@ -63,7 +63,7 @@ def test_cli_simulate_writes_and_refuses_a_full_folder(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not empty" in err[-1]
     assert main(args + ["--force"]) == 0
-    with pytest.raises(Exception):
+    with pytest.raises(SessionError, match="not empty"):
         simulate("gtaw-side", out=out, duration_s=2)  # the library refuses too
 
 

@@ -168,3 +168,14 @@ def test_welder_model_sets_the_feedback_dwell():
     st = FeedbackSettings.for_welder(r["model"])
     assert st.dwell_s == pytest.approx(0.5 * m.shift_tau_s())
     assert FeedbackSettings.for_welder({}).dwell_s == 0.3
+
+
+def test_sudden_shifts_are_not_tremor():
+    """A step is broadband; the segment median keeps it out of the 6-12 Hz tremor band."""
+    spec = PassSpec(
+        duration_s=24,
+        shifts=[Shift(6.0, "travel_angle", 12.0, 0.5), Shift(15.0, "work_angle", -12.0, 0.5)],
+    )
+    r = behaviour.analyse(synthetic_pass(PROC, spec, seed=9), PROC)
+    assert not r["tremor"]["detected"]
+    assert len(r["shifts"]) == 2

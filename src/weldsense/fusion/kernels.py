@@ -306,49 +306,66 @@ def att_propagate(s, c, wx, wy, wz, dt):
     A' = R_Δᵀ A R_Δ − Δt (R_Δᵀ B + Bᵀ R_Δ) + Δt² C + σ_g² Δt I
     B' = R_Δᵀ B − Δt C
     C' = C + σ_bw² Δt I
+
+    Scalar loops over the flat state, no temporary arrays (this runs at the IMU rate).
     """
-    e = exp_s(0.5 * dt * wx, 0.5 * dt * wy, 0.5 * dt * wz)
-    w, x, y, z = mul_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], e[0], e[1], e[2], e[3])
+    e0, e1, e2, e3 = exp_s(0.5 * dt * wx, 0.5 * dt * wy, 0.5 * dt * wz)
+    w, x, y, z = mul_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], e0, e1, e2, e3)
     # renormalise (see module docstring)
     w, x, y, z = normalize_s(w, x, y, z)
     s[Q], s[Q + 1], s[Q + 2], s[Q + 3] = w, x, y, z
-    Rd = np.empty((3, 3))
-    _quat_to_R(e[0], e[1], e[2], e[3], Rd)
-    A = np.empty((3, 3))
-    B = np.empty((3, 3))
-    C = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            A[i, j] = s[PA + 6 * i + j]
-            B[i, j] = s[PA + 6 * i + 3 + j]
-            C[i, j] = s[PA + 6 * (3 + i) + 3 + j]
-    RtB = np.zeros((3, 3))
-    RtA = np.zeros((3, 3))
-    for i in range(3):
-        for j in range(3):
-            acc_b = 0.0
-            acc_a = 0.0
-            for k in range(3):
-                acc_b += Rd[k, i] * B[k, j]
-                acc_a += Rd[k, i] * A[k, j]
-            RtB[i, j] = acc_b
-            RtA[i, j] = acc_a
+    # R_Δ entries
+    r00 = 1 - 2 * (e2 * e2 + e3 * e3)
+    r01 = 2 * (e1 * e2 - e0 * e3)
+    r02 = 2 * (e1 * e3 + e0 * e2)
+    r10 = 2 * (e1 * e2 + e0 * e3)
+    r11 = 1 - 2 * (e1 * e1 + e3 * e3)
+    r12 = 2 * (e2 * e3 - e0 * e1)
+    r20 = 2 * (e1 * e3 - e0 * e2)
+    r21 = 2 * (e2 * e3 + e0 * e1)
+    r22 = 1 - 2 * (e1 * e1 + e2 * e2)
     qg = c[C_GYRO_NOISE] ** 2 * dt
     qb = c[C_BIAS_WALK] ** 2 * dt
-    for i in range(3):
+    # M = R_Δᵀ A  and  N = R_Δᵀ B  (row i of R_Δᵀ = column i of R_Δ)
+    for blk in range(2):
+        off = 0 if blk == 0 else 3
         for j in range(3):
-            a = 0.0
-            for k in range(3):
-                a += RtA[i, k] * Rd[k, j]
-            a += -dt * (RtB[i, j] + RtB[j, i]) + dt * dt * C[i, j]
+            a0 = s[PA + 6 * 0 + off + j]
+            a1 = s[PA + 6 * 1 + off + j]
+            a2 = s[PA + 6 * 2 + off + j]
+            m0 = r00 * a0 + r10 * a1 + r20 * a2
+            m1 = r01 * a0 + r11 * a1 + r21 * a2
+            m2 = r02 * a0 + r12 * a1 + r22 * a2
+            # column j of A (blk 0) or B (blk 1) is replaced by column j of R_Δᵀ A / R_Δᵀ B
+            s[PA + 6 * 0 + off + j] = m0
+            s[PA + 6 * 1 + off + j] = m1
+            s[PA + 6 * 2 + off + j] = m2
+    # now the upper-left block holds M = R_Δᵀ A, the upper-right N = R_Δᵀ B
+    for i in range(3):
+        m0 = s[PA + 6 * i + 0]
+        m1 = s[PA + 6 * i + 1]
+        m2 = s[PA + 6 * i + 2]
+        # row i of M R_Δ
+        s[PA + 6 * i + 0] = m0 * r00 + m1 * r10 + m2 * r20
+        s[PA + 6 * i + 1] = m0 * r01 + m1 * r11 + m2 * r21
+        s[PA + 6 * i + 2] = m0 * r02 + m1 * r12 + m2 * r22
+    for i in range(3):
+        for j in range(i, 3):
+            a = (
+                s[PA + 6 * i + j]
+                - dt * (s[PA + 6 * i + 3 + j] + s[PA + 6 * j + 3 + i])
+                + dt * dt * s[PA + 6 * (3 + i) + 3 + j]
+            )
             if i == j:
                 a += qg
             s[PA + 6 * i + j] = a
-            b = RtB[i, j] - dt * C[i, j]
+            s[PA + 6 * j + i] = a
+    for i in range(3):
+        for j in range(3):
+            b = s[PA + 6 * i + 3 + j] - dt * s[PA + 6 * (3 + i) + 3 + j]
             s[PA + 6 * i + 3 + j] = b
             s[PA + 6 * (3 + j) + i] = b
-            cc = C[i, j] + (qb if i == j else 0.0)
-            s[PA + 6 * (3 + i) + 3 + j] = cc
+        s[PA + 6 * (3 + i) + 3 + i] += qb
 
 
 @njit(cache=True)
@@ -470,25 +487,35 @@ def zero_rate_update(s, c, wx, wy, wz):
 
 @njit(cache=True)
 def tip_propagate(s, c, ux, uy, uz, dt):
+    """Per axis: x ← F x + [½Δt², Δt, 0] u, P ← F P Fᵀ + Q (scalar form, no temporaries)."""
     qa = c[C_TIP_ACC] ** 2
     qb = c[C_TIP_BIAS] ** 2 * dt
-    u = (ux, uy, uz)
-    F = np.array([[1.0, dt, -0.5 * dt * dt], [0.0, 1.0, -dt], [0.0, 0.0, 1.0]])
+    h = 0.5 * dt * dt
     for i in range(3):
-        a = u[i] - s[BA + i]
-        s[P + i] += s[V + i] * dt + 0.5 * a * dt * dt
+        u = ux if i == 0 else (uy if i == 1 else uz)
+        a = u - s[BA + i]
+        s[P + i] += s[V + i] * dt + h * a
         s[V + i] += a * dt
         k = PP + 9 * i
-        Pm = s[k : k + 9].reshape(3, 3)
-        Pn = F @ Pm @ F.T
-        Pn[0, 0] += qa * dt * dt * dt / 3.0
-        Pn[0, 1] += qa * dt * dt / 2.0
-        Pn[1, 0] += qa * dt * dt / 2.0
-        Pn[1, 1] += qa * dt
-        Pn[2, 2] += qb
-        for a_ in range(3):
-            for b_ in range(3):
-                s[k + 3 * a_ + b_] = 0.5 * (Pn[a_, b_] + Pn[b_, a_])
+        p00, p01, p02 = s[k], s[k + 1], s[k + 2]
+        p11, p12, p22 = s[k + 4], s[k + 5], s[k + 8]
+        # A = F P
+        a00 = p00 + dt * p01 - h * p02
+        a01 = p01 + dt * p11 - h * p12
+        a02 = p02 + dt * p12 - h * p22
+        a10 = p01 - dt * p02
+        a11 = p11 - dt * p12
+        a12 = p12 - dt * p22
+        # P' = A Fᵀ + Q
+        n00 = a00 + dt * a01 - h * a02 + qa * dt * dt * dt / 3.0
+        n01 = a01 - dt * a02 + qa * h
+        n02 = a02
+        n11 = a11 - dt * a12 + qa * dt
+        n12 = a12
+        n22 = p22 + qb
+        s[k], s[k + 1], s[k + 2] = n00, n01, n02
+        s[k + 3], s[k + 4], s[k + 5] = n01, n11, n12
+        s[k + 6], s[k + 7], s[k + 8] = n02, n12, n22
 
 
 @njit(cache=True)

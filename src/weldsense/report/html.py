@@ -44,8 +44,8 @@ td.poor { color: #c62828; font-weight: bold; }
 img { max-width: 100%; display: block; margin: 1mm auto; }
 ul.findings li { margin: 0.8mm 0; }
 .note { color: #757575; font-size: 9pt; font-style: italic; }
-section { page-break-inside: avoid; break-inside: avoid; }
-section.long { page-break-inside: auto; break-inside: auto; }
+section { page-break-inside: auto; break-inside: auto; }
+img, table.data, .scorebox, ul.findings { page-break-inside: avoid; break-inside: avoid; }
 footer { margin-top: 6mm; color: #9e9e9e; font-size: 8pt; }
 @media print { body { padding: 0; max-width: none; } h2 { page-break-after: avoid; } }
 """

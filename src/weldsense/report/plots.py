@@ -48,7 +48,7 @@ def quantities_figure(t, df, summary, arc_mask) -> bytes | None:
     if not qs:
         return None
     fig, axes = plt.subplots(
-        len(qs), 1, figsize=(_W, 1.55 * len(qs) + 0.4), sharex=True, squeeze=False
+        len(qs), 1, figsize=(_W, 1.3 * len(qs) + 0.4), sharex=True, squeeze=False
     )
     shifts = (summary.get("behaviour") or {}).get("shifts") or []
     for ax, q in zip(axes[:, 0], qs, strict=True):

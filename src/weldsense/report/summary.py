@@ -119,6 +119,20 @@ def _history_part(history, welder, procedure_name, out_dir, score):
     }
 
 
+def _welder_from_session(session_path):
+    """weld.yaml's ``welder:`` of the session the summary names, or None."""
+    if not session_path:
+        return None
+    p = Path(str(session_path)) / "weld.yaml"
+    try:
+        import yaml
+
+        w = (yaml.safe_load(p.read_text(encoding="utf-8")) or {}).get("welder")
+    except Exception:  # missing or broken weld.yaml: the reader's business, not the report's
+        return None
+    return str(w) if w else None
+
+
 def _column_stats(existing, scored) -> dict:
     """summary["quantities"], keyed by estimates.csv column as the pipeline writes it.
 
@@ -208,6 +222,8 @@ def build_summary(
         "counts": dict(Counter(e.message for e in corr).most_common()),
         "events": [e.to_dict() for e in ev[:max_events]],
     }
+    if not s.get("welder"):
+        s["welder"] = _welder_from_session(s.get("session"))
     welder = s.get("welder")
     hist = _history_part(history, welder, proc.name, out_dir, s["score"])
     if hist is not None:

@@ -140,10 +140,18 @@ def simulate_chessboard(scn, seed, out, rngs, force, progress):
     from ..session.writer import SessionWriter
     from . import rig
     from .render import SceneRenderer
-    from .run import FrameSink, frame_times, imu_measurements, imu_stamps, make_imu_sensor, make_rig, to_ns
+    from .run import (
+        FrameSink,
+        frame_times,
+        imu_measurements,
+        imu_stamps,
+        make_imu_sensor,
+        make_rig,
+        to_ns,
+    )
+    from .scenarios import draw
     from .static import StaticTrajectory, q_up
     from .truth_files import matrix, write_sim_truth
-    from .scenarios import draw
 
     target = np.array([0.02, 0.0, 0.42 * scn.torch_length_m])
     camera = rig.camera(scn, rngs["camera"], target)

@@ -24,7 +24,6 @@ import numpy as np
 from scipy.interpolate import make_interp_spline
 from scipy.ndimage import gaussian_filter1d
 
-from ..geometry import quaternion as quat
 from ..geometry import quantities
 from .scenarios import Scenario, draw
 

@@ -85,6 +85,18 @@ class SceneRenderer:
         self.color = color
         self.filler = filler and process == "GTAW"
         self.W, self.H = camera.width, camera.height
+        # per-session look (lighting, paint, gloves), so trackers meet more than one scene
+        li = _LIGHT + rng.normal(0.0, 0.12, 3)
+        li[2] = max(li[2], 0.5)
+        self.light = li / np.linalg.norm(li)
+        self.wall_gain = rng.uniform(0.8, 1.1)
+        self.table_gain = rng.uniform(0.85, 1.1)
+        self.plate_gain = rng.uniform(0.85, 1.15)
+        self.glove_col = [(75, 98, 118), (72, 80, 88), (58, 84, 118)][int(rng.integers(3))]
+        dark = rng.uniform(0.8, 1.3)
+        self.sections = [Section(c.z0, c.z1, c.r0, c.r1,
+                                 tuple(a * dark for a in c.albedo) if max(c.albedo) < 60 else c.albedo,
+                                 c.spec, c.shine, c.ribs) for c in self.sections]
         self.plate_t = 0.006
         self.x_end = x_end
         self.bead_w = 0.006 if process == "GTAW" else 0.009
@@ -128,7 +140,7 @@ class SceneRenderer:
         img = np.zeros((h, w, 3), np.float32)
         # shop wall: painted block wall, lighter toward the top, large stains and fine grain
         yy = np.linspace(0, 1, h, dtype=np.float32)[:, None]
-        base = np.array([150, 160, 165], np.float32) * (1.05 - 0.25 * yy)[:, :, None]
+        base = np.array([150, 160, 165], np.float32) * self.wall_gain * (1.05 - 0.25 * yy)[:, :, None]
         stains = fractal_noise(rng, h, w, ((3, 1.0), (9, 0.5)))
         grain = fractal_noise(rng, h, w, ((200, 1.0), (400, 0.6)))
         img[:] = base * (1 + 0.06 * stains[:, :, None] + 0.025 * grain[:, :, None])
@@ -153,7 +165,8 @@ class SceneRenderer:
         blot = fractal_noise(rng, h, w, ((6, 1.0), (20, 0.5)))
         brushed = cv2.resize(fractal_noise(rng, h, w // 8, ((300, 1.0),)), (w, h), interpolation=cv2.INTER_LINEAR)
         tex = 0.5 * blot + 0.8 * brushed
-        self._fill(img, [[-1.5, -0.17, zt], [1.5, -0.17, zt], [1.5, 0.9, zt], [-1.5, 0.9, zt]], (112, 116, 118),
+        self._fill(img, [[-1.5, -0.17, zt], [1.5, -0.17, zt], [1.5, 0.9, zt], [-1.5, 0.9, zt]],
+                   tuple(c * self.table_gain for c in (112, 116, 118)),
                    tex, 0.06)
         self._fill(img, [[-1.5, -0.17, zt], [1.5, -0.17, zt], [1.5, -0.17, -0.3], [-1.5, -0.17, -0.3]],
                    (55, 58, 62), tex, 0.1)
@@ -161,7 +174,8 @@ class SceneRenderer:
         x0, x1, yw = -0.09, max(x_end + 0.09, 0.15), 0.065
         scale = fractal_noise(rng, h, w, ((20, 1.0), (90, 0.7), (350, 0.5)))
         for y0, y1 in ((-yw, -0.0005), (0.0005, yw)):
-            self._fill(img, [[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]], (88, 84, 80), scale, 0.18)
+            self._fill(img, [[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]],
+                       tuple(c * self.plate_gain for c in (88, 84, 80)), scale, 0.18)
             g0, g1 = (-0.009, -0.0005) if y0 < 0 else (0.0005, 0.009)  # ground bright near the joint
             self._fill(img, [[x0, g0, 1e-5], [x1, g0, 1e-5], [x1, g1, 1e-5], [x0, g1, 1e-5]],
                        (150, 150, 152), scale, 0.12)
@@ -227,9 +241,9 @@ class SceneRenderer:
         # strip normals n = s e + sqrt(1 - s²) w; Lambert + Blinn with the key light
         sc = 0.5 * (s[1:] + s[:-1])
         n = sc[:, None] * e + np.sqrt(np.maximum(0.0, 1 - sc * sc))[:, None] * wdir
-        h = _LIGHT - view
+        h = self.light - view
         h = h / np.sqrt(h @ h)
-        diff = np.maximum(0.0, n @ _LIGHT)
+        diff = np.maximum(0.0, n @ self.light)
         sp = spec * np.maximum(0.0, n @ h) ** shine
         cols = np.asarray(albedo, float)[None, :] * (0.35 + 0.75 * diff)[:, None] + 255.0 * sp[:, None]
         if glow is not None:
@@ -285,7 +299,7 @@ class SceneRenderer:
         to_cam = -(center_W - self.proj.center_W)
         to_cam /= np.linalg.norm(to_cam)
         # nested, shrinking ellipsoids shifted toward the light: inner ones stay inside the outer
-        l_loc = np.linalg.solve(axes_W, 0.6 * _LIGHT + 0.4 * to_cam)
+        l_loc = np.linalg.solve(axes_W, 0.6 * self.light + 0.4 * to_cam)
         l_loc /= np.linalg.norm(l_loc)
         steps = ((1.0, 0.55), (0.88, 0.64), (0.76, 0.72), (0.62, 0.8), (0.48, 0.87), (0.32, 0.93))
         steps = steps[:: max(1, len(steps) // levels)]
@@ -382,7 +396,7 @@ class SceneRenderer:
         val = cv2.remap(tex, mu.reshape(yy.shape), mv.reshape(yy.shape), cv2.INTER_LINEAR,
                         borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
         # shading of the plate (matte white plastic): lambert with the key light
-        shade = 0.55 + 0.45 * max(0.0, n_W @ _LIGHT)
+        shade = 0.55 + 0.45 * max(0.0, n_W @ self.light)
         val = val * shade * 0.9 + 10
         a = inside.reshape(yy.shape).astype(np.float32)
         a = cv2.GaussianBlur(a, (3, 3), 0.6)
@@ -453,10 +467,11 @@ class SceneRenderer:
             self._marker(img, T_WT)
         # the glove holding the handle (a shaded leather blob in front of the handle)
         axes_T = np.diag([0.024, 0.022, 0.034])
-        self._blob(img, hand, R @ axes_T, (75, 98, 118))
+        self._blob(img, hand, R @ axes_T, self.glove_col)
         for k in range(4):  # fingers wrapped round the handle on the camera side
             f_T = [0.012 - 0.002 * k, -(self.R + 0.008), -0.69 * self.L + 0.022 - 0.015 * k]
-            self._blob(img, W(f_T), R @ np.diag([0.014, 0.008, 0.0085]), (80, 104, 124), levels=3)
+            self._blob(img, W(f_T), R @ np.diag([0.014, 0.008, 0.0085]), tuple(c * 1.06 for c in self.glove_col),
+                       levels=3)
         # -- to the final resolution, photometry --
         small = cv2.resize(img, (self.W, self.H), interpolation=cv2.INTER_AREA).astype(np.float32)
         small = cv2.multiply(small, self.vignette, scale=float(exposure))
@@ -517,7 +532,7 @@ class SceneRenderer:
                 n = -n
             if n @ (C - ctr) <= 0:
                 continue
-            shade = 0.4 + 0.7 * max(0.0, n @ _LIGHT)
+            shade = 0.4 + 0.7 * max(0.0, n @ self.light)
             self._poly(img, uv[list(f)], tuple(float(c) * shade for c in color))
 
     def _smoke(self, img, t, strength, u, v):

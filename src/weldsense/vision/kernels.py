@@ -383,10 +383,8 @@ def rod_tip(gray, ex, ey, ux, uy, nx, ny, s_far, side, thr, prof):
     The contrast of the axis against its two sides ``side`` px away,
     con(s) = |c − (l + r)/2| − |l − r|/2 (the second term discounts a background
     gradient), l and r taken ``side`` px along ±(nx, ny), is sampled every 0.5 px from
-    the silhouette's end (ex, ey) out to ``s_far`` along (ux, uy) into ``prof``.  Searching back from ``s_far``, the rod's end
-    is the last run of three samples above ``thr``; it is refined to where con falls
-    half way from the rod's level (median of the last 3 px) to the level beyond it.
-    Returns s (px from the end), or -1 when no rod is seen.
+    the silhouette's end (ex, ey) out to ``s_far`` along (ux, uy) into ``prof``; the end
+    is found by :func:`profile_end`.  Returns s (px from the end), or -1.
     """
     n = min(int(s_far / 0.5) + 1, len(prof))
     for i in range(n):
@@ -400,34 +398,7 @@ def rod_tip(gray, ex, ey, ux, uy, nx, ny, s_far, side, thr, prof):
             prof[i] = 0.0
         else:
             prof[i] = abs(c - 0.5 * (l + r)) - 0.5 * abs(l - r)
-    iend = -1
-    for i in range(n - 1, 1, -1):
-        if prof[i] > thr and prof[i - 1] > thr and prof[i - 2] > thr:
-            iend = i
-            break
-    if iend < 0:
-        return -1.0
-    # rod level: median of the 7 samples up to the end (insertion sort of a small window)
-    win = np.empty(7)
-    k = 0
-    for i in range(max(0, iend - 6), iend + 1):
-        win[k] = prof[i]
-        k += 1
-    win = np.sort(win[:k])
-    rod = win[k // 2]
-    beyond = 0.0
-    m = 0
-    for i in range(iend + 3, min(n, iend + 9)):
-        beyond += max(prof[i], 0.0)
-        m += 1
-    beyond = beyond / m if m > 0 else 0.0
-    level = 0.5 * (rod + beyond)
-    for j in range(iend, n):
-        if prof[j] < level:
-            a = prof[j - 1] - prof[j]
-            f = (prof[j - 1] - level) / a if a > 0 else 0.5
-            return 0.5 * (j - 1) + 0.5 * f
-    return 0.5 * iend
+    return profile_end(prof, n, thr)
 
 
 @njit(cache=True)
@@ -454,3 +425,93 @@ def noise_sigma(gray, blur, x0, y0, w, h, step):
             med = i - 0.5 + (half - prev) / max(hist[i], 1.0)
             return max(0.5, 1.4826 * max(med, 0.25) / 0.904)
     return 1.0
+
+
+@njit(cache=True)
+def _bilinear3(img, x, y, out):
+    h, w = img.shape[0], img.shape[1]
+    if x < 0.0 or y < 0.0 or x > w - 1.0 or y > h - 1.0:
+        return False
+    x0 = int(x)
+    y0 = int(y)
+    x1 = min(x0 + 1, w - 1)
+    y1 = min(y0 + 1, h - 1)
+    fx = x - x0
+    fy = y - y0
+    for k in range(3):
+        out[k] = (img[y0, x0, k] * (1 - fx) + img[y0, x1, k] * fx) * (1 - fy) + (
+            img[y1, x0, k] * (1 - fx) + img[y1, x1, k] * fx) * fy
+    return True
+
+
+@njit(cache=True)
+def color_contrast_profile(img, ex, ey, ux, uy, nx, ny, s_far, side, prof):
+    """rod_tip's contrast profile on a colour (HxWx3) image: the colour distance
+    con(s) = ‖c − (l + r)/2‖ − ‖l − r‖/2 (a colour torch part on a grey background shows
+    even where the grey levels match).  Fills prof[:n] and returns n."""
+    n = min(int(s_far / 0.5) + 1, len(prof))
+    c = np.empty(3)
+    l = np.empty(3)
+    r = np.empty(3)
+    for i in range(n):
+        s = 0.5 * i
+        px = ex + s * ux
+        py = ey + s * uy
+        ok = _bilinear3(img, px, py, c)
+        ok = ok and _bilinear3(img, px + side * nx, py + side * ny, l)
+        ok = ok and _bilinear3(img, px - side * nx, py - side * ny, r)
+        if not ok:
+            prof[i] = 0.0
+            continue
+        a = 0.0
+        b = 0.0
+        for k in range(3):
+            d = c[k] - 0.5 * (l[k] + r[k])
+            a += d * d
+            e = l[k] - r[k]
+            b += e * e
+        prof[i] = math.sqrt(a) - 0.5 * math.sqrt(b)
+    return n
+
+
+@njit(cache=True)
+def profile_end(prof, n, thr):
+    """Tip from a contrast profile along the axis (see rod_tip).
+
+    Walking out from the silhouette's end, the rod has surely ended where the contrast
+    stays below ``thr`` for 3 px (6 samples); the rod's level is the median contrast
+    before that, and the tip is the last point before it where the contrast is still
+    half way between the rod's level and the level beyond (linear interpolation).
+    Returns s (px) or -1 when no rod is seen.
+    """
+    idrop = -1
+    for i in range(2, n - 6):
+        below = True
+        for j in range(i, i + 6):
+            if prof[j] >= thr:
+                below = False
+                break
+        if below:
+            idrop = i
+            break
+    if idrop < 0:
+        idrop = n
+    if idrop <= 4:
+        return -1.0
+    win = np.sort(prof[1:idrop].copy())
+    rod = win[len(win) // 2]
+    if rod <= thr:
+        return -1.0
+    beyond = 0.0
+    m = 0
+    for i in range(idrop, min(n, idrop + 6)):
+        beyond += max(prof[i], 0.0)
+        m += 1
+    beyond = beyond / m if m > 0 else 0.0
+    level = 0.5 * (rod + beyond)
+    for j in range(idrop - 1, 0, -1):
+        if prof[j] >= level:
+            a = prof[j] - prof[j + 1] if j + 1 < n else 0.0
+            f = (prof[j] - level) / a if a > 0 else 0.5
+            return 0.5 * j + 0.5 * min(max(f, 0.0), 1.0)
+    return -1.0

@@ -51,6 +51,7 @@ class TrackerSettings:
     short_frac: float = 0.8  # visible length below this fraction of the expected: occlusion or features lost
     features_ratio: float = 0.3  # width/length above this: torch seen end-on (features lost, V9)
     max_disagreement_deg: float = 2.5  # sweep line vs edge fit; above: features lost (moments: 2x this)
+    max_edge_rms_px: float = 0.6  # residual of the edge line fit above this: edges not straight (glove, glare)
     max_jump_deg: float = 12.0  # angle change from the last good frame above this (per frame): not trusted
     reference_rate: float = 0.05  # EMA rate of the usual contrast / sharpness / length from good frames
 

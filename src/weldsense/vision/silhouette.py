@@ -496,7 +496,7 @@ class SilhouetteTracker:
         glare = self._glare_near(end, lv)
         rod = -1.0
         if not glare:
-            side = max(3.0, 0.15 * (self.exp_width or c.width))
+            side = 0.5 * (fwidth if fwidth > 0 else c.width) + 3.0
             s_far = 0.5 * (self.exp_length or 2 * vis_len)
             dpl = self._plate_distance(*end)
             if dpl is not None and abs(e[1]) > 0.2:
@@ -508,12 +508,17 @@ class SilhouetteTracker:
             nx, ny = self._plate_dir(end[0]) if self.keep is not None else (-e[1], e[0])
             if abs(nx * e[1] - ny * e[0]) < 0.3:
                 nx, ny = -e[1], e[0]
-            rod = kernels.rod_tip(self._blur, end[0], end[1], e[0], e[1], nx, ny, s_far, side, 4.0 * sig, self._prof)
+            if self._img.ndim == 3:
+                # colour contrast: a ceramic cup or a brass nozzle may match the background's grey
+                n = kernels.color_contrast_profile(self._img, end[0], end[1], e[0], e[1], nx, ny, s_far, side, self._prof)
+                rod = kernels.profile_end(self._prof, n, 4.0 * sig * math.sqrt(3.0) / self._seg_gain)
+            else:
+                rod = kernels.rod_tip(self._blur, end[0], end[1], e[0], e[1], nx, ny, s_far, side, 4.0 * sig, self._prof)
         else:
             diag_noise = float("nan")
         # a rigid torch: once learned, the electrode's length beyond the silhouette changes
         # only slowly (foreshortening); a rod end far from it is the bead, the puddle or the filler
-        if rod > 0 and st.tip_n >= 3 and abs(rod - st.tip_offset) > max(3.0, 0.1 * st.tip_offset):
+        if rod > 0 and st.tip_n >= 3 and abs(rod - st.tip_offset) > max(2.0, 0.04 * st.tip_offset):
             rod = -1.0
         if rod > 0:
             tip_off, tip_src = rod, "rod"
@@ -653,7 +658,7 @@ class SilhouetteTracker:
             worse(0.3, "features_lost")
         if not math.isfinite(mo) or abs(_wrap(mo - angle)) > math.radians(2 * s.max_disagreement_deg):
             worse(0.3, "features_lost")
-        if not math.isfinite(diag["edges_angle_rad"]) or diag["edge_fit_rms_px"] > 0.15 * width:
+        if not math.isfinite(diag["edges_angle_rad"]) or not diag["edge_fit_rms_px"] <= s.max_edge_rms_px:
             worse(0.35, "features_lost")
         if st.have and st.misses == 0:
             jump = abs(_wrap(angle - st.angle))

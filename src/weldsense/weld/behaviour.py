@@ -16,8 +16,9 @@ Methods (all on the longest arc-on run, resampled to a uniform grid):
 * weave: Welch PSD of the de-trended aim in 0.3-7 Hz; f_w = the peak (parabolic
   interpolation); A_w = sqrt(2 ∫ PSD) over f_w ± max(25 % f_w, 3 bins) — the
   amplitude of the sinusoid with that band power.
-* tremor: the same band power of each angle over 6-12 Hz, less the noise floor
-  seen at 14-20 Hz; amplitude = sqrt(2 P), RMS = sqrt(P).
+* tremor: the band power P of each angle over 6-12 Hz, less the noise floor seen at
+  14-20 Hz, per 2 s segment, median over segments (a sudden shift does not count);
+  amplitude = sqrt(2 P), RMS = sqrt(P).
 * shifts: a windowed mean difference d(t) = mean(s[t, t+w]) - mean(s[t-w, t]) of
   the smoothed signal s; peaks of |d| above max(k·σ_d, ¼ band width) are
   change points; each is fitted with the first-order correction model above
@@ -83,9 +84,8 @@ class WelderModel:
     tremor_amp_deg: float | None = None
     drift_per_s: dict = field(default_factory=dict)  # quantity -> unit/s
     offset: dict = field(default_factory=dict)  # quantity -> unit
-    correction_tau_s: dict = field(
-        default_factory=dict
-    )  # quantity -> s (shifts' median, else AR(1))
+    correction_tau_s: dict = field(default_factory=dict)  # quantity -> s, median over its shifts
+    ar1_tau_s: dict = field(default_factory=dict)  # quantity -> s, AR(1) return-to-target
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -122,10 +122,12 @@ def _uniform(t, x, fs):
     return tg, np.interp(tg, t[ok], x[ok])
 
 
-def _welch(x, fs, seg_s=8.0):
+def _welch(x, fs, seg_s=8.0, average="mean"):
     n = len(x)
     nper = int(min(n, max(16, round(seg_s * fs))))
-    return signal.welch(x, fs=fs, window="hann", nperseg=nper, detrend="linear", scaling="density")
+    return signal.welch(
+        x, fs=fs, window="hann", nperseg=nper, detrend="linear", scaling="density", average=average
+    )
 
 
 def _peak_freq(f, P, lo, hi):
@@ -193,13 +195,20 @@ def tremor(t, angle_deg, settings: BehaviourSettings | None = None) -> dict:
     tg, x = _uniform(np.asarray(t, float), np.asarray(angle_deg, float), fs)
     if x is None or len(x) < 2 * fs:
         return out
-    f, P = _welch(x, fs, seg_s=2.0)
-    p_band = _band_power(f, P, lo, hi)
+    # band power per 2 s segment, then the median over segments: a sudden shift (a step,
+    # broadband) spoils one or two segments, not the estimate; a steady tremor's power is
+    # the same in every segment, so the median is its mean
+    nper = int(min(len(x), round(2.0 * fs)))
+    f, _tt, S = signal.spectrogram(x, fs=fs, window="hann", nperseg=nper, noverlap=nper // 2,
+                                   detrend="linear", scaling="density")  # fmt: skip
+    sel = (f >= lo) & (f <= hi)
+    seg = np.trapezoid(S[sel], f[sel], axis=0)
     flo, fhi = s.tremor_floor_band_hz
     if fhi < 0.45 * fs:
-        sel = (f >= flo) & (f <= fhi)
-        floor = float(np.median(P[sel])) if sel.any() else 0.0
-        p_band = max(p_band - floor * (hi - lo), 0.0)
+        fsel = (f >= flo) & (f <= fhi)
+        seg = seg - np.median(S[fsel], axis=0) * (hi - lo)
+    p_band = max(float(np.median(seg)), 0.0)
+    P = np.median(S, axis=1)
     f0, _ = _peak_freq(f, P, lo, hi)
     amp = float(np.sqrt(2.0 * p_band))
     out.update(frequency_hz=f0, amplitude_deg=amp, rms_deg=float(np.sqrt(p_band)))
@@ -595,9 +604,10 @@ def analyse(
         if do["drift_per_s"] is not None:
             model.drift_per_s[q] = do["drift_per_s"]
             model.offset[q] = do["offset"]
-        tau = qd["correction_tau_s"] if qd["correction_tau_s"] is not None else tau_ar
-        if tau is not None:
-            model.correction_tau_s[q] = tau
+        if qd["correction_tau_s"] is not None:
+            model.correction_tau_s[q] = qd["correction_tau_s"]
+        if tau_ar is not None:
+            model.ar1_tau_s[q] = tau_ar
     out["shifts"].sort(key=lambda e: e["t"])
     for e in out["shifts"]:
         e["t"] = float(e["t"])

@@ -1,0 +1,151 @@
+"""Fusion benchmark: accuracy of every mode on simulator scenarios, and estimator throughput.
+
+    /work/venv/bin/python benchmarks/fusion.py [--seeds 1 2] [--duration 20] [--quick]
+
+For each scenario (gtaw-side, gmaw-marker, dropouts) and seed: RMSE (after the first 3 s)
+of travel angle, work angle, travel speed (truth: DESIGN §3's causal 0.5 s slope of the
+true tip x) and CTWD, for the modes imu, vision, imu+vision, thesis — with the real vision
+tracker — and imu+vision with an ideal tracker (the simulator's pixels + 0.3 px noise),
+plus the estimated time offset against the simulator's latency and the final gyro-bias
+error.  Then the batch throughput (IMU samples/s with vision updates at 30 Hz) and the
+per-sample latency of the live API.  Writes benchmarks/results/fusion.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from weldsense import pipeline
+from weldsense.fusion import FusionEstimator, FusionSettings, Geometry, observations_to_rows
+from weldsense.fusion.synthetic import make_run, observations_from_sim_truth
+from weldsense.geometry import quantities as Q
+from weldsense.geometry import quaternion as quat
+from weldsense.session.reader import load_session
+from weldsense.sim import simulate
+
+SCENARIOS = ["gtaw-side", "gmaw-marker", "dropouts"]
+MODES = {"imu": (("imu",), "fusion"), "vision": (("vision",), "fusion"), "imu+vision": (("imu", "vision"), "fusion"), "thesis": (("imu", "vision"), "thesis")}
+
+
+def errors(s, df):
+    tr = s.truth
+    tt = (df.t_ns.to_numpy() - s.t0_ns) * 1e-9
+    qt = quat.normalize(np.column_stack([np.interp(tt, tr.t, tr.q[:, i]) for i in range(4)]))
+    pt = np.column_stack([np.interp(tt, tr.t, tr.p[:, i]) for i in range(3)])
+    sp = np.interp(tt, tr.t, 1000 * Q.travel_speed(tr.t, tr.p[:, 0]))
+    m = tt > 3.0
+
+    def rmse(e):
+        e = np.asarray(e, float)[m]
+        e = e[np.isfinite(e)]
+        return float(np.sqrt(np.mean(e**2))) if len(e) else None
+
+    return {
+        "travel_angle_deg": rmse(df.travel_angle_deg - np.degrees(Q.travel_angle(qt))),
+        "work_angle_deg": rmse(df.work_angle_deg - np.degrees(Q.work_angle(qt))),
+        "travel_speed_mm_s": rmse(df.travel_speed_mm_s - sp),
+        "ctwd_mm": rmse(df.ctwd_mm - 1000 * Q.ctwd(qt, pt)),
+    }
+
+
+def accuracy(seeds, duration):
+    from weldsense.vision import track_session
+
+    out = []
+    tmp = Path(tempfile.mkdtemp(prefix="ws-bench-fusion-"))
+    for scn in SCENARIOS:
+        for seed in seeds:
+            path = simulate(scn, seed=seed, out=tmp / f"{scn}-{seed}", duration_s=duration)
+            s = load_session(path)
+            lat = yaml.safe_load((path / "sim_truth.yaml").read_text())["camera"]["latency_s"]
+            t0 = time.perf_counter()
+            obs = track_session(s)
+            t_vis = time.perf_counter() - t0
+            row = {"scenario": scn, "seed": seed, "latency_s": lat, "vision_s": t_vis, "modes": {}}
+            for name, (sensors, method) in MODES.items():
+                t0 = time.perf_counter()
+                res = pipeline.process(s, sensors=sensors, method=method, observations=obs)
+                e = errors(s, res.estimates)
+                e["process_s"] = time.perf_counter() - t0
+                if name == "imu+vision":
+                    row["time_offset_s"] = res.summary["time_offset_s"]
+                    b = np.array(res.summary["gyro_bias_rad_s"]) - np.array([np.interp(s.imu.t[-1], s.truth.t, s.truth.b_w[:, i]) for i in range(3)])
+                    row["gyro_bias_err_deg_s"] = float(np.degrees(np.abs(b)).max())
+                row["modes"][name] = e
+            ideal = observations_from_sim_truth(s, seed=seed)
+            res = pipeline.process(s, observations=ideal)
+            row["modes"]["imu+vision (ideal tracker)"] = errors(s, res.estimates)
+            row["time_offset_ideal_s"] = res.summary["time_offset_s"]
+            out.append(row)
+            print_row(row)
+    return out
+
+
+def print_row(row):
+    print(f"\n{row['scenario']} seed {row['seed']}: latency {1000 * row['latency_s']:.1f} ms, "
+          f"estimated {1000 * row['time_offset_s']:.1f} ms (ideal tracker {1000 * row['time_offset_ideal_s']:.1f} ms), "
+          f"final gyro bias error {row['gyro_bias_err_deg_s']:.3f} deg/s")
+    print(f"  {'mode':<28}{'travel°':>9}{'work°':>9}{'speed mm/s':>12}{'CTWD mm':>10}")
+    for name, e in row["modes"].items():
+        f = lambda v: f"{v:.3f}" if v is not None else "-"  # noqa: E731
+        print(f"  {name:<28}{f(e['travel_angle_deg']):>9}{f(e['work_angle_deg']):>9}{f(e['travel_speed_mm_s']):>12}{f(e['ctwd_mm']):>10}")
+
+
+def throughput(n_target=2_000_000):
+    r = make_run(duration_s=20.0, rate_hz=1000.0, seed=1)
+    reps = max(1, n_target // len(r.t))
+    dt = r.t[1] - r.t[0]
+    t = np.arange(reps * len(r.t)) * dt
+    gyr = np.tile(r.gyr, (reps, 1))
+    acc = np.tile(r.acc, (reps, 1))
+    obs = []
+    span = r.t[-1] + dt
+    for k in range(reps):
+        obs += [(st + k * span, ob) for st, ob in r.observations]
+    rows = observations_to_rows(obs, r.latency_s)
+    g = Geometry(R_TS=r.R_TS, t_TS=r.t_TS, torch_length_m=r.torch_length_m, camera=r.camera)
+    FusionEstimator(FusionSettings(), g).run(t[:1000], gyr[:1000], acc[:1000], rows[:5])  # compile / load cache
+    est = FusionEstimator(FusionSettings(), g)
+    t0 = time.perf_counter()
+    est.run(t, gyr, acc, rows)
+    wall = time.perf_counter() - t0
+    live = FusionEstimator(FusionSettings(), g)
+    n_live = 20000
+    t0 = time.perf_counter()
+    for k in range(n_live):
+        live.update_imu(t[k], gyr[k], acc[k])
+    per = (time.perf_counter() - t0) / n_live
+    res = {"batch_samples": int(len(t)), "batch_vision_rows": int(len(rows)), "batch_s": wall,
+           "batch_samples_per_s": len(t) / wall, "live_update_imu_us": per * 1e6,
+           "one_hour_1kHz_s": 3.6e6 / (len(t) / wall)}
+    print(f"\nthroughput: {res['batch_samples_per_s'] / 1e6:.2f} M IMU samples/s in batch "
+          f"({len(rows)} vision updates in {len(t)} samples), live update_imu {res['live_update_imu_us']:.1f} µs/sample, "
+          f"one hour at 1 kHz in {res['one_hour_1kHz_s']:.1f} s")
+    return res
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--quick", action="store_true", help="throughput only")
+    args = ap.parse_args()
+    out = {"machine": platform.platform(), "processor": platform.processor(), "python": platform.python_version()}
+    out["throughput"] = throughput()
+    if not args.quick:
+        out["accuracy"] = accuracy(args.seeds, args.duration)
+    p = Path(__file__).parent / "results" / "fusion.json"
+    p.write_text(json.dumps(out, indent=2) + "\n")
+    print(f"\nwrote {p}")
+
+
+if __name__ == "__main__":
+    main()

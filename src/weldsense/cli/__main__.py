@@ -1,0 +1,7 @@
+"""``python -m weldsense.cli`` — the same as the ``weldsense`` console script."""
+
+import sys
+
+from . import main
+
+sys.exit(main())
