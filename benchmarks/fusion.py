@@ -114,19 +114,21 @@ def throughput(n_target=2_000_000):
     g = Geometry(R_TS=r.R_TS, t_TS=r.t_TS, torch_length_m=r.torch_length_m, camera=r.camera)
     FusionEstimator(FusionSettings(), g).run(t[:1000], gyr[:1000], acc[:1000], rows[:5])  # compile / load cache
     est = FusionEstimator(FusionSettings(), g)
-    t0 = time.perf_counter()
+    # CPU time of this process: the machine is shared, wall time measures the neighbours too
+    t0, c0 = time.perf_counter(), time.process_time()
     est.run(t, gyr, acc, rows)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     live = FusionEstimator(FusionSettings(), g)
     n_live = 20000
-    t0 = time.perf_counter()
+    c0 = time.process_time()
     for k in range(n_live):
         live.update_imu(t[k], gyr[k], acc[k])
-    per = (time.perf_counter() - t0) / n_live
-    res = {"batch_samples": int(len(t)), "batch_vision_rows": int(len(rows)), "batch_s": wall,
-           "batch_samples_per_s": len(t) / wall, "live_update_imu_us": per * 1e6,
-           "one_hour_1kHz_s": 3.6e6 / (len(t) / wall)}
-    print(f"\nthroughput: {res['batch_samples_per_s'] / 1e6:.2f} M IMU samples/s in batch "
+    per = (time.process_time() - c0) / n_live
+    res = {"batch_samples": int(len(t)), "batch_vision_rows": int(len(rows)), "batch_cpu_s": cpu, "batch_wall_s": wall,
+           "batch_samples_per_s": len(t) / cpu, "batch_samples_per_wall_s": len(t) / wall, "live_update_imu_us": per * 1e6,
+           "one_hour_1kHz_s": 3.6e6 / (len(t) / cpu), "load_average": list(__import__("os").getloadavg())}
+    print(f"\nthroughput: {res['batch_samples_per_s'] / 1e6:.2f} M IMU samples per CPU-second in batch "
+          f"({res['batch_samples_per_wall_s'] / 1e6:.2f} M per wall-second at load {res['load_average'][0]:.1f}) "
           f"({len(rows)} vision updates in {len(t)} samples), live update_imu {res['live_update_imu_us']:.1f} µs/sample, "
           f"one hour at 1 kHz in {res['one_hour_1kHz_s']:.1f} s")
     return res

@@ -21,8 +21,8 @@ def _inclination_deg(q, ref):
 
 
 def _run(s, **kw):
-    # the simulator's gyro sample k covers [t_k, t_k+1] (METHODS.md I1 indexing)
-    f = att.AttitudeFilter(att.AttitudeSettings(gyro_forward=True, **kw))
+    # the simulator, like a real IMU, reports in sample k the rotation of [t_k-1, t_k]
+    f = att.AttitudeFilter(att.AttitudeSettings(**kw))
     return f.update_batch(s.imu.gyr, s.imu.acc, 1.0 / s.imu.rate_hz)
 
 
@@ -60,13 +60,13 @@ def test_gyro_only_integration_of_ideal_imu_matches_truth(sim_session):
     s = load_session(sim_session("gtaw-side", seed=2, imu_noise=False, **SIM))
     q_true = _truth_q_WS(s)
     dt = 1.0 / s.imu.rate_hz
-    q = quat.integrate_gyro(q_true[0], s.imu.gyr[:-1], dt)
+    q = quat.integrate_gyro(q_true[0], s.imu.gyr[1:], dt)
     assert np.rad2deg(quat.angle_between(q, q_true)).max() < 0.01
-    q_nb = qnb.integrate_gyro(q_true[0].copy(), np.ascontiguousarray(s.imu.gyr[:-1]), dt)
+    q_nb = qnb.integrate_gyro(q_true[0].copy(), np.ascontiguousarray(s.imu.gyr[1:]), dt)
     np.testing.assert_allclose(q_nb, q, atol=1e-12)
-    # the filter without any correction is the same strapdown (gyro_forward indexing)
+    # the filter without any correction is the same strapdown (trailing-interval indexing)
     f = att.AttitudeFilter(
-        att.AttitudeSettings(gyro_forward=True, motion_bias=False, rest_bias=False)
+        att.AttitudeSettings(motion_bias=False, rest_bias=False)
     )
     f.update_batch(s.imu.gyr, s.imu.acc, dt)
     st = f.get_state().vector

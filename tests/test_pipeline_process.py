@@ -115,9 +115,9 @@ def test_live_processor_matches_batch(side):
     assert set(COLUMNS) <= set(last)
     b = res.estimates.iloc[-1]
     assert last["t_ns"] == b.t_ns
-    # exact on closed-form data (test below); with this tracker's output ~0.01 deg apart (known issue)
-    assert last["travel_angle_deg"] == pytest.approx(b.travel_angle_deg, abs=0.05)
-    assert last["work_angle_deg"] == pytest.approx(b.work_angle_deg, abs=0.05)
+    assert last["travel_angle_deg"] == pytest.approx(b.travel_angle_deg, abs=1e-9)
+    assert last["work_angle_deg"] == pytest.approx(b.work_angle_deg, abs=1e-9)
+    assert last["tip_x_mm"] == pytest.approx(b.tip_x_mm, abs=1e-9) or np.isnan(b.tip_x_mm)
 
 
 def test_live_processor_replay_equals_batch_exactly():

@@ -36,11 +36,11 @@ def test_noiseless_gyro_integrates_to_truth(ideal):
     q_TS = quat.from_matrix(T_TS[:3, :3])
     q_WS = quat.multiply(s.truth.q, q_TS)
     dt = np.diff(s.imu.t)
-    q_int = quat.integrate_gyro(q_WS[0], s.imu.gyr[:-1], dt)
+    q_int = quat.integrate_gyro(q_WS[0], s.imu.gyr[1:], dt)  # sample k covers [t_k-1, t_k]
     err = np.degrees(quat.angle_between(q_int, q_WS))
     assert err.max() < 0.01
     # the test can fail: the mean-rate gyro without the mounting rotation drifts far off
-    q_bad = quat.integrate_gyro(s.truth.q[0], s.imu.gyr[:-1], dt)
+    q_bad = quat.integrate_gyro(s.truth.q[0], s.imu.gyr[1:], dt)
     assert np.degrees(quat.angle_between(q_bad, s.truth.q)).max() > 1.0
 
 

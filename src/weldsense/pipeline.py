@@ -216,7 +216,7 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
         extra["p_imu_good"] = fo.p_imu_good
         for i, ax in enumerate("xyz"):
             extra[f"gyro_bias_{ax}_rad_s"] = fo.gyro_bias_S[:, i]
-        df = _table(session, fo.t, fo.q_WT, tip, vision_ok, fo.flag("imu_ok"), settings, extra)
+        df = _table(session, fo.t, fo.q_WT, tip, vision_ok, fo.flag("imu_ok"), settings, extra, vel=fo.vel_W if use_vision else None)
         diagnostics.update(
             t=fo.t,
             gyro_bias_S=fo.gyro_bias_S,
@@ -369,7 +369,19 @@ def _vision_only(session, observations):
 # ---- the estimates table --------------------------------------------------------------------------
 
 
-def _table(session, t, q, tip, vision_ok, imu_ok, settings, extra) -> pd.DataFrame:
+def _causal_mean(t, x, window_s):
+    """Mean of x over (t − window_s, t] at every sample (NaN-aware), by prefix sums."""
+    ok = np.isfinite(x)
+    cs = np.concatenate([[0.0], np.cumsum(np.where(ok, x, 0.0))])
+    cn = np.concatenate([[0], np.cumsum(ok)])
+    lo = np.searchsorted(t, t - window_s, side="right")
+    hi = np.arange(1, len(t) + 1)
+    n = cn[hi] - cn[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, (cs[hi] - cs[lo]) / np.maximum(n, 1), np.nan)
+
+
+def _table(session, t, q, tip, vision_ok, imu_ok, settings, extra, vel=None) -> pd.DataFrame:
     t = np.asarray(t, float)
     q = np.asarray(q, float)
     tip = np.asarray(tip, float)
@@ -379,8 +391,13 @@ def _table(session, t, q, tip, vision_ok, imu_ok, settings, extra) -> pd.DataFra
     ctwd = wq.ctwd(q, tip) * 1000.0
     have_tip = np.isfinite(tip).all(axis=1)
     speed = np.full(len(t), np.nan)
-    if have_tip.sum() >= 2:
-        speed = wq.travel_speed(t, np.where(have_tip, tip[:, 0], np.nan), window_s=min(settings.speed_window_s, 0.5)) * 1000.0
+    win = min(settings.speed_window_s, 0.5)
+    if vel is not None and have_tip.any():
+        # the filter's tip velocity (IMU rate), averaged over a causal window <= 0.5 s
+        speed = _causal_mean(t, vel[:, 0], win) * 1000.0
+        speed[~have_tip] = np.nan
+    elif have_tip.sum() >= 2:
+        speed = wq.travel_speed(t, np.where(have_tip, tip[:, 0], np.nan), window_s=win) * 1000.0
         speed[~have_tip] = np.nan
     aim = tip[:, 1] * 1000.0
     marker = session.rig.vision_mode == "marker"
@@ -455,10 +472,15 @@ class LiveProcessor:
         self._obs_log: deque = deque(maxlen=3000)
         self._speed_buf: deque = deque()
         self._latest: dict = {}
+        self._pending: list = []  # (capture time, obs) not yet reached by the IMU
 
     # -- samples ---------------------------------------------------------------------------------
     def push_imu(self, t, gyr, acc) -> dict:
         t = float(t)
+        # frames captured after the previous sample and before this one (batch order)
+        while self._pending and self._pending[0][0] < t:
+            tc, obs = self._pending.pop(0)
+            self.estimator.update_vision(obs, tc)
         row = self.estimator.update_imu(t, gyr, acc)
         self._hist.append((t, np.asarray(gyr, float).copy(), np.asarray(acc, float).copy(), self.estimator.get_state()))
         horizon = self.settings.max_time_offset_s + 0.1
@@ -485,7 +507,9 @@ class LiveProcessor:
         tc = t - self.time_offset_s
         hist = self._hist
         if not hist or tc >= hist[-1][0]:
-            self.estimator.update_vision(obs, tc)
+            # captured after the newest IMU sample: apply it when the IMU passes tc
+            self._pending.append((tc, obs))
+            self._pending.sort(key=lambda x: x[0])
             return
         # the last sample at or before tc
         idx = None
@@ -526,12 +550,13 @@ class LiveProcessor:
         q = row[L.R_Q : L.R_Q + 4]
         tip = row[L.R_TIP : L.R_TIP + 3] if self.use_vision else np.full(3, np.nan)
         flags = Flags.from_bits(int(row[L.R_FLAGS]))
-        self._speed_buf.append((t, tip[0]))
-        while self._speed_buf and self._speed_buf[0][0] < t - min(self.settings.speed_window_s, 0.5):
+        win = min(self.settings.speed_window_s, 0.5)
+        vx = float(row[L.R_VTIP])
+        if np.isfinite(vx) and np.isfinite(tip[0]):
+            self._speed_buf.append((t, vx))
+        while self._speed_buf and self._speed_buf[0][0] <= t - win:
             self._speed_buf.popleft()
-        tb = np.array([x[0] for x in self._speed_buf])
-        xb = np.array([x[1] for x in self._speed_buf])
-        speed = float(wq.travel_speed(tb, xb, min(self.settings.speed_window_s, 0.5))[-1] * 1000.0) if len(tb) >= 2 else float("nan")
+        speed = float(np.mean([x[1] for x in self._speed_buf]) * 1000.0) if self._speed_buf and np.isfinite(tip[0]) else float("nan")
         ctwd = float(wq.ctwd(q, tip) * 1000.0)
         d = {
             "t_ns": int(round(t * 1e9)) + self.t0_ns,
@@ -555,12 +580,13 @@ class LiveProcessor:
         return d
 
     def get_state(self) -> dict:
-        return {"filter": self.estimator.get_state(), "time_offset_s": self.time_offset_s, "hist": list(self._hist)}
+        return {"filter": self.estimator.get_state(), "time_offset_s": self.time_offset_s, "hist": list(self._hist), "pending": list(self._pending)}
 
     def set_state(self, state: dict) -> None:
         self.estimator.set_state(state["filter"])
         self.time_offset_s = float(state["time_offset_s"])
         self._hist = deque(state.get("hist", []))
+        self._pending = list(state.get("pending", []))
 
 
 __all__ = ["process", "Result", "LiveProcessor", "COLUMNS", "observation_row"]

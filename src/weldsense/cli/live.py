@@ -142,6 +142,8 @@ def run(args) -> int:
         _print(f"weldsense live: http://{url_host}:{port}/")
     _print(f"weldsense live: recording passes in {record}")
 
+    dt = engine.warm_up()
+    log.info("estimator warmed up in %.1f s", dt)
     if not args.no_pass:  # before the sources start, so the pass holds the first sample
         engine.start_pass(args.welder)
     engine.start()

@@ -168,6 +168,7 @@ from .layout import (
     T_FRAME,
     T_GRAV,
     T_TIP,
+    VS,
     C_TIP_HOLD,
     C_HEADING_SCAN,
     T_LAST,
@@ -277,24 +278,111 @@ def _inject(s, dx):
 
 
 @njit(cache=True)
+def _inv_small(S, m):
+    """Inverse of a 1x1, 2x2 or 3x3 symmetric positive-definite matrix (adjugate form)."""
+    Si = np.empty((m, m))
+    if m == 1:
+        Si[0, 0] = 1.0 / S[0, 0]
+    elif m == 2:
+        d = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
+        Si[0, 0] = S[1, 1] / d
+        Si[1, 1] = S[0, 0] / d
+        Si[0, 1] = -S[0, 1] / d
+        Si[1, 0] = -S[1, 0] / d
+    else:
+        a, b, c_ = S[0, 0], S[0, 1], S[0, 2]
+        d, e, f = S[1, 0], S[1, 1], S[1, 2]
+        g, h, i = S[2, 0], S[2, 1], S[2, 2]
+        A = e * i - f * h
+        B = -(d * i - f * g)
+        C = d * h - e * g
+        det = a * A + b * B + c_ * C
+        Si[0, 0] = A / det
+        Si[1, 0] = B / det
+        Si[2, 0] = C / det
+        Si[0, 1] = -(b * i - c_ * h) / det
+        Si[1, 1] = (a * i - c_ * g) / det
+        Si[2, 1] = -(a * h - b * g) / det
+        Si[0, 2] = (b * f - c_ * e) / det
+        Si[1, 2] = -(a * f - c_ * d) / det
+        Si[2, 2] = (a * e - b * d) / det
+    return Si
+
+
+@njit(cache=True)
 def att_update(s, H, y, R, gate):
-    """Kalman update of [δθ, δb] with innovation y (m,), H (m, 6), R (m, m).
+    """Kalman update of [δθ, δb] with innovation y (m,), H (m, 6), R (m, m), m <= 3.
 
     Returns the NIS; the state is changed only if NIS <= gate (gate <= 0: no gate).
+    Explicit loops (m <= 3, 6 states): BLAS calls on such tiny matrices cost more
+    than the arithmetic.
     """
-    Pm = _getP(s)
-    PHt = Pm @ H.T
-    S = H @ PHt + R
-    Si = np.linalg.inv(S)
-    nis = y @ (Si @ y)
+    m = y.shape[0]
+    PHt = np.zeros((6, m))
+    for i in range(6):
+        for j in range(m):
+            acc = 0.0
+            for k in range(6):
+                acc += s[PA + 6 * i + k] * H[j, k]
+            PHt[i, j] = acc
+    S = np.empty((m, m))
+    for i in range(m):
+        for j in range(m):
+            acc = R[i, j]
+            for k in range(6):
+                acc += H[i, k] * PHt[k, j]
+            S[i, j] = acc
+    Si = _inv_small(S, m)
+    nis = 0.0
+    for i in range(m):
+        for j in range(m):
+            nis += y[i] * Si[i, j] * y[j]
     if gate > 0.0 and nis > gate:
         return nis
-    K = PHt @ Si
-    dx = K @ y
-    IKH = np.eye(6) - K @ H
-    # Joseph form (see module docstring)
-    Pn = IKH @ Pm @ IKH.T + K @ R @ K.T
-    _setP(s, Pn)
+    K = np.zeros((6, m))
+    for i in range(6):
+        for j in range(m):
+            acc = 0.0
+            for k in range(m):
+                acc += PHt[i, k] * Si[k, j]
+            K[i, j] = acc
+    dx = np.zeros(6)
+    for i in range(6):
+        acc = 0.0
+        for j in range(m):
+            acc += K[i, j] * y[j]
+        dx[i] = acc
+    # Joseph form (see module docstring): P ← (I − K H) P (I − K H)ᵀ + K R Kᵀ
+    IKH = np.eye(6)
+    for i in range(6):
+        for j in range(6):
+            acc = 0.0
+            for k in range(m):
+                acc += K[i, k] * H[k, j]
+            IKH[i, j] -= acc
+    T = np.zeros((6, 6))
+    for i in range(6):
+        for j in range(6):
+            acc = 0.0
+            for k in range(6):
+                acc += IKH[i, k] * s[PA + 6 * k + j]
+            T[i, j] = acc
+    KR = np.zeros((6, m))
+    for i in range(6):
+        for j in range(m):
+            acc = 0.0
+            for k in range(m):
+                acc += K[i, k] * R[k, j]
+            KR[i, j] = acc
+    for i in range(6):
+        for j in range(i, 6):
+            acc = 0.0
+            for k in range(6):
+                acc += T[i, k] * IKH[j, k]
+            for k in range(m):
+                acc += KR[i, k] * K[j, k]
+            s[PA + 6 * i + j] = acc
+            s[PA + 6 * j + i] = acc
     _inject(s, dx)
     return nis
 
@@ -551,6 +639,8 @@ def tip_seed(s, c, x, y, z):
     s[P], s[P + 1], s[P + 2] = x, y, z
     s[T_TIP] = s[T_LAST]
     for i in range(3):
+        s[VS + i] = 0.0
+    for i in range(3):
         s[V + i] = 0.0
         s[BA + i] = 0.0
         k = PP + 9 * i
@@ -626,9 +716,18 @@ def imu_step(s, c, t, gx, gy, gz, ax, ay, az, row):
                 ez = alx * ry_ - aly * rx_ + (ox * wry - oy * wrx)
                 bx, by, bz = rotate_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], fx - ex, fy - ey, fz - ez)
                 tip_propagate(s, c, bx, by, bz - c[C_G], dt)
+                a_s = min(1.0, dt / 0.5)
+                for i in range(3):
+                    s[VS + i] += a_s * (s[V + i] - s[VS + i])
             else:
                 # vision tip lost for a while: the double-integrated accelerometer would
-                # run away (bias, tilt leaking gravity), so coast at constant velocity
+                # run away (bias, tilt leaking gravity), so coast at the velocity smoothed
+                # over the last 0.5 s (the instantaneous one carries the hand's tremor)
+                # along the joint (x); height and aim held (the welder's job is to keep them)
+                if t - dt - s[T_TIP] <= c[C_TIP_HOLD]:
+                    s[V] = s[VS]
+                    s[V + 1] = 0.0
+                    s[V + 2] = 0.0
                 tip_propagate(s, c, s[BA], s[BA + 1], s[BA + 2], dt)
     s[OMEGA], s[OMEGA + 1], s[OMEGA + 2] = ox, oy, oz
     # rest detector: EMA of mean and mean square over rest_window_s

@@ -34,7 +34,8 @@ T_GRAV = 108  # time of the last gravity update
 NIS_G = 109  # last gravity NIS
 T_FRAME = 110  # time of the last frame event (any quality)
 T_TIP = 111  # time of the last vision tip update
-N_STATE = 112
+VS = 112  # tip velocity smoothed over ~0.5 s (3), the coasting velocity
+N_STATE = 116
 
 # ---- flags (bit positions follow settings.FLAG_NAMES) --------------------------------
 F_INIT = 1

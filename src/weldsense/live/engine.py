@@ -48,6 +48,8 @@ log = logging.getLogger(__name__)
 #: the estimates.csv columns (DESIGN.md §5) the live path records and shows
 EST_COLUMNS = ["t_ns", "q_w", "q_x", "q_y", "q_z", "tip_x_mm", "tip_y_mm", "tip_z_mm", "work_angle_deg",
                "travel_angle_deg", "travel_speed_mm_s", "ctwd_mm", "aim_mm", "vision_ok", "imu_ok"]
+#: frames recorded but not tracked live (the engine was behind), one stamp per line
+SKIPPED_CSV = "live_frames_skipped.csv"
 #: gauges on the dashboard: quantity -> estimates column
 GAUGES = {"travel_angle": "travel_angle_deg", "work_angle": "work_angle_deg",
           "travel_speed": "travel_speed_mm_s", "ctwd": "ctwd_mm", "aim": "aim_mm"}
@@ -151,6 +153,7 @@ class _Recorder:
             self.est_file = open(info.path / "live_estimates.csv", "w", newline="", buffering=1 << 16)
             self.est_csv = csv.writer(self.est_file)
             self.est_csv.writerow(EST_COLUMNS)
+        self.skip_file = None
         self.error: str | None = None
         self._last_flush = time.monotonic()
         self.thread = threading.Thread(target=self._run, name=f"recorder {info.id}", daemon=True)
@@ -176,6 +179,11 @@ class _Recorder:
                     w.add_frame(item[1], item[2])
                 elif kind == "est" and self.est_csv is not None:
                     self.est_csv.writerow(item[1])
+                elif kind == "skip":
+                    if self.skip_file is None:
+                        self.skip_file = open(self.info.path / SKIPPED_CSV, "w", buffering=1 << 12)
+                        self.skip_file.write("#timestamp [ns]\n")
+                    self.skip_file.write(f"{item[1]}\n")
                 elif kind == "close":
                     break
             except Exception as exc:  # a bad row must not end the recording
@@ -184,13 +192,15 @@ class _Recorder:
             now = time.monotonic()
             if now - self._last_flush > 0.2:
                 self._last_flush = now
-                if self.est_file is not None:
-                    self.est_file.flush()
+                for f in (self.est_file, self.skip_file):
+                    if f is not None:
+                        f.flush()
                 for a in w._appenders():  # rows to the OS (no fsync): survives a killed process
                     a.write_pending()
         w.close()
-        if self.est_file is not None:
-            self.est_file.close()
+        for f in (self.est_file, self.skip_file):
+            if f is not None:
+                f.close()
 
     def close(self, timeout: float = 30.0) -> None:
         self.q.put(("close",))
@@ -285,6 +295,36 @@ class Engine:
         self.t0_ns = None
         self._last_imu_t = None
         self._last_frame_t = None
+
+    def warm_up(self) -> float:
+        """Run a throwaway estimator over a few events so JIT compilation happens now, not mid-pass.
+
+        Returns the seconds it took.  Sources offer representative events (a recording's
+        middle); a camera without a recording gets a blank frame of the calibrated size.
+        """
+        t_start = time.perf_counter()
+        proc = self._factory(self.camera, self.rig, self.imu_sensor, self.vision)
+        events = [ev for s in self.sources for ev in s.warmup_events()]
+        if not any(isinstance(e, ImuEvent) for e in events):
+            events += [ImuEvent(k * 5_000_000, 0, np.zeros(3), np.array([0.0, 0.0, 9.81])) for k in range(50)]
+        if self.vision and not any(isinstance(e, FrameEvent) for e in events):
+            h, w = int(self.camera.height), int(self.camera.width)
+            events.append(FrameEvent(125_000_000, 0, np.zeros((h, w, 3), np.uint8)))
+        t0 = min(e.t_ns for e in events)
+        last_imu = None
+        for ev in events:
+            t = (ev.t_ns - t0) * 1e-9
+            try:
+                if isinstance(ev, ImuEvent):
+                    if last_imu is not None and t <= last_imu:
+                        t = last_imu + 0.005
+                    last_imu = t
+                    proc.push_imu(t, ev.gyr, ev.acc)
+                elif self.vision:
+                    proc.push_frame(t, ev.image)
+            except Exception as exc:  # warm-up is best effort; the real run reports errors
+                log.debug("warm-up: %s", exc)
+        return time.perf_counter() - t_start
 
     def start(self) -> None:
         for s in self.sources:
@@ -492,6 +532,8 @@ class Engine:
         src = self._by_name.get(ev.source)
         if src is not None and not src.exact and time.time_ns() - ev.wall_ns > self.settings.max_frame_lag_s * 1e9:
             self.n_skipped += 1  # behind: keep the IMU real time, this frame is only recorded
+            if rec is not None:
+                rec.put(("skip", ev.t_ns))
             return
         self.last_observation = self.processor.push_frame(t, ev.image)
 

@@ -89,11 +89,11 @@ class SceneRenderer:
         li = _LIGHT + rng.normal(0.0, 0.12, 3)
         li[2] = max(li[2], 0.5)
         self.light = li / np.linalg.norm(li)
-        self.wall_gain = rng.uniform(0.8, 1.1)
+        self.wall_gain = rng.uniform(0.85, 1.1)
         self.table_gain = rng.uniform(0.85, 1.1)
         self.plate_gain = rng.uniform(0.85, 1.15)
         self.glove_col = [(75, 98, 118), (72, 80, 88), (58, 84, 118)][int(rng.integers(3))]
-        dark = rng.uniform(0.8, 1.3)
+        dark = rng.uniform(0.85, 1.15)
         self.sections = [Section(c.z0, c.z1, c.r0, c.r1,
                                  tuple(a * dark for a in c.albedo) if max(c.albedo) < 60 else c.albedo,
                                  c.spec, c.shine, c.ribs) for c in self.sections]

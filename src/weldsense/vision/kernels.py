@@ -348,6 +348,15 @@ def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf):
         e1 = _edge_at(gray, px, py, nx, ny, v0, -1.0, half, thr, dark)
         if not (math.isfinite(e0) and math.isfinite(e1)):
             continue
+        # refine each edge at the local half level between the axis and the side's own
+        # background (a global threshold shifts an edge toward the darker background)
+        vo0 = _bilinear(gray, px + (e0 + out) * nx, py + (e0 + out) * ny)
+        vo1 = _bilinear(gray, px + (e1 - out) * nx, py + (e1 - out) * ny)
+        if vo0 >= 0.0 and vo1 >= 0.0:
+            r0 = _edge_at(gray, px, py, nx, ny, v0, 1.0, half + out, 0.5 * (v0 + vo0), dark)
+            r1 = _edge_at(gray, px, py, nx, ny, v0, -1.0, half + out, 0.5 * (v0 + vo1), dark)
+            if math.isfinite(r0) and math.isfinite(r1):
+                e0, e1 = r0, r1
         ss[i] = s
         mm[i] = 0.5 * (e0 + e1)
         ww[i] = e0 - e1

@@ -41,6 +41,8 @@ class TrackerSettings:
     roi: bool = True  # search around the last observation; full frame when lost
     roi_margin_frac: float = 0.12  # ROI margin as a fraction of the expected torch length
     keep_score_frac: float = 0.5  # tracking keeps last frame's threshold while the blob scores >= this x usual
+    anchor_score: float = 0.1  # a found blob scoring this keeps the ROI on it even when flagged
+    accept_score: float = 0.8  # a candidate scoring this ends the threshold search early
     max_misses: int = 10  # frames without a good detection before searching the full frame
 
     # -- quality (honest flags) ---------------------------------------------------------------------
@@ -50,8 +52,8 @@ class TrackerSettings:
     smoke_edge_frac: float = 0.55  # edge sharpness (V4 gradient) below this fraction of the usual means smoke
     short_frac: float = 0.8  # visible length below this fraction of the expected: occlusion or features lost
     features_ratio: float = 0.3  # width/length above this: torch seen end-on (features lost, V9)
-    max_disagreement_deg: float = 2.5  # sweep line vs edge fit; above: features lost (moments: 2x this)
-    max_edge_rms_px: float = 0.6  # residual of the edge line fit above this: edges not straight (glove, glare)
+    max_disagreement_deg: float = 2.5  # sweep line vs edge fit; above: features lost (moments: 3x this)
+    max_edge_rms_px: float = 0.5  # residual of the edge line fit above this: edges not straight (glove, glare)
     max_jump_deg: float = 12.0  # angle change from the last good frame above this (per frame): not trusted
     reference_rate: float = 0.05  # EMA rate of the usual contrast / sharpness / length from good frames
 

@@ -87,6 +87,7 @@ class TrackerState:
     tip_offset: float = 0.0  # learned distance (px) from the silhouette's end to the tip along the axis
     tip_n: int = 0  # rod measurements behind tip_offset
     ref_score: float = 0.0  # usual shape/continuity score of the torch's blob
+    anchor: tuple = ((0.0, 0.0), (0.0, 0.0))  # (tip, tail) px of the last frame the torch was found in
 
 
 class SilhouetteTracker:
@@ -192,10 +193,11 @@ class SilhouetteTracker:
             return 0, 0, self.W, self.H, True
         L = self.exp_length or st.ref_length or 0.5 * max(self.W, self.H)
         m = s.roi_margin_frac * L + 8
-        u0 = min(st.tip[0], st.tail[0]) - m
-        u1 = max(st.tip[0], st.tail[0]) + m
-        v0 = min(st.tip[1], st.tail[1]) - m
-        v1 = max(st.tip[1], st.tail[1]) + m
+        (tu, tv), (lu, lv) = st.anchor
+        u0 = min(tu, lu) - m
+        u1 = max(tu, lu) + m
+        v0 = min(tv, lv) - m
+        v1 = max(tv, lv) + m
         x0 = int(max(0, math.floor(u0)))
         y0 = int(max(0, math.floor(v0)))
         x1 = int(min(self.W, math.ceil(u1)))
@@ -245,8 +247,10 @@ class SilhouetteTracker:
         if obs is None:
             st.misses += 1
             return None
-        if obs.is_good:
+        if obs.is_good or obs.diagnostics["score"] >= s.anchor_score:
+            # the torch is there (maybe flagged): keep the region of interest on it
             st.misses = 0
+            st.anchor = (tuple(obs.tip_uv), tuple(obs.tail_uv))
         else:
             st.misses += 1
         return obs
@@ -314,7 +318,9 @@ class SilhouetteTracker:
         s, st = self.s, self.state
         mask = self._mask[y0 : y0 + h, x0 : x0 + w]
         labels = self._labels[y0 : y0 + h, x0 : x0 + w]
-        n, _, stats, _ = cv2.connectedComponentsWithStats(mask, labels=labels, connectivity=8, ltype=cv2.CV_32S)
+        n, _, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+            mask, 8, cv2.CV_32S, cv2.CCL_GRANA, labels=labels
+        )
         exp_w = self.exp_width or st.ref_width or None
         exp_l = self.exp_length or None
         min_area = 20.0
@@ -421,6 +427,8 @@ class SilhouetteTracker:
         best = None
         last = None
         for pol, thr in trials:
+            if best is not None and best[0].score >= s.accept_score:
+                break  # a clear torch: the other candidates cannot do much better
             self._segment(x0, y0, w, h, pol, thr)
             cands = self._candidates(x0, y0, w, h)
             last = (pol, thr)
@@ -656,7 +664,7 @@ class SilhouetteTracker:
         diag["axis_disagreement_rad"] = float(dis)
         if dis > math.radians(s.max_disagreement_deg):
             worse(0.3, "features_lost")
-        if not math.isfinite(mo) or abs(_wrap(mo - angle)) > math.radians(2 * s.max_disagreement_deg):
+        if not math.isfinite(mo) or abs(_wrap(mo - angle)) > math.radians(3 * s.max_disagreement_deg):
             worse(0.3, "features_lost")
         if not math.isfinite(diag["edges_angle_rad"]) or not diag["edge_fit_rms_px"] <= s.max_edge_rms_px:
             worse(0.35, "features_lost")
@@ -686,6 +694,7 @@ class SilhouetteTracker:
             st.tip_n += 1
         st.have = True
         st.tip, st.tail, st.end = tuple(tip), tuple(tail), tuple(end)
+        st.anchor = (st.tip, st.tail)
         st.centroid = diag["centroid_uv"]
         st.angle = angle
         st.polarity = pol

@@ -85,6 +85,10 @@ class Source:
     def close(self) -> None:
         pass
 
+    def warmup_events(self) -> list:
+        """A few representative events to compile the estimator with before going live."""
+        return []
+
     # -- lifetime -------------------------------------------------------------------------
     def start(self, wake: threading.Event | None = None) -> None:
         self.wake = wake

@@ -11,6 +11,8 @@ from __future__ import annotations
 import heapq
 import time
 
+import numpy as np
+
 from ..events import FrameEvent, ImuEvent
 from .base import EndOfSource, Source
 
@@ -47,6 +49,22 @@ class ReplaySource(Source):
     @property
     def imu_sensor(self):
         return self.session.imu_sensor
+
+    def warmup_events(self) -> list:
+        """IMU samples and frames from the middle of the recording (the torch in view)."""
+        s = self.session
+        imu = s.imu
+        out = []
+        for frac in (0.3, 0.5, 0.7):
+            k = int(frac * (len(imu.t_ns) - 1))
+            out += [ImuEvent(int(imu.t_ns[j]), 0, imu.gyr[j], imu.acc[j], None, self.name)
+                    for j in range(max(0, k - 20), k + 1)]
+            if self.vision:
+                f = int(np.searchsorted(s.frame_t_ns, imu.t_ns[k]))
+                f = min(max(f - 1, 0), s.n_frames - 1)
+                for _t, image in s.frames(f, f + 1):
+                    out.append(FrameEvent(int(s.frame_t_ns[f]), 0, image, self.name))
+        return out
 
     def _events(self):
         s = self.session

@@ -29,16 +29,21 @@ def _value(text: str):
 
 
 class SimSource(ReplaySource):
-    exact = False  # a live stand-in: like a camera, its frames may be skipped when the engine falls behind
+    """A live stand-in: like a camera, its frames may go untracked when the engine falls behind
+    (the skipped stamps are recorded, so the pass still reprocesses to what was shown);
+    ``sim?...&exact=1`` tracks every frame, however late."""
 
     def __init__(self, spec: str, scenario: str | None = None, seed: int = 0, speed: float = 1.0,
                  overrides: dict | None = None, **kw):
         self.scenario = scenario
         self.seed = int(seed)
-        self.overrides = {k: _value(str(v)) for k, v in (overrides or {}).items()}
+        over = dict(overrides or {})
+        exact = str(over.pop("exact", "0")).lower() in ("1", "true", "yes")
+        self.overrides = {k: _value(str(v)) for k, v in over.items()}
         self._tmp = Path(tempfile.mkdtemp(prefix="weldsense-sim-"))
         session = self._simulate()
         super().__init__(spec, session, speed=speed, **kw)
+        self.exact = exact
 
     def _simulate(self):
         from ...session.reader import load_session

@@ -1,0 +1,148 @@
+"""Vision speed and accuracy: the silhouette tracker, marker mode and a plain OpenCV pipeline.
+
+All three run single-threaded (cv2.setNumThreads(1)) on the same 640x480 simulated frames
+(held in memory, so decoding is not timed) in the same run; angle errors are against the
+simulator's truth (mav0/cam0/truth.csv).  The plain pipeline is what one would write first:
+full frame blur -> Otsu -> open -> largest component -> moments.
+
+    python benchmarks/vision.py [--seconds 2] [--keep DIR]
+
+Prints a table and writes benchmarks/results/vision.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from weldsense.session.reader import load_session
+from weldsense.sim import simulate
+from weldsense.vision import TorchTracker
+
+
+def plain_pipeline():
+    """Full-frame blur -> Otsu -> open -> largest component -> moments; returns update(img) -> angle."""
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+
+    def update(img):
+        g = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+        b = cv2.GaussianBlur(g, (3, 3), 1.5)
+        _, m = cv2.threshold(b, 0, 255, cv2.THRESH_BINARY_INV + cv2.THRESH_OTSU)
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, k)
+        n, lab, st, _ = cv2.connectedComponentsWithStats(m)
+        if n < 2:
+            return float("nan")
+        i = 1 + int(np.argmax(st[1:, cv2.CC_STAT_AREA]))
+        M = cv2.moments((lab == i).astype(np.uint8), True)
+        th = 0.5 * math.atan2(2 * M["mu11"], M["mu20"] - M["mu02"])
+        return th if math.sin(th) >= 0 else th + math.pi  # point down the image (toward the tip)
+
+    return update
+
+
+def timed(fn, frames, seconds):
+    """Frames per second of fn over the frames, repeated for at least ``seconds``."""
+    n, t0 = 0, time.perf_counter()
+    while True:
+        for f in frames:
+            fn(f)
+        n += len(frames)
+        dt = time.perf_counter() - t0
+        if dt >= seconds:
+            return n / dt
+
+
+def angle_errors(angles, truth):
+    a = np.asarray(angles, float)
+    d = np.degrees((a - truth + np.pi) % (2 * np.pi) - np.pi)
+    return d
+
+
+def rms(x):
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    return float(np.sqrt(np.mean(x**2))) if x.size else float("nan")
+
+
+def run_tracker(session, mode, frames, stamps):
+    tr = TorchTracker(session.camera, mode=mode, rig=session.rig)
+    return [tr.update(f, t) for f, t in zip(frames, stamps, strict=True)]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=2.0, help="minimum timing per method (s)")
+    ap.add_argument("--keep", help="simulate into this folder (kept) instead of a temporary one")
+    args = ap.parse_args(argv)
+    cv2.setNumThreads(1)
+    base = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="ws-vision-bench-"))
+    sess = {}
+    for name, scen, seed, dur in (("silhouette", "gtaw-side", 1, 6.0), ("marker", "gmaw-marker", 1, 5.0)):
+        out = base / scen
+        if not (out / "weld.yaml").exists():
+            simulate(scen, seed=seed, out=out, duration_s=dur, force=True)
+        s = load_session(out)
+        frames = [img for _, img in s.frames()]
+        truth = pd.read_csv(out / "mav0" / "cam0" / "truth.csv")
+        sess[name] = (s, frames, list(s.frame_t), truth["axis_angle_rad"].to_numpy())
+
+    rows = []
+    # silhouette tracker (ROI tracking; reset between repetitions so each pass starts cold)
+    s, frames, stamps, truth = sess["silhouette"]
+    obs = run_tracker(s, "silhouette", frames, stamps)
+    tr = TorchTracker(s.camera, mode="silhouette", rig=s.rig)
+    it = iter(range(10**12))
+    fps_sil = timed(lambda f: tr.update(f, next(it) / 30.0), frames, args.seconds)
+    good = np.array([o is not None and o.is_good for o in obs])
+    ang = [o.angle_rad if o is not None else np.nan for o in obs]
+    err = angle_errors(ang, truth)
+    d = {k: [o.diagnostics.get(k, np.nan) if o is not None else np.nan for o in obs]
+         for k in ("moments_angle_rad", "sweep_angle_rad", "edges_angle_rad")}
+    rows.append(dict(method="silhouette tracker (ours)", fps=fps_sil, angle_rms_good_deg=rms(err[good]),
+                     good_frac=float(good.mean()), moments_rms_good_deg=rms(angle_errors(d["moments_angle_rad"], truth)[good]),
+                     sweep_rms_good_deg=rms(angle_errors(d["sweep_angle_rad"], truth)[good]),
+                     edges_rms_good_deg=rms(angle_errors(d["edges_angle_rad"], truth)[good]),
+                     bad_but_good=int(np.sum(good & (np.abs(err) > 5)))))
+    # plain pipeline on the same frames
+    plain = plain_pipeline()
+    pa = [plain(f) for f in frames]
+    fps_plain = timed(plain, frames, args.seconds)
+    perr = angle_errors(pa, truth)
+    rows.append(dict(method="plain OpenCV pipeline", fps=fps_plain, angle_rms_all_deg=rms(perr),
+                     angle_median_abs_deg=float(np.nanmedian(np.abs(perr)))))
+    # marker mode
+    s, frames, stamps, truth = sess["marker"]
+    obs = run_tracker(s, "marker", frames, stamps)
+    tr = TorchTracker(s.camera, mode="marker", rig=s.rig)
+    fps_mk = timed(lambda f: tr.update(f, 0.0), frames, args.seconds)
+    good = np.array([o is not None and o.is_good for o in obs])
+    err = angle_errors([o.angle_rad if o is not None else np.nan for o in obs], truth)
+    rows.append(dict(method="marker tracker (ours)", fps=fps_mk, angle_rms_good_deg=rms(err[good]),
+                     good_frac=float(good.mean()), bad_but_good=int(np.sum(good & (np.abs(err) > 5)))))
+
+    print(f"{'method':28s} {'fps':>8s}  angle error (deg)")
+    for r in rows:
+        extra = "  ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()
+                          if k not in ("method", "fps"))
+        print(f"{r['method']:28s} {r['fps']:8.0f}  {extra}")
+    print(f"silhouette / plain speed ratio: {fps_sil / fps_plain:.2f}")
+    res = dict(machine=dict(platform=platform.platform(), processor=platform.processor(), python=platform.python_version(),
+                            opencv=cv2.__version__, threads=1),
+               frames=dict(width=640, height=480), rows=rows, speed_ratio_silhouette_vs_plain=fps_sil / fps_plain)
+    out = Path(__file__).resolve().parent / "results" / "vision.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=2))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

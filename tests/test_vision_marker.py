@@ -1,0 +1,109 @@
+"""Marker mode: ArUco + IPPE pose against the simulator's truth; covariance; ambiguity."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from weldsense.geometry import pose
+from weldsense.geometry import quaternion as quat
+from weldsense.session.model import MarkerSpec, Rig
+from weldsense.session.reader import load_session
+from weldsense.vision import CameraModel, TorchTracker, observations_to_frame, track_session
+from weldsense.vision.marker import left_jacobian
+
+
+@pytest.fixture(scope="module")
+def marker_run(sim_session):
+    root = sim_session("gmaw-marker", seed=1, duration_s=5.0)
+    s = load_session(root)
+    obs = track_session(s)
+    truth = pd.read_csv(root / "mav0" / "cam0" / "truth.csv")
+    truth["t"] = (truth["t_ns"] - s.t0_ns) / 1e9
+    return s, obs, truth
+
+
+def test_marker_pose_against_truth(marker_run):
+    s, obs, truth = marker_run
+    tt = truth.set_index("t")
+    good = [o for o in obs if o.is_good]
+    assert len(good) >= 0.5 * len(truth)
+    ang, tip, pos, rot, z = [], [], [], [], []
+    for o in good:
+        r = tt.loc[o.t]
+        ang.append(math.degrees((o.angle_rad - r.axis_angle_rad + math.pi) % (2 * math.pi) - math.pi))
+        tip.append(np.hypot(o.tip_uv[0] - r.tip_u, o.tip_uv[1] - r.tip_v))
+        # truth pose at the true capture time
+        tc = (r.t_capture_ns - s.t0_ns) / 1e9
+        j = int(np.argmin(np.abs(s.truth.t - tc)))
+        dp = o.pose_WT[:3, 3] - s.truth.p[j]
+        pos.append(np.linalg.norm(dp))
+        rot.append(math.degrees(quat.angle_between(quat.from_matrix(o.pose_WT[:3, :3]), s.truth.q[j])))
+        z.append(dp @ np.linalg.solve(o.pose_cov[3:, 3:], dp))  # Mahalanobis², 3 dof
+        assert o.pose_cov.shape == (6, 6) and np.all(np.linalg.eigvalsh(o.pose_cov) > 0)
+    assert math.sqrt(np.mean(np.square(ang))) < 0.5
+    assert np.median(tip) < 2.0
+    assert np.median(pos) < 0.008 and np.median(rot) < 2.0
+    # the covariance is the right size: median χ²(3) is 2.37; allow a factor of 4 either way
+    assert 2.37 / 4 < np.median(z) < 2.37 * 4
+    df = observations_to_frame(obs)
+    assert df.loc[df["good"], ["q_w", "p_x"]].notna().all().all()
+
+
+def test_no_wrong_marker_frame_marked_good(marker_run):
+    s, obs, truth = marker_run
+    tt = truth.set_index("t")
+    for o in obs:
+        r = tt.loc[o.t]
+        err = abs(math.degrees((o.angle_rad - r.axis_angle_rad + math.pi) % (2 * math.pi) - math.pi))
+        assert not (o.is_good and err > 5.0)
+    flash = truth[truth["event"] == "flash"]["t"]
+    assert not any(o.is_good for o in obs if o.t in set(flash))
+
+
+def test_left_jacobian_matches_numerical_derivative():
+    from scipy.spatial.transform import Rotation as R
+
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        r = rng.normal(size=3)
+        d = 1e-6 * rng.normal(size=3)
+        # exp(J_l(r) d) R(r) = R(r + d)
+        lhs = R.from_rotvec(r + d) * R.from_rotvec(r).inv()
+        np.testing.assert_allclose(lhs.as_rotvec(), left_jacobian(r) @ d, atol=1e-10)
+
+
+def _synthetic_marker_view(cam, T_CM, size=0.03):
+    d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
+    tex = cv2.aruco.generateImageMarker(d, 7, 200)
+    tex = cv2.copyMakeBorder(tex, 40, 40, 40, 40, cv2.BORDER_CONSTANT, value=255)
+    h = 0.5 * size * 280 / 200
+    obj = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]])
+    uv = cam.project_camera(pose.apply(T_CM, obj)).astype(np.float32)
+    src = np.array([[0, 0], [279, 0], [279, 279], [0, 279]], np.float32)
+    H = cv2.getPerspectiveTransform(src, uv)
+    img = np.full((480, 640), 90, np.uint8)
+    warped = cv2.warpPerspective(tex, H, (640, 480), flags=cv2.INTER_LINEAR, borderValue=0)
+    mask = cv2.warpPerspective(np.full_like(tex, 255), H, (640, 480), borderValue=0)
+    img[mask > 0] = warped[mask > 0]
+    return img
+
+
+def test_marker_pose_exact_on_a_synthetic_view_and_ambiguity_flag():
+    cam = CameraModel.from_intrinsics(600, 600, 320, 240, (), 640, 480, T_WC=np.eye(4))
+    rig = Rig(marker=MarkerSpec(T_TM=pose.make(t=[0, 0, -0.05])))
+    flip = cv2.Rodrigues(np.array([math.pi, 0.0, 0.0]))[0]  # the marker's z points at the camera
+    T_CM = pose.make(R=flip @ cv2.Rodrigues(np.array([0.5, -0.3, 0.1]))[0], t=[0.02, -0.01, 0.30])
+    o = TorchTracker(cam, mode="marker", rig=rig).update(_synthetic_marker_view(cam, T_CM), 0.0)
+    assert o is not None and o.is_good
+    T_CT = T_CM @ pose.inverse(rig.marker.T_TM)
+    assert np.linalg.norm(o.pose_WT[:3, 3] - T_CT[:3, 3]) < 1.5e-3
+    # seen head on, the marker's two IPPE solutions fit about equally well: ambiguous
+    T_far = pose.make(R=flip, t=[0.0, 0.0, 0.9])
+    o = TorchTracker(cam, mode="marker", rig=rig).update(_synthetic_marker_view(cam, T_far), 0.0)
+    assert o is None or o.reason in ("ambiguous", "features_lost") and not o.is_good
+    assert TorchTracker(cam, mode="marker", rig=rig).update(np.full((480, 640), 90, np.uint8), 0.0) is None
