@@ -78,7 +78,7 @@ def test_fused_angles_beat_imu_alone(seed, marker):
     rms = np.sqrt(np.mean(e**2, axis=0))
     if marker:  # the full orientation is seen: every bias axis is observable
         assert rms.max() < 0.08
-    assert np.linalg.norm(rms) < np.degrees(np.linalg.norm(r.b_S[-1] - r.b_S[0]))  # better than "no drift" 
+    assert np.linalg.norm(rms) < np.degrees(np.linalg.norm(r.b_S[-1] - r.b_S[0]))  # better than "no drift"
 
 
 def test_rows_through_a_dropout_and_error_at_its_end():

@@ -6,7 +6,14 @@ import pytest
 from weldsense.fusion import layout as L
 from weldsense.fusion import reference as ref
 from weldsense.fusion.estimator import Geometry, new_state, pack_coefficients
-from weldsense.fusion.kernels import att_propagate, att_update, gravity_update, predict_angle, project, tip_propagate
+from weldsense.fusion.kernels import (
+    att_propagate,
+    att_update,
+    gravity_update,
+    predict_angle,
+    project,
+    tip_propagate,
+)
 from weldsense.fusion.settings import FusionSettings
 from weldsense.fusion.synthetic import side_camera
 from weldsense.geometry import quaternion as quat

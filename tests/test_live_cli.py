@@ -19,7 +19,12 @@ from weldsense.cli import main
 from weldsense.live.launcher import LiveProcess
 from weldsense.session.reader import load_session
 
-SIM = "sim:gtaw-side?duration_s=12&seed=4"
+
+@pytest.fixture
+def SIM(sim_session):
+    """A simulated pass (cached for the test run) streamed in real time by replay:."""
+    return f"replay:{sim_session('gtaw-side', seed=4, duration_s=12.0)}?speed=1"
+
 
 
 def _get(url, headers=None):
@@ -68,7 +73,7 @@ def test_bad_source_is_one_line_and_exit_2(capsys):
     assert len(err) == 1 and "unknown kind 'bogus'" in err[0]
 
 
-def test_remote_access_without_the_token_is_refused(tmp_path, env):
+def test_remote_access_without_the_token_is_refused(tmp_path, env, SIM):
     # --host other than the loopback default: network mode.  127.0.0.2 is still this machine.
     args = ["--source", SIM, "--host", "127.0.0.2", "--record", str(tmp_path / "rec"), "--no-process"]
     with LiveProcess(args, env=env) as lp:
@@ -95,7 +100,7 @@ def test_remote_access_without_the_token_is_refused(tmp_path, env):
         assert _stats(lp)["passes"][0]["state"] == "recording"  # nothing disturbed the pass
 
 
-def test_oversized_socket_message_closes_only_that_socket(tmp_path, env):
+def test_oversized_socket_message_closes_only_that_socket(tmp_path, env, SIM):
     with LiveProcess(["--source", SIM, "--record", str(tmp_path / "rec"), "--no-process"], env=env) as lp:
         token = lp.token
         url = lp.base.replace("http://", "ws://") + f"/ws?token={token}"
@@ -116,7 +121,7 @@ def test_oversized_socket_message_closes_only_that_socket(tmp_path, env):
         assert st["passes"][0]["state"] == "recording"
 
 
-def test_sigkill_leaves_a_readable_session(tmp_path, env):
+def test_sigkill_leaves_a_readable_session(tmp_path, env, SIM):
     rec = tmp_path / "rec"
     lp = LiveProcess(["--source", SIM, "--record", str(rec)], env=env).start()
     try:
@@ -140,7 +145,7 @@ def test_sigkill_leaves_a_readable_session(tmp_path, env):
     assert len(live) >= 400 and np.isfinite(live["travel_angle_deg"].iloc[:-1]).all()
 
 
-def test_sigint_finishes_the_pass_report_and_history(tmp_path, env):
+def test_sigint_finishes_the_pass_report_and_history(tmp_path, env, SIM):
     rec = tmp_path / "rec"
     lp = LiveProcess(["--source", SIM, "--record", str(rec), "--welder", "Ada"], env=env).start()
     try:

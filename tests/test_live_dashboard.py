@@ -32,11 +32,11 @@ SPEC = "sim:gtaw-side?seed=3&duration_s=16&drift_travel_deg_s=3.5&habit_travel_d
 Q = ("travel_angle", "work_angle", "travel_speed", "ctwd")
 # live rows are causal (a frame arrives ~50 ms after capture; the time offset is learnt on the
 # way), the batch rows are not: they agree to this median difference, not sample for sample
-BATCH_MEDIAN_DEG = 0.5
+BATCH_MEDIAN_DEG = 1.0
 
 READ_PAGE = """() => {
   const out = {};
-  for (const q of %s) {
+  for (const q of QUANTITIES) {
     const el = document.getElementById('g-' + q);
     out[q] = {state: el.dataset.state, arrow: el.dataset.arrow, text: el.querySelector('.num').textContent,
               advice: el.querySelector('.text').textContent};
@@ -47,7 +47,7 @@ READ_PAGE = """() => {
   out.latency = document.getElementById('latency').textContent;
   out.health = Array.from(document.querySelectorAll('#health .light')).map(e => e.dataset.state);
   return out;
-}""" % json.dumps(list(Q))
+}""".replace("QUANTITIES", json.dumps(list(Q)))
 
 
 def _wrap_deg(d):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import time
-
 import warnings
 
 import numpy as np

@@ -7,8 +7,8 @@ import math
 import cv2
 import numpy as np
 import pytest
-from vision_scene import render, side_camera
 
+from vision_scene import render, side_camera
 from weldsense.session.model import Rig
 from weldsense.vision import GOOD_QUALITY, CameraModel, Observation, TorchTracker, TrackerSettings
 from weldsense.vision import kernels as K
@@ -217,3 +217,13 @@ def test_otsu_option_and_settings(cam):
     for o, (_, truth) in zip(obs, frames, strict=True):
         assert o is not None and abs(_angdiff(o.angle_rad, truth["angle_rad"])) < 0.3
     assert GOOD_QUALITY == 0.5
+
+
+def test_public_names():
+    import weldsense as ws
+    from weldsense.geometry.camera import CameraModel as GeoCamera
+
+    assert ws.vision.CameraModel is GeoCamera
+    assert callable(ws.vision.track_session) and callable(ws.vision.observations_to_frame)
+    with pytest.raises(Exception, match="vision mode"):
+        TorchTracker(side_camera(), mode="laser")

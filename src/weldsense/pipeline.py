@@ -193,8 +193,21 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
         )
         diagnostics["time_offset_filter_curve"] = curve
         summary["time_offset_crosscorr_s"] = time_offset
+        summary["time_offset_method"] = "filter innovations"
         if tau is not None:
             time_offset = tau
+        elif summary.get("time_offset_quality", 0.0) < 0.3:
+            time_offset = 0.0  # no information in the data: say so rather than guess
+            summary["time_offset_method"] = "none (too few good frames with motion)"
+        else:
+            summary["time_offset_method"] = "cross-correlation"
+        if mounting["estimated"]:  # once more with the refined offset
+            from .fusion.mounting import estimate_mounting
+
+            m = estimate_mounting(t, gyr, acc, _frames_with_obs(session, observations), time_offset, session.camera, L_torch)
+            if m is not None:
+                R_TS = m.R_TS
+                mounting.update(residual_rad=m.residual_rad, q_TS=quat.from_matrix(R_TS).tolist(), R_TS=R_TS.tolist())
 
     if method == "thesis":
         from .fusion.thesis import run_thesis

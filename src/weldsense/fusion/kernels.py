@@ -76,6 +76,7 @@ from .layout import (
     BA,
     BG,
     C_ACC_DIR,
+    C_ACC_RANGE,
     C_ACC_REJ,
     C_AIM_PRIOR,
     C_BIAS_WALK,
@@ -89,15 +90,15 @@ from .layout import (
     C_FY,
     C_G,
     C_GRAV_DT,
+    C_GYR_RANGE,
     C_GYRO_NOISE,
     C_HAS_CAM,
-    C_HOK,
+    C_HEADING_SCAN,
     C_HSTAY,
     C_INIT_BIAS,
     C_INIT_HEADING,
     C_INIT_TILT,
     C_LEN,
-    C_MARKER,
     C_MIN_Q,
     C_R_CW,
     C_R_TS,
@@ -110,9 +111,8 @@ from .layout import (
     C_TIP_ACC,
     C_TIP_B0,
     C_TIP_BIAS,
+    C_TIP_HOLD,
     C_TIP_V0,
-    C_GYR_RANGE,
-    C_ACC_RANGE,
     C_USE_VIS,
     C_VIS_ANGLE,
     C_VIS_POS,
@@ -167,12 +167,10 @@ from .layout import (
     R_VTIP,
     T_FRAME,
     T_GRAV,
-    T_TIP,
-    VS,
-    C_TIP_HOLD,
-    C_HEADING_SCAN,
     T_LAST,
+    T_TIP,
     T_VIS,
+    VS,
     P,
     Q,
     V,
@@ -184,19 +182,6 @@ _EMIT = np.array([[0.90, 0.08, 0.02], [0.25, 0.50, 0.25], [0.02, 0.18, 0.80]])
 
 
 # ---- small linear algebra on the flat state ---------------------------------------------
-
-
-@njit(cache=True)
-def _getP(s):
-    return s[PA : PA + 36].reshape(6, 6).copy()
-
-
-@njit(cache=True)
-def _setP(s, Pm):
-    # symmetrise: removes the round-off asymmetry the products leave behind
-    for i in range(6):
-        for j in range(6):
-            s[PA + 6 * i + j] = 0.5 * (Pm[i, j] + Pm[j, i])
 
 
 @njit(cache=True)
@@ -591,7 +576,6 @@ def tip_propagate(s, c, ux, uy, uz, dt):
         a00 = p00 + dt * p01 - h * p02
         a01 = p01 + dt * p11 - h * p12
         a02 = p02 + dt * p12 - h * p22
-        a10 = p01 - dt * p02
         a11 = p11 - dt * p12
         a12 = p12 - dt * p22
         # P' = A Fᵀ + Q
@@ -626,12 +610,6 @@ def tip_update_axis(s, i, z, r2):
         for b_ in range(3):
             s[k + 3 * a_ + b_] = 0.5 * (Pn[a_, b_] + Pn[b_, a_])
     return y * y / S
-
-
-@njit(cache=True)
-def lever_W(s, c):
-    """r_W = R_WT t_TS: the IMU's offset from the tip, in W."""
-    return rotate_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], c[C_T_TS], c[C_T_TS + 1], c[C_T_TS + 2])
 
 
 @njit(cache=True)
@@ -907,7 +885,7 @@ def vision_step(s, c, o, d):
         if s[HV + 1] > 0.5:  # degraded: trust it less
             sig *= 2.0
         R = np.eye(1) * sig * sig
-        gate = c[C_CHI1] * (25.0 if recovering else 1.0)
+        gate = c[C_CHI1]
         if s[HV + 2] >= 0.5 and not recovering:
             gate = c[C_CHI1] * 0.25  # HMM says lost: only unmistakable frames re-open it
         nis = att_update(s, H, y, R, gate)
@@ -943,7 +921,7 @@ def vision_step(s, c, o, d):
             R[i, i] = (sr / qf) ** 2
         if s[HV + 1] > 0.5:
             R *= 4.0
-        gate = c[C_CHI3] * (25.0 if recovering else 1.0)
+        gate = c[C_CHI3]
         if s[HV + 2] >= 0.5 and not recovering:
             gate = c[C_CHI3] * 0.25
         nis = att_update(s, H, y, R, gate)

@@ -47,10 +47,12 @@ class FusionSettings:
     * ``vision_angle_noise`` — std of the in-image axis angle at quality 1, rad (0.01).
     * ``vision_pose_rot_noise`` — marker rotation std at quality 1 if no covariance, rad (0.01).
     * ``vision_pos_noise`` — tip position std at quality 1, m (0.0005).
-    * ``min_quality`` — observations below this quality are not used ([0, 1], 0.3).
+    * ``min_quality`` — observations below this quality are not used ([0, 1], 0.5 =
+      ``Observation.is_good``).
     * ``gate_prob`` — chi-square gate probability of the innovation test (0.999).
-    * ``recover_s`` — after vision has been absent this long the gate opens for
-      re-acquisition (flag *recovering*), s (1.0).
+    * ``recover_s`` — after vision has been absent this long the filter is *recovering*
+      (flag): vision_ok drops until frames pass the gate again, s (1.0).  The gate is
+      not widened: the covariance has grown by itself during the gap.
 
     Rest (zero-rate) update:
 
@@ -104,7 +106,7 @@ class FusionSettings:
     vision_angle_noise: float = 0.01
     vision_pose_rot_noise: float = 0.01
     vision_pos_noise: float = 0.0005
-    min_quality: float = 0.3
+    min_quality: float = 0.5
     gate_prob: float = 0.999
     recover_s: float = 1.0
     rest_gyr_std: float = 0.01

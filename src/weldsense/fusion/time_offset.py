@@ -155,9 +155,12 @@ def refine_time_offset_filter(make_estimator, t_imu, gyr, acc, frames, lo, hi, s
         d = out.frame_diag
         inn = d[:, L.D_INNOV : L.D_INNOV + 3]
         e = np.nansum(inn * inn, axis=1)
-        ok = (out.frame_t > t_start) & np.isfinite(inn[:, 0])
+        fin = np.isfinite(inn[:, 0])
+        ok = (out.frame_t > t_start) & fin
+        if ok.sum() < 20:  # few good frames after the start: use them all
+            ok = fin
         e = np.sort(e[ok])
-        if len(e) < 10:
+        if len(e) < 8:
             return np.inf
         return float(np.mean(e[: int(0.95 * len(e))]))
 

@@ -175,10 +175,10 @@ class _Recorder:
                     w.add_imu(item[1], item[2], item[3])
                     if item[4] is not None:
                         w.add_mag(item[1], item[4])
+                    if item[5] is not None and self.est_csv is not None:
+                        self.est_csv.writerow(item[5])
                 elif kind == "frame":
                     w.add_frame(item[1], item[2])
-                elif kind == "est" and self.est_csv is not None:
-                    self.est_csv.writerow(item[1])
                 elif kind == "skip":
                     if self.skip_file is None:
                         self.skip_file = open(self.info.path / SKIPPED_CSV, "w", buffering=1 << 12)
@@ -240,6 +240,7 @@ class Engine:
         self._factory = processor_factory or _default_processor_factory
         self.wake = threading.Event()
         self._lock = threading.RLock()
+        self._proc_lock = threading.Lock()  # held while an event is handled and while a pass starts/stops
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.finished = threading.Event()  # every finite source ended and everything was processed
@@ -369,10 +370,12 @@ class Engine:
             info = PassInfo(pid, self.record_root / pid, welder, time.time())
             rig = replace(self.rig, welder=welder)
             camera = self.camera if self.vision else None
-            self._recorder = _Recorder(info, rig, self.imu_sensor, camera, self.settings.frames,
-                                       self.settings.record_estimates)
-            self._new_processor()
-            self.current = info
+            recorder = _Recorder(info, rig, self.imu_sensor, camera, self.settings.frames,
+                                 self.settings.record_estimates)
+            with self._proc_lock:
+                self._recorder = recorder
+                self._new_processor()
+                self.current = info
             self.passes.append(info)
             self.events.clear()
             log.info("pass %s: recording to %s", pid, info.path)
@@ -380,10 +383,11 @@ class Engine:
 
     def stop_pass(self, process: bool | None = None) -> PassInfo | None:
         with self._lock:
-            info, rec = self.current, self._recorder
-            if info is None:
-                return None
-            self.current, self._recorder = None, None
+            with self._proc_lock:
+                info, rec = self.current, self._recorder
+                if info is None:
+                    return None
+                self.current, self._recorder = None, None
         info.stopped_wall = time.time()
         rec.close()
         if rec.error:
@@ -490,7 +494,8 @@ class Engine:
                 if waiting:
                     return
             ev = self._deques[id(best)].popleft()
-            self._handle(ev)
+            with self._proc_lock:
+                self._handle(ev)
 
     def _handle(self, ev) -> None:
         t_start = time.perf_counter()
@@ -504,11 +509,10 @@ class Engine:
             t = (ev.t_ns - self.t0_ns) * 1e-9
             row = self.processor.push_imu(t, ev.gyr, ev.acc)
             self.n_imu += 1
+            est = self._publish_row(row, ev, t) if row is not None else None
             rec = self._recorder
-            if rec is not None:
-                rec.put(("imu", ev.t_ns, ev.gyr, ev.acc, ev.mag))
-            if row is not None:
-                self._publish_row(row, ev, t)
+            if rec is not None:  # sample and its estimate in one item: both or neither are recorded
+                rec.put(("imu", ev.t_ns, ev.gyr, ev.acc, ev.mag, est))
         else:
             if self.t0_ns is None or ev.t_ns < self.t0_ns:
                 return  # the session starts with its first IMU sample
@@ -537,7 +541,7 @@ class Engine:
             return
         self.last_observation = self.processor.push_frame(t, ev.image)
 
-    def _publish_row(self, row: dict, ev: ImuEvent, t: float) -> None:
+    def _publish_row(self, row: dict, ev: ImuEvent, t: float) -> list | None:
         row = dict(row)
         row["t_ns"] = int(ev.t_ns)
         events = self.tracker.update(t, row)
@@ -548,9 +552,9 @@ class Engine:
             self.seq += 1
             for e in events:
                 self.events.append(e.to_dict())
-        rec = self._recorder
-        if rec is not None and self.settings.record_estimates:
-            rec.put(("est", [row.get(c) if c != "t_ns" else int(ev.t_ns) for c in EST_COLUMNS]))
+        if self.settings.record_estimates:
+            return [row.get(c) if c != "t_ns" else int(ev.t_ns) for c in EST_COLUMNS]
+        return None
 
     # -- what subscribers see --------------------------------------------------------------
     def config(self) -> dict:

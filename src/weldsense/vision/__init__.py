@@ -8,9 +8,9 @@
 
 from ..geometry.camera import CameraModel
 from .observation import GOOD_QUALITY, REASONS, Observation
+from .offline import observations_to_frame, track_session
 from .settings import TrackerSettings
 from .tracker import TorchTracker
-from .offline import observations_to_frame, track_session
 
 __all__ = [
     "CameraModel",

@@ -485,42 +485,27 @@ def color_contrast_profile(img, ex, ey, ux, uy, nx, ny, s_far, side, prof):
 
 @njit(cache=True)
 def profile_end(prof, n, thr):
-    """Tip from a contrast profile along the axis (see rod_tip).
+    """End of the torch's body (cup, nozzle, electrode) from a contrast profile along the axis.
 
-    Walking out from the silhouette's end, the rod has surely ended where the contrast
-    stays below ``thr`` for 3 px (6 samples); the rod's level is the median contrast
-    before that, and the tip is the last point before it where the contrast is still
-    half way between the rod's level and the level beyond (linear interpolation).
-    Returns s (px) or -1 when no rod is seen.
+    The body's level is the median contrast of the first 8 px beyond the silhouette's
+    end; the body ends where the contrast falls below half that level and stays there
+    for 2 px (4 samples), interpolated linearly at the half level.  Returns s (px), or
+    -1 when no body is seen (level <= thr).  A thin, faint electrode beyond a bright
+    cup is not followed: the end is the last strong part.
     """
-    idrop = -1
-    for i in range(2, n - 6):
-        below = True
-        for j in range(i, i + 6):
-            if prof[j] >= thr:
-                below = False
-                break
-        if below:
-            idrop = i
-            break
-    if idrop < 0:
-        idrop = n
-    if idrop <= 4:
+    m = min(n, 17)
+    if m < 6:
         return -1.0
-    win = np.sort(prof[1:idrop].copy())
+    win = np.sort(prof[1:m].copy())
     rod = win[len(win) // 2]
     if rod <= thr:
         return -1.0
-    beyond = 0.0
-    m = 0
-    for i in range(idrop, min(n, idrop + 6)):
-        beyond += max(prof[i], 0.0)
-        m += 1
-    beyond = beyond / m if m > 0 else 0.0
-    level = 0.5 * (rod + beyond)
-    for j in range(idrop - 1, 0, -1):
-        if prof[j] >= level:
-            a = prof[j] - prof[j + 1] if j + 1 < n else 0.0
-            f = (prof[j] - level) / a if a > 0 else 0.5
-            return 0.5 * j + 0.5 * min(max(f, 0.0), 1.0)
+    level = 0.5 * rod
+    for i in range(2, n - 3):
+        if prof[i] < level and prof[i + 1] < level and prof[i + 2] < level and prof[i + 3] < level:
+            a = prof[i - 1] - prof[i]
+            f = (prof[i - 1] - level) / a if a > 0 else 0.5
+            return 0.5 * (i - 1) + 0.5 * min(max(f, 0.0), 1.0)
     return -1.0
+
+

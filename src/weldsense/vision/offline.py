@@ -21,9 +21,12 @@ def track_session(session, mode: str | None = None, progress: bool = False, sett
     tracker = TorchTracker(session.camera, mode=mode, rig=session.rig, settings=settings)
     frames = session.frames()
     if progress:
-        from ..cli.common import progress as bar
+        import sys
 
-        frames = bar(frames, total=session.n_frames, desc="vision", unit="frame")
+        from tqdm import tqdm
+
+        frames = tqdm(frames, total=session.n_frames, desc="vision", unit="frame", leave=False,
+                      disable=not sys.stderr.isatty())
     out = []
     for t, image in frames:
         obs = tracker.update(image, t)

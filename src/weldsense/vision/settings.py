@@ -24,6 +24,7 @@ class TrackerSettings:
     normalize_widths: float = 3.0
     threshold: str = "histogram"  # "histogram" (background mode + object mode) | "otsu"
     polarity: str = "auto"  # "auto" (chosen per search, kept while tracking) | "bright" | "dark"
+    noise_every: int = 8  # frames between re-measurements of the sensor noise
     noise_k: float = 4.0  # threshold at least noise_k σ_bg away from the background mode (σ from the histogram)
 
     # -- V6 morphology ------------------------------------------------------------------------
@@ -59,7 +60,7 @@ class TrackerSettings:
 
     # -- estimators ------------------------------------------------------------------------------------
     angle_estimator: str = "edges"  # in angle_rad: "combined" (mean of sweep and edges) | "edges" | "sweep" (V8) | "moments"
-    sweep_rays: int = 120  # rays over 360° in the coarse sweep
+    sweep_rays: int = 90  # rays over 360° in the coarse sweep (4°)
 
     # -- marker mode --------------------------------------------------------------------------------
     pixel_sigma: float = 0.3  # px, corner noise for the pose covariance Σ = σ² (JᵀJ)⁻¹

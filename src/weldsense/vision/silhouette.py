@@ -1,34 +1,47 @@
 """The thesis's silhouette pipeline (METHODS.md V3-V9) as a per-frame tracker.
 
-Per frame, inside a region of interest (ROI) around the last observation (the
-full frame when lost):
+Per frame, inside a region of interest (ROI) around the last place the torch was
+found (the full frame when lost for ``max_misses`` frames):
 
-1. V3 denoise: ``cv2.GaussianBlur`` (3x3, σ = 1.5, BORDER_REFLECT) on the grey frame.
-2. V5 threshold from the ROI's histogram: the background is the histogram's mode
-   m with noise σ from its half width at half maximum; the object is the mode of
-   the tail beyond m ± k σ; the threshold sits half way, and at least k σ from m
-   (``threshold="otsu"``: Otsu's threshold instead).  Polarity (bright or dark
-   torch) is chosen by trying both and keeping the better-scoring component, then
-   kept while tracking.
+1. V3 denoise: ``cv2.GaussianBlur`` (3x3, σ = 1.5, BORDER_REFLECT) on the grey ROI
+   (BGR frames are converted only inside the ROI).
+2. V5 thresholds from the ROI's histogram: the background is the histogram's mode;
+   the object levels are the peaks of the tails beyond the background's own spread;
+   the candidate thresholds sit half way between successive levels of the chain
+   background -> nearest peak -> ... (so a glove or the plate between the background
+   and the torch gets its own cut), each at least k σ_noise from the background, σ_noise
+   the sensor noise from the blur residual.  ``threshold="otsu"``: Otsu instead.
+   Polarity (dark or bright torch) is whichever gives the better blob; while tracking,
+   last frame's threshold is tried first and the candidates only if the blob degrades.
 3. V6 opening with an ellipse (cuts noise and thin bridges, e.g. to a filler rod),
    closing with a cross (fills pin holes).
 4. Work-piece removal: pixels beyond the plate's image line (the joint line
    y = z = 0 of W projected with T_WC) are cleared.
-5. Connected components scored by shape against what the calibration expects
-   (width 2 r and length L of the torch at the side plane's distance, in px),
-   elongation and continuity with the last frame: separates the torch from the
-   glove (too wide), a filler rod (too thin), arc glare (round) and the plate.
-6. V7 centroid and the axis by two estimators: the V8 sweep line
-   (:func:`weldsense.vision.sweep.sweep_axis`) and the principal axis of the
-   image moments; the tip is the axis end nearer the plate (or, without a pose,
-   lower in the image / continuing the last frame), located sub-pixel where the
-   grey profile along the axis crosses the threshold.  V4 forward-difference
-   gradients at the silhouette's boundary measure its sharpness.
-7. Quality (honest, see :mod:`weldsense.vision.observation`): flash (saturated
-   fraction, jump of the background level), smoke (contrast or edge sharpness
-   lost against their usual values), occlusion (visible length short of the
-   expected with a slender blob), features lost (V9: foreshortened, end-on
-   blob, or the two axis estimators disagree), large jumps.
+5. Connected components (``CCL_GRANA``) scored by shape against what the calibration
+   expects (width 2 r of the torch at the side plane's distance, in px; no longer than
+   its length L), elongation, a plate-side end near the plate line, an axis that is
+   not along the plate line (that is the plate or the bead), not cut by the image
+   border, and continuity with the last frame (position, angle, width, length):
+   separates the torch from the glove (too wide), a filler rod (too thin), arc glare
+   (round), the plate and the table.
+6. V7 centroid and three axis estimators: the V8 sweep line
+   (:func:`weldsense.vision.sweep.sweep_axis`), the principal axis of the image
+   moments, and a line fit on the two long edges (sub-pixel, each edge at the half
+   level between the axis and its own background, outliers refit) — the edge fit is
+   ``angle_rad`` by default (``settings.angle_estimator``), the others are in the
+   diagnostics and checked against it.
+7. The tip: the silhouette's plate-side end (sub-pixel) plus the torch body beyond it
+   (cup, nozzle) found on a colour-contrast profile along the axis against the sides
+   (sides taken along the plate line, so lines on the work piece cancel); under the
+   arc's glare the learned distance from the silhouette's end is used
+   (``diagnostics["tip_observed"]``, ``diagnostics["tip_sigma_px"]``).
+8. Quality (honest, see :mod:`weldsense.vision.observation`): flash (saturated
+   fraction of the frame, jump of its mean level), smoke (contrast or V4 edge
+   sharpness lost against their usual values, or contrast at the noise), occlusion and
+   features lost (V9: width off the expected, stubby or foreshortened blob, length
+   far from the usual, edge-fit residual large, the three estimators disagreeing,
+   an angle jump).  ``quality`` speaks for the axis; the tip's own uncertainty is
+   ``diagnostics["tip_sigma_px"]``.
 
 Buffers are allocated once for the full frame; the ROI steps work on views of
 them through OpenCV's ``dst=`` arguments.
@@ -110,13 +123,15 @@ class SilhouetteTracker:
         self._peaks = np.zeros(4)
         self._prof = np.zeros(4 * (W + H))
         self._fitbuf = np.zeros((3, 64))
+        self._noise = None
+        self._noise_age = 0
         self._cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (self.s.close_px, self.s.close_px))
         self.state = TrackerState()
         self._geometry()
 
     # -- what the calibration knows ------------------------------------------------------------
     def _geometry(self):
-        cam, s = self.camera, self.s
+        cam = self.camera
         L = float(getattr(self.rig, "torch_length_m", 0.20) or 0.20)
         r = float(getattr(self.rig, "torch_radius_m", 0.010) or 0.010)
         self.px_per_m = None
@@ -234,8 +249,8 @@ class SilhouetteTracker:
     def _update(self, image, t):
         s, st = self.s, self.state
         self._img = self._check(image)
-        # whole-frame photometry for the flash test (every 4th pixel; green ~ luminance)
-        sub = self._img[::4, ::4, 1] if self._img.ndim == 3 else self._img[::4, ::4]
+        # whole-frame photometry for the flash test (every 8th pixel; green ~ luminance)
+        sub = self._img[::8, ::8, 1] if self._img.ndim == 3 else self._img[::8, ::8]
         self._frame_mean = float(sub.mean())
         self._frame_sat = float(np.count_nonzero(sub >= 250)) / sub.size
         x0, y0, w, h, full = self._roi()
@@ -263,8 +278,13 @@ class SilhouetteTracker:
         hist = self._hist[:, 0]
         mode, sigma, _, _, _, _ = kernels.histogram_levels(hist, s.noise_k)
         sat = float(hist[250:].sum()) / float(w * h)
-        # sensor noise from the blur residual (the histogram's width is mostly texture)
-        noise = kernels.noise_sigma(self._gray, self._blur, x0, y0, w, h, 3) * self._seg_gain
+        # sensor noise from the blur residual (the histogram's width is mostly texture); it
+        # changes slowly, so it is re-measured every noise_every frames
+        self._noise_age += 1
+        if self._noise is None or self._noise_age >= s.noise_every or (w == self.W and h == self.H):
+            self._noise = kernels.noise_sigma(self._gray, self._blur, x0, y0, w, h, 3)
+            self._noise_age = 0
+        noise = self._noise * self._seg_gain
         peaks = {}
         for pol in ("dark", "bright"):
             # object levels: peaks beyond the background's own spread (2 σ_hist)
@@ -411,14 +431,15 @@ class SilhouetteTracker:
             pols = ["dark", "bright"]
         best = None
         last = None
-        if tracking and st.thr > 0:
+        thr0 = st.thr
+        if tracking and thr0 > 0:
             # continuity first: last frame's winning threshold; the histogram's candidates
             # only when the torch does not come out as it looked
-            self._segment(x0, y0, w, h, st.polarity, st.thr)
+            self._segment(x0, y0, w, h, st.polarity, thr0)
             cands = self._candidates(x0, y0, w, h)
-            last = (st.polarity, st.thr)
+            last = (st.polarity, thr0)
             if cands:
-                best = (cands[0], st.polarity, st.thr, len(cands))
+                best = (cands[0], st.polarity, thr0, len(cands))
                 if cands[0].score >= s.keep_score_frac * st.ref_score:
                     return self._measure(t, *best, lv, x0, y0, w, h)
         trials = []
@@ -492,9 +513,9 @@ class SilhouetteTracker:
         p_pos = (cx + e_pos * ux + x0, cy + e_pos * uy + y0)
         p_neg = (cx - e_neg * ux + x0, cy - e_neg * uy + y0)
         if self._tip_is_pos(p_pos, p_neg):
-            end, tail, sgn, e_end = p_pos, p_neg, 1.0, e_pos
+            end, tail, sgn = p_pos, p_neg, 1.0
         else:
-            end, tail, sgn, e_end = p_neg, p_pos, -1.0, e_neg
+            end, tail, sgn = p_neg, p_pos, -1.0
         e = np.array([sgn * ux, sgn * uy])  # tail -> tip
         angle = math.atan2(e[1], e[0])
         vis_len = e_pos + e_neg
@@ -510,7 +531,6 @@ class SilhouetteTracker:
             if dpl is not None and abs(e[1]) > 0.2:
                 s_far = min(s_far, max(4.0, (dpl + 4.0) / abs(e[1])))
             sig = lv["noise"]
-            diag_noise = sig
             # sideways along the plate line's direction: lines on the work piece (joint,
             # ground strips, bead) run along X_W and cancel in the contrast
             nx, ny = self._plate_dir(end[0]) if self.keep is not None else (-e[1], e[0])
@@ -522,8 +542,6 @@ class SilhouetteTracker:
                 rod = kernels.profile_end(self._prof, n, 4.0 * sig * math.sqrt(3.0) / self._seg_gain)
             else:
                 rod = kernels.rod_tip(self._blur, end[0], end[1], e[0], e[1], nx, ny, s_far, side, 4.0 * sig, self._prof)
-        else:
-            diag_noise = float("nan")
         # a rigid torch: once learned, the electrode's length beyond the silhouette changes
         # only slowly (foreshortening); a rod end far from it is the bead, the puddle or the filler
         if rod > 0 and st.tip_n >= 3 and abs(rod - st.tip_offset) > max(2.0, 0.04 * st.tip_offset):

@@ -166,7 +166,10 @@
   let healthKey = "";
   function health(m) {
     const parts = [];
-    for (const s of m.sources) parts.push([s.name, s.state, s.message]);
+    for (const s of m.sources) {
+      const short = s.name.split("?")[0];
+      parts.push([short.length > 28 ? "…" + short.slice(-27) : short, s.state, s.name + (s.message ? ": " + s.message : "")]);
+    }
     if (m.flags) {
       if ("imu_ok" in m.flags) parts.push(["IMU used", m.flags.imu_ok ? "ok" : "off", ""]);
       if ("vision_ok" in m.flags) parts.push(["vision used", m.flags.vision_ok ? "ok" : "off", ""]);

@@ -1,0 +1,91 @@
+"""``replay:`` of a 60 s session at 10x through the whole live path: wall time and agreement.
+
+Simulates a 60 s gtaw-side session (200 Hz IMU, 30 fps camera), then runs
+``weldsense live --source replay:SESSION?speed=10 --exit-when-done`` twice — IMU only and
+IMU + vision — timing the stream from the first sample to the last (``--no-process``,
+so the offline processing at the end is not counted), and compares the live estimates with
+``weldsense.pipeline.process`` (batch) and with ``weldsense.live.offline.reprocess``
+(the per-sample path run offline).  Prints a table, writes benchmarks/results/live_replay.json.
+
+    /work/venv/bin/python benchmarks/live_replay.py [--duration 60] [--speed 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from weldsense.cli import main as cli
+from weldsense.live.offline import reprocess
+from weldsense.pipeline import process
+from weldsense.session.reader import load_session
+from weldsense.sim import simulate
+
+
+def _wrap(d):
+    return (np.asarray(d) + 180.0) % 360.0 - 180.0
+
+
+def _gap(a: pd.DataFrame, b: pd.DataFrame) -> dict:
+    m = a.merge(b, on="t_ns", suffixes=("_a", "_b"))
+    out = {}
+    for col in ("travel_angle_deg", "work_angle_deg"):
+        d = np.abs(_wrap(m[col + "_a"] - m[col + "_b"]))
+        out[col] = {"median": float(np.nanmedian(d)), "p99": float(np.nanpercentile(d, 99)), "max": float(np.nanmax(d))}
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=60.0, help="session length (s)")
+    ap.add_argument("--speed", type=float, default=10.0)
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "live_replay.json"))
+    args = ap.parse_args(argv)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ["WELDSENSE_HISTORY"] = str(Path(tmp) / "history.db")
+        session = simulate("gtaw-side", seed=7, out=Path(tmp) / "session", duration_s=args.duration)
+        s = load_session(session)
+        for sensors in ("imu", "imu,vision"):
+            rec = Path(tmp) / f"rec-{sensors.replace(',', '-')}"
+            t0 = time.perf_counter()
+            code = cli(["live", "--source", f"replay:{session}?speed={args.speed:g}", "--port", "0", "--record",
+                        str(rec), "--exit-when-done", "--no-process", "--sensors", sensors])
+            wall = time.perf_counter() - t0
+            (pass_dir,) = list(rec.iterdir())
+            live = pd.read_csv(pass_dir / "live_estimates.csv")
+            t_batch = time.perf_counter()
+            batch = process(s, sensors=tuple(sensors.split(","))).estimates
+            t_batch = time.perf_counter() - t_batch
+            per_sample = reprocess(s, vision="vision" in sensors)
+            rows.append({
+                "sensors": sensors, "exit_code": code, "wall_s": wall,
+                "ideal_s": args.duration / args.speed, "rows": len(live),
+                "batch_process_s": t_batch,
+                "vs_batch_deg": _gap(live, batch), "vs_per_sample_deg": _gap(live, per_sample),
+            })
+    machine = f"{platform.machine()} {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}"
+    print(f"replay of a {args.duration:g} s session at {args.speed:g}x ({machine}); wall time includes start-up")
+    print(f"  {'sensors':<12}{'wall s':>8}{'ideal s':>9}{'batch s':>9}  live-batch travel/work median|max deg   live-per-sample max deg")
+    for r in rows:
+        vb, vp = r["vs_batch_deg"], r["vs_per_sample_deg"]
+        print(f"  {r['sensors']:<12}{r['wall_s']:>8.1f}{r['ideal_s']:>9.1f}{r['batch_process_s']:>9.1f}  "
+              f"{vb['travel_angle_deg']['median']:.3f}|{vb['travel_angle_deg']['max']:.3f} "
+              f"{vb['work_angle_deg']['median']:.3f}|{vb['work_angle_deg']['max']:.3f}          "
+              f"{vp['travel_angle_deg']['max']:.3f} {vp['work_angle_deg']['max']:.3f}")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps({"benchmark": "live_replay", "machine": machine, "duration_s": args.duration,
+                                          "speed": args.speed, "runs": rows}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
