@@ -109,3 +109,14 @@ def test_health_hmm_is_sticky_and_recovers():
         hmm_step(s, L.HV, 0.98, 0)
         n += 1
     assert 2 <= n <= 10  # hysteresis: a few good frames, not one
+
+
+def test_imu_health_drops_while_the_gyro_saturates():
+    r = make_run(duration_s=8.0, seed=61)
+    gyr = r.gyr.copy()
+    bad = (r.t > 4.0) & (r.t < 5.5)
+    gyr[bad, 0] = 40.0  # beyond the 2000 deg/s range
+    out = FusionEstimator(FusionSettings(), _geometry(r)).run(r.t, gyr, r.acc, observations_to_rows(r.observations, r.latency_s))
+    ok = out.flag("imu_ok")
+    assert ok[(r.t > 2.0) & (r.t < 4.0)].all()
+    assert not ok[(r.t > 4.5) & (r.t < 5.5)].any()

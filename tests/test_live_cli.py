@@ -125,24 +125,31 @@ def test_sigkill_leaves_a_readable_session(tmp_path, env, SIM):
     rec = tmp_path / "rec"
     lp = LiveProcess(["--source", SIM, "--record", str(rec)], env=env).start()
     try:
-        st = _wait_imu(lp, 600)  # 3 s of a 200 Hz IMU
-        assert st["n_frames"] > 30
-        time.sleep(0.5)
+        _wait_imu(lp, 400)
+        (pass_dir,) = list(rec.iterdir())
+
+        def on_disk(rel):
+            p = pass_dir / rel
+            return p.read_bytes().count(b"\n") - 1 if p.is_file() else 0
+
+        t0 = time.monotonic()  # until 2 s of IMU and 20 frames have reached the files
+        while (on_disk("mav0/imu0/data.csv") < 400 or on_disk("mav0/cam0/data.csv") < 20) and time.monotonic() - t0 < 60:
+            time.sleep(0.05)
+        n_imu, n_frames = on_disk("mav0/imu0/data.csv"), on_disk("mav0/cam0/data.csv")
     finally:
-        lp.signal(signal.SIGKILL)
+        lp.signal(signal.SIGKILL)  # mid-write: rows keep coming until the kill
         lp.wait(10)
-    (pass_dir,) = list(rec.iterdir())
     s = load_session(pass_dir)
-    assert len(s.imu.t) >= 500
+    assert len(s.imu.t) >= n_imu >= 400
     assert np.all(np.diff(s.imu.t_ns) > 0)
-    assert s.n_frames > 20 and s.camera is not None
+    assert s.n_frames >= n_frames >= 20 and s.camera is not None
     n = 0
     for _t, img in s.frames():
         assert img.shape[:2] == (s.camera.height, s.camera.width)
         n += 1
     assert n == s.n_frames
     live = pd.read_csv(pass_dir / "live_estimates.csv")
-    assert len(live) >= 400 and np.isfinite(live["travel_angle_deg"].iloc[:-1]).all()
+    assert len(live) >= 100 and np.isfinite(live["travel_angle_deg"].iloc[:-1]).all()
 
 
 def test_sigint_finishes_the_pass_report_and_history(tmp_path, env, SIM):

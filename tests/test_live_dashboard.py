@@ -69,6 +69,8 @@ def test_dashboard_shows_a_live_simulated_pass(tmp_path):
             page.on("pageerror", lambda e: errors.append(str(e)))
             page.goto(lp.url)
             page.wait_for_function("window.weldsense && window.weldsense.latest() !== null", timeout=30000)
+            page.click("#sound")  # the audio cue needs a click, as in any browser
+            assert page.get_attribute("#sound", "aria-pressed") == "true"
             samples = []
             shot = None
             t_end = time.monotonic() + 10.0
@@ -108,6 +110,7 @@ def test_dashboard_shows_a_live_simulated_pass(tmp_path):
                 if st["state"] == "in":
                     assert band.low <= v <= band.high and st["arrow"] == "none"
             assert any(s["travel_angle"]["arrow"] == "down" for s in samples)
+            assert page.evaluate("window.weldsense.beeps()") >= 1  # a tone when it left the band
             # sensor health lights and the latency corner
             assert "ok" in samples[-1]["health"]
             lat = [float(s["latency"].split()[1]) for s in samples if s["latency"].startswith("latency")]

@@ -26,8 +26,9 @@ def _joined(root, mode=None):
     return s, obs, m
 
 
+# seed 5 was not used while developing the tip (hold-out against over-fitting)
 CASES = [("gtaw-side", 1, dict(duration_s=6.0)), ("gtaw-side", 2, dict(duration_s=6.0)),
-         ("dropouts", 1, dict(duration_s=12.0))]
+         ("gtaw-side", 5, dict(duration_s=6.0)), ("dropouts", 1, dict(duration_s=12.0))]
 
 
 @pytest.fixture(scope="module", params=CASES, ids=lambda c: f"{c[0]}-{c[1]}")
@@ -41,16 +42,25 @@ def test_good_frames_are_accurate(silhouette_run):
     g = m[m["good"]]
     assert len(g) >= 0.10 * len(m), f"only {len(g)} of {len(m)} frames good"
     assert math.sqrt(np.mean(g["err_deg"] ** 2)) < 0.3
-    # the tip where the electrode is seen (no glare over it)
-    seen = [o.diagnostics.get("tip_observed", False) for o in obs]
-    tips = observations_to_frame([o for o, v in zip(obs, seen, strict=True) if v and o.is_good])
+    # the tip: every good frame, against the tracker's own tip σ (honest diagnostics), and
+    # where the electrode's end is seen (tip_quality 1), close to the truth
+    tips = observations_to_frame([o for o in obs if o.is_good])
+    sig = np.array([o.diagnostics["tip_sigma_px"] for o in obs if o.is_good])
+    tq = np.array([o.diagnostics["tip_quality"] for o in obs if o.is_good])
+    assert ((tq >= 0.0) & (tq <= 1.0)).all() and (sig > 0).all()
     mm = m.set_index("t").loc[tips["t"]]
     err = np.hypot(tips["tip_u"].to_numpy() - mm["tip_u_true"].to_numpy(), tips["tip_v"].to_numpy() - mm["tip_v_true"].to_numpy())
-    assert len(err) >= 10
-    # known weakness: the simulator's thin tungsten stub beyond the ceramic cup is often below
-    # the contrast threshold, so the seen tip can stop at the cup (~8 px short); the tip is
-    # exact on the hand-made scenes (test_vision_tracker) -- see the report
-    assert np.median(err) < 10.0 and math.sqrt(np.mean(err**2)) < 12.0
+    assert math.sqrt(np.mean(err**2)) < 9.0
+    assert math.sqrt(np.mean((err / sig) ** 2)) < 2.0
+    seen = err[tq >= 1.0]
+    # the electrode is not always resolved (weak contrast): then the tip must not claim a
+    # blur-sized σ
+    assert (sig[tq < 1.0] >= 3.0).all()
+    if len(seen) >= 10:
+        # known weakness: 1-4 px short of the ground point's end (tapered, blurred)
+        assert math.sqrt(np.mean(seen**2)) < 4.5
+    # the placed tips (glare) are flagged as such
+    assert (tq[[o.diagnostics["tip_source"] == "offset" for o in obs if o.is_good]] <= 0.3).all()
 
 
 def test_no_frame_wrong_yet_marked_good(silhouette_run):

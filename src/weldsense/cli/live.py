@@ -136,7 +136,7 @@ def run(args) -> int:
             is_any = False
         _print(f"WARNING: the dashboard listens on {host}:{port} — anyone who can reach this address and has the "
                "token below can watch and control passes.")
-        shown = "THIS-MACHINE" if is_any else url_host
+        shown = socket.gethostname() if is_any else url_host
         _print(f"weldsense live: http://{shown}:{port}/?token={token}")
     else:
         _print(f"weldsense live: http://{url_host}:{port}/")

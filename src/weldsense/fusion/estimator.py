@@ -68,6 +68,8 @@ def pack_coefficients(settings: FusionSettings, geometry: Geometry, use_vision: 
     c[L.C_AIM_PRIOR] = s.aim_prior_noise
     c[L.C_TIP_HOLD] = s.tip_hold_s
     c[L.C_HEADING_SCAN] = 1.0 if s.heading_scan else 0.0
+    c[L.C_GYRO_INTERVAL] = 1.0 if s.gyro_interval_mean else 0.0
+    c[L.C_DRIFT_MAX] = s.bias_drift_max
     c[L.C_HSTAY] = s.health_stay
     c[L.C_HOK] = s.health_ok
     c[L.C_CHI1] = chi2.ppf(s.gate_prob, 1)

@@ -12,7 +12,8 @@ Nominal state: q = q_WT, b = gyro bias expressed in T (b_T = R_TS b_S).
 Error state x = [δθ, δb] (6), the true orientation being q ⊗ exp(δθ/2)
 (δθ in the torch frame).  With ω = R_TS ω_meas − b:
 
-    q_{k+1}  = q_k ⊗ exp(ω̄ Δt / 2),  ω̄ = (ω_k + ω_{k+1})/2,  then q ← q / |q|
+    q_{k+1}  = q_k ⊗ exp(ω_{k+1} Δt / 2)  (sample k+1 = mean rate of the interval ending
+               at t_{k+1}; or the trapezoid for instantaneous samples), then q ← q / |q|
     F = [[R_Δᵀ, −Δt I], [0, I]],  R_Δ = R(exp(ω Δt / 2))
     P ← F P Fᵀ + diag(σ_g² Δt I, σ_bw² Δt I)
 
@@ -75,6 +76,7 @@ from .layout import (
     ASQ,
     BA,
     BG,
+    BPREV,
     C_ACC_DIR,
     C_ACC_RANGE,
     C_ACC_REJ,
@@ -86,11 +88,13 @@ from .layout import (
     C_CX,
     C_CY,
     C_DIST,
+    C_DRIFT_MAX,
     C_FX,
     C_FY,
     C_G,
     C_GRAV_DT,
     C_GYR_RANGE,
+    C_GYRO_INTERVAL,
     C_GYRO_NOISE,
     C_HAS_CAM,
     C_HEADING_SCAN,
@@ -674,9 +678,14 @@ def imu_step(s, c, t, gx, gy, gz, ax, ay, az, row):
     # bias-corrected rate
     ox, oy, oz = wx - s[BG], wy - s[BG + 1], wz - s[BG + 2]
     if dt > 0.0:
-        # gyro propagation over [t_{k-1}, t_k] with the mean rate (ω_{k-1} + ω_k)/2
-        # (using ω_{k-1} alone would lag the orientation by half a sample)
-        att_propagate(s, c, 0.5 * (s[OMEGA] + ox), 0.5 * (s[OMEGA + 1] + oy), 0.5 * (s[OMEGA + 2] + oz), dt)
+        # gyro propagation over [t_{k-1}, t_k]: sample k is the mean rate of the interval
+        # ending at t_k (the convention of the simulator and of IMUs that average
+        # internally), or, with gyro_interval_mean = 0, an instantaneous rate, for which
+        # the trapezoid (ω_{k-1} + ω_k)/2 is the interval's mean
+        if c[C_GYRO_INTERVAL] != 0.0:
+            att_propagate(s, c, ox, oy, oz, dt)
+        else:
+            att_propagate(s, c, 0.5 * (s[OMEGA] + ox), 0.5 * (s[OMEGA + 1] + oy), 0.5 * (s[OMEGA + 2] + oz), dt)
         if s[POS_INIT] == 1.0:
             if t - s[T_TIP] <= c[C_TIP_HOLD]:
                 # tip acceleration: f_T minus the IMU's motion about the tip,
@@ -749,6 +758,12 @@ def imu_step(s, c, t, gx, gy, gz, ax, ay, az, row):
             if nis > c[C_CHI2]:
                 symbol = 1
         sat = max(abs(gx), abs(gy), abs(gz)) >= c[C_GYR_RANGE] or max(abs(ax), abs(ay), abs(az)) >= c[C_ACC_RANGE]
+        # bias drifting faster than any thermal drift: the gyro (or its model) is off
+        dtg = t - s[T_GRAV]
+        if dtg > 0.0 and math.isfinite(dtg):
+            dr = math.sqrt((s[BG] - s[BPREV]) ** 2 + (s[BG + 1] - s[BPREV + 1]) ** 2 + (s[BG + 2] - s[BPREV + 2]) ** 2) / dtg
+            if dr > c[C_DRIFT_MAX] and symbol == 0:
+                symbol = 1
         if sat:
             symbol = 2
         hmm_step(s, HI, c[C_HSTAY], symbol)
@@ -759,6 +774,8 @@ def imu_step(s, c, t, gx, gy, gz, ax, ay, az, row):
             s[GYR_SUM + i] = 0.0
         s[N_ACC] = 0.0
         s[T_GRAV] = t
+        for i in range(3):
+            s[BPREV + i] = s[BG + i]
         s[NIS_G] = nis_g
     if acc_rej:
         flags |= F_ACC_REJ

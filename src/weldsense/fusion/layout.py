@@ -35,7 +35,8 @@ NIS_G = 109  # last gravity NIS
 T_FRAME = 110  # time of the last frame event (any quality)
 T_TIP = 111  # time of the last vision tip update
 VS = 112  # tip velocity smoothed over ~0.5 s (3), the coasting velocity
-N_STATE = 116
+BPREV = 116  # gyro bias at the previous gravity step (3), for the drift-rate health check
+N_STATE = 120
 
 # ---- flags (bit positions follow settings.FLAG_NAMES) --------------------------------
 F_INIT = 1
@@ -93,7 +94,9 @@ C_USE_VIS = 65  # 0: IMU only
 C_GYR_RANGE = 66  # gyro range: |ω| at or above it counts as saturated, rad/s
 C_ACC_RANGE = 67  # accelerometer range, m/s²
 C_HEADING_SCAN = 68  # 1: fix the heading from the first silhouette angle
-N_COEF = 70
+C_GYRO_INTERVAL = 69  # 1: gyro sample k is the mean rate over (t_{k-1}, t_k]
+C_DRIFT_MAX = 70  # gyro-bias drift rate above which the IMU looks degraded, rad/s²
+N_COEF = 72
 
 # ---- vision observation rows (batch input) ------------------------------------------
 O_T = 0  # capture time on the IMU clock (stamp − time offset), s

@@ -115,7 +115,7 @@ def mounting_from_silhouette(t, gyr, acc, obs, camera, torch_length_m, settings=
     obs = [(tc, ob) for tc, ob in obs if ob.tip_W is not None and t[0] <= tc <= t[-1]]
     if len(obs) < 30 or camera is None or camera.T_WC is None:
         return None
-    obs = obs[:: max(1, len(obs) // 400)]
+    obs = obs[:: max(1, len(obs) // 200)]
     est = FusionEstimator(settings or FusionSettings(), Geometry(R_TS=np.eye(3), camera=camera), use_vision=False)
     fo = est.run(t, gyr, acc)
     tc = np.array([o[0] for o in obs])
@@ -134,11 +134,11 @@ def mounting_from_silhouette(t, gyr, acc, obs, camera, torch_length_m, settings=
         return (e + np.pi) % (2 * np.pi) - np.pi
 
     best = None
-    for th in np.radians([20, 60, 90, 120, 160]):
+    for th in np.radians([30, 90, 150]):
         for ph in np.radians([0, 90, 180, 270]):
             for psi in np.radians([0, 90, 180, 270]):
                 x0 = np.array([th, ph, psi])
-                sol = least_squares(resid, x0, loss="soft_l1", f_scale=0.02, max_nfev=60)
+                sol = least_squares(resid, x0, loss="soft_l1", f_scale=0.02, max_nfev=40)
                 cost = float(np.mean(resid(sol.x) ** 2))
                 if best is None or cost < best[0]:
                     best = (cost, sol.x)

@@ -20,6 +20,10 @@ class FusionSettings:
 
     Orientation / bias (error state δθ in T, δb_g in T):
 
+    * ``gyro_interval_mean`` — 1: gyro sample k is the mean rate over (t_{k−1}, t_k]
+      (the simulator's and most MEMS IMUs' convention); 0: an instantaneous rate,
+      integrated with the trapezoid (default 1).  A wrong choice shifts the estimated
+      time offset by half an IMU period.
     * ``gyro_noise`` — gyro white noise density σ_g, rad/s/√Hz (default 0.003).
     * ``gyro_bias_walk`` — bias random walk σ_bw, rad/s/√s (default 5e-4; covers thermal
       drift near the arc).
@@ -80,6 +84,8 @@ class FusionSettings:
 
     IMU health:
 
+    * ``bias_drift_max`` — estimated gyro-bias drift rate above which the IMU counts as
+      degraded, rad/s² (0.01; thermal drift near the arc is ~1e-4..1e-3).
     * ``gyro_range`` — |ω| component at or above which the gyro is saturated, rad/s (34.9 = 2000°/s).
     * ``acc_range`` — accelerometer component at or above which it is saturated, m/s² (156.9 = 16 g).
 
@@ -93,6 +99,7 @@ class FusionSettings:
       at most 0.5), s (0.5).
     """
 
+    gyro_interval_mean: float = 1.0
     gyro_noise: float = 0.003
     gyro_bias_walk: float = 5e-4
     init_tilt_std: float = 0.05
@@ -121,6 +128,7 @@ class FusionSettings:
     aim_prior_noise: float = 0.002
     health_stay: float = 0.98
     health_ok: float = 0.5
+    bias_drift_max: float = 0.01
     gyro_range: float = 34.9
     acc_range: float = 156.9
     max_time_offset_s: float = 0.2

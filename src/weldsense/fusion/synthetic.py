@@ -87,9 +87,6 @@ def make_run(
     q_TS = quat.from_matrix(R_TS)
     q_WS = quat.multiply(q, q_TS)
     dtf = 1.0 / (rate_hz * up)
-    # body rate in S, centred differences: ω_S(t) from q_WS(t-h)* q_WS(t+h)
-    rel = quat.multiply(quat.conjugate(q_WS[:-2]), q_WS[2:])
-    w_S = 2 * quat.log(rel) / (2 * dtf)
     p_imu = p + quat.rotate(q, np.broadcast_to(t_TS, p.shape))
     a_W = (p_imu[2:] - 2 * p_imu[1:-1] + p_imu[:-2]) / dtf**2
     f_W = a_W + np.array([0.0, 0.0, 9.81])
@@ -97,7 +94,10 @@ def make_run(
     idx = np.arange(n) * up + up - 1  # indices into the interior arrays
     t = tf[1:-1][idx]
     t = t - t[0]
-    gyr_true = w_S[idx]
+    # gyro sample k: the mean rate over the interval ending at t_k (the simulator's convention)
+    qs = q_WS[1:-1][idx]
+    qprev = q_WS[1:-1][np.maximum(idx - up, 0)]
+    gyr_true = 2 * quat.log(quat.multiply(quat.conjugate(qprev), qs)) * rate_hz
     acc_true = f_S[idx]
     # bias: constant, then a linear thermal drift (rad/s²) once the "arc" is on at 2 s
     b_S = np.asarray(bias0) + np.outer(np.clip(t - 2.0, 0, None), bias_drift)

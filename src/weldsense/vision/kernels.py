@@ -509,3 +509,69 @@ def profile_end(prof, n, thr):
     return -1.0
 
 
+
+
+@njit(cache=True)
+def electrode_end(gray, ex, ey, ux, uy, nx, ny, s_far, inner, side, thr, skip, min_len, prof):
+    """End of a thin electrode (or wire stub) continuing the axis beyond the torch body's end.
+
+    From the body's end (ex, ey) the contrast of the electrode against its sides,
+    con(s) = (|c − m| + |c₊ − m| + |c₋ − m|)/3 − |l − r|/2, m = (l + r)/2, c on the axis,
+    c± ``inner`` px to either side (a lit cylinder is bright on one side and dark on the
+    other: both count), l and r ``side`` px along ±(nx, ny) (just wider than the
+    electrode), is sampled every 0.25 px out to ``s_far``
+    along (ux, uy) on the blurred grey image into ``prof``.  The electrode's level is the
+    stretch from where the contrast first exceeds ``thr`` (within 3 px of the
+    body) to where it stays below ``thr`` for 1 px (4 samples); its level is the median
+    over that stretch (it must exceed ``thr``, and the stretch be ``min_len`` px long) and its
+    end the last fall through half that level, interpolated.  Returns s (px from the body's end), 0 when no electrode shows (level <= thr),
+    or -1 when the profile never falls (the electrode runs into something: not measured).
+    """
+    n = min(int(s_far / 0.25) + 1, len(prof))
+    if n < 8:
+        return -1.0
+    for i in range(n):
+        s = 0.25 * i
+        px = ex + s * ux
+        py = ey + s * uy
+        c = _bilinear(gray, px, py)
+        ca = _bilinear(gray, px + inner * nx, py + inner * ny)
+        cb = _bilinear(gray, px - inner * nx, py - inner * ny)
+        l = _bilinear(gray, px + side * nx, py + side * ny)
+        r = _bilinear(gray, px - side * nx, py - side * ny)
+        if c < 0.0 or l < 0.0 or r < 0.0 or ca < 0.0 or cb < 0.0:
+            prof[i] = 0.0
+        else:
+            m = 0.5 * (l + r)
+            prof[i] = (abs(c - m) + abs(ca - m) + abs(cb - m)) / 3.0 - 0.5 * abs(l - r)
+    # the electrode shows past the body's blurred rim (``skip`` px) and within 3 px of it
+    i0 = int(skip / 0.25)
+    start = -1
+    for i in range(i0, min(n, i0 + 13)):
+        if prof[i] > thr:
+            start = i
+            break
+    if start < 0:
+        return 0.0
+    while start > 0 and prof[start - 1] > thr:
+        start -= 1
+    # the electrode's stretch: from the start to the first 1 px (4 samples) below thr
+    stop = -1
+    for i in range(start + 1, n - 3):
+        if prof[i] < thr and prof[i + 1] < thr and prof[i + 2] < thr and prof[i + 3] < thr:
+            stop = i
+            break
+    if stop < 0:
+        return -1.0
+    # its level: the median over the stretch (the body's blurred rim does not set it);
+    # the end: the last fall through half that level, interpolated
+    level = np.median(prof[start:stop])
+    if level <= thr or 0.25 * (stop - start) < min_len:
+        return 0.0  # a noise blip or the rim's tail, not an electrode
+    half = 0.5 * level
+    i = stop
+    while i > start and prof[i - 1] < half:
+        i -= 1
+    a = prof[i - 1] - prof[i]
+    f = (prof[i - 1] - half) / a if a > 0 else 0.5
+    return 0.25 * (i - 1) + 0.25 * min(max(f, 0.0), 1.0)

@@ -40,7 +40,8 @@ class TrackerSettings:
 
     # -- region of interest (speed) ---------------------------------------------------------------
     roi: bool = True  # search around the last observation; full frame when lost
-    roi_margin_frac: float = 0.12  # ROI margin as a fraction of the expected torch length
+    roi_margin_frac: float = 0.05  # least ROI margin as a fraction of the expected torch length
+    roi_motion_k: float = 3.0  # ROI margin at least this many times the last per-frame motion of tip/tail (px)
     keep_score_frac: float = 0.5  # tracking keeps last frame's threshold while the blob scores >= this x usual
     anchor_score: float = 0.1  # a found blob scoring this keeps the ROI on it even when flagged
     accept_score: float = 0.8  # a candidate scoring this ends the threshold search early
@@ -57,6 +58,11 @@ class TrackerSettings:
     max_edge_rms_px: float = 0.5  # residual of the edge line fit above this: edges not straight (glove, glare)
     max_jump_deg: float = 12.0  # angle change from the last good frame above this (per frame): not trusted
     reference_rate: float = 0.05  # EMA rate of the usual contrast / sharpness / length from good frames
+
+    # -- the tip (electrode beyond the torch body) ---------------------------------------------------
+    electrode_radius_m: float = 0.0012  # m, radius of the electrode / wire stub (side window of its profile)
+    electrode_max_m: float = 0.015  # m, longest stick-out searched beyond the cup / nozzle
+    glare_tip_sigma_px: float = 3.0  # px, floor of the tip σ when the tip is hidden by the arc's glare
 
     # -- estimators ------------------------------------------------------------------------------------
     angle_estimator: str = "edges"  # in angle_rad: "combined" (mean of sweep and edges) | "edges" | "sweep" (V8) | "moments"

@@ -34,7 +34,12 @@ found (the full frame when lost for ``max_misses`` frames):
    (cup, nozzle) found on a colour-contrast profile along the axis against the sides
    (sides taken along the plate line, so lines on the work piece cancel); under the
    arc's glare the learned distance from the silhouette's end is used
-   (``diagnostics["tip_observed"]``, ``diagnostics["tip_sigma_px"]``).
+   (``diagnostics["tip_observed"]``, ``diagnostics["tip_sigma_px"]``).  Beyond the
+   body's end the thin electrode is followed on its own narrow profile
+   (:func:`kernels.electrode_end`, window from ``electrode_radius_m`` and search
+   length ``electrode_max_m`` converted to px with the calibration's scale);
+   ``diagnostics["tip_quality"]`` says how the tip was got (1 electrode end seen,
+   0.5 body end only, <= 0.3 placed under glare) and ``tip_sigma_px`` matches it.
 8. Quality (honest, see :mod:`weldsense.vision.observation`): flash (saturated
    fraction of the frame, jump of its mean level), smoke (contrast or V4 edge
    sharpness lost against their usual values, or contrast at the noise), occlusion and
@@ -100,7 +105,11 @@ class TrackerState:
     tip_offset: float = 0.0  # learned distance (px) from the silhouette's end to the tip along the axis
     tip_n: int = 0  # rod measurements behind tip_offset
     ref_score: float = 0.0  # usual shape/continuity score of the torch's blob
+    tip_elec: bool = False  # tip_offset includes a seen electrode
     anchor: tuple = ((0.0, 0.0), (0.0, 0.0))  # (tip, tail) px of the last frame the torch was found in
+    motion: float = 0.0  # px, silhouette motion between the last two frames it was found in
+    anchor_c: tuple = (0.0, 0.0)  # centroid (px) of the last frame the torch was found in
+    anchor_angle: float = 0.0  # rad, its axis angle
 
 
 class SilhouetteTracker:
@@ -125,6 +134,8 @@ class SilhouetteTracker:
         self._fitbuf = np.zeros((3, 64))
         self._noise = None
         self._noise_age = 0
+        g = kernels.gaussian_weights(self.s.blur_ksize, self.s.blur_sigma)
+        self._blur_gain = float(np.sqrt(np.sum(g * g)))  # noise gain √(Σ g²) of the 2-D blur
         self._cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (self.s.close_px, self.s.close_px))
         self.state = TrackerState()
         self._geometry()
@@ -207,7 +218,9 @@ class SilhouetteTracker:
         if not (s.roi and st.have and st.misses < s.max_misses):
             return 0, 0, self.W, self.H, True
         L = self.exp_length or st.ref_length or 0.5 * max(self.W, self.H)
-        m = s.roi_margin_frac * L + 8
+        # margin: the torch may move by about its last per-frame motion again (times k), but
+        # never less than a small fraction of its length plus the blur/morphology reach
+        m = max(s.roi_margin_frac * L, s.roi_motion_k * st.motion) + 8
         (tu, tv), (lu, lv) = st.anchor
         u0 = min(tu, lu) - m
         u1 = max(tu, lu) + m
@@ -264,6 +277,16 @@ class SilhouetteTracker:
             return None
         if obs.is_good or obs.diagnostics["score"] >= s.anchor_score:
             # the torch is there (maybe flagged): keep the region of interest on it
+            # per-frame motion of the silhouette (not of the tip, whose estimate may switch
+            # source): centroid shift plus the rotation's sweep at half the visible length
+            c = obs.diagnostics["centroid_uv"]
+            if st.misses == 0 and st.have:
+                rot = abs(_wrap(obs.angle_rad - st.anchor_angle)) * 0.5 * obs.diagnostics["length_px"]
+                st.motion = math.hypot(c[0] - st.anchor_c[0], c[1] - st.anchor_c[1]) + rot
+            else:
+                st.motion = 0.0
+            st.anchor_c = (float(c[0]), float(c[1]))
+            st.anchor_angle = float(obs.angle_rad)
             st.misses = 0
             st.anchor = (tuple(obs.tip_uv), tuple(obs.tail_uv))
         else:
@@ -524,6 +547,8 @@ class SilhouetteTracker:
         # learned; under glare the learned offset places the tip
         glare = self._glare_near(end, lv)
         rod = -1.0
+        elec = -1.0
+        e_far = 0.0
         if not glare:
             side = 0.5 * (fwidth if fwidth > 0 else c.width) + 3.0
             s_far = 0.5 * (self.exp_length or 2 * vis_len)
@@ -542,17 +567,51 @@ class SilhouetteTracker:
                 rod = kernels.profile_end(self._prof, n, 4.0 * sig * math.sqrt(3.0) / self._seg_gain)
             else:
                 rod = kernels.rod_tip(self._blur, end[0], end[1], e[0], e[1], nx, ny, s_far, side, 4.0 * sig, self._prof)
+            # the thin electrode beyond the body (cup, nozzle): its own narrow profile on the
+            # blurred grey image, out to the longest stick-out (settings, metres -> px at the
+            # side plane's scale) but not beyond the plate line
+            body = max(rod, 0.0)
+            bx, by = end[0] + body * e[0], end[1] + body * e[1]
+            e_far = s.electrode_max_m * self.px_per_m if self.px_per_m else 0.1 * (st.ref_length or vis_len)
+            dpl_b = self._plate_distance(bx, by)
+            if dpl_b is not None and abs(e[1]) > 0.2:
+                e_far = min(e_far, max(2.0, (dpl_b + 2.0) / abs(e[1])))
+            side_e = self._electrode_r_px() + 2.0 * s.blur_sigma + 0.5
+            # noise of the contrast on the blurred image: σ_con = σ √(Σ g²) √(3/2) (g the 2-D blur
+            # weights; three inner samples against the mean of two sides); the electrode must stand 4 σ_con out
+            sig_con = sig / self._seg_gain * self._blur_gain * math.sqrt(1.5 / 3.0)
+            elec = kernels.electrode_end(self._blur, bx, by, e[0], e[1], nx, ny, e_far, 0.7 * self._electrode_r_px(), side_e, 4.0 * sig_con,
+                                         2.0 * s.blur_sigma, 2.0 * self._electrode_r_px(), self._prof)
+            rod = body + elec if elec >= 0 else -1.0
         # a rigid torch: once learned, the electrode's length beyond the silhouette changes
         # only slowly (foreshortening); a rod end far from it is the bead, the puddle or the filler
         if rod > 0 and st.tip_n >= 3 and abs(rod - st.tip_offset) > max(2.0, 0.04 * st.tip_offset):
             rod = -1.0
+        arc = self._arc_tip(end, e) if glare else None
         if rod > 0:
             tip_off, tip_src = rod, "rod"
+        elif arc is not None:
+            tip_off, tip_src = arc[0], "arc"
         elif st.tip_offset > 0:
             tip_off, tip_src = st.tip_offset, "offset"
         else:
             tip_off, tip_src = 0.0, "silhouette"
         tip = (end[0] + tip_off * e[0], end[1] + tip_off * e[1])
+        # the tip's honesty: seen to the electrode's end (σ ~ the blur), seen to the body's
+        # end only (the electrode, if any, unseen: up to the longest stick-out beyond), or
+        # placed at the learned distance (glare; the silhouette's end itself moves with it)
+        e_max = s.electrode_max_m * self.px_per_m if self.px_per_m else 0.1 * (st.ref_length or vis_len)
+        if tip_src == "rod" and elec > 0:
+            # the ground point fades over about the electrode's diameter in the blurred image
+            tip_sigma, tip_q = max(s.blur_sigma, 2.0 * self._electrode_r_px()), 1.0
+        elif tip_src == "rod":
+            tip_sigma, tip_q = max(s.blur_sigma, e_max / math.sqrt(12.0)), 0.5
+        elif tip_src == "arc":
+            tip_sigma, tip_q = max(s.glare_tip_sigma_px, arc[1]), 0.3
+        elif tip_src == "offset":
+            tip_sigma, tip_q = max(s.glare_tip_sigma_px, 0.1 * tip_off + 2.0), 0.3 if st.tip_elec else 0.2
+        else:
+            tip_sigma, tip_q = max(s.blur_sigma, e_max), 0.1
         edge, inner, outer = kernels.boundary_gradient(blur, labels, c.lab, c.x0, c.y0, c.w, c.h)
         # contrast against the immediate surround (pixels just outside the boundary sit
         # on the blurred edge, so this is about half the full step)
@@ -585,7 +644,11 @@ class SilhouetteTracker:
             # the tip is seen ("rod": the electrode's end) or placed at the learned distance
             # beyond the silhouette ("offset", under the arc's glare): its uncertainty differs
             tip_observed=tip_src == "rod",
-            tip_sigma_px=1.0 if tip_src == "rod" else (0.1 * tip_off + 2.0),
+            tip_sigma_px=float(tip_sigma),
+            # 1: the electrode's end seen; 0.5: the body's end only; <= 0.3: the tip is placed,
+            # not seen (fusion down-weights the tip by this, independently of ``quality``)
+            tip_quality=float(tip_q),
+            electrode_px=float(elec),
             tip_offset_px=float(tip_off),
             sensor_noise=float(lv["noise"]),
             candidates=int(ncand),
@@ -607,7 +670,15 @@ class SilhouetteTracker:
         )
         if obs.is_good:
             self._learn(diag, angle, end, tip, tail, vis_len, c, pol, rod)
+            if tip_src == "rod" and elec > 0:
+                st.tip_elec = True
         return obs
+
+    def _electrode_r_px(self):
+        """The electrode's radius in px at the side plane (from settings, metres), >= 0.5 px."""
+        if self.px_per_m:
+            return max(0.5, self.s.electrode_radius_m * self.px_per_m)
+        return max(0.5, 0.12 * 0.5 * (self.state.ref_width or 16.0))
 
     def _plate_dir(self, u):
         """Unit image direction of the plate line (the weld axis X_W) at column u."""
@@ -625,6 +696,53 @@ class SilhouetteTracker:
         if x1 <= x0 or y1 <= y0:
             return False
         return bool(self._img[y0:y1, x0:x1].max() >= 250)
+
+    def _arc_tip(self, end, e):
+        """Tip under the arc's glare: the arc burns between the electrode's tip and the work,
+        so its light's centre C lies on the axis half way between the tip and the work
+        surface P (the plate's image line, from the calibration): s_tip = 2 s_C − s_P, with
+        s measured from the silhouette's end along the axis e.  C is the centre of the
+        saturated blob (grey >= 250, green channel) in a window round the end; the blob must
+        not touch the window's border (else it is cut and C biased).  Returns (s_tip, σ_px)
+        or None (no plate line, no blob, or a tip outside [0, s_P])."""
+        if self.keep is None or abs(e[1]) < 0.2:
+            return None
+        dpl = self._plate_distance(*end)
+        if dpl is None or dpl <= 0:
+            return None
+        s_p = dpl / abs(e[1])  # along the axis to the plate line (rows -> axis length)
+        e_max = self.s.electrode_max_m * self.px_per_m if self.px_per_m else 0.1 * (self.state.ref_length or 100.0)
+        r = int(2.0 * (self.exp_width or self.state.ref_width or 20.0) + s_p + e_max)
+        u, v = end[0] + 0.5 * s_p * e[0], end[1] + 0.5 * s_p * e[1]
+        x0, y0 = max(0, int(u) - r), max(0, int(v) - r)
+        x1, y1 = min(self.W, int(u) + r + 1), min(self.H, int(v) + r + 1)
+        win = self._img[y0:y1, x0:x1, 1] if self._img.ndim == 3 else self._img[y0:y1, x0:x1]
+        sat = self._tmp[y0:y1, x0:x1]
+        cv2.threshold(win, 249, 255, cv2.THRESH_BINARY, dst=sat)
+        n, lab, stats, cents = cv2.connectedComponentsWithStats(sat, 8, cv2.CV_32S)
+        if n < 2:
+            return None
+        # the blob nearest the axis between the end and the plate, the largest among close ones
+        best, best_a = -1, 0
+        for k in range(1, n):
+            cx, cy = cents[k, 0] + x0, cents[k, 1] + y0
+            off = abs((cx - end[0]) * e[1] - (cy - end[1]) * e[0])
+            if off < 0.5 * (self.exp_width or 20.0) and stats[k, cv2.CC_STAT_AREA] > best_a:
+                best, best_a = k, stats[k, cv2.CC_STAT_AREA]
+        if best < 0:
+            return None
+        bx, by, bw, bh = stats[best, :4]
+        if bx <= 0 or by <= 0 or bx + bw >= x1 - x0 or by + bh >= y1 - y0:
+            if not (x0 == 0 or y0 == 0 or x1 == self.W or y1 == self.H):
+                return None
+        cx, cy = cents[best, 0] + x0, cents[best, 1] + y0
+        s_c = (cx - end[0]) * e[0] + (cy - end[1]) * e[1]
+        s_tip = 2.0 * s_c - s_p
+        if not (0.0 <= s_tip <= s_p):
+            return None
+        # σ: the arc's centre is not exactly its mid-point (cathode spot, bell shape): a
+        # quarter of the arc's length
+        return float(s_tip), float(0.25 * (s_p - s_tip) + 1.0)
 
     def _tip_is_pos(self, p_pos, p_neg):
         """Is the +axis end the tip?  The tip is the end nearer the work piece (plate line);

@@ -18,6 +18,7 @@
   const lastState = {};
   const lastBeep = {};
   let audio = null;
+  let beeps = 0;
 
   for (const q of Q) {
     const el = document.getElementById("g-" + q);
@@ -242,8 +243,10 @@
     const f = PITCH[q], t0 = audio.currentTime + 0.01;
     tone(dir > 0 ? f : f * 1.5, t0, 0.12);
     tone(dir > 0 ? f * 1.5 : f, t0 + 0.15, 0.12);
+    beeps++;
   }
 
-  window.weldsense = { latest: function () { return latest; }, config: function () { return config; } };
+  window.weldsense = { latest: function () { return latest; }, config: function () { return config; },
+    beeps: function () { return beeps; } };
   connect();
 })();
