@@ -19,6 +19,9 @@ def add_arguments(p):
     p.add_argument("--scenario", default="gtaw-side", help="simulator scenario (default: gtaw-side)")
     p.add_argument("--seed", type=int, default=0, help="simulator seed (default: 0)")
     p.add_argument("--duration", type=float, default=None, help="pass length in s (default: the scenario's)")
+    p.add_argument("--welder", default="demo", help="welder name for the history (default: demo)")
+    p.add_argument("--history", default=None, help="history database (default: $WELDSENSE_HISTORY or ~/.local/share/weldsense/history.db)")
+    p.add_argument("--no-history", action="store_true", help="do not enter the pass into the history")
     p.add_argument("--force", action="store_true", help="use --out even if it holds other files")
 
 
@@ -45,6 +48,10 @@ def run(args) -> int:
     session = load_session(session_dir)
     result = pipeline.process(session, sensors=("imu", "vision"), progress=True)
     result.write(out)
+    if not args.no_history:
+        from ..report.history import record_pass
+
+        record_pass(result.summary, out, session_dir, args.welder, history_path=args.history)
     t_all = time.perf_counter() - t0
     print(format_summary(result.summary, title=f"weldsense demo — {args.scenario}, seed {args.seed}"))
     print(f"\n  session  {session_dir}")

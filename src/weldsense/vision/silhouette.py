@@ -587,13 +587,19 @@ class SilhouetteTracker:
         # only slowly (foreshortening); a rod end far from it is the bead, the puddle or the filler
         if rod > 0 and st.tip_n >= 3 and abs(rod - st.tip_offset) > max(2.0, 0.04 * st.tip_offset):
             rod = -1.0
-        arc = self._arc_tip(end, e) if glare else None
+        eaten = 0.0
         if rod > 0:
             tip_off, tip_src = rod, "rod"
-        elif arc is not None:
-            tip_off, tip_src = arc[0], "arc"
         elif st.tip_offset > 0:
-            tip_off, tip_src = st.tip_offset, "offset"
+            # under glare the learned distance, from where the silhouette's end would be: the
+            # glare eats the body's end, the far end (tail) stays, so the end moved back by
+            # the visible length lost against its usual value; never beyond the work surface
+            # (the plate's image line)
+            eaten = max(0.0, st.ref_length - vis_len) if glare else 0.0
+            tip_off, tip_src = st.tip_offset + eaten, "offset"
+            dpl = self._plate_distance(*end)
+            if dpl is not None and abs(e[1]) > 0.2:
+                tip_off = min(tip_off, max(0.0, dpl / abs(e[1])))
         else:
             tip_off, tip_src = 0.0, "silhouette"
         tip = (end[0] + tip_off * e[0], end[1] + tip_off * e[1])
@@ -606,10 +612,11 @@ class SilhouetteTracker:
             tip_sigma, tip_q = max(s.blur_sigma, 2.0 * self._electrode_r_px()), 1.0
         elif tip_src == "rod":
             tip_sigma, tip_q = max(s.blur_sigma, e_max / math.sqrt(12.0)), 0.5
-        elif tip_src == "arc":
-            tip_sigma, tip_q = max(s.glare_tip_sigma_px, arc[1]), 0.3
         elif tip_src == "offset":
-            tip_sigma, tip_q = max(s.glare_tip_sigma_px, 0.1 * tip_off + 2.0), 0.3 if st.tip_elec else 0.2
+            tip_sigma = max(s.glare_tip_sigma_px, 0.1 * tip_off + 2.0 + 0.5 * eaten)
+            if not st.tip_elec:  # the learned distance stops at the body: the electrode is unknown
+                tip_sigma = math.hypot(tip_sigma, e_max / math.sqrt(12.0))
+            tip_q = 0.3 if st.tip_elec else 0.2
         else:
             tip_sigma, tip_q = max(s.blur_sigma, e_max), 0.1
         edge, inner, outer = kernels.boundary_gradient(blur, labels, c.lab, c.x0, c.y0, c.w, c.h)
@@ -696,53 +703,6 @@ class SilhouetteTracker:
         if x1 <= x0 or y1 <= y0:
             return False
         return bool(self._img[y0:y1, x0:x1].max() >= 250)
-
-    def _arc_tip(self, end, e):
-        """Tip under the arc's glare: the arc burns between the electrode's tip and the work,
-        so its light's centre C lies on the axis half way between the tip and the work
-        surface P (the plate's image line, from the calibration): s_tip = 2 s_C − s_P, with
-        s measured from the silhouette's end along the axis e.  C is the centre of the
-        saturated blob (grey >= 250, green channel) in a window round the end; the blob must
-        not touch the window's border (else it is cut and C biased).  Returns (s_tip, σ_px)
-        or None (no plate line, no blob, or a tip outside [0, s_P])."""
-        if self.keep is None or abs(e[1]) < 0.2:
-            return None
-        dpl = self._plate_distance(*end)
-        if dpl is None or dpl <= 0:
-            return None
-        s_p = dpl / abs(e[1])  # along the axis to the plate line (rows -> axis length)
-        e_max = self.s.electrode_max_m * self.px_per_m if self.px_per_m else 0.1 * (self.state.ref_length or 100.0)
-        r = int(2.0 * (self.exp_width or self.state.ref_width or 20.0) + s_p + e_max)
-        u, v = end[0] + 0.5 * s_p * e[0], end[1] + 0.5 * s_p * e[1]
-        x0, y0 = max(0, int(u) - r), max(0, int(v) - r)
-        x1, y1 = min(self.W, int(u) + r + 1), min(self.H, int(v) + r + 1)
-        win = self._img[y0:y1, x0:x1, 1] if self._img.ndim == 3 else self._img[y0:y1, x0:x1]
-        sat = self._tmp[y0:y1, x0:x1]
-        cv2.threshold(win, 249, 255, cv2.THRESH_BINARY, dst=sat)
-        n, lab, stats, cents = cv2.connectedComponentsWithStats(sat, 8, cv2.CV_32S)
-        if n < 2:
-            return None
-        # the blob nearest the axis between the end and the plate, the largest among close ones
-        best, best_a = -1, 0
-        for k in range(1, n):
-            cx, cy = cents[k, 0] + x0, cents[k, 1] + y0
-            off = abs((cx - end[0]) * e[1] - (cy - end[1]) * e[0])
-            if off < 0.5 * (self.exp_width or 20.0) and stats[k, cv2.CC_STAT_AREA] > best_a:
-                best, best_a = k, stats[k, cv2.CC_STAT_AREA]
-        if best < 0:
-            return None
-        bx, by, bw, bh = stats[best, :4]
-        if bx <= 0 or by <= 0 or bx + bw >= x1 - x0 or by + bh >= y1 - y0:
-            if not (x0 == 0 or y0 == 0 or x1 == self.W or y1 == self.H):
-                return None
-        cx, cy = cents[best, 0] + x0, cents[best, 1] + y0
-        s_c = (cx - end[0]) * e[0] + (cy - end[1]) * e[1]
-        s_tip = 2.0 * s_c - s_p
-        if not (0.0 <= s_tip <= s_p):
-            return None
-        # σ: the arc's centre is not exactly its mid-point (cathode spot, bell shape): a
-        # quarter of the arc's length
-        return float(s_tip), float(0.25 * (s_p - s_tip) + 1.0)
 
     def _tip_is_pos(self, p_pos, p_neg):
         """Is the +axis end the tip?  The tip is the end nearer the work piece (plate line);

@@ -1,0 +1,46 @@
+"""`weldsense demo` end to end: the outputs of DESIGN.md §5, re-runnable, never clobbering."""
+
+import json
+
+import pandas as pd
+
+from weldsense.cli import main
+
+COLUMNS = (
+    "t_ns,q_w,q_x,q_y,q_z,tip_x_mm,tip_y_mm,tip_z_mm,work_angle_deg,travel_angle_deg,"
+    "travel_speed_mm_s,ctwd_mm,aim_mm,vision_ok,imu_ok"
+).split(",")
+
+
+def test_demo_writes_outputs_and_history(tmp_path, capsys):
+    out = tmp_path / "demo"
+    db = tmp_path / "history.db"
+    args = ["demo", "--out", str(out), "--duration", "8", "--history", str(db)]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert "score" in printed and "travel angle" in printed
+    est = pd.read_csv(out / "estimates.csv")
+    assert list(est.columns[: len(COLUMNS)]) == COLUMNS
+    session_imu = pd.read_csv(out / "session" / "mav0" / "imu0" / "data.csv")
+    assert len(est) == len(session_imu)  # a row per IMU sample, on the IMU clock
+    assert est["t_ns"].iloc[0] == session_imu.iloc[0, 0]
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("duration_s", "score", "time_offset_s", "sensor_health"):
+        assert key in summary
+    html = (out / "report.html").read_text()
+    assert "<script src" not in html and "http://" not in html.replace("http://www.w3.org", "")
+    from weldsense.report.history import History
+
+    assert len(History(db).passes()) == 1
+    # our own previous demo folder is replaced without --force ...
+    assert main(args) == 0
+    assert len(History(db).passes()) == 2
+
+
+def test_demo_refuses_a_folder_holding_other_files(tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "thesis.docx").write_text("precious")
+    assert main(["demo", "--out", str(out), "--duration", "4", "--no-history"]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert (out / "thesis.docx").read_text() == "precious"
