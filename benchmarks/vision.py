@@ -73,6 +73,14 @@ def rms(x):
     return float(np.sqrt(np.mean(x**2))) if x.size else float("nan")
 
 
+def _tip_rms(obs, tip_true, good):
+    """Tip error (px) on good frames: all, and those whose electrode end was seen (tip_quality 1)."""
+    err = np.array([np.hypot(*(o.tip_uv - tip_true[k])) if o is not None else np.nan for k, o in enumerate(obs)])
+    tq = np.array([o.diagnostics.get("tip_quality", 0.0) if o is not None else 0.0 for o in obs])
+    return dict(tip_rms_good_px=rms(err[good]), tip_rms_seen_px=rms(err[good & (tq >= 1.0)]),
+                tip_seen_frac=float(np.mean(tq[good] >= 1.0)) if good.any() else 0.0)
+
+
 def run_tracker(session, mode, frames, stamps):
     tr = TorchTracker(session.camera, mode=mode, rig=session.rig)
     return [tr.update(f, t) for f, t in zip(frames, stamps, strict=True)]
@@ -85,7 +93,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     base = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="ws-vision-bench-"))
-    sess = {}
+    sess, tips = {}, {}
     for name, scen, seed, dur in (("silhouette", "gtaw-side", 1, 6.0), ("marker", "gmaw-marker", 1, 5.0)):
         out = base / scen
         if not (out / "weld.yaml").exists():
@@ -94,6 +102,7 @@ def main(argv=None):
         frames = [img for _, img in s.frames()]
         truth = pd.read_csv(out / "mav0" / "cam0" / "truth.csv")
         sess[name] = (s, frames, list(s.frame_t), truth["axis_angle_rad"].to_numpy())
+        tips[name] = truth[["tip_u", "tip_v"]].to_numpy()
 
     rows = []
     # silhouette tracker (ROI tracking; reset between repetitions so each pass starts cold)
@@ -111,7 +120,8 @@ def main(argv=None):
                      good_frac=float(good.mean()), moments_rms_good_deg=rms(angle_errors(d["moments_angle_rad"], truth)[good]),
                      sweep_rms_good_deg=rms(angle_errors(d["sweep_angle_rad"], truth)[good]),
                      edges_rms_good_deg=rms(angle_errors(d["edges_angle_rad"], truth)[good]),
-                     bad_but_good=int(np.sum(good & (np.abs(err) > 5)))))
+                     bad_but_good=int(np.sum(good & (np.abs(err) > 5))),
+                     **_tip_rms(obs, tips["silhouette"], good)))
     # plain pipeline on the same frames
     plain = plain_pipeline()
     pa = [plain(f) for f in frames]

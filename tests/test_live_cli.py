@@ -75,7 +75,8 @@ def test_bad_source_is_one_line_and_exit_2(capsys):
 
 def test_remote_access_without_the_token_is_refused(tmp_path, env, SIM):
     # --host other than the loopback default: network mode.  127.0.0.2 is still this machine.
-    args = ["--source", SIM, "--host", "127.0.0.2", "--record", str(tmp_path / "rec"), "--no-process"]
+    args = ["--source", SIM, "--host", "127.0.0.2", "--record", str(tmp_path / "rec"), "--no-process",
+            "--sensors", "imu"]
     with LiveProcess(args, env=env) as lp:
         assert "WARNING" in lp.output and "token=" in lp.url
         token = lp.token
@@ -101,7 +102,8 @@ def test_remote_access_without_the_token_is_refused(tmp_path, env, SIM):
 
 
 def test_oversized_socket_message_closes_only_that_socket(tmp_path, env, SIM):
-    with LiveProcess(["--source", SIM, "--record", str(tmp_path / "rec"), "--no-process"], env=env) as lp:
+    args = ["--source", SIM, "--record", str(tmp_path / "rec"), "--no-process", "--sensors", "imu"]
+    with LiveProcess(args, env=env) as lp:
         token = lp.token
         url = lp.base.replace("http://", "ws://") + f"/ws?token={token}"
         with connect(url, open_timeout=10) as good, connect(url, open_timeout=10, max_size=None) as bad:

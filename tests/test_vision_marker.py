@@ -102,8 +102,12 @@ def test_marker_pose_exact_on_a_synthetic_view_and_ambiguity_flag():
     assert o is not None and o.is_good
     T_CT = T_CM @ pose.inverse(rig.marker.T_TM)
     assert np.linalg.norm(o.pose_WT[:3, 3] - T_CT[:3, 3]) < 1.5e-3
-    # seen head on, the marker's two IPPE solutions fit about equally well: ambiguous
-    T_far = pose.make(R=flip, t=[0.0, 0.0, 0.9])
+    # small (~25 px), far and nearly head on (1 degree), the marker's two IPPE solutions (mirror
+    # tilts) fit its corners about equally well: found, but flagged ambiguous
+    T_far = pose.make(R=flip @ cv2.Rodrigues(np.array([0.02, 0.0, 0.0]))[0], t=[0.0, 0.0, 0.7])
     o = TorchTracker(cam, mode="marker", rig=rig).update(_synthetic_marker_view(cam, T_far), 0.0)
-    assert o is None or o.reason in ("ambiguous", "features_lost") and not o.is_good
+    assert o is not None and o.reason == "ambiguous" and not o.is_good
+    d = o.diagnostics
+    assert d["second_solution_error_px"] < 2.0 * max(d["reprojection_error_px"], 1e-9) or d["second_solution_error_px"] < 0.05
+    assert 15.0 < d["marker_side_px"] < 40.0
     assert TorchTracker(cam, mode="marker", rig=rig).update(np.full((480, 640), 90, np.uint8), 0.0) is None

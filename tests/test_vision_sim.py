@@ -50,7 +50,8 @@ def test_good_frames_are_accurate(silhouette_run):
     assert ((tq >= 0.0) & (tq <= 1.0)).all() and (sig > 0).all()
     mm = m.set_index("t").loc[tips["t"]]
     err = np.hypot(tips["tip_u"].to_numpy() - mm["tip_u_true"].to_numpy(), tips["tip_v"].to_numpy() - mm["tip_v_true"].to_numpy())
-    assert math.sqrt(np.mean(err**2)) < 9.0
+    # tips seen (the body's end at least, tip_quality >= 0.5) are within the electrode's length
+    assert math.sqrt(np.mean(err[tq >= 0.5] ** 2)) < 8.0
     assert math.sqrt(np.mean((err / sig) ** 2)) < 2.0
     seen = err[tq >= 1.0]
     # the electrode is not always resolved (weak contrast): then the tip must not claim a

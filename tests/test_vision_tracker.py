@@ -227,3 +227,30 @@ def test_public_names():
     assert callable(ws.vision.track_session) and callable(ws.vision.observations_to_frame)
     with pytest.raises(Exception, match="vision mode"):
         TorchTracker(side_camera(), mode="laser")
+
+
+def test_label_stats_match_opencv():
+    rng = np.random.default_rng(4)
+    mask = (cv2.GaussianBlur(rng.random((90, 130)).astype(np.float32), (0, 0), 2.0) > 0.52).astype(np.uint8) * 255
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=cv2.CV_32S)
+    assert n > 5
+    out = np.zeros((n, 5), np.int64)
+    K.label_stats(labels, n, out)
+    np.testing.assert_array_equal(out[1:], stats[1:, :5])
+
+
+def test_frame_photometry_matches_numpy():
+    rng = np.random.default_rng(5)
+    img = rng.integers(0, 256, (480, 640, 3)).astype(np.uint8)
+    for frame, sub in ((img, img[::8, ::8, 1]), (img[:, :, 2].copy(), img[::8, ::8, 2])):
+        mean, sat = K.frame_photometry(frame, 8, 1, 250)
+        assert mean == pytest.approx(float(sub.mean()), rel=1e-12)
+        assert sat == pytest.approx(np.count_nonzero(sub >= 250) / sub.size, rel=1e-12)
+
+
+def test_tip_world_matches_ray_plane(cam):
+    from weldsense.vision.silhouette import SilhouetteTracker, ray_plane_y0
+
+    tr = SilhouetteTracker(cam, rig=Rig())
+    for uv in ((100.0, 50.0), (320.5, 240.25), (600.0, 400.0)):
+        np.testing.assert_allclose(tr._tip_world(uv), ray_plane_y0(cam, uv), atol=1e-12)

@@ -6,9 +6,12 @@ Modes (``sensors``, ``method``):
   :mod:`weldsense.fusion` with the camera–IMU time offset and (if sensor.yaml lacks
   T_BS) the mounting estimated from the data.  One row per IMU sample.
 * ``("imu",)`` — the same filter with vision off: tilt from gravity, gyro
-  integration, heading from the vision-free assumption of
-  :func:`weldsense.fusion.kernels.init_attitude` (the torch's X_T axis horizontal,
-  perpendicular to the weld's Y, as the torch is picked up); position columns NaN.
+  integration.  The heading is unobservable; :func:`weldsense.fusion.kernels.init_attitude`
+  fixes it so that the horizontal part of the torch's pointing direction is along +X_W
+  at the first sample (no assumption on how the torch or IMU is rolled).  So IMU-only
+  travel/work angles are relative to the start direction: the work angle starts at 90°,
+  the travel angle at the full tilt from vertical, and both follow the gyro from there
+  (heading drift included).  Position columns NaN.
 * ``("vision",)`` — camera only, one row per frame: marker poses as they are;
   silhouette: the torch assumed in the side plane (tail ray ∩ plane y = 0, the
   thesis's 2-D view), NaN where vision is lost.

@@ -109,6 +109,9 @@ def run(args) -> int:
     engine = Engine(sources, procedure=procedure, rig=rig, camera=camera, imu_sensor=imu_sensor,
                     record_root=record, settings=settings, vision=vision, history_db=args.history)
 
+    dt = engine.warm_up()  # JIT compilation now, before the URL is printed, not during the pass
+    log.info("estimator warmed up in %.1f s", dt)
+
     host = args.host
     network = host not in LOCAL_HOSTS
 
@@ -142,8 +145,6 @@ def run(args) -> int:
         _print(f"weldsense live: http://{url_host}:{port}/")
     _print(f"weldsense live: recording passes in {record}")
 
-    dt = engine.warm_up()
-    log.info("estimator warmed up in %.1f s", dt)
     if not args.no_pass:  # before the sources start, so the pass holds the first sample
         engine.start_pass(args.welder)
     engine.start()

@@ -68,6 +68,8 @@ def pack_coefficients(settings: FusionSettings, geometry: Geometry, use_vision: 
     c[L.C_AIM_PRIOR] = s.aim_prior_noise
     c[L.C_TIP_HOLD] = s.tip_hold_s
     c[L.C_HEADING_SCAN] = 1.0 if s.heading_scan else 0.0
+    c[L.C_RAY_ONLY] = 1.0 if s.angle_ray_only else 0.0
+    c[L.C_TIP_SIG_PX] = 1.0 if s.tip_sigma_from_tracker else 0.0
     c[L.C_GYRO_INTERVAL] = 1.0 if s.gyro_interval_mean else 0.0
     c[L.C_DRIFT_MAX] = s.bias_drift_max
     c[L.C_HSTAY] = s.health_stay
@@ -140,6 +142,11 @@ def observation_row(ob, t_capture: float) -> np.ndarray:
     r[L.O_ANGLE] = float(ob.angle_rad) if ob.angle_rad is not None else np.nan
     if ob.tip_W is not None:
         r[L.O_TIP : L.O_TIP + 3] = np.asarray(ob.tip_W, float).reshape(3)
+    dg = getattr(ob, "diagnostics", None) or {}
+    for key, col in (("tip_sigma_px", L.O_TSIG), ("tip_quality", L.O_TQ)):
+        v = dg.get(key)
+        if v is not None and np.isfinite(float(v)):
+            r[col] = float(v)
     if ob.pose_WT is not None:
         T = np.asarray(ob.pose_WT, float)
         r[L.O_KIND] = 2.0

@@ -48,15 +48,18 @@ When no vision tip has come for ``tip_hold_s`` the tip coasts at constant veloci
 (u − β := 0) instead of double-integrating the accelerometer, whose bias and the
 gravity leaking through tilt errors would make it run away.
 
-Tip filter (per world axis i, state [p_i, v_i, β_i] of the tip, β = acc bias in W):
+Tip filter (per world axis i, state [p_i, v_i, β_i] of the tip): a kinematic model
+driven by vision, a = −β with β a slowly walking acceleration.  The accelerometer is
+not an input: a tilt error δ leaks g·δ (0.17 m/s² per degree) into the tip
+acceleration, which integrates into mm/s within 0.1 s — above the 0.3 mm/s the
+travel speed needs (feeding it made the speed RMSE 2–3× worse on every scenario).
 
-    u = R_WT (f_T − α × r − ω × (ω × r)) − g e_z     (tip acceleration; r = t_TS, the IMU
-                                                    in T, α = dω/dt by differences)
-    p ← p + v Δt + ½ (u − β) Δt²,  v ← v + (u − β) Δt
+    p ← p + v Δt − ½ β Δt²,  v ← v − β Δt
     F = [[1, Δt, −Δt²/2], [0, 1, −Δt], [0, 0, 1]]
     Q = σ_a² [[Δt³/3, Δt²/2, 0], [Δt²/2, Δt, 0], [0, 0, 0]] + diag(0, 0, σ_β² Δt)
 
-A vision tip measures p directly (H = [1, 0, 0] per axis).
+A vision tip measures p directly (H = [1, 0, 0] per axis), R = σ_pos² + (σ_px Z_C / f_x)²
+with the tracker's tip std σ_px where given; silhouette tips are gated by NIS ≤ χ²₁.
 
 Sensor health (X1): per sensor a 3-state hidden Markov model (good, degraded, lost),
 forward-filtered: π ← normalise(B[:, o] ⊙ Aᵀ π), with sticky A (stay = health_stay).
@@ -106,6 +109,8 @@ from .layout import (
     C_MIN_Q,
     C_R_CW,
     C_R_TS,
+    C_RAY_ONLY,
+    C_TIP_SIG_PX,
     C_RECOVER,
     C_REST_ACC,
     C_REST_GYR,
@@ -155,6 +160,8 @@ from .layout import (
     O_SROT,
     O_T,
     O_TIP,
+    O_TQ,
+    O_TSIG,
     OMEGA,
     PA,
     POS_INIT,
@@ -447,30 +454,31 @@ def att_propagate(s, c, wx, wy, wz, dt):
 
 @njit(cache=True)
 def init_attitude(s, c, fx, fy, fz):
-    """Tilt from the specific force f_T; heading from the roll assumption.
+    """Tilt from the specific force f_T; the heading (unobservable without vision) fixed.
 
-    The heading (rotation about world Z) is chosen so that the torch's X_T axis is
-    perpendicular to world Y and points to −X_W (the convention of
-    geometry.quantities.torch_from_angles with roll 0); vision later fixes it.
+    Gravity gives the tilt only.  The heading (rotation about world Z) is fixed by a
+    convention that does not assume how the IMU or the torch is rolled: the horizontal
+    part of the torch's pointing direction a = Z_T is along +X_W at the first sample
+    (a_W = (sin θ, 0, −cos θ), θ the tilt from vertical), i.e. the start of the pass
+    defines the travel direction.  World X in T is then r0 = (e_z − u_z u) / |e_z − u_z u| (e_z
+    projected on the horizontal plane), world Y r1 = u × r0.  IMU-only angles are
+    therefore relative to that start direction: the work angle starts at 90° and the
+    travel angle at the full tilt from vertical.  Vision (heading scan, marker pose)
+    later replaces the heading; a torch pointing straight down leaves r0 undefined and
+    falls back to X_T horizontal.
     """
     n = math.sqrt(fx * fx + fy * fy + fz * fz)
     ux, uy, uz = fx / n, fy / n, fz / n  # world up in T
-    # a (torch axis Z_T) in W has a_z = uz; pick R_WT rows: row 2 = u (up in T).
-    # choose the x row (world X in T) perpendicular to u and to the ... Y_W·X_T = 0 constraint:
-    # X_T in W = (R00, R10, R20) with R10 = 0 -> world Y row r1 ⟂ e_x(T): r1 = u × e_x normalised
-    r1x, r1y, r1z = uy * 0.0 - uz * 0.0, uz * 1.0 - ux * 0.0, ux * 0.0 - uy * 1.0
-    m = math.sqrt(r1x * r1x + r1y * r1y + r1z * r1z)
-    if m < 1e-6:  # torch X axis vertical: any heading
-        r1x, r1y, r1z = -uz, 0.0, ux
-        m = math.sqrt(r1x * r1x + r1z * r1z)
-    r1x, r1y, r1z = r1x / m, r1y / m, r1z / m
-    # r0 = r1 × u (world X in T)
-    r0x = r1y * uz - r1z * uy
-    r0y = r1z * ux - r1x * uz
-    r0z = r1x * uy - r1y * ux
-    if r0x > 0.0:  # X_T should point to −X_W: flip world X and Y rows
-        r0x, r0y, r0z = -r0x, -r0y, -r0z
-        r1x, r1y, r1z = -r1x, -r1y, -r1z
+    r0x, r0y, r0z = -uz * ux, -uz * uy, 1.0 - uz * uz
+    m = math.sqrt(r0x * r0x + r0y * r0y + r0z * r0z)
+    if m < 1e-6:  # pointing straight down/up: take X_T's horizontal part instead
+        r0x, r0y, r0z = 1.0 - ux * ux, -ux * uy, -ux * uz
+        m = math.sqrt(r0x * r0x + r0y * r0y + r0z * r0z)
+    r0x, r0y, r0z = r0x / m, r0y / m, r0z / m
+    # r1 = u × r0 (world Y = Z × X)
+    r1x = uy * r0z - uz * r0y
+    r1y = uz * r0x - ux * r0z
+    r1z = ux * r0y - uy * r0x
     R = np.empty((3, 3))
     R[0, 0], R[0, 1], R[0, 2] = r0x, r0y, r0z
     R[1, 0], R[1, 1], R[1, 2] = r1x, r1y, r1z
@@ -595,6 +603,14 @@ def tip_propagate(s, c, ux, uy, uz, dt):
 
 
 @njit(cache=True)
+def tip_nis(s, i, z, r2):
+    """NIS y² / S of a position measurement z of axis i, without updating."""
+    S = s[PP + 9 * i] + r2
+    y = z - s[P + i]
+    return y * y / S
+
+
+@njit(cache=True)
 def tip_update_axis(s, i, z, r2):
     """Scalar position update of axis i: y = z − p_i, H = [1, 0, 0]; Joseph form."""
     k = PP + 9 * i
@@ -688,21 +704,13 @@ def imu_step(s, c, t, gx, gy, gz, ax, ay, az, row):
             att_propagate(s, c, 0.5 * (s[OMEGA] + ox), 0.5 * (s[OMEGA + 1] + oy), 0.5 * (s[OMEGA + 2] + oz), dt)
         if s[POS_INIT] == 1.0:
             if t - s[T_TIP] <= c[C_TIP_HOLD]:
-                # tip acceleration: f_T minus the IMU's motion about the tip,
-                # α × r + ω × (ω × r) with r = t_TS (α by differences of ω; its
-                # integral telescopes, so the differencing noise does not accumulate)
-                rx_, ry_, rz_ = c[C_T_TS], c[C_T_TS + 1], c[C_T_TS + 2]
-                alx = (ox - s[OMEGA]) / dt
-                aly = (oy - s[OMEGA + 1]) / dt
-                alz = (oz - s[OMEGA + 2]) / dt
-                wrx = oy * rz_ - oz * ry_
-                wry = oz * rx_ - ox * rz_
-                wrz = ox * ry_ - oy * rx_
-                ex = aly * rz_ - alz * ry_ + (oy * wrz - oz * wry)
-                ey = alz * rx_ - alx * rz_ + (oz * wrx - ox * wrz)
-                ez = alx * ry_ - aly * rx_ + (ox * wry - oy * wrx)
-                bx, by, bz = rotate_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], fx - ex, fy - ey, fz - ez)
-                tip_propagate(s, c, bx, by, bz - c[C_G], dt)
+                # the accelerometer's tip acceleration R_WT (f_T − α × r − ω × (ω × r)) − g e_z
+                # is NOT fed in: a tilt error δ leaks g·δ (0.17 m/s² per degree), which
+                # integrates into mm/s within a tenth of a second, far above the 0.3 mm/s
+                # the travel speed needs (measured: feeding it made the speed RMSE 2-3x
+                # worse).  The tip is a vision-driven kinematic model (a = −β, β a slowly
+                # walking acceleration); the IMU serves the attitude.
+                tip_propagate(s, c, 0.0, 0.0, 0.0, dt)
                 a_s = min(1.0, dt / 0.5)
                 for i in range(3):
                     s[VS + i] += a_s * (s[V + i] - s[VS + i])
@@ -897,6 +905,20 @@ def vision_step(s, c, o, d):
             de = exp_s(v0, v1, v2)
             w2, x2, y2, z2 = mul_s(qw, qx, qy, qz, de[0], de[1], de[2], de[3])
             H[0, j] = _wrap(predict_angle(c, w2, x2, y2, z2, tx, ty, tz) - h0) / eps
+        if c[C_RAY_ONLY] != 0.0:
+            # the in-image angle measures the rotation about the viewing ray d; the
+            # other two directions only through perspective, which an unmodelled aim
+            # (tip off the plane y = 0) or a guessed tip corrupts: keep H's part along d
+            #     H ← (H d) dᵀ,  d = R_WTᵀ (p − C_W) / |p − C_W|,  C_W = −R_CWᵀ t_CW
+            cx_ = -(c[C_R_CW] * c[C_T_CW] + c[C_R_CW + 3] * c[C_T_CW + 1] + c[C_R_CW + 6] * c[C_T_CW + 2])
+            cy_ = -(c[C_R_CW + 1] * c[C_T_CW] + c[C_R_CW + 4] * c[C_T_CW + 1] + c[C_R_CW + 7] * c[C_T_CW + 2])
+            cz_ = -(c[C_R_CW + 2] * c[C_T_CW] + c[C_R_CW + 5] * c[C_T_CW + 1] + c[C_R_CW + 8] * c[C_T_CW + 2])
+            dx_, dy_, dz_ = rotate_s(qw, -qx, -qy, -qz, tx - cx_, ty - cy_, tz - cz_)
+            dn = math.sqrt(dx_ * dx_ + dy_ * dy_ + dz_ * dz_)
+            if dn > 0.0:
+                dx_, dy_, dz_ = dx_ / dn, dy_ / dn, dz_ / dn
+                hd = H[0, 0] * dx_ + H[0, 1] * dy_ + H[0, 2] * dz_
+                H[0, 0], H[0, 1], H[0, 2] = hd * dx_, hd * dy_, hd * dz_
         y = np.array([_wrap(alpha - h0)])
         sig = c[C_VIS_ANGLE] / qf
         if s[HV + 1] > 0.5:  # degraded: trust it less
@@ -978,13 +1000,36 @@ def _tip_from_vision(s, c, o, kind, qf, d):
         return
     z = (z0, z1, z2)
     r = c[C_VIS_POS] / qf
-    s[T_TIP] = o[O_T]
     if kind == 1:
+        # the tracker's own tip std (a tip placed under the arc's glare is a guess,
+        # several px off, while its axis angle stays good): σ_m = σ_px · Z_C / f_x at
+        # the tip's depth Z_C, added in quadrature; the tip quality scales it as the
+        # frame quality does.  Tip updates are then gated per axis (NIS ≤ χ²₁).
+        r2 = r * r
+        gate = 0.0
+        if c[C_TIP_SIG_PX] != 0.0:
+            sp = o[O_TSIG]
+            tq = o[O_TQ]
+            if math.isfinite(sp) and sp > 0.0:
+                zc = c[C_R_CW + 6] * z0 + c[C_R_CW + 7] * z1 + c[C_R_CW + 8] * z2 + c[C_T_CW + 2]
+                sm = sp * abs(zc) / c[C_FX]
+                if math.isfinite(tq) and tq > 0.0:
+                    sm /= min(1.0, tq)
+                r2 += sm * sm
+            gate = c[C_CHI1]
         # silhouette: x and z measured on the side plane; y = 0 as a soft prior (aim unobservable)
-        d[D_POS_INNOV] = tip_update_axis(s, 0, z[0], r * r)
-        d[D_POS_INNOV + 2] = tip_update_axis(s, 2, z[2], r * r)
+        nx = tip_nis(s, 0, z[0], r2)
+        nz = tip_nis(s, 2, z[2], r2)
+        if gate > 0.0 and (nx > gate or nz > gate):
+            d[D_POS_INNOV] = nx
+            d[D_POS_INNOV + 2] = nz
+            return
+        s[T_TIP] = o[O_T]
+        d[D_POS_INNOV] = tip_update_axis(s, 0, z[0], r2)
+        d[D_POS_INNOV + 2] = tip_update_axis(s, 2, z[2], r2)
         d[D_POS_INNOV + 1] = tip_update_axis(s, 1, 0.0, c[C_AIM_PRIOR] ** 2)
     else:
+        s[T_TIP] = o[O_T]
         for i in range(3):
             sp = o[O_SPOS + i]
             rr = sp / qf if (math.isfinite(sp) and sp > 0.0) else r

@@ -96,7 +96,9 @@ C_ACC_RANGE = 67  # accelerometer range, m/s²
 C_HEADING_SCAN = 68  # 1: fix the heading from the first silhouette angle
 C_GYRO_INTERVAL = 69  # 1: gyro sample k is the mean rate over (t_{k-1}, t_k]
 C_DRIFT_MAX = 70  # gyro-bias drift rate above which the IMU looks degraded, rad/s²
-N_COEF = 72
+C_RAY_ONLY = 71  # 1: a silhouette angle corrects only the rotation about the viewing ray
+C_TIP_SIG_PX = 72  # 1: scale the tip noise by the tracker's tip_sigma_px
+N_COEF = 74
 
 # ---- vision observation rows (batch input) ------------------------------------------
 O_T = 0  # capture time on the IMU clock (stamp − time offset), s
@@ -108,7 +110,9 @@ O_QWT = 7  # 4, marker pose rotation
 O_PWT = 11  # 3, marker pose translation (the tip)
 O_SROT = 14  # 3, rotation std (rad) from pose_cov, NaN if none
 O_SPOS = 17  # 3, translation std (m), NaN if none
-N_OBS = 20
+O_TSIG = 20  # tracker's tip std, px (NaN: not given)
+O_TQ = 21  # tracker's tip quality [0, 1] (NaN: not given)
+N_OBS = 22
 
 # ---- per-IMU-sample output rows ---------------------------------------------------------
 R_Q = 0  # 4

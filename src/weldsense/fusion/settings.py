@@ -45,6 +45,14 @@ class FusionSettings:
     * ``heading_scan`` — 1: replace the assumed initial heading by the one that best
       explains the first good silhouette angle (nearest the assumption); 0: keep the
       assumption and let the updates refine it (default 1).
+    * ``angle_ray_only`` — 1: a silhouette's in-image axis angle corrects only the
+      rotation about the camera's viewing ray (what it measures directly); the other
+      two directions it sees only through perspective, which an unmodelled aim (tip off
+      the plane y = 0) or a guessed tip corrupts (default 0: measured worse on the
+      simulator's side view, where perspective carries useful information).
+    * ``tip_sigma_from_tracker`` — 1: add the tracker's per-frame tip std
+      (``Observation.diagnostics["tip_sigma_px"]``, converted to m at the tip's depth)
+      to the tip measurement noise, and gate tip updates by their NIS (default 1).
 
     Vision update:
 
@@ -106,6 +114,8 @@ class FusionSettings:
     init_heading_std: float = 0.5
     init_bias_std: float = 0.02
     heading_scan: float = 1.0
+    angle_ray_only: float = 0.0
+    tip_sigma_from_tracker: float = 1.0
     gravity: float = 9.81
     gravity_rate_hz: float = 50.0
     acc_dir_noise: float = 0.1
@@ -120,7 +130,7 @@ class FusionSettings:
     rest_acc_std: float = 0.15
     rest_window_s: float = 0.25
     zero_rate_noise: float = 0.002
-    tip_acc_noise: float = 0.05
+    tip_acc_noise: float = 0.02
     tip_acc_bias_walk: float = 0.02
     tip_init_vel_std: float = 0.02
     tip_init_bias_std: float = 0.1

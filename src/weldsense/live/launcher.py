@@ -53,7 +53,7 @@ class LiveProcess:
 
     def _wait_http(self) -> None:
         t0 = time.monotonic()
-        while time.monotonic() - t0 < 20:
+        while time.monotonic() - t0 < 60:
             try:
                 urllib.request.urlopen(self.page_url, timeout=2).read()
                 return

@@ -575,3 +575,58 @@ def electrode_end(gray, ex, ey, ux, uy, nx, ny, s_far, inner, side, thr, skip, m
     a = prof[i - 1] - prof[i]
     f = (prof[i - 1] - half) / a if a > 0 else 0.5
     return 0.25 * (i - 1) + 0.25 * min(max(f, 0.0), 1.0)
+
+
+@njit(cache=True)
+def label_stats(labels, n, out):
+    """Area and bounding box of labels 1..n-1 in one pass (what ``cv2.connectedComponentsWithStats``
+    returns, without its cost): out[k] = (x, y, w, h, area), rows 0..n-1 of an (N, 5) int64 array."""
+    h, w = labels.shape
+    for k in range(n):
+        out[k, 0] = w
+        out[k, 1] = h
+        out[k, 2] = -1
+        out[k, 3] = -1
+        out[k, 4] = 0
+    for y in range(h):
+        for x in range(w):
+            k = labels[y, x]
+            if k <= 0:
+                continue
+            if x < out[k, 0]:
+                out[k, 0] = x
+            if x > out[k, 2]:
+                out[k, 2] = x
+            if y < out[k, 1]:
+                out[k, 1] = y
+            if y > out[k, 3]:
+                out[k, 3] = y
+            out[k, 4] += 1
+    for k in range(n):
+        if out[k, 4] > 0:
+            out[k, 2] = out[k, 2] - out[k, 0] + 1
+            out[k, 3] = out[k, 3] - out[k, 1] + 1
+        else:
+            out[k, 2] = 0
+            out[k, 3] = 0
+    return n
+
+
+@njit(cache=True)
+def frame_photometry(img, step, channel, sat_level):
+    """Mean grey level and fraction of pixels >= sat_level over every ``step``-th pixel of a
+    frame (HxW, or HxWxC using ``channel``) -- the flash test's inputs, in one pass."""
+    h, w = img.shape[0], img.shape[1]
+    acc = 0.0
+    nsat = 0
+    n = 0
+    for y in range(0, h, step):
+        for x in range(0, w, step):
+            v = img[y, x, channel] if img.ndim == 3 else img[y, x]
+            acc += v
+            if v >= sat_level:
+                nsat += 1
+            n += 1
+    if n == 0:
+        return 0.0, 0.0
+    return acc / n, nsat / n

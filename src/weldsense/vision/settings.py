@@ -41,7 +41,7 @@ class TrackerSettings:
     # -- region of interest (speed) ---------------------------------------------------------------
     roi: bool = True  # search around the last observation; full frame when lost
     roi_margin_frac: float = 0.05  # least ROI margin as a fraction of the expected torch length
-    roi_motion_k: float = 3.0  # ROI margin at least this many times the last per-frame motion of tip/tail (px)
+    roi_motion_k: float = 3.0  # ROI margin at least this many times the silhouette's last per-frame motion (px)
     keep_score_frac: float = 0.5  # tracking keeps last frame's threshold while the blob scores >= this x usual
     anchor_score: float = 0.1  # a found blob scoring this keeps the ROI on it even when flagged
     accept_score: float = 0.8  # a candidate scoring this ends the threshold search early

@@ -1,7 +1,9 @@
 """The thesis's silhouette pipeline (METHODS.md V3-V9) as a per-frame tracker.
 
 Per frame, inside a region of interest (ROI) around the last place the torch was
-found (the full frame when lost for ``max_misses`` frames):
+found, its margin the larger of ``roi_margin_frac`` of the torch's length and
+``roi_motion_k`` times the silhouette's last per-frame motion (the full frame when
+lost for ``max_misses`` frames):
 
 1. V3 denoise: ``cv2.GaussianBlur`` (3x3, σ = 1.5, BORDER_REFLECT) on the grey ROI
    (BGR frames are converted only inside the ROI).
@@ -33,7 +35,8 @@ found (the full frame when lost for ``max_misses`` frames):
 7. The tip: the silhouette's plate-side end (sub-pixel) plus the torch body beyond it
    (cup, nozzle) found on a colour-contrast profile along the axis against the sides
    (sides taken along the plate line, so lines on the work piece cancel); under the
-   arc's glare the learned distance from the silhouette's end is used
+   arc's glare the learned distance from the silhouette's end is used, moved on by the
+   visible length the glare ate and capped at the work surface (the plate's image line)
    (``diagnostics["tip_observed"]``, ``diagnostics["tip_sigma_px"]``).  Beyond the
    body's end the thin electrode is followed on its own narrow profile
    (:func:`kernels.electrode_end`, window from ``electrode_radius_m`` and search
@@ -49,7 +52,9 @@ found (the full frame when lost for ``max_misses`` frames):
    ``diagnostics["tip_sigma_px"]``.
 
 Buffers are allocated once for the full frame; the ROI steps work on views of
-them through OpenCV's ``dst=`` arguments.
+them through OpenCV's ``dst=`` arguments.  Component statistics, the flash test's
+photometry and the tip's ray-plane intersection are small numba / in-place steps (no
+per-frame array allocations beyond the Observation itself).
 """
 
 from __future__ import annotations
@@ -128,6 +133,9 @@ class SilhouetteTracker:
         self._mask = np.zeros((H, W), np.uint8)
         self._tmp = np.zeros((H, W), np.uint8)
         self._labels = np.zeros((H, W), np.int32)
+        self._labels_best = np.zeros((H, W), np.int32)
+        self._uv1 = None  # (1, 1, 2) pixel buffer of _tip_world
+        self._stats = np.zeros((256, 5), np.int64)  # per-label (x, y, w, h, area), grown on demand
         self._hist = np.zeros((256, 1), np.float32)
         self._peaks = np.zeros(4)
         self._prof = np.zeros(4 * (W + H))
@@ -263,9 +271,7 @@ class SilhouetteTracker:
         s, st = self.s, self.state
         self._img = self._check(image)
         # whole-frame photometry for the flash test (every 8th pixel; green ~ luminance)
-        sub = self._img[::8, ::8, 1] if self._img.ndim == 3 else self._img[::8, ::8]
-        self._frame_mean = float(sub.mean())
-        self._frame_sat = float(np.count_nonzero(sub >= 250)) / sub.size
+        self._frame_mean, self._frame_sat = kernels.frame_photometry(self._img, 8, 1, 250)
         x0, y0, w, h, full = self._roi()
         self._to_gray(x0, y0, w, h)
         obs = self._search(t, x0, y0, w, h)
@@ -361,9 +367,11 @@ class SilhouetteTracker:
         s, st = self.s, self.state
         mask = self._mask[y0 : y0 + h, x0 : x0 + w]
         labels = self._labels[y0 : y0 + h, x0 : x0 + w]
-        n, _, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
-            mask, 8, cv2.CV_32S, cv2.CCL_GRANA, labels=labels
-        )
+        n, _ = cv2.connectedComponentsWithAlgorithm(mask, 8, cv2.CV_32S, cv2.CCL_GRANA, labels=labels)
+        if n > len(self._stats):
+            self._stats = np.zeros((2 * n, 5), np.int64)
+        stats = self._stats
+        kernels.label_stats(labels, n, stats)
         exp_w = self.exp_width or st.ref_width or None
         exp_l = self.exp_length or None
         min_area = 20.0
@@ -371,10 +379,10 @@ class SilhouetteTracker:
             min_area = max(min_area, s.min_area_frac * exp_w * exp_w * 2 * s.min_elongation)
         out = []
         for k in range(1, n):
-            area = float(stats[k, cv2.CC_STAT_AREA])
+            area = float(stats[k, 4])
             if area < min_area:
                 continue
-            bx, by, bw, bh = (int(v) for v in stats[k, :4])
+            bx, by, bw, bh = int(stats[k, 0]), int(stats[k, 1]), int(stats[k, 2]), int(stats[k, 3])
             m00, cx, cy, mu20, mu02, mu11 = kernels.component_moments(labels, k, bx, by, bw, bh)
             th, length, width = moments_axis(m00, mu20, mu02, mu11)
             if not math.isfinite(th) or width <= 0:
@@ -470,21 +478,24 @@ class SilhouetteTracker:
             trials += [(pol, v) for v in self._thresholds(lv, pol, x0, y0, w, h) if (pol, v) != last]
         best = None
         last = None
+        # good enough to stop: a clear torch, or (tracking) one scoring as it usually does
+        enough = min(s.accept_score, s.keep_score_frac * st.ref_score) if tracking else s.accept_score
+        labels = self._labels[y0 : y0 + h, x0 : x0 + w]
+        saved = self._labels_best[y0 : y0 + h, x0 : x0 + w]
         for pol, thr in trials:
-            if best is not None and best[0].score >= s.accept_score:
-                break  # a clear torch: the other candidates cannot do much better
+            if best is not None and best[0].score >= enough:
+                break  # the other candidates cannot do much better
             self._segment(x0, y0, w, h, pol, thr)
             cands = self._candidates(x0, y0, w, h)
             last = (pol, thr)
             if cands and (best is None or cands[0].score > best[0].score):
                 best = (cands[0], pol, thr, len(cands))
+                np.copyto(saved, labels)  # keep the winner's labels (later trials overwrite them)
         if best is None:
             return None
         c, pol, thr, ncand = best
-        if (pol, thr) != last:  # a later trial overwrote the buffers: redo the winner
-            self._segment(x0, y0, w, h, pol, thr)
-            cands = self._candidates(x0, y0, w, h)
-            c, ncand = cands[0], len(cands)
+        if (pol, thr) != last:  # a later trial overwrote the buffers: restore the winner's labels
+            np.copyto(labels, saved)
         return self._measure(t, c, pol, thr, ncand, lv, x0, y0, w, h)
 
     def _measure(self, t, c, pol, thr, ncand, lv, x0, y0, w, h):
@@ -690,9 +701,9 @@ class SilhouetteTracker:
     def _plate_dir(self, u):
         """Unit image direction of the plate line (the weld axis X_W) at column u."""
         i = min(max(int(round(u)), 2), self.W - 3)
-        d = np.array([4.0, self.plate_v[i + 2] - self.plate_v[i - 2]])
-        d /= np.hypot(*d)
-        return float(d[0]), float(d[1])
+        dv = float(self.plate_v[i + 2] - self.plate_v[i - 2])
+        n = math.hypot(4.0, dv)
+        return 4.0 / n, dv / n
 
     def _glare_near(self, p, lv):
         """Saturated pixels within a window around p (the arc hides the electrode)."""
@@ -800,10 +811,28 @@ class SilhouetteTracker:
             self._set_open_kernel(st.ref_width)
 
     def _tip_world(self, tip):
+        """The tip on the side plane y = 0 of W: the undistorted ray d = R_WC [x, y, 1] from the
+        camera centre c meets y = 0 at λ = −c_y / d_y (:func:`ray_plane_y0`, without its
+        per-call allocations)."""
         cam = self.camera
         if cam.T_WC is None:
             return None
-        return ray_plane_y0(cam, tip)
+        if self._uv1 is None:
+            self._uv1 = np.zeros((1, 1, 2))
+            self._R_WC = np.ascontiguousarray(cam.T_WC[:3, :3])
+            self._c_W = cam.T_WC[:3, 3].copy()
+        self._uv1[0, 0, 0], self._uv1[0, 0, 1] = tip
+        xy = cv2.undistortPoints(self._uv1, cam.K, cam.dist)[0, 0]
+        R, c = self._R_WC, self._c_W
+        d = R[:, 0] * xy[0] + R[:, 1] * xy[1] + R[:, 2]
+        if abs(d[1]) < 1e-12:
+            return None
+        lam = -c[1] / d[1]
+        if lam <= 0:
+            return None
+        p = c + lam * d
+        p[1] = 0.0
+        return p
 
 
 def ray_plane_y0(camera: CameraModel, uv) -> np.ndarray | None:
