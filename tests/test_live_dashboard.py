@@ -41,7 +41,7 @@ READ_PAGE = """() => {
     out[q] = {state: el.dataset.state, arrow: el.dataset.arrow, text: el.querySelector('.num').textContent,
               advice: el.querySelector('.text').textContent};
   }
-  const m = window.weldsense.latest();
+  const m = window.weldsense.shown();  // the message the gauges were drawn from
   out.seq = m ? m.seq : null;
   out.values = m ? Object.fromEntries(Object.entries(m.quantities).map(([k, v]) => [k, v.value])) : {};
   out.latency = document.getElementById('latency').textContent;

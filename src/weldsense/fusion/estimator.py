@@ -71,6 +71,7 @@ def pack_coefficients(settings: FusionSettings, geometry: Geometry, use_vision: 
     c[L.C_RAY_ONLY] = 1.0 if s.angle_ray_only else 0.0
     c[L.C_TIP_SIG_PX] = 1.0 if s.tip_sigma_from_tracker else 0.0
     c[L.C_GYRO_INTERVAL] = 1.0 if s.gyro_interval_mean else 0.0
+    c[L.C_DECOUPLE_HEADING] = 1.0 if s.decouple_heading else 0.0
     c[L.C_DRIFT_MAX] = s.bias_drift_max
     c[L.C_HSTAY] = s.health_stay
     c[L.C_HOK] = s.health_ok

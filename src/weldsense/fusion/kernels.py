@@ -90,6 +90,7 @@ from .layout import (
     C_CHI3,
     C_CX,
     C_CY,
+    C_DECOUPLE_HEADING,
     C_DIST,
     C_DRIFT_MAX,
     C_FX,
@@ -313,6 +314,24 @@ def att_update(s, H, y, R, gate):
     Explicit loops (m <= 3, 6 states): BLAS calls on such tiny matrices cost more
     than the arithmetic.
     """
+    return att_update_proj(s, H, y, R, gate, 0.0, 0.0, 0.0)
+
+
+@njit(cache=True)
+def att_update_proj(s, H, y, R, gate, ux, uy, uz):
+    """:func:`att_update` whose attitude correction is kept off the unit direction u (in T).
+
+    With u ≠ 0 the gain's attitude rows are projected, K_θ ← (I − u uᵀ) K_θ, so the
+    update cannot rotate the estimate about u.  The gravity update uses u = h (world
+    up in T): gravity carries no information about the heading (H u = [h]× h = 0),
+    and the optimal gain moves the heading only through the cross-covariance the weak
+    heading information of vision has built — which turns every bias of the gravity
+    direction (accelerometer bias and misalignment, the tangential acceleration of a
+    turning torch) into a heading error of several degrees, amplified by 1/sin(travel
+    angle) (measured: 2° → 5° in 2.5 s of vision dropout).  Accelerometer-decoupled
+    heading is what VQF and x-io Fusion do; the Joseph form below keeps P consistent
+    with any gain, this suboptimal one included.
+    """
     m = y.shape[0]
     PHt = np.zeros((6, m))
     for i in range(6):
@@ -342,6 +361,13 @@ def att_update(s, H, y, R, gate):
             for k in range(m):
                 acc += PHt[i, k] * Si[k, j]
             K[i, j] = acc
+    if ux != 0.0 or uy != 0.0 or uz != 0.0:
+        # K_θ ← (I − u uᵀ) K_θ
+        for j in range(m):
+            d = ux * K[0, j] + uy * K[1, j] + uz * K[2, j]
+            K[0, j] -= d * ux
+            K[1, j] -= d * uy
+            K[2, j] -= d * uz
     dx = np.zeros(6)
     for i in range(6):
         acc = 0.0
@@ -552,6 +578,9 @@ def gravity_update(s, c, fx, fy, fz):
     H[2, 1] = hx
     sig = c[C_ACC_DIR] ** 2 + (dev / c[C_G]) ** 2
     R = np.eye(3) * sig
+    # heading decoupled from gravity: no correction about h (see att_update_proj)
+    if c[C_DECOUPLE_HEADING] != 0.0:
+        return att_update_proj(s, H, y, R, c[C_CHI2], hx, hy, hz)
     return att_update(s, H, y, R, c[C_CHI2])
 
 

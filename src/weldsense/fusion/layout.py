@@ -98,6 +98,7 @@ C_GYRO_INTERVAL = 69  # 1: gyro sample k is the mean rate over (t_{k-1}, t_k]
 C_DRIFT_MAX = 70  # gyro-bias drift rate above which the IMU looks degraded, rad/s²
 C_RAY_ONLY = 71  # 1: a silhouette angle corrects only the rotation about the viewing ray
 C_TIP_SIG_PX = 72  # 1: scale the tip noise by the tracker's tip_sigma_px
+C_DECOUPLE_HEADING = 73  # 1: the gravity update never rotates the estimate about the vertical
 N_COEF = 74
 
 # ---- vision observation rows (batch input) ------------------------------------------

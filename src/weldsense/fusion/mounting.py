@@ -116,7 +116,11 @@ def mounting_from_silhouette(t, gyr, acc, obs, camera, torch_length_m, settings=
     if len(obs) < 30 or camera is None or camera.T_WC is None:
         return None
     obs = obs[:: max(1, len(obs) // 200)]
-    est = FusionEstimator(settings or FusionSettings(), Geometry(R_TS=np.eye(3), camera=camera), use_vision=False)
+    # IMU only, the gravity update's heading correction kept (decouple_heading=0): with no
+    # vision there is no vision-built heading-tilt correlation for a biased gravity to
+    # exploit, only the legitimate one with the gyro bias (measured on 4 gtaw-side seeds:
+    # neither choice is better throughout, this one is the established behaviour)
+    est = FusionEstimator(settings or FusionSettings(decouple_heading=0.0), Geometry(R_TS=np.eye(3), camera=camera), use_vision=False)
     fo = est.run(t, gyr, acc)
     tc = np.array([o[0] for o in obs])
     k = np.clip(np.searchsorted(t, tc), 0, len(t) - 1)

@@ -32,8 +32,12 @@ def att_propagate(s, c, w, dt):
     return s
 
 
-def att_update(s, H, y, R, gate):
-    """Kalman update with the Joseph form; returns (new state, NIS)."""
+def att_update(s, H, y, R, gate, keep_off=None):
+    """Kalman update with the Joseph form; returns (new state, NIS).
+
+    ``keep_off``: unit direction u (in T) the attitude correction is kept off,
+    K_θ ← (I − u uᵀ) K_θ (the gravity update's decoupled heading).
+    """
     s = s.copy()
     P = s[L.PA : L.PA + 36].reshape(6, 6)
     S = H @ P @ H.T + R
@@ -41,6 +45,9 @@ def att_update(s, H, y, R, gate):
     if gate > 0 and nis > gate:
         return s, nis
     K = P @ H.T @ np.linalg.inv(S)
+    if keep_off is not None:
+        u = np.asarray(keep_off, float)
+        K[:3] = (np.eye(3) - np.outer(u, u)) @ K[:3]
     dx = K @ y
     A = np.eye(6) - K @ H
     Pn = A @ P @ A.T + K @ R @ K.T
@@ -52,7 +59,7 @@ def att_update(s, H, y, R, gate):
 
 
 def gravity_update(s, c, f):
-    """z = f/|f|, h = R_WTᵀ e_z, H = [[h]×, 0], σ² = σ_dir² + (| |f| − g | / g)²."""
+    """z = f/|f|, h = R_WTᵀ e_z, H = [[h]×, 0], σ² = σ_dir² + (| |f| − g | / g)²; no correction about h."""
     n = np.linalg.norm(f)
     dev = abs(n - c[L.C_G])
     if dev > c[L.C_ACC_REJ]:
@@ -61,7 +68,7 @@ def gravity_update(s, c, f):
     h = quat.to_matrix(q).T @ np.array([0.0, 0.0, 1.0])
     H = np.hstack([skew(h), np.zeros((3, 3))])
     R = np.eye(3) * (c[L.C_ACC_DIR] ** 2 + (dev / c[L.C_G]) ** 2)
-    return att_update(s, H, np.asarray(f) / n - h, R, c[L.C_CHI2])
+    return att_update(s, H, np.asarray(f) / n - h, R, c[L.C_CHI2], keep_off=h if c[L.C_DECOUPLE_HEADING] else None)
 
 
 def tip_propagate(s, c, u, dt):

@@ -41,6 +41,14 @@ class FusionSettings:
       turning torch, α × r, tilts the measured gravity by several mrad, so vision
       should dominate the tilt while it is there).
     * ``acc_reject`` — reject the gravity update when ||f| − g| exceeds this, m/s² (0.8).
+    * ``decouple_heading`` — 1: the gravity update never rotates the estimate about the
+      vertical (its gain is projected off it, as VQF and x-io Fusion keep the heading
+      free of the accelerometer).  Gravity carries no heading information; the optimal
+      gain moves the heading only through the cross-covariance that vision's weak
+      side-view heading information builds, which turned the few-tenths-of-a-degree bias
+      of the gravity direction (accelerometer bias, misalignment, tangential
+      acceleration) into heading errors of 2–5° and, once the torch turned, travel-angle
+      errors of 1.6° (default 1).
 
     * ``heading_scan`` — 1: replace the assumed initial heading by the one that best
       explains the first good silhouette angle (nearest the assumption); 0: keep the
@@ -120,6 +128,7 @@ class FusionSettings:
     gravity_rate_hz: float = 50.0
     acc_dir_noise: float = 0.1
     acc_reject: float = 0.8
+    decouple_heading: float = 1.0
     vision_angle_noise: float = 0.01
     vision_pose_rot_noise: float = 0.01
     vision_pos_noise: float = 0.0005

@@ -354,7 +354,9 @@ class Engine:
 
     # -- passes ---------------------------------------------------------------------------
     def start_pass(self, welder: str | None = None) -> PassInfo:
-        with self._lock:
+        # lock order everywhere: _proc_lock, then _lock (the engine thread holds _proc_lock
+        # while handling an event and takes _lock to publish)
+        with self._proc_lock, self._lock:
             if self.current is not None:
                 raise ConfigError(f"pass {self.current.id} is still recording; stop it first")
             if self.record_root is None:
@@ -372,22 +374,20 @@ class Engine:
             camera = self.camera if self.vision else None
             recorder = _Recorder(info, rig, self.imu_sensor, camera, self.settings.frames,
                                  self.settings.record_estimates)
-            with self._proc_lock:
-                self._recorder = recorder
-                self._new_processor()
-                self.current = info
+            self._recorder = recorder
+            self._new_processor()
+            self.current = info
             self.passes.append(info)
             self.events.clear()
             log.info("pass %s: recording to %s", pid, info.path)
             return info
 
     def stop_pass(self, process: bool | None = None) -> PassInfo | None:
-        with self._lock:
-            with self._proc_lock:
-                info, rec = self.current, self._recorder
-                if info is None:
-                    return None
-                self.current, self._recorder = None, None
+        with self._proc_lock, self._lock:
+            info, rec = self.current, self._recorder
+            if info is None:
+                return None
+            self.current, self._recorder = None, None
         info.stopped_wall = time.time()
         rec.close()
         if rec.error:

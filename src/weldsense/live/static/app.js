@@ -9,6 +9,7 @@
   let config = null;
   let latest = null;
   let drawn = -1;
+  let drawnMsg = null;  // the message the gauges show now
   let ws = null;
   let retry = 500;
   const history = [];  // {t, v: {q: value}}
@@ -86,6 +87,7 @@
     passState(m);
     if (m.seq === drawn) return;  // nothing new to plot: health and pass state only
     drawn = m.seq;
+    drawnMsg = m;
     if (m.t_ns === null) return;  // nothing estimated yet
     const now = Date.now();
     if (m.wall_ms) {
@@ -247,6 +249,6 @@
   }
 
   window.weldsense = { latest: function () { return latest; }, config: function () { return config; },
-    beeps: function () { return beeps; } };
+    shown: function () { return drawnMsg; }, beeps: function () { return beeps; } };
   connect();
 })();
