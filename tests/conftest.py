@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+
+# Tests (and the commands they start) never write into the user's own pass history.
+os.environ["WELDSENSE_HISTORY"] = str(Path(tempfile.mkdtemp(prefix="weldsense-test-history-")) / "history.db")
 
 
 def shared_data_dir() -> Path:

@@ -44,3 +44,18 @@ def test_demo_refuses_a_folder_holding_other_files(tmp_path, capsys):
     assert main(["demo", "--out", str(out), "--duration", "4", "--no-history"]) == 2
     assert "--force" in capsys.readouterr().err
     assert (out / "thesis.docx").read_text() == "precious"
+
+
+def test_process_enters_the_fused_pass_into_the_history(sim_session, tmp_path):
+    from weldsense.report.history import History
+
+    session = sim_session("gtaw-side", seed=4, duration_s=6.0)
+    db = tmp_path / "h.db"
+    common = ["--history", str(db), "--welder", "ada"]
+    assert main(["process", str(session), "--out", str(tmp_path / "a"), *common]) == 0
+    assert main(["process", str(session), "--out", str(tmp_path / "b"), "--sensors", "imu", *common]) == 0
+    passes = History(db).passes()
+    assert len(passes) == 1  # the IMU-only comparison run is not a pass of record
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert passes[0]["welder"] == "ada"
+    assert passes[0]["score"] == summary["score"]

@@ -16,6 +16,9 @@ def add_arguments(p):
     p.add_argument("--method", default="fusion", choices=["fusion", "thesis"], help="fusion (Kalman filter, default) or thesis")
     p.add_argument("--rate", type=float, default=None, metavar="HZ", help="output rate (default: every IMU sample)")
     p.add_argument("--imu-calib", default=None, metavar="YAML", help="IMU calibration from `weldsense calibrate-imu`")
+    p.add_argument("--welder", default=None, help="welder name for the history (default: weld.yaml's welder)")
+    p.add_argument("--history", default=None, metavar="DB", help="history database (default: $WELDSENSE_HISTORY or ~/.local/share/weldsense/history.db)")
+    p.add_argument("--no-history", action="store_true", help="do not enter the pass into the history")
     p.add_argument("--force", action="store_true", help="overwrite an output folder that holds something")
 
 
@@ -34,6 +37,12 @@ def run(args) -> int:
     out = prepare_output_dir(args.out, force=args.force)
     result = process(session, sensors=sensors, method=args.method, imu_calibration=args.imu_calib, progress=True, rate_hz=args.rate)
     result.write(out)
+    if not args.no_history and "vision" in sensors and "imu" in sensors and args.method == "fusion":
+        # only the full estimate is a pass of record; comparison modes stay out of the history
+        from ..report.history import record_pass
+
+        welder = args.welder or session.rig.welder or "unknown"
+        record_pass(result.summary, out, session.path, welder, history_path=args.history)
     s = result.summary
     print(f"processed {s['duration_s']:.1f} s, {s['samples']} rows -> {out}")
     if s.get("time_offset_s") is not None:

@@ -310,18 +310,40 @@ class PngFrames:
     def __init__(self, root: Path, names: list[str], t_ns: np.ndarray, t0: int, line_of):
         self.root, self.names, self.t_ns, self.t0, self.line_of = root, names, t_ns, t0, line_of
 
-    def __call__(self, start: int = 0, stop: int | None = None):
+    #: frames decoded ahead of the consumer on a worker thread (cv2.imread releases the GIL,
+    #: so decoding overlaps with tracking on a second core); bounded, so memory stays small
+    read_ahead = 4
+
+    def _read(self, i):
         import cv2
 
+        rel = f"{L.CAM_FRAMES}/{self.names[i]}"
+        image = cv2.imread(str(self.root / rel), cv2.IMREAD_ANYCOLOR)
+        if image is None:
+            raise SessionError(
+                f"{rel} (listed in {L.CAM_CSV} line {self.line_of(i)}): cannot be decoded as an image"
+            )
+        return image
+
+    def __call__(self, start: int = 0, stop: int | None = None):
+        from collections import deque
+        from concurrent.futures import ThreadPoolExecutor
+
         t = _seconds(self.t_ns, self.t0)
-        for i in range(*slice(start, stop).indices(len(self.names))):
-            rel = f"{L.CAM_FRAMES}/{self.names[i]}"
-            image = cv2.imread(str(self.root / rel), cv2.IMREAD_ANYCOLOR)
-            if image is None:
-                raise SessionError(
-                    f"{rel} (listed in {L.CAM_CSV} line {self.line_of(i)}): cannot be decoded as an image"
-                )
-            yield float(t[i]), image
+        order = iter(range(*slice(start, stop).indices(len(self.names))))
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="png-read") as pool:
+            pending: deque = deque()
+            for i in order:
+                pending.append((i, pool.submit(self._read, i)))
+                if len(pending) > self.read_ahead:
+                    break
+            while pending:
+                i, fut = pending.popleft()
+                image = fut.result()  # re-raises the SessionError of a bad frame, in order
+                nxt = next(order, None)
+                if nxt is not None:
+                    pending.append((nxt, pool.submit(self._read, nxt)))
+                yield float(t[i]), image
 
 
 class VideoFrames:
