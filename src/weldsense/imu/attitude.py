@@ -668,38 +668,8 @@ def _batch_loop(step, s, c, gyr, acc, mag, dt, q, bias, flags, innov):
         innov[k, 0], innov[k, 1] = s[S_INNOV], s[S_INNOV + 1]
 
 
-@njit(cache=True)
-def _batch_nb(s, c, gyr, acc, mag, dt, q, bias, flags, innov):
-    n = gyr.shape[0]
-    for k in range(n):
-        f = _step(
-            s,
-            c,
-            gyr[k, 0],
-            gyr[k, 1],
-            gyr[k, 2],
-            acc[k, 0],
-            acc[k, 1],
-            acc[k, 2],
-            mag[k, 0],
-            mag[k, 1],
-            mag[k, 2],
-            dt[k],
-        )
-        qw, qx, qy, qz = mul_s(
-            s[S_QC],
-            s[S_QC + 1],
-            s[S_QC + 2],
-            s[S_QC + 3],
-            s[S_QG],
-            s[S_QG + 1],
-            s[S_QG + 2],
-            s[S_QG + 3],
-        )
-        q[k, 0], q[k, 1], q[k, 2], q[k, 3] = qw, qx, qy, qz
-        bias[k, 0], bias[k, 1], bias[k, 2] = s[S_B], s[S_B + 1], s[S_B + 2]
-        flags[k] = f
-        innov[k, 0], innov[k, 1] = s[S_INNOV], s[S_INNOV + 1]
+# the same loop compiled: numba takes the compiled step as a first-class function argument
+_batch_nb = njit(cache=True)(_batch_loop)
 
 
 @dataclass
@@ -831,7 +801,7 @@ class AttitudeFilter:
         if reference:
             _batch_loop(_step.py_func, self._s, self._c, gyr, acc, mag, dts, q, bias, flags, innov)
         else:
-            _batch_nb(self._s, self._c, gyr, acc, mag, dts, q, bias, flags, innov)
+            _batch_nb(_step, self._s, self._c, gyr, acc, mag, dts, q, bias, flags, innov)
         # the correction angle of each sample, |r| Ts (small-angle), outside the hot loop
         innov[:, 2] = np.hypot(innov[:, 0], innov[:, 1]) * dts
         if n:
