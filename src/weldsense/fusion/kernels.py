@@ -37,7 +37,9 @@ Corrections:
 
 * gravity (tilt): z = f̄ / |f̄| (averaged specific force in T), h = R_WTᵀ e_z,
   H = [[h]×, 0]; skipped ("acceleration rejected") when | |f̄| − g | > acc_reject,
-  σ grows with | |f̄| − g |.
+  σ grows with | |f̄| − g |.  With decouple_heading the gain's attitude rows are
+  projected off h, K_θ ← (I − h hᵀ) K_θ: gravity never rotates the estimate about the
+  vertical (it carries no heading information; see :func:`att_update_proj`).
 * zero rate at rest: z = ω̄_meas (in T), h = b, H = [0, I].
 * silhouette: z = α, the in-image angle of the torch axis; h = atan2(Δv, Δu) of the
   tip p and the tail p − L a (a = R_WT e_z) projected through the full camera model
