@@ -72,9 +72,9 @@ def test_behaviour_from_simulator_truth(sim_session, seed):
         ]
         assert len(hits) == 1, (s, r["shifts"])
         assert _rel(hits[0]["size"], s["size"]) < 0.2
-        assert (
-            _rel(hits[0]["tau_s"], s["tau_s"]) < 0.25
-        )  # the sim's 0.12 s rise is not in the model
+        # the fit models the slip's rise (minimum-jerk, T_r estimated) before the first-order
+        # return, so the sim's rise does not bias τ; what is left is the 0.05-0.5 Hz wander
+        assert _rel(hits[0]["tau_s"], s["tau_s"]) < 0.2
     # no angle shift where the simulator made none
     for e in r["shifts"]:
         if e["quantity"] in chan.values():

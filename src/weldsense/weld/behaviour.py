@@ -3,7 +3,8 @@
 The welder is modelled, per quantity x (travel/work angle, speed, CTWD, aim), as
 
     x(t) = target + offset + drift·(t - t_start)                  habit and fatigue
-         + Σ_i H(t - t_i) [r_i + (Δ_i - r_i) exp(-(t - t_i)/τ_i)]   sudden shifts, corrected with τ_i
+         + Σ_i ρ_i(t - t_i) [r_i + (Δ_i - r_i) e^{-max(t - t_i - T_i, 0)/τ_i}]   sudden shifts
+           (ρ_i: the slip, a minimum-jerk rise 0 -> 1 over T_i s), corrected with τ_i
          + A_w sin(2π f_w t + φ_w)                                weave (aim, p_y)
          + tremor (6-12 Hz, angles) + noise
 
@@ -21,9 +22,9 @@ Methods (all on the longest arc-on run, resampled to a uniform grid):
   amplitude = sqrt(2 P), RMS = sqrt(P).
 * shifts: a windowed mean difference d(t) = mean(s[t, t+w]) - mean(s[t-w, t]) of
   the smoothed signal s; peaks of |d| above max(k·σ_d, ¼ band width) are
-  change points; each is fitted with the first-order correction model above
-  (variable projection: c, r, Δ linear, t_i and τ searched), time to correct
-  (90 %) = τ ln 10.
+  change points; each is fitted with the rise-plus-first-order correction model above
+  (variable projection: c, r, Δ linear; t_i, T_i and τ searched), time to correct
+  (90 % of the return from the peak) = τ ln 10.
 * drift and offset: a least-squares line through x over arc-on time outside the
   shift recovery windows: slope = drift, intercept at t_start - target = offset.
 * correction (whole pass): an AR(1) model of the smoothed deviation sampled at
@@ -53,7 +54,9 @@ class BehaviourSettings:
     tremor_band_hz = (6, 12); tremor_floor_band_hz = (14, 20); tremor_min_amp_deg = 0.15;
     shift_window_s = 0.15 (w of the step detector); shift_k = 5 (threshold in robust σ of d);
     shift_min_frac = 0.15 (minimum step as a fraction of the band width);
-    shift_fit_s = 6 (fit window after a shift); ar_rate_hz = 10; min_run_s = 3;
+    shift_fit_s = 6 (fit window after a shift); shift_pre_s = 2 (baseline window before it:
+    the baseline c trades off against τ, so slow wander in a short baseline biases τ);
+    ar_rate_hz = 10; min_run_s = 3;
     speed_window_s = 0.5: the causal window the travel speed was smoothed with (DESIGN §3);
     the correction model is passed through the same filter before it is fitted to the speed
     (None: fit the step model to the speed as it is).
@@ -69,6 +72,7 @@ class BehaviourSettings:
     shift_k: float = 5.0
     shift_min_frac: float = 0.15
     shift_fit_s: float = 6.0
+    shift_pre_s: float = 2.0
     ar_rate_hz: float = 10.0
     min_run_s: float = 3.0
     speed_window_s: float | None = 0.5
@@ -231,19 +235,44 @@ def _smooth(x, fs, window_s):
     return uniform_filter1d(x, n, mode="nearest") if n > 1 else x
 
 
+def _minimum_jerk(s):
+    """Smooth 0 -> 1 movement profile 10 s³ - 15 s⁴ + 6 s⁵ on [0, 1], flat outside."""
+    s = np.clip(s, 0.0, 1.0)
+    return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+def _shift_columns(u, tau, rise):
+    """Columns (h - e, e) of the shift model at u = t - t0 for a rise of ``rise`` s.
+
+        ρ(u) = m(u / T_r)   (m: minimum-jerk 0 -> 1 profile; ρ = H(u) when T_r = 0)
+        e(u) = ρ(u) exp(-max(u - T_r, 0)/τ),   h(u) = ρ(u)
+    """
+    h = (u >= 0).astype(float) if rise <= 0 else _minimum_jerk(u / rise)
+    e = h * np.exp(-np.clip(u - max(rise, 0.0), 0, None) / tau)
+    return h - e, e
+
+
 def fit_correction(
-    t, x, t_guess, fit_s=6.0, pre_s=1.0, search_s=0.3, prefilter=None, free_residual=False
-):
-    """Fit x = c + H(t - t0)[r + (Δ - r) exp(-(t - t0)/τ)] around a shift near ``t_guess``.
+    t, x, t_guess, fit_s=6.0, pre_s=1.0, search_s=0.3, prefilter=None, free_residual=False,
+    max_rise_s=0.5,
+):  # fmt: skip
+    """Fit a shift and its correction around a shift near ``t_guess``:
+
+        x = c + ρ(t - t0)[r + (Δ - r) exp(-max(t - t0 - T_r, 0)/τ)]
+
+    ρ is the slip itself: a smooth minimum-jerk movement from 0 to 1 over the rise time
+    T_r (a human hand does not jump; T_r = 0 is the ideal step H), after which the
+    welder's first-order correction returns it with τ. Δ is the size at the peak.
 
     ``x`` should have the slow drift removed already (see :func:`analyse`).
-    Variable projection: for given (t0, τ) the model is linear in (c, r, Δ - r)
-    and solved by least squares; t0 is searched on a grid (one sample step,
-    ±search_s) and τ by a bounded scalar minimisation of the residual.
+    Variable projection: for given (t0, T_r, τ) the model is linear in (c, r, Δ - r)
+    and solved by least squares. First the step model (T_r = 0): t0 on a grid (one
+    sample step, ±search_s) and τ by a bounded scalar minimisation; then (t0, T_r, ln τ)
+    are refined together by Nelder-Mead from there (T_r in [0, max_rise_s]; 0 disables).
     ``prefilter(t, column)`` — a linear filter the measurement went through (e.g. the
     causal slope window of the travel speed) — is applied to each model column first,
     so the fit sees the model exactly as the data were smoothed.
-    Returns dict(t0, size Δ, residual r, tau_s, rms) or None.
+    Returns dict(t0 (onset), rise_s T_r, size Δ, residual r, tau_s, rms) or None.
     """
     t = np.asarray(t, float)
     x = np.asarray(x, float)
@@ -255,11 +284,9 @@ def fit_correction(
         return None
     dt = float(np.median(np.diff(tt)))
 
-    def solve(t0, tau):
-        u = tt - t0
-        h = (u >= 0).astype(float)
-        e = h * np.exp(-np.clip(u, 0, None) / tau)
-        A = np.stack([np.ones_like(tt), h - e, e], axis=1)  # c, r, Δ
+    def solve(t0, tau, rise=0.0):
+        he, e = _shift_columns(tt - t0, tau, rise)
+        A = np.stack([np.ones_like(tt), he, e], axis=1)  # c, r, Δ
         if not free_residual:
             A = A[:, [0, 2]]
         if prefilter is not None:
@@ -293,11 +320,34 @@ def fit_correction(
         c0 = best[1]
         search(np.arange(c0 - step, c0 + step + 1e-12, dt))
     sse, t0, tau = best
-    _, coef = solve(t0, tau)
+    rise = 0.0
+    if max_rise_s > 0:
+        # the step fit puts t0 inside the rise; start the rise a little before it
+        def cost(p):
+            t0_, rise_, lt = p
+            if not (0.0 <= rise_ <= max_rise_s) or abs(t0_ - t_guess) > search_s + max_rise_s:
+                return np.inf
+            return solve(t0_, np.exp(np.clip(lt, np.log(0.05), np.log(60.0))), rise_)[0]
+
+        starts = [(t0, 0.0), (t0 - 0.05, 0.1), (t0 - 0.1, 0.2)]
+        for t0s, rs in starts:
+            r_ = optimize.minimize(
+                cost, [t0s, rs, np.log(tau)], method="Nelder-Mead",
+                options={"xatol": 1e-3, "fatol": 1e-9 * max(sse, 1e-12), "maxiter": 400,
+                         "initial_simplex": [[t0s, rs, np.log(tau)], [t0s + 0.03, rs, np.log(tau)],
+                                             [t0s, rs + 0.05, np.log(tau)],
+                                             [t0s, rs, np.log(tau) + 0.2]]},
+            )  # fmt: skip
+            if np.isfinite(r_.fun) and r_.fun < sse:
+                sse = float(r_.fun)
+                t0, rise = float(r_.x[0]), float(r_.x[1])
+                tau = float(np.exp(np.clip(r_.x[2], np.log(0.05), np.log(60.0))))
+    _, coef = solve(t0, tau, rise)
     c, size = coef[0], coef[-1]
     r = coef[1] if free_residual else 0.0
     return {
         "t0": float(t0),
+        "rise_s": float(rise),
         "baseline": float(c),
         "size": float(size),
         "residual": float(r),
@@ -308,11 +358,10 @@ def fit_correction(
 
 
 def correction_curve(t, fit, prefilter=None):
-    """The fitted shift H(t - t0)[r + (Δ - r) exp(-(t - t0)/τ)] on the grid t (through ``prefilter``)."""
+    """The fitted shift ρ(t - t0)[r + (Δ - r) exp(-max(t - t0 - T_r, 0)/τ)] on t (through ``prefilter``)."""
     u = np.asarray(t, float) - fit["t0"]
-    h = (u >= 0).astype(float)
-    e = h * np.exp(-np.clip(u, 0, None) / fit["tau_s"])
-    y = fit["residual"] * (h - e) + fit["size"] * e
+    he, e = _shift_columns(u, fit["tau_s"], fit.get("rise_s", 0.0))
+    y = fit["residual"] * he + fit["size"] * e
     if prefilter is not None:
         y = np.nan_to_num(prefilter(np.asarray(t, float), y))
     return y
@@ -390,12 +439,15 @@ def shifts(
         fit_s = float(np.clip(room, 0.5, s.shift_fit_s))
         sig = xs if fit_smoothed else resid
         fpre = pre
-        fit = fit_correction(tg, sig, tp, fit_s=fit_s, search_s=search, prefilter=fpre)
+        fit = fit_correction(
+            tg, sig, tp, fit_s=fit_s, pre_s=s.shift_pre_s, search_s=search, prefilter=fpre
+        )
         if fit is not None:  # refit on a window matched to the correction: less wander in it
             fit_s2 = float(np.clip(5.0 * fit["tau_s"], 1.5, fit_s))
             fit = (
                 fit_correction(
-                    tg, sig, fit["t0"], fit_s=fit_s2, search_s=min(search, 0.1), prefilter=fpre
+                    tg, sig, fit["t0"], fit_s=fit_s2, pre_s=s.shift_pre_s,
+                    search_s=min(search, 0.1), prefilter=fpre,
                 )
                 or fit
             )
