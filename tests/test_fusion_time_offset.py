@@ -54,3 +54,39 @@ def test_mounting_from_marker_poses(seed):
     m = mounting_from_poses(r.t, r.gyr, poses)
     err = np.degrees(quat.angle_between(quat.from_matrix(m.R_TS), quat.from_matrix(R_TS)))
     assert err < 2.0
+
+
+def test_time_offset_dropouts_real_tracker(sim_session):
+    """Frames lost to flashes/occlusion/smoke: only good, adjacent frames count, τ ≥ 0."""
+    from weldsense.pipeline import process
+
+    path = sim_session("dropouts", seed=2, duration_s=14.0)
+    truth = yaml.safe_load((path / "sim_truth.yaml").read_text())["camera"]["latency_s"]
+    sm = process(load_session(path)).summary
+    assert sm["time_offset_s"] >= 0.0
+    if sm["time_offset_confident"]:
+        assert abs(sm["time_offset_s"] - truth) < 0.003, sm["time_offset_method"]
+    assert sm["time_offset_confident"]  # this session carries enough information
+    assert sm["time_offset_method"] == "cross-correlation"  # vision mostly lost: filter curve not trusted
+    assert 0.0 <= sm["time_offset_filter_used_fraction"] <= 1.0
+
+
+def test_ambiguity_flags_two_equal_minima_and_flat_curves():
+    from weldsense.fusion.time_offset import is_ambiguous
+
+    taus = np.arange(0.0, 0.2, 0.001)
+    one = 1.0 + 100.0 * (taus - 0.05) ** 2
+    two = np.minimum(one, 1.001 + 100.0 * (taus - 0.15) ** 2)  # 0.1 % worse: indistinguishable
+    far = np.minimum(one, 2.0 + 100.0 * (taus - 0.15) ** 2)  # twice the residual: rejected
+    assert not is_ambiguous(taus, one, 200, 8, 0.066)
+    assert is_ambiguous(taus, two, 200, 8, 0.066)
+    assert not is_ambiguous(taus, far, 200, 8, 0.066)
+    assert is_ambiguous(taus, np.ones_like(taus), 200, 8, 0.066)  # flat: no information
+
+
+def test_filter_refinement_searches_only_late_offsets():
+    r = make_run(duration_s=6.0, seed=44, latency_s=0.04)
+    g = Geometry(R_TS=r.R_TS, t_TS=r.t_TS, torch_length_m=r.torch_length_m, camera=r.camera, marker=False)
+    tau, curve = refine_time_offset_filter(lambda: FusionEstimator(FusionSettings(), g), r.t, r.gyr, r.acc, r.observations, -0.05, 0.1, step=0.01)
+    assert curve[0, 0] == 0.0 and tau >= 0.0  # a stamp is the arrival time: capture is never later
+    assert curve.shape[1] == 3 and np.all((curve[:, 2] >= 0) & (curve[:, 2] <= 1))

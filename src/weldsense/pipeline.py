@@ -166,6 +166,7 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
         time_offset = to.offset_s
         diagnostics["time_offset_curve"] = to.cost_curve
         summary["time_offset_quality"] = to.quality
+        summary["time_offset_ambiguous"] = to.ambiguous
     # mounting -----------------------------------------------------------------------------------
     given = _given_mounting(session)
     L_torch = float(session.rig.torch_length_m)
@@ -190,20 +191,35 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
         from .fusion.time_offset import refine_time_offset_filter
 
         geo = _geometry(session, R_TS, t_TS, marker)
+        # frames arrive late, never early: τ ∈ [0, max_time_offset_s]
         tau, curve = refine_time_offset_filter(
             lambda: FusionEstimator(settings, geo, use_vision=True),
-            t, gyr, acc, _frames_with_obs(session, observations), -0.02, settings.max_time_offset_s,
+            t, gyr, acc, _frames_with_obs(session, observations), 0.0, settings.max_time_offset_s,
         )
         diagnostics["time_offset_filter_curve"] = curve
         summary["time_offset_crosscorr_s"] = time_offset
-        summary["time_offset_method"] = "filter innovations"
-        if tau is not None:
+        # the filter curve is trusted when the filter used most frames near its optimum;
+        # with vision mostly lost its innovations are recovery transients, not timing
+        used = float(curve[int(np.nanargmin(curve[:, 1])), 2]) if tau is not None else 0.0
+        summary["time_offset_filter_used_fraction"] = used
+        cc_ok = summary.get("time_offset_quality", 0.0) >= 0.3
+        summary["time_offset_confident"] = True
+        if tau is not None and used >= 0.5:
             time_offset = tau
-        elif summary.get("time_offset_quality", 0.0) < 0.3:
+            summary["time_offset_method"] = "filter innovations"
+        elif cc_ok and not to.ambiguous:
+            summary["time_offset_method"] = "cross-correlation"
+        elif cc_ok:
+            summary["time_offset_method"] = "cross-correlation (ambiguous: several minima)"
+            summary["time_offset_confident"] = False
+        elif tau is not None:
+            time_offset = tau
+            summary["time_offset_method"] = "filter innovations (few frames used: uncertain)"
+            summary["time_offset_confident"] = False
+        else:
             time_offset = 0.0  # no information in the data: say so rather than guess
             summary["time_offset_method"] = "none (too few good frames with motion)"
-        else:
-            summary["time_offset_method"] = "cross-correlation"
+            summary["time_offset_confident"] = False
         if mounting["estimated"]:  # once more with the refined offset
             from .fusion.mounting import estimate_mounting
 

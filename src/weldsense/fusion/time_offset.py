@@ -14,6 +14,19 @@ scalar search (the cost is exact at any τ because G is interpolated).
 
 Marker mode uses the three components of the pose rotation increments instead of the
 single angle (each with its own c).
+
+Robustness (the ``dropouts`` scenario: most frames lost to flash, occlusion, smoke):
+
+* only *good* frames (quality ≥ 0.5, :attr:`Observation.is_good`) and only pairs of
+  *neighbouring* frames enter (the frames at the edge of a dropout are the worst);
+* the window fits are Huber M-estimates (IRLS), so an angle jump costs linearly;
+* the search range is physical: a stamp is the frame's *arrival* time on the IMU
+  clock, so the capture is earlier, never later — τ ∈ [0, max_offset_s] (0.2 s by
+  default; no camera link we know of delivers later than 0.3 s);
+* a confidence measure: ``quality`` (depth of the minimum) and ``ambiguous`` (an F
+  test of the best minimum against the best other one two frame intervals away; a
+  periodic weave makes the cost periodic too).  The pipeline reports an ambiguous or
+  flat curve in ``time_offset_method``/``time_offset_confident`` instead of trusting it.
 """
 
 from __future__ import annotations
@@ -29,6 +42,43 @@ class TimeOffset:
     cost_curve: np.ndarray  # (K, 2) [τ, normalised residual]
     n_pairs: int
     quality: float  # 1 − residual at the optimum / residual far from it (0 = no information)
+    ambiguous: bool = False  # another, separate minimum of the cost is nearly as deep
+
+
+def _second_minimum(taus, costs, sep_s):
+    """Cost of the best local minimum at least ``sep_s`` from the global one (inf if none)."""
+    y = np.where(np.isfinite(costs), np.asarray(costs, float), np.inf)
+    i = int(np.argmin(y))
+    lm = [j for j in range(len(y)) if (j == 0 or y[j] <= y[j - 1]) and (j == len(y) - 1 or y[j] <= y[j + 1])]
+    other = [y[j] for j in lm if abs(taus[j] - taus[i]) >= sep_s and np.isfinite(y[j])]
+    return min(other) if other else np.inf
+
+
+def is_ambiguous(taus, costs, n_eff, n_par, sep_s, level=0.95):
+    r"""True when another, separate minimum fits the data as well as the best one.
+
+    The global minimum J₁ and the best local minimum J₂ at least ``sep_s`` from it
+    (residual costs of the same n_eff observations with n_par parameters) are told
+    apart by an F test of the extra residual:
+
+        F = (J₂ − J₁) / (J₁ / (n_eff − n_par)),   ambiguous if F < F_{level}(1, n_eff − n_par).
+
+    A flat curve (no motion) is ambiguous as well: every τ fits equally.
+    """
+    from scipy.stats import f as f_dist
+
+    y = np.asarray(costs, float)
+    if not np.isfinite(y).any():
+        return True
+    j1 = float(np.nanmin(y))
+    dof = max(int(n_eff - n_par), 1)
+    crit = float(f_dist.ppf(level, 1, dof))
+    j2 = _second_minimum(taus, y, sep_s)
+    if not j1 > 0:
+        return False
+    if float(np.nanmax(y)) - j1 < crit * j1 / dof:  # flat: no τ is better than another
+        return True
+    return bool(np.isfinite(j2) and (j2 - j1) / (j1 / dof) < crit)
 
 
 def _gyro_integral(t, gyr):
@@ -37,17 +87,29 @@ def _gyro_integral(t, gyr):
     return np.vstack([np.zeros((1, 3)), np.cumsum(inc, axis=0)])
 
 
-def _pairs_from_observations(observations, min_quality=0.5, max_gap_s=0.2):
-    """Consecutive good frames -> (t_a, t_b, Δsignal (P, C)); signal = angle or pose rotation."""
+def _pairs_from_observations(observations, min_quality=0.5, max_gap_s=None):
+    """Adjacent good frames -> (t_a, t_b, Δsignal (P, C)); signal = angle or pose rotation.
+
+    Only pairs of *neighbouring* frames count: two good frames with a bad or missing one
+    between them (gap > 1.5 median frame intervals unless ``max_gap_s`` is given) are
+    not paired, because the frames at the edges of a flash, an occlusion or a lost
+    track are the least trustworthy and the linear map c of a long interval is the
+    least accurate.
+    """
     from ..geometry import quaternion as quat
 
-    items = []
+    items, t_all = [], []
     for it in observations:
         t, ob = it if isinstance(it, tuple) else ((it.t if it is not None else None), it)
+        if t is not None:
+            t_all.append(float(t))
         if ob is None or t is None or not (ob.quality >= min_quality):
             continue
         items.append((float(t), ob))
     items.sort(key=lambda x: x[0])
+    if max_gap_s is None:
+        dt_all = np.diff(np.unique(t_all))
+        max_gap_s = 1.5 * float(np.median(dt_all)) if len(dt_all) else 0.2
     use_pose = len(items) > 0 and sum(ob.pose_WT is not None for _, ob in items) > 0.5 * len(items)
     ta, tb, d = [], [], []
     for (t0, o0), (t1, o1) in zip(items[:-1], items[1:], strict=False):
@@ -69,21 +131,48 @@ def _pairs_from_observations(observations, min_quality=0.5, max_gap_s=0.2):
     return np.array(ta), np.array(tb), np.array(d, dtype=float)
 
 
-def _cost(tau, t_imu, G, ta, tb, dsig, win):
+#: Huber threshold in robust standard deviations (95 % efficiency for Gaussian residuals).
+HUBER_K = 1.345
+
+
+def _huber_rho(u, k=HUBER_K):
+    r"""ρ(u) = u²/2 for |u| ≤ k, k|u| − k²/2 beyond (quadratic core, linear tails)."""
+    a = np.abs(u)
+    return np.where(a <= k, 0.5 * u * u, k * a - 0.5 * k * k)
+
+
+def _cost(tau, t_imu, G, ta, tb, dsig, win, robust=True, n_irls=4):
+    r"""Σ_windows Σ_pairs σ_w² ρ(r/σ_w): the Huber cost of the window fits at offset τ.
+
+    r = Δsig − X c_w with X = [ΔG(τ), Δt]; c_w by iteratively reweighted least squares
+    (weights w = min(1, k σ_w / |r|), σ_w = 1.4826 MAD(r) re-estimated every pass), so a
+    frame whose angle jumped (a mis-detection that still passed the quality test) pulls
+    the fit with a bounded force instead of a squared one.  robust=False: plain SSR.
+    """
     Ga = np.column_stack([np.interp(ta - tau, t_imu, G[:, i]) for i in range(3)])
     Gb = np.column_stack([np.interp(tb - tau, t_imu, G[:, i]) for i in range(3)])
     X = np.column_stack([Gb - Ga, tb - ta])
-    ssr = 0.0
+    total = 0.0
     for idx in win:
         Xi = X[idx]
         Yi = dsig[idx]
         coef, *_ = np.linalg.lstsq(Xi, Yi, rcond=None)
         r = Yi - Xi @ coef
-        ssr += float(np.sum(r * r))
-    return ssr
+        if not robust:
+            total += float(np.sum(r * r))
+            continue
+        for _ in range(n_irls):
+            sig = 1.4826 * float(np.median(np.abs(r))) + 1e-12
+            w = np.minimum(1.0, HUBER_K * sig / (np.abs(r) + 1e-300))
+            sw = np.sqrt(w.min(axis=1))[:, None]  # one weight per frame pair
+            coef, *_ = np.linalg.lstsq(Xi * sw, Yi * sw, rcond=None)
+            r = Yi - Xi @ coef
+        sig = 1.4826 * float(np.median(np.abs(r))) + 1e-12
+        total += float(np.sum(sig * sig * _huber_rho(r / sig)))
+    return total
 
 
-def estimate_time_offset(t_imu, gyr, observations, max_offset_s=0.2, window_s=4.0, min_quality=0.5) -> TimeOffset:
+def estimate_time_offset(t_imu, gyr, observations, max_offset_s=0.2, window_s=4.0, min_quality=0.5, min_offset_s=0.0) -> TimeOffset:
     """Camera–IMU offset τ (s) with capture time = stamp − τ; see the module docstring.
 
     t_imu (N,) s, gyr (N, 3) rad/s in S, observations: Observation list or (stamp, obs) pairs.
@@ -94,7 +183,7 @@ def estimate_time_offset(t_imu, gyr, observations, max_offset_s=0.2, window_s=4.
     t_imu = np.asarray(t_imu, float)
     G = _gyro_integral(t_imu, np.asarray(gyr, float))
     ta, tb, dsig = _pairs_from_observations(observations, min_quality)
-    keep = (ta - max_offset_s >= t_imu[0]) & (tb + max_offset_s <= t_imu[-1]) if len(ta) else np.zeros(0, bool)
+    keep = (ta - max_offset_s >= t_imu[0]) & (tb - min_offset_s <= t_imu[-1]) if len(ta) else np.zeros(0, bool)
     ta, tb, dsig = ta[keep], tb[keep], dsig[keep]
     if len(ta) < 30:
         return TimeOffset(0.0, np.zeros((0, 2)), int(len(ta)), 0.0)
@@ -103,7 +192,7 @@ def estimate_time_offset(t_imu, gyr, observations, max_offset_s=0.2, window_s=4.
     win = [np.flatnonzero(wid == w) for w in np.unique(wid)]
     win = [w for w in win if len(w) >= 8]
     sst = float(np.sum((dsig - dsig.mean(axis=0)) ** 2)) or 1.0
-    taus = np.arange(-max_offset_s, max_offset_s + 1e-12, 0.001)
+    taus = np.arange(min_offset_s, max_offset_s + 1e-12, 0.001)
     costs = np.array([_cost(x, t_imu, G, ta, tb, dsig, win) for x in taus]) / sst
     i = int(np.argmin(costs))
     tau = float(taus[i])
@@ -122,25 +211,36 @@ def estimate_time_offset(t_imu, gyr, observations, max_offset_s=0.2, window_s=4.
         tau = float(res.x)
     far = float(np.median(costs))
     q = float(np.clip(1.0 - costs[i] / far, 0.0, 1.0)) if far > 0 else 0.0
-    return TimeOffset(tau, np.column_stack([taus, costs]), int(len(ta)), q)
+    # ambiguity: a second minimum ≥ 2 frame intervals away that the data cannot reject;
+    # neighbouring increments share a frame, so only about half of them are independent
+    sep = 2.0 * float(np.median(tb - ta))
+    n_par = len(win) * 4 * dsig.shape[1]  # (c, β) per window and signal component
+    amb = is_ambiguous(taus, costs, 0.5 * len(ta) * dsig.shape[1], n_par, sep_s=sep)
+    return TimeOffset(tau, np.column_stack([taus, costs]), int(len(ta)), q, bool(amb))
 
 
 def refine_time_offset_filter(make_estimator, t_imu, gyr, acc, frames, lo, hi, step=0.004, segment_s=30.0):
     r"""τ refined in the filter: the offset whose vision innovations are smallest.
 
-    For each τ on a grid over [lo, hi] the estimator (``make_estimator()`` -> a fresh
-    FusionEstimator) runs over the first ``segment_s`` of data with the frames at
+    For each τ on a grid over [max(lo, 0), hi] the estimator (``make_estimator()`` -> a
+    fresh FusionEstimator) runs over the first ``segment_s`` of data with the frames at
     stamp − τ; the cost is the trimmed mean (95 %) of the squared innovations of the
     frames after the first quarter (the filter has converged by then).  A wrong τ makes
     the camera and the gyro disagree about *when* the torch turned, and every such
-    disagreement shows in the innovations.  The grid minimum is refined with a parabola
-    through its neighbours and a bounded scalar search.
+    disagreement shows in the innovations.  The search starts at 0: a stamp is the
+    frame's *arrival* time, so the capture can only be earlier (τ ≥ 0).  The grid
+    minimum is refined with a parabola through its neighbours and a bounded scalar search.
+
+    Returns (τ or None, curve (K, 3) [τ, cost, fraction of the frames after the start
+    that the filter used]).  A small used fraction means the vision was mostly lost or
+    rejected: the innovations are then recovery transients and say little about τ.
     """
     from scipy.optimize import minimize_scalar
 
     from . import layout as L
     from .estimator import observations_to_rows
 
+    lo = max(float(lo), 0.0)
     t_imu = np.asarray(t_imu, float)
     m = int(np.searchsorted(t_imu, t_imu[0] + segment_s))
     m = max(m, 2)
@@ -148,26 +248,33 @@ def refine_time_offset_filter(make_estimator, t_imu, gyr, acc, frames, lo, hi, s
     frames = [f for f in frames if f[0] <= ts[-1] + hi]
     t_start = ts[0] + 0.25 * (ts[-1] - ts[0])
 
-    def cost(tau):
+    def run(tau):
         est = make_estimator()
         rows = observations_to_rows(frames, tau)
         out = est.run(ts, gs, as_, rows, stride=max(1, m // 100))
         d = out.frame_diag
         inn = d[:, L.D_INNOV : L.D_INNOV + 3]
-        e = np.nansum(inn * inn, axis=1)
         fin = np.isfinite(inn[:, 0])
-        ok = (out.frame_t > t_start) & fin
+        late = out.frame_t > t_start
+        ok = late & fin
         if ok.sum() < 20:  # few good frames after the start: use them all
             ok = fin
-        e = np.sort(e[ok])
-        if len(e) < 8:
-            return np.inf
-        return float(np.mean(e[: int(0.95 * len(e))]))
+        n_late = max(int(np.sum(late & (out.frame_t <= ts[-1]))), 1)
+        used = float(np.nansum(d[late, L.D_USED])) / n_late
+        if ok.sum() < 8:
+            return np.inf, used
+        e = np.sort(np.nansum(inn[ok] * inn[ok], axis=1))
+        return float(np.mean(e[: int(0.95 * len(e))])), used
+
+    def cost(tau):
+        return run(tau)[0]
 
     taus = np.arange(lo, hi + 1e-12, step)
-    costs = np.array([cost(x) for x in taus])
+    cu = np.array([run(x) for x in taus]).reshape(-1, 2)
+    costs = cu[:, 0]
+    curve = np.column_stack([taus, cu])
     if not np.isfinite(costs).any():
-        return None, np.column_stack([taus, costs])
+        return None, curve
     i = int(np.nanargmin(costs))
     tau = float(taus[i])
     if 0 < i < len(taus) - 1:
@@ -175,7 +282,7 @@ def refine_time_offset_filter(make_estimator, t_imu, gyr, acc, frames, lo, hi, s
         den = y0 - 2 * y1 + y2
         if den > 0:
             tau = float(taus[i] + 0.5 * (y0 - y2) / den * step)
-    res = minimize_scalar(cost, bounds=(tau - step, tau + step), method="bounded", options={"xatol": 2e-4})
+    res = minimize_scalar(cost, bounds=(max(lo, tau - step), tau + step), method="bounded", options={"xatol": 2e-4})
     if res.success and res.fun <= costs[i]:
         tau = float(res.x)
-    return tau, np.column_stack([taus, costs])
+    return tau, curve
