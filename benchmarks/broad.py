@@ -7,7 +7,7 @@ removing each trial's constant heading offset (6D estimates have an arbitrary
 heading); RMSE over samples whose `movement` flag is set, NaN references
 skipped.  Inclination does not depend on the heading offset.
 
-    /work/venv/bin/python benchmarks/broad.py [--data DIR] [--out benchmarks/results/broad.json]
+    .venv/bin/python benchmarks/broad.py [--data DIR] [--out benchmarks/results/broad.json]
 
 Prints a table (6D inclination RMSE per trial, mean, samples/s of each batch call,
 the fastest of --repeat runs per trial)

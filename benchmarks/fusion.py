@@ -1,6 +1,6 @@
 """Fusion benchmark: accuracy of every mode on simulator scenarios, and estimator throughput.
 
-    /work/venv/bin/python benchmarks/fusion.py [--seeds 1 2] [--duration 20] [--quick]
+    .venv/bin/python benchmarks/fusion.py [--seeds 1 2] [--duration 20] [--quick]
 
 For each scenario (gtaw-side, gmaw-marker, dropouts) and seed: RMSE (after the first 3 s)
 of travel angle, work angle, travel speed (truth: DESIGN §3's causal 0.5 s slope of the

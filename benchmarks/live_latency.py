@@ -5,7 +5,7 @@ headless Chromium, lets it run, then reads the latency the page reported back ov
 socket (``GET /api/stats``): the time from a sample's arrival at the host to the
 animation frame that drew it.  Prints a table, writes benchmarks/results/live_latency.json.
 
-    /work/venv/bin/python benchmarks/live_latency.py [--seconds 15] [--scenario gtaw-side]
+    .venv/bin/python benchmarks/live_latency.py [--seconds 15] [--scenario gtaw-side]
 
 Needs Chromium (Debian: ``apt-get install -y chromium``) and Python playwright.
 """

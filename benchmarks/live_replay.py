@@ -7,7 +7,7 @@ so the offline processing at the end is not counted), and compares the live esti
 ``weldsense.pipeline.process`` (batch) and with ``weldsense.live.offline.reprocess``
 (the per-sample path run offline).  Prints a table, writes benchmarks/results/live_replay.json.
 
-    /work/venv/bin/python benchmarks/live_replay.py [--duration 60] [--speed 10]
+    .venv/bin/python benchmarks/live_replay.py [--duration 60] [--speed 10]
 """
 
 from __future__ import annotations

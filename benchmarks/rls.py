@@ -4,7 +4,7 @@ Noise: variance of (output − clean angle) while the angle sways slowly; lag: s
 until the 5-sample-smoothed output covers half of a 15° step; speed: samples/s of the
 numba batch call (filter_signal) and of the per-sample Python class.
 
-    /work/venv/bin/python benchmarks/rls.py
+    .venv/bin/python benchmarks/rls.py
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ drift, habitual offset and two corrected shifts is analysed; the table gives the
 and 90th percentile of the relative error of each recovered parameter.  Speed: analyse,
 score and offline events per pass, and FeedbackTracker.update per sample (the live path).
 
-    /work/venv/bin/python benchmarks/weld_behaviour.py
+    .venv/bin/python benchmarks/weld_behaviour.py
 """
 
 from __future__ import annotations
