@@ -130,9 +130,8 @@ def rotate_inverse(q, v):
 
 
 @njit(cache=True)
-def to_matrix(q):
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    R = np.empty((3, 3))
+def to_matrix_into(w, x, y, z, R):
+    """Unit quaternion -> rotation matrix written into the preallocated (3, 3) ``R``."""
     R[0, 0] = 1 - 2 * (y * y + z * z)
     R[0, 1] = 2 * (x * y - w * z)
     R[0, 2] = 2 * (x * z + w * y)
@@ -142,6 +141,12 @@ def to_matrix(q):
     R[2, 0] = 2 * (x * z - w * y)
     R[2, 1] = 2 * (y * z + w * x)
     R[2, 2] = 1 - 2 * (x * x + y * y)
+
+
+@njit(cache=True)
+def to_matrix(q):
+    R = np.empty((3, 3))
+    to_matrix_into(q[0], q[1], q[2], q[3], R)
     return R
 
 

@@ -651,17 +651,7 @@ def _batch_loop(step, s, c, gyr, acc, mag, dt, q, bias, flags, innov):
             mag[k, 2],
             dt[k],
         )
-        # q_ES = q_EI ⊗ q_IS
-        qw, qx, qy, qz = mul_s(
-            s[S_QC],
-            s[S_QC + 1],
-            s[S_QC + 2],
-            s[S_QC + 3],
-            s[S_QG],
-            s[S_QG + 1],
-            s[S_QG + 2],
-            s[S_QG + 3],
-        )
+        qw, qx, qy, qz = _orientation(s)  # q_ES = q_EI ⊗ q_IS
         q[k, 0], q[k, 1], q[k, 2], q[k, 3] = qw, qx, qy, qz
         bias[k, 0], bias[k, 1], bias[k, 2] = s[S_B], s[S_B + 1], s[S_B + 2]
         flags[k] = f
