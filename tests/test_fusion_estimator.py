@@ -38,6 +38,17 @@ def test_live_equals_batch(run_side):
     np.testing.assert_allclose(out[:, L.R_TIP : L.R_TIP + 3], batch.tip_W, atol=1e-12)
 
 
+def test_stamps_one_ulp_apart_give_the_same_estimates(run_side):
+    # the same clock computed two ways (t_ns / 1e9 and t_ns * 1e-9) differs by an ulp; the
+    # decimated gravity update must fire on the same samples, so the outputs are identical
+    r = run_side
+    t_ns = np.round(r.t * 1e9).astype(np.int64)
+    a = FusionEstimator(FusionSettings(), _geometry(r), use_vision=False).run(t_ns / 1e9, r.gyr, r.acc)
+    b = FusionEstimator(FusionSettings(), _geometry(r), use_vision=False).run(t_ns * 1e-9, r.gyr, r.acc)
+    assert np.any(t_ns / 1e9 != t_ns * 1e-9)
+    np.testing.assert_allclose(a.q_WT, b.q_WT, atol=1e-9)
+
+
 def test_split_run_equals_unsplit(run_side):
     r = run_side
     rows = observations_to_rows(r.observations, r.latency_s)

@@ -771,7 +771,9 @@ def imu_step(s, c, t, gx, gy, gz, ax, ay, az, row):
     s[GYR_SUM + 2] += wz
     s[N_ACC] += 1.0
     acc_rej = False
-    if t - s[T_GRAV] >= c[C_GRAV_DT]:
+    # due when the interval has elapsed, to within 1 µs: stamps computed in different ways
+    # (t_ns/1e9 vs t_ns*1e-9) differ by an ulp and must not move the update to the next sample
+    if t - s[T_GRAV] >= c[C_GRAV_DT] - 1e-6:
         n = s[N_ACC]
         nis = gravity_update(s, c, s[ACC_SUM] / n, s[ACC_SUM + 1] / n, s[ACC_SUM + 2] / n)
         symbol = 0

@@ -314,7 +314,7 @@ class Engine:
         t0 = min(e.t_ns for e in events)
         last_imu = None
         for ev in events:
-            t = (ev.t_ns - t0) * 1e-9
+            t = (ev.t_ns - t0) / 1e9
             try:
                 if isinstance(ev, ImuEvent):
                     if last_imu is not None and t <= last_imu:
@@ -506,7 +506,7 @@ class Engine:
             if self.t0_ns is None:
                 self.t0_ns = ev.t_ns
             self._last_imu_t = ev.t_ns
-            t = (ev.t_ns - self.t0_ns) * 1e-9
+            t = (ev.t_ns - self.t0_ns) / 1e9
             row = self.processor.push_imu(t, ev.gyr, ev.acc)
             self.n_imu += 1
             est = self._publish_row(row, ev, t) if row is not None else None
@@ -526,7 +526,7 @@ class Engine:
         if self._last_imu_t is not None and ev.t_ns < self._last_imu_t:
             self.n_late += 1  # arrived after IMU samples stamped later (counted, still used)
         self._last_frame_t = ev.t_ns
-        t = (ev.t_ns - self.t0_ns) * 1e-9
+        t = (ev.t_ns - self.t0_ns) / 1e9
         rec = self._recorder
         if rec is not None:
             rec.put(("frame", ev.t_ns, ev.image))

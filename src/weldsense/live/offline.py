@@ -48,13 +48,13 @@ def reprocess(session, *, vision: bool = True, processor_factory=None, skip=None
     rows = []
     for t, kind, i in heapq.merge(*streams):
         if kind == 0:
-            row = dict(proc.push_imu((t - t0) * 1e-9, imu.gyr[i], imu.acc[i]))
+            row = dict(proc.push_imu((t - t0) / 1e9, imu.gyr[i], imu.acc[i]))
             row["t_ns"] = t
             rows.append(row)
         else:
             _, image = next(frames)
             if t >= t0 and t not in skip:
-                proc.push_frame((t - t0) * 1e-9, image)
+                proc.push_frame((t - t0) / 1e9, image)
     df = pd.DataFrame(rows)
     cols = [c for c in EST_COLUMNS if c in df.columns]
     return df[cols + [c for c in df.columns if c not in cols]]
