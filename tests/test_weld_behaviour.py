@@ -99,8 +99,8 @@ def test_a_steady_pass_shows_no_behaviour(seed):
 @pytest.mark.parametrize("seed", [31, 32])
 def test_shifts_with_wander_are_found_and_sized(seed):
     """Band-limited wander (0.05-0.5 Hz) blurs the corrections: shifts are still all found, with
-    no false ones; size and τ are looser (over 12 seeds: size error median 5 %, p90 13 %;
-    τ median 13 %, p90 25 %)."""
+    no false ones; size and τ are looser (their distribution over validation seeds:
+    benchmarks/weld_behaviour.py)."""
     rng = np.random.default_rng(seed)
     sh = [Shift(t, q, float(rng.uniform(5, 8) * rng.choice([-1, 1])), float(rng.uniform(0.8, 1.2)))
           for t, q in ((6.0, "travel_angle"), (14.0, "work_angle"), (22.0, "travel_angle"))]  # fmt: skip

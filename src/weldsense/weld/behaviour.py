@@ -24,7 +24,15 @@ Methods (all on the longest arc-on run, resampled to a uniform grid):
   the smoothed signal s; peaks of |d| above max(k·σ_d, ¼ band width) are
   change points; each is fitted with the rise-plus-first-order correction model above
   (variable projection: c, r, Δ linear; t_i, T_i and τ searched), time to correct
-  (90 % of the return from the peak) = τ ln 10.
+  (90 % of the return from the peak) = τ ln 10.  The slow wander of the hand
+  (0.05-0.5 Hz, the band of a τ ≈ 1 s return) is what spoils τ, so the fit is done
+  twice: first by least squares on 0.1 s block means; then, from what those fits
+  leave over the pass, the wander's autocovariance r(l) is estimated and every shift
+  refitted by generalised least squares with Σ = Toeplitz(r) (data and model whitened
+  by L⁻¹, Σ = L Lᵀ).  Each τ gets an uncertainty: se(ln τ) = max(the fit's covariance
+  s²(JᵀJ)⁻¹, a residual bootstrap that lays the fitted shift on the pass's own
+  residual at other times and refits), a 95 % interval, and ``tau_resolved`` = False
+  when se(ln τ) > 0.1: such a shift keeps its onset and size but gives no τ.
 * drift and offset: a least-squares line through x over arc-on time outside the
   shift recovery windows: slope = drift, intercept at t_start - target = offset.
 * correction (whole pass): an AR(1) model of the smoothed deviation sampled at
@@ -37,7 +45,7 @@ from __future__ import annotations
 from dataclasses import MISSING, asdict, dataclass, field
 
 import numpy as np
-from scipy import optimize, signal
+from scipy import linalg, optimize, signal
 from scipy.ndimage import uniform_filter1d
 
 from .arc import arc_on as _arc_on
@@ -60,6 +68,16 @@ class BehaviourSettings:
     speed_window_s = 0.5: the causal window the travel speed was smoothed with (DESIGN §3);
     the correction model is passed through the same filter before it is fitted to the speed
     (None: fit the step model to the speed as it is).
+    Shift fit (see :func:`fit_correction`, :class:`NoiseModel`): shift_block_s = 0.1 (the fit
+    works on means over 0.1 s blocks: tremor and noise average out, the fit is cheap);
+    shift_gls = True (refit every shift by generalised least squares with the pass's own
+    wander covariance); noise_acf_s = 10 (lags of that covariance, s; 0: an AR model of order
+    <= noise_max_order = 8 by AIC instead); noise_skip_tau = 1 (the first τ after a shift's
+    onset is not used to learn the wander); shift_boot = 12 (residual-bootstrap placements per
+    shift, 0: none) every shift_boot_step_s = 0.5 s; shift_tau_max_rel_se = 0.1 (τ is called
+    resolved when se(ln τ) <= 0.1, i.e. its 95 % interval is within about ±20 %);
+    shift_refit = False (refit on a 5 τ window after the first fit: the ordinary-least-squares
+    way to keep wander out, not needed with the GLS fit).
     """
 
     weave_band_hz: tuple[float, float] = (0.3, 7.0)
@@ -73,6 +91,15 @@ class BehaviourSettings:
     shift_min_frac: float = 0.15
     shift_fit_s: float = 6.0
     shift_pre_s: float = 2.0
+    shift_refit: bool = False
+    shift_block_s: float = 0.1
+    shift_gls: bool = True
+    shift_tau_max_rel_se: float = 0.1
+    noise_max_order: int = 8
+    noise_skip_tau: float = 1.0
+    noise_acf_s: float = 10.0
+    shift_boot: int = 12
+    shift_boot_step_s: float = 0.5
     ar_rate_hz: float = 10.0
     min_run_s: float = 3.0
     speed_window_s: float | None = 0.5
@@ -187,8 +214,12 @@ def weave(t, aim_mm, settings: BehaviourSettings | None = None) -> dict:
     return out
 
 
-def tremor(t, angle_deg, settings: BehaviourSettings | None = None) -> dict:
-    """Tremor of one angle: band power over 6-12 Hz above the noise floor, amplitude and RMS (deg)."""
+def tremor(t, angle_deg, settings: BehaviourSettings | None = None, average="robust") -> dict:
+    """Tremor of one angle: band power over 6-12 Hz above the noise floor, amplitude and RMS (deg).
+
+    ``average`` over the 2 s segments: "robust" (default) the mean of the segments below
+    median + 5·(1.4826 MAD), "median", or "mean".
+    """
     s = settings or BehaviourSettings()
     out = {"detected": False, "frequency_hz": None, "amplitude_deg": None, "rms_deg": None}
     fs = _rate(t)
@@ -199,9 +230,10 @@ def tremor(t, angle_deg, settings: BehaviourSettings | None = None) -> dict:
     tg, x = _uniform(np.asarray(t, float), np.asarray(angle_deg, float), fs)
     if x is None or len(x) < 2 * fs:
         return out
-    # band power per 2 s segment, then the median over segments: a sudden shift (a step,
-    # broadband) spoils one or two segments, not the estimate; a steady tremor's power is
-    # the same in every segment, so the median is its mean
+    # band power per 2 s segment, then a robust mean over segments: a sudden shift (a step,
+    # broadband) spoils one or two segments, which stand far above the others and are left
+    # out; a hand's tremor is several close frequencies that beat and a slowly varying
+    # envelope, so its segment powers are skewed and their median is below its mean power
     nper = int(min(len(x), round(2.0 * fs)))
     f, _tt, S = signal.spectrogram(x, fs=fs, window="hann", nperseg=nper, noverlap=nper // 2,
                                    detrend="linear", scaling="density")  # fmt: skip
@@ -211,7 +243,15 @@ def tremor(t, angle_deg, settings: BehaviourSettings | None = None) -> dict:
     if fhi < 0.45 * fs:
         fsel = (f >= flo) & (f <= fhi)
         seg = seg - np.median(S[fsel], axis=0) * (hi - lo)
-    p_band = max(float(np.median(seg)), 0.0)
+    med = float(np.median(seg))
+    if average == "median":
+        p = med
+    elif average == "mean":
+        p = float(np.mean(seg))
+    else:
+        mad = 1.4826 * float(np.median(np.abs(seg - med)))
+        p = float(np.mean(seg[seg <= med + 5.0 * mad])) if mad > 0 else med
+    p_band = max(p, 0.0)
     P = np.median(S, axis=1)
     f0, _ = _peak_freq(f, P, lo, hi)
     amp = float(np.sqrt(2.0 * p_band))
@@ -252,17 +292,130 @@ def _shift_columns(u, tau, rise):
     return h - e, e
 
 
+@dataclass
+class NoiseModel:
+    """What is left of a quantity around a shift (wander, tremor, noise), as the shift fit sees it.
+
+    The fit works on means over blocks of ``block`` samples (which average the tremor and
+    the sensor noise away and make the fit cheap), and models what remains — mostly the
+    slow wander of the hand — as an AR(p) process at the block rate:
+
+        n_k = Σ_{j=1..p} a_j n_{k-j} + ε_k,   ε_k ~ N(0, σ²) white
+
+    The shift fit is then generalised least squares: data and model columns both go
+    through the whitening filter ε_k = n_k - Σ_j a_j n_{k-j} before the least squares, so
+    the slow wander no longer counts as evidence for or against a time constant, and the
+    parameter covariance σ² (JᵀJ)⁻¹ of the whitened fit is honest.  ``ar = ()`` is
+    ordinary least squares on the block means.
+    """
+
+    block: int = 1
+    ar: tuple = ()
+    sigma: float | None = None  # innovation std ε (edge units), None: not estimated
+    acf: tuple = ()  # autocovariance at block lags 0, 1, ... (used instead of ar when given)
+    _chol: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def reduce(self, y):
+        """Block means of y (n,) or (n, k), then the whitening filter."""
+        m = max(1, int(self.block))
+        nb = y.shape[0] // m
+        yb = y[: nb * m].reshape(nb, m, *y.shape[1:]).mean(axis=1)
+        if self.acf:
+            # Σ = Toeplitz(r_0 .. r_{n-1}) = L Lᵀ;  whitened = L⁻¹ y
+            L = self._chol.get(nb)
+            if L is None:
+                r = np.zeros(nb)
+                k = min(nb, len(self.acf))
+                r[:k] = self.acf[:k]
+                L = linalg.cholesky(linalg.toeplitz(r), lower=True)
+                self._chol[nb] = L
+            return linalg.solve_triangular(L, yb, lower=True)
+        p = len(self.ar)
+        if p == 0:
+            return yb
+        # ε_k = n_k - Σ_j a_j n_{k-j}, k = p .. nb-1 (the conditional likelihood)
+        out = yb[p:].copy()
+        for j, a in enumerate(self.ar, 1):
+            out -= a * yb[p - j : nb - j]
+        return out
+
+
+def _levinson(r, p_max):
+    """Yule-Walker AR fits of orders 0..p_max from autocovariances r[0..p_max] (Levinson-Durbin).
+
+    Returns [(a (p,), σ_p²)] for every order whose reflection coefficient stays inside
+    (-1, 1) (a pooled autocovariance need not be positive definite).
+    """
+    a = np.zeros(0)
+    v = float(r[0])
+    out = [(a, v)]
+    for p in range(1, p_max + 1):
+        k = (r[p] - a @ r[p - 1 : 0 : -1]) / v if p > 1 else r[1] / v
+        if not -1.0 < k < 1.0:
+            break
+        a = np.concatenate([a - k * a[::-1], [k]])
+        v = v * (1.0 - k * k)
+        out.append((a.copy(), float(v)))
+    return out
+
+
+def noise_model(t, resid, block_s=0.1, max_order=8, valid=None, acf_lags=0) -> NoiseModel:
+    """AR(p) model (order by AIC) of a residual on a uniform grid, at the rate of blocks of block_s.
+
+    ``valid`` (bool, same length) marks the samples to learn from (arc settling, shift
+    recoveries left out); blocks with any invalid sample are gaps, and the autocovariance
+    pooled over the lags that do not span a gap:
+
+        r_l = Σ_k v_k v_{k+l} n_k n_{k+l} / Σ_k v_k v_{k+l},   AIC(p) = N ln σ_p² + 2p
+    """
+    t = np.asarray(t, float)
+    x = np.asarray(resid, float)
+    m = max(1, int(round(block_s * _rate(t))))
+    ok = np.isfinite(x) if valid is None else (np.asarray(valid, bool) & np.isfinite(x))
+    nb = x.size // m
+    if nb < 4 * (max_order + 1):
+        return NoiseModel(block=m)
+    xb = np.where(ok, x, 0.0)[: nb * m].reshape(nb, m).mean(axis=1)
+    vb = ok[: nb * m].reshape(nb, m).all(axis=1).astype(float)
+    n_ok = int(vb.sum())
+    if n_ok < 4 * (max_order + 1):
+        return NoiseModel(block=m)
+    y = (xb - (xb * vb).sum() / n_ok) * vb
+    r = np.array(
+        [(y[: nb - l] @ y[l:]) / max((vb[: nb - l] @ vb[l:]), 1.0) for l in range(max_order + 1)]
+    )
+    if r[0] <= 0:
+        return NoiseModel(block=m)
+    if acf_lags:
+        # the pass's own wander: unbiased pooled autocovariance up to acf_lags blocks, tapered
+        # (Tukey) and made positive definite by clipping its spectrum
+        L = min(int(acf_lags), nb - 1)
+        ra = np.array([(y[: nb - l] @ y[l:]) / max((vb[: nb - l] @ vb[l:]), 1.0) for l in range(L + 1)])
+        ra *= 0.5 * (1 + np.cos(np.pi * np.arange(L + 1) / (L + 1)))
+        S = np.fft.rfft(np.concatenate([ra, ra[-1:0:-1]])).real
+        S = np.maximum(S, max(S.max(), 1e-30) * 1e-4)
+        ra = np.fft.irfft(S, n=2 * L)[: L + 1]
+        return NoiseModel(block=m, acf=tuple(float(v) for v in ra), sigma=float(np.sqrt(ra[0])))
+    fits = _levinson(r, max_order)
+    aic = [n_ok * np.log(v) + 2 * len(a) for a, v in fits]
+    a, v = fits[int(np.argmin(aic))]
+    return NoiseModel(block=m, ar=tuple(float(c) for c in a), sigma=float(np.sqrt(v)))
+
+
 def fit_correction(
     t, x, t_guess, fit_s=6.0, pre_s=1.0, search_s=0.3, prefilter=None, free_residual=False,
-    max_rise_s=0.5,
+    max_rise_s=0.5, noise: NoiseModel | None = None, prefilter_margin_s=1.0, max_rel_se=0.1,
+    start=None, uncertainty=True,
 ):  # fmt: skip
     """Fit a shift and its correction around a shift near ``t_guess``:
 
-        x = c + ρ(t - t0)[r + (Δ - r) exp(-max(t - t0 - T_r, 0)/τ)]
+        x = c + ρ(t - t0)[r + (Δ - r) exp(-max(t - t0 - T_r, 0)/τ)] + n(t)
 
     ρ is the slip itself: a smooth minimum-jerk movement from 0 to 1 over the rise time
     T_r (a human hand does not jump; T_r = 0 is the ideal step H), after which the
-    welder's first-order correction returns it with τ. Δ is the size at the peak.
+    welder's first-order correction returns it with τ. Δ is the size at the peak; n is
+    the wander and noise of :class:`NoiseModel` (generalised least squares: data and
+    model go through the same block means and whitening filter).
 
     ``x`` should have the slow drift removed already (see :func:`analyse`).
     Variable projection: for given (t0, T_r, τ) the model is linear in (c, r, Δ - r)
@@ -270,33 +423,56 @@ def fit_correction(
     sample step, ±search_s) and τ by a bounded scalar minimisation; then (t0, T_r, ln τ)
     are refined together by Nelder-Mead from there (T_r in [0, max_rise_s]; 0 disables).
     ``prefilter(t, column)`` — a linear filter the measurement went through (e.g. the
-    causal slope window of the travel speed) — is applied to each model column first,
-    so the fit sees the model exactly as the data were smoothed.
-    Returns dict(t0 (onset), rise_s T_r, size Δ, residual r, tau_s, rms) or None.
+    causal slope window of the travel speed, or the weave-period average of the aim) —
+    is applied to each model column first (over the window widened by
+    ``prefilter_margin_s`` each side, then cut back), so the fit sees the model exactly
+    as the data were smoothed.
+
+    Uncertainty: the covariance of all parameters from the whitened fit,
+    cov = s² (JᵀJ)⁻¹ with s² = SSE/(n - k) and J the Jacobian of the whitened model, gives
+    se(ln τ); tau_ci_s is the 95 % interval τ·exp(±1.96 se), and ``tau_resolved`` is
+    False when se(ln τ) > max_rel_se (or τ sits on a search bound): the data cannot tell τ.
+    Returns dict(t0 (onset), rise_s T_r, size Δ, residual r, tau_s, tau_se_s, tau_ci_s,
+    tau_rel_se = se(ln τ), tau_resolved, rms) or None (tau_se_s, tau_ci_s and tau_rel_se
+    are None when the covariance is singular; :func:`shifts` adds tau_rel_se_fit,
+    tau_rel_se_boot and fit_s, the window after the onset).
     """
     t = np.asarray(t, float)
     x = np.asarray(x, float)
-    sel = (t >= t_guess - pre_s - search_s) & (t <= t_guess + fit_s)
+    nm = noise or NoiseModel()
+    lo, hi = t_guess - pre_s - search_s, t_guess + fit_s
+    margin = prefilter_margin_s if prefilter is not None else 0.0
+    sel = (t >= lo - margin) & (t <= hi + margin) & np.isfinite(x)
     tt, xx = t[sel], x[sel]
-    ok = np.isfinite(xx)
-    tt, xx = tt[ok], xx[ok]
-    if tt.size < 10:
+    inner = (tt >= lo) & (tt <= hi)
+    if inner.sum() < 10 * nm.block:
         return None
     dt = float(np.median(np.diff(tt)))
+    cols0 = [np.ones_like(tt)]
+    if prefilter is not None:
+        cols0 = [prefilter(tt, c) for c in cols0]
+    inner &= np.all(np.isfinite(np.stack(cols0, axis=1)), axis=1)
+    y = nm.reduce(xx[inner])
+    C = nm.reduce(np.stack([c[inner] for c in cols0], axis=1))
+    if y.size < 6:
+        return None
+    tau_lo, tau_hi = 0.05, 60.0
+
+    def design(t0, tau, rise):
+        he, e = _shift_columns(tt - t0, tau, rise)
+        cs = [he, e] if free_residual else [e]
+        if prefilter is not None:
+            cs = [prefilter(tt, c) for c in cs]
+        return np.concatenate([C, nm.reduce(np.stack([c[inner] for c in cs], axis=1))], axis=1)
 
     def solve(t0, tau, rise=0.0):
-        he, e = _shift_columns(tt - t0, tau, rise)
-        A = np.stack([np.ones_like(tt), he, e], axis=1)  # c, r, Δ
-        if not free_residual:
-            A = A[:, [0, 2]]
-        if prefilter is not None:
-            A = np.stack([prefilter(tt, A[:, j]) for j in range(A.shape[1])], axis=1)
-            good = np.isfinite(A).all(axis=1)
-            coef, *_ = np.linalg.lstsq(A[good], xx[good], rcond=None)
-            res = xx[good] - A[good] @ coef
-            return float(res @ res), coef
-        coef, *_ = np.linalg.lstsq(A, xx, rcond=None)
-        res = xx - A @ coef
+        A = design(t0, tau, rise)
+        # 2-3 well-scaled columns: the normal equations are exact enough and far cheaper than an SVD
+        try:
+            coef = np.linalg.solve(A.T @ A, A.T @ y)
+        except np.linalg.LinAlgError:
+            coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+        res = y - A @ coef
         return float(res @ res), coef
 
     best = None
@@ -306,34 +482,41 @@ def fit_correction(
         for t0 in grid:
             r = optimize.minimize_scalar(
                 lambda lt, t0=t0: solve(t0, np.exp(lt))[0],
-                bounds=(np.log(0.05), np.log(60.0)),
+                bounds=(np.log(tau_lo), np.log(tau_hi)),
                 method="bounded",
                 options={"xatol": 1e-3},
             )
             if best is None or r.fun < best[0]:
                 best = (r.fun, t0, float(np.exp(r.x)))
 
-    # coarse grid over ±search_s, then one-sample steps around the best coarse point
-    step = max(dt, search_s / 8)
-    search(np.arange(t_guess - search_s, t_guess + search_s + 1e-12, step))
-    if step > dt:
-        c0 = best[1]
-        search(np.arange(c0 - step, c0 + step + 1e-12, dt))
-    sse, t0, tau = best
-    rise = 0.0
+    if start is None:
+        # coarse grid over ±search_s, then finer steps around the best coarse point
+        step = max(dt, search_s / 8)
+        search(np.arange(t_guess - search_s, t_guess + search_s + 1e-12, step))
+        if step > dt:
+            c0 = best[1]
+            search(np.arange(c0 - step, c0 + step + 1e-12, max(dt, step / 4)))
+        sse, t0, tau = best
+        rise = 0.0
+        starts = [(t0, 0.0), (t0 - 0.05, 0.1), (t0 - 0.1, 0.2)]
+    else:  # a refit from a known answer (the bootstrap): Nelder-Mead from there only
+        t0, rise, tau = start
+        sse = solve(t0, tau, rise)[0]
+        starts = [(t0, rise)]
+    # a refit for the bootstrap needs ln τ to a few thousandths, not the first fit's 1e-3 in every parameter
+    xatol, maxiter = (1e-3, 400) if start is None else (3e-3, 200)
     if max_rise_s > 0:
         # the step fit puts t0 inside the rise; start the rise a little before it
         def cost(p):
             t0_, rise_, lt = p
             if not (0.0 <= rise_ <= max_rise_s) or abs(t0_ - t_guess) > search_s + max_rise_s:
                 return np.inf
-            return solve(t0_, np.exp(np.clip(lt, np.log(0.05), np.log(60.0))), rise_)[0]
+            return solve(t0_, np.exp(np.clip(lt, np.log(tau_lo), np.log(tau_hi))), rise_)[0]
 
-        starts = [(t0, 0.0), (t0 - 0.05, 0.1), (t0 - 0.1, 0.2)]
         for t0s, rs in starts:
             r_ = optimize.minimize(
                 cost, [t0s, rs, np.log(tau)], method="Nelder-Mead",
-                options={"xatol": 1e-3, "fatol": 1e-9 * max(sse, 1e-12), "maxiter": 400,
+                options={"xatol": xatol, "fatol": 1e-9 * max(sse, 1e-12), "maxiter": maxiter,
                          "initial_simplex": [[t0s, rs, np.log(tau)], [t0s + 0.03, rs, np.log(tau)],
                                              [t0s, rs + 0.05, np.log(tau)],
                                              [t0s, rs, np.log(tau) + 0.2]]},
@@ -341,10 +524,12 @@ def fit_correction(
             if np.isfinite(r_.fun) and r_.fun < sse:
                 sse = float(r_.fun)
                 t0, rise = float(r_.x[0]), float(r_.x[1])
-                tau = float(np.exp(np.clip(r_.x[2], np.log(0.05), np.log(60.0))))
-    _, coef = solve(t0, tau, rise)
+                tau = float(np.exp(np.clip(r_.x[2], np.log(tau_lo), np.log(tau_hi))))
+    sse, coef = solve(t0, tau, rise)
+    se = _log_tau_se(design, y, coef, sse, t0, tau, rise, max_rise_s) if uncertainty else np.nan
     c, size = coef[0], coef[-1]
     r = coef[1] if free_residual else 0.0
+    on_bound = not (1.05 * tau_lo < tau < tau_hi / 1.05)
     return {
         "t0": float(t0),
         "rise_s": float(rise),
@@ -352,9 +537,92 @@ def fit_correction(
         "size": float(size),
         "residual": float(r),
         "tau_s": float(tau),
+        **_tau_interval(float(tau), se),
+        "tau_resolved": bool(np.isfinite(se) and se <= max_rel_se and not on_bound),
         "time_to_correct_s": float(tau * np.log(10.0)),
-        "rms": float(np.sqrt(sse / tt.size)),
+        "rms": float(np.sqrt(sse / y.size)),
     }
+
+
+def _bootstrap_tau(tg, res, e, inner, prefilter, kw, s):
+    """Residual bootstrap of τ by placement: the fitted shift laid on this pass's own residual
+    at other times, n*(t) = r(t + δ) (wander, tremor and noise as this welder made them),
+    and fitted again; se_boot = std(ln τ*) over the placements δ (at least 1 s from 0, the
+    window inside the searched run).  The shift's se(ln τ) becomes max(se_fit, se_boot), and
+    its 95 % interval and ``tau_resolved`` follow.  Changes ``e`` in place.
+    """
+    fs = 1.0 / float(np.median(np.diff(tg)))
+    e["tau_rel_se_fit"], e["tau_rel_se_boot"] = e["tau_rel_se"], None
+    t0 = e["t"]
+    lo, hi = t0 - s.shift_pre_s - 0.2, t0 + e["fit_s"]
+    win = np.flatnonzero((tg >= lo - kw["prefilter_margin_s"]) & (tg <= hi + kw["prefilter_margin_s"]))
+    if win.size < 10:
+        return
+    fit0 = dict(e, t0=t0)
+    model = correction_curve(tg[win], fit0, prefilter)
+    ok_pos = np.flatnonzero(inner)
+    first, last = ok_pos[0], ok_pos[-1]
+    step = max(1, int(round(s.shift_boot_step_s * fs)))
+    deltas = [d for d in range(first - win[0], last - win[-1] + 1, step) if abs(d) >= fs]
+    if len(deltas) > s.shift_boot:
+        deltas = [deltas[i] for i in np.linspace(0, len(deltas) - 1, s.shift_boot).round().astype(int)]
+    lt = []
+    for d in deltas:
+        sig = np.full(tg.size, np.nan)
+        sig[win] = model + res[win + d]
+        f = fit_correction(tg, sig, t0, fit_s=e["fit_s"], search_s=0.2, start=(t0, e["rise_s"], e["tau_s"]),
+                           uncertainty=False, **kw)
+        if f is not None:
+            lt.append(np.log(f["tau_s"]))
+    if len(lt) < 4 or e["tau_rel_se"] is None:
+        return
+    se_b = float(np.std(lt, ddof=1))
+    e["tau_rel_se_boot"] = se_b
+    se = max(e["tau_rel_se"], se_b)
+    e.update(_tau_interval(e["tau_s"], se))
+    e["tau_resolved"] = bool(e["tau_resolved"] and se <= s.shift_tau_max_rel_se)
+
+
+def _tau_interval(tau, se):
+    """se(ln τ) -> tau_rel_se, tau_se_s and the 95 % interval τ·exp(±1.96 se) (None: no bound)."""
+    if se is None or not np.isfinite(se):
+        return {"tau_rel_se": None, "tau_se_s": None, "tau_ci_s": None}
+    return {
+        "tau_rel_se": float(se),
+        "tau_se_s": float(tau * se),
+        "tau_ci_s": (float(tau * np.exp(-1.96 * se)), float(tau * np.exp(1.96 * se))),
+    }
+
+
+def _log_tau_se(design, y, coef, sse, t0, tau, rise, max_rise_s):
+    """se(ln τ) of the whitened fit: cov = s² (JᵀJ)⁻¹, J = ∂(A(θ)β)/∂(β, t0, T_r, ln τ).
+
+    T_r is left out when it sits on a bound of [0, max_rise_s] (it is not free there).
+    The derivatives in (t0, T_r, ln τ) are central differences.
+    """
+    A = design(t0, tau, rise)
+    k_lin = A.shape[1]
+    free_rise = max_rise_s > 0 and 0.005 < rise < max_rise_s - 0.005
+    h_t, h_l = 0.005, 0.01
+    J = [A]
+    J.append((design(t0 + h_t, tau, rise) @ coef - design(t0 - h_t, tau, rise) @ coef)[:, None] / (2 * h_t))
+    if free_rise:
+        J.append((design(t0, tau, rise + h_t) @ coef - design(t0, tau, rise - h_t) @ coef)[:, None] / (2 * h_t))
+    J.append(
+        (design(t0, tau * np.exp(h_l), rise) @ coef - design(t0, tau * np.exp(-h_l), rise) @ coef)[:, None]
+        / (2 * h_l)
+    )
+    J = np.concatenate(J, axis=1)
+    dof = y.size - J.shape[1]
+    if dof <= 0:
+        return float("inf")
+    s2 = sse / dof
+    try:
+        cov = s2 * np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        return float("inf")
+    v = cov[-1, -1]
+    return float(np.sqrt(v)) if v > 0 and np.isfinite(v) and k_lin > 0 else float("inf")
 
 
 def correction_curve(t, fit, prefilter=None):
@@ -376,7 +644,10 @@ def shifts(
     trend=None,
     fit_smoothed=False,
     max_shifts: int = 20,
-) -> list[dict]:
+    noise: NoiseModel | None = None,
+    return_residual: bool = False,
+    start: list | None = None,
+):
     """Sudden shifts of one quantity and the welder's correction of each (see module docstring).
 
     Shifts are peeled off one at a time, earliest first: detect change points on the
@@ -385,8 +656,14 @@ def shifts(
     return slope, do not fool the detector.
     ``trend`` (same length as x), when given, is subtracted before the corrections are fitted.
     ``smooth_s``: moving-average window of the detection signal (one weave period for the aim);
-    ``fit_smoothed`` fits the corrections to that signal instead of the raw one.
+    ``fit_smoothed`` fits the corrections to that signal instead of the raw one (the same
+    moving average is then applied to the model, so the smoothing does not bias size or τ).
+    ``noise``: the wander model of the fit (:class:`NoiseModel`; None: ordinary least
+    squares on block means of ``settings.shift_block_s``).
     The first and last max(1 s, 2w) + w of the run are not searched (arc start and stop).
+    With ``return_residual``, returns (shifts, (t_grid, residual, valid)): what is left
+    after the shifts, in the domain the fit works in, with the samples fit to learn a
+    noise model from (``valid``: not the run's edges, not a shift's onset).
     """
     s = settings or BehaviourSettings()
     t = np.asarray(t, float)
@@ -397,13 +674,26 @@ def shifts(
     tg, x = _uniform(t, x, fs)
     ws = s.shift_window_s
     pre = None
+    margin = 0.0
     if band.quantity == "travel_speed" and s.speed_window_s:
         ws = max(ws, s.speed_window_s)  # the speed's own smoothing spreads a step over its window
         pre = _speed_filter(s.speed_window_s)
+        margin = s.speed_window_s
     ws = max(ws, smooth_s)  # a detector shorter than the smoothing would see a blurred step
     guard = max(1.0, 2 * ws) + ws
+    empty = ([], None) if return_residual else []
     if x is None or tg[-1] - tg[0] < 2 * guard + 2 * ws:
-        return []
+        return empty
+    fpre = pre
+    if fit_smoothed:
+        n_sm = max(1, int(round(smooth_s * fs)))
+
+        def fpre(tt, c, pre=pre):  # the measurement filter, then the detector's moving average
+            c = pre(tt, c) if pre is not None else c
+            return uniform_filter1d(c, n_sm, mode="nearest") if n_sm > 1 else c
+
+        margin += smooth_s
+    nm = noise or NoiseModel(block=max(1, int(round(s.shift_block_s * fs))))
     w = max(2, int(round(ws * fs)))
     n = len(x)
     inner = (tg >= tg[0] + guard) & (tg <= tg[-1] - guard)
@@ -424,6 +714,8 @@ def shifts(
     out: list[dict] = []
     done: list[float] = []  # times already explained or rejected
     search = max(ws, 0.2)
+    kw = dict(pre_s=s.shift_pre_s, prefilter=fpre, noise=nm, prefilter_margin_s=margin + 0.05,
+              max_rel_se=s.shift_tau_max_rel_se)  # fmt: skip
     for _ in range(max_shifts):
         xs = _smooth(resid, fs, smooth_s)
         d = detector(xs)
@@ -438,19 +730,17 @@ def shifts(
         room = (later[0] - search - tp) if later else s.shift_fit_s
         fit_s = float(np.clip(room, 0.5, s.shift_fit_s))
         sig = xs if fit_smoothed else resid
-        fpre = pre
-        fit = fit_correction(
-            tg, sig, tp, fit_s=fit_s, pre_s=s.shift_pre_s, search_s=search, prefilter=fpre
-        )
-        if fit is not None:  # refit on a window matched to the correction: less wander in it
+        near = [e for e in (start or []) if abs(e["t"] - tp) <= search]
+        st = (near[0]["t"], near[0]["rise_s"], near[0]["tau_s"]) if near else None
+        # (a shift an earlier pass fitted: Nelder-Mead from there, no grid search)
+        fit = fit_correction(tg, sig, tp, fit_s=fit_s, search_s=search, start=st, **kw)
+        if fit is not None:
+            fit["fit_s"] = fit_s
+        if fit is not None and s.shift_refit:  # refit on a window matched to the correction
             fit_s2 = float(np.clip(5.0 * fit["tau_s"], 1.5, fit_s))
-            fit = (
-                fit_correction(
-                    tg, sig, fit["t0"], fit_s=fit_s2, pre_s=s.shift_pre_s,
-                    search_s=min(search, 0.1), prefilter=fpre,
-                )
-                or fit
-            )
+            fit2 = fit_correction(tg, sig, fit["t0"], fit_s=fit_s2, search_s=min(search, 0.1), **kw)
+            if fit2 is not None:
+                fit = dict(fit2, fit_s=fit_s2)
         done.append(tp)
         if (
             fit is None
@@ -464,7 +754,16 @@ def shifts(
         fit["quantity"] = band.quantity
         out.append(fit)
     out.sort(key=lambda e: e["t"])
-    return out
+    res = _smooth(resid, fs, smooth_s) if fit_smoothed else resid
+    if noise is not None and s.shift_boot > 0:
+        for e in out:
+            _bootstrap_tau(tg, res, e, inner, fpre, kw, s)
+    if not return_residual:
+        return out
+    valid = (tg >= tg[0] + guard) & (tg <= tg[-1] - guard)
+    for e in out:  # the onset and the first τ of a shift: what a misfit would leave
+        valid &= ~((tg >= e["t"] - 0.2 - margin) & (tg <= e["t"] + e["rise_s"] + s.noise_skip_tau * e["tau_s"]))
+    return out, (tg, res, valid)
 
 
 def _speed_filter(window_s):
@@ -624,7 +923,16 @@ def analyse(
         do = drift_offset(tr, x, band.target, excl)
         if sh and do["drift_per_s"] is not None:
             trend = do["drift_per_s"] * (tr - tr[np.isfinite(x)][0])
-            sh = shifts(tr, x, band, s, trend=trend, **kw)
+            nm = None
+            if s.shift_gls:
+                # refit with the drift removed; what those fits leave (wander, tremor, noise)
+                # gives the covariance of the generalised least-squares fit after it
+                sh, aux = shifts(tr, x, band, s, trend=trend, return_residual=True, **kw)
+                if aux is not None:
+                    tg, res, valid = aux
+                    nm = noise_model(tg, res, s.shift_block_s, s.noise_max_order, valid,
+                                     acf_lags=int(round(s.noise_acf_s / s.shift_block_s)))  # fmt: skip
+            sh = shifts(tr, x, band, s, trend=trend, noise=nm, start=sh, **kw)
             excl = _windows(tr, sh) | edges
             do = drift_offset(tr, x, band.target, excl)
         phi, tau_ar = ar1_time_constant(
@@ -632,11 +940,14 @@ def analyse(
             x[~excl] if (~excl).sum() > 20 else x,
             s.ar_rate_hz,
         )
-        taus = [e["tau_s"] for e in sh]
+        # the quantity's τ: median over the shifts whose τ the fit resolved (a shift drowned in
+        # wander keeps its size and onset but gives no time constant)
+        taus = [e["tau_s"] for e in sh if e.get("tau_resolved", True)]
         qd = dict(do)
         qd.update(
             unit=band.unit,
             n_shifts=len(sh),
+            n_tau_unresolved=len(sh) - len(taus),
             correction_tau_s=float(np.median(taus)) if taus else None,
             time_to_correct_s=float(np.median(taus) * np.log(10)) if taus else None,
             ar1_phi=phi,
@@ -705,10 +1016,20 @@ def findings(res: dict, proc) -> list[str]:
                 f"Habit: the {label} is held {abs(d['offset']):.1f}{unit} {way} the target "
                 f"({band.target:g}{unit}) from the start of the pass."
             )
-        if d.get("n_shifts"):
+        if d.get("n_shifts") and d.get("correction_tau_s") is not None:
             f.append(
                 f"{d['n_shifts']} sudden change(s) of the {label}; the welder brought it back with a time "
                 f"constant of {d['correction_tau_s']:.1f} s (90 % corrected after {d['time_to_correct_s']:.1f} s)."
+            )
+            if d.get("n_tau_unresolved"):
+                f.append(
+                    f"For {d['n_tau_unresolved']} of them the slow wander of the hand hides how fast it was "
+                    f"corrected, so they are left out of that time constant."
+                )
+        elif d.get("n_shifts"):
+            f.append(
+                f"{d['n_shifts']} sudden change(s) of the {label}; the slow wander of the hand hides how fast "
+                f"the welder corrected them, so no correction time is given."
             )
     if not f:
         f.append("Steady pass: no weave, tremor, drift, habit or sudden change stood out.")
