@@ -1,7 +1,8 @@
 """Vision speed and accuracy: the silhouette tracker, marker mode and a plain OpenCV pipeline.
 
 All three run single-threaded (cv2.setNumThreads(1)) on the same 640x480 simulated frames
-(held in memory, so decoding is not timed) in the same run; angle errors are against the
+(held in memory, so decoding is not timed) in the same run (the silhouette tracker and the
+plain pipeline in alternating passes, their speed ratio the median over the pairs); angle errors are against the
 simulator's truth (mav0/cam0/truth.csv).  The plain pipeline is what one would write first:
 full frame blur -> Otsu -> open -> largest component -> moments.
 
@@ -61,6 +62,28 @@ def timed(fn, frames, seconds):
             return n / dt
 
 
+def paired(fa, fb, frames, seconds):
+    """Speed of two methods timed in alternating passes over the frames (a pass of fa, then
+    one of fb, ...) for at least ``seconds`` each, so that a changing machine load hits both
+    alike.  Returns (fps_a, fps_b, median of the per-pair speed ratios a/b)."""
+    ta = tb = 0.0
+    n = 0
+    ratios = []
+    while ta < seconds or tb < seconds:
+        t0 = time.perf_counter()
+        for f in frames:
+            fa(f)
+        t1 = time.perf_counter()
+        for f in frames:
+            fb(f)
+        t2 = time.perf_counter()
+        ta += t1 - t0
+        tb += t2 - t1
+        n += len(frames)
+        ratios.append((t2 - t1) / (t1 - t0))
+    return n / ta, n / tb, float(np.median(ratios))
+
+
 def angle_errors(angles, truth):
     a = np.asarray(angles, float)
     d = np.degrees((a - truth + np.pi) % (2 * np.pi) - np.pi)
@@ -74,11 +97,18 @@ def rms(x):
 
 
 def _tip_rms(obs, tip_true, good):
-    """Tip error (px) on good frames: all, and those whose electrode end was seen (tip_quality 1)."""
+    """Tip error (px) on good frames: all, those whose electrode end was seen (tip_quality 1),
+    the tip-good ones (Observation.tip_is_good: tip_sigma_px <= 1 px) and how many of those
+    are more than 3 px off, and those placed from the arc's glare."""
     err = np.array([np.hypot(*(o.tip_uv - tip_true[k])) if o is not None else np.nan for k, o in enumerate(obs)])
     tq = np.array([o.diagnostics.get("tip_quality", 0.0) if o is not None else 0.0 for o in obs])
+    tg = np.array([o is not None and o.tip_is_good for o in obs])
+    gl = good & np.array([o is not None and o.diagnostics.get("tip_source") == "glare" for o in obs])
     return dict(tip_rms_good_px=rms(err[good]), tip_rms_seen_px=rms(err[good & (tq >= 1.0)]),
-                tip_seen_frac=float(np.mean(tq[good] >= 1.0)) if good.any() else 0.0)
+                tip_seen_frac=float(np.mean(tq[good] >= 1.0)) if good.any() else 0.0,
+                tip_good_frac=float(np.mean(tg[good])) if good.any() else 0.0,
+                tip_rms_tip_good_px=rms(err[tg]), tip_good_over_3px=int(np.sum(tg & (err > 3.0))),
+                tip_rms_glare_px=rms(err[gl]))
 
 
 def run_tracker(session, mode, frames, stamps):
@@ -105,12 +135,14 @@ def main(argv=None):
         tips[name] = truth[["tip_u", "tip_v"]].to_numpy()
 
     rows = []
-    # silhouette tracker (ROI tracking; reset between repetitions so each pass starts cold)
+    # silhouette tracker (ROI tracking, the session's frames over and over) and the plain
+    # pipeline on the same frames, timed in alternating passes
     s, frames, stamps, truth = sess["silhouette"]
     obs = run_tracker(s, "silhouette", frames, stamps)
     tr = TorchTracker(s.camera, mode="silhouette", rig=s.rig)
     it = iter(range(10**12))
-    fps_sil = timed(lambda f: tr.update(f, next(it) / 30.0), frames, args.seconds)
+    plain = plain_pipeline()
+    fps_sil, fps_plain, ratio = paired(lambda f: tr.update(f, next(it) / 30.0), plain, frames, args.seconds)
     good = np.array([o is not None and o.is_good for o in obs])
     ang = [o.angle_rad if o is not None else np.nan for o in obs]
     err = angle_errors(ang, truth)
@@ -123,9 +155,7 @@ def main(argv=None):
                      bad_but_good=int(np.sum(good & (np.abs(err) > 5))),
                      **_tip_rms(obs, tips["silhouette"], good)))
     # plain pipeline on the same frames
-    plain = plain_pipeline()
     pa = [plain(f) for f in frames]
-    fps_plain = timed(plain, frames, args.seconds)
     perr = angle_errors(pa, truth)
     rows.append(dict(method="plain OpenCV pipeline", fps=fps_plain, angle_rms_all_deg=rms(perr),
                      angle_median_abs_deg=float(np.nanmedian(np.abs(perr)))))
@@ -144,10 +174,12 @@ def main(argv=None):
         extra = "  ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()
                           if k not in ("method", "fps"))
         print(f"{r['method']:28s} {r['fps']:8.0f}  {extra}")
-    print(f"silhouette / plain speed ratio: {fps_sil / fps_plain:.2f}")
+    print(f"silhouette / plain speed ratio: {ratio:.2f} (median over alternating passes; "
+          f"ratio of the mean speeds {fps_sil / fps_plain:.2f})")
     res = dict(machine=dict(platform=platform.platform(), processor=platform.processor(), python=platform.python_version(),
                             opencv=cv2.__version__, threads=1),
-               frames=dict(width=640, height=480), rows=rows, speed_ratio_silhouette_vs_plain=fps_sil / fps_plain)
+               frames=dict(width=640, height=480), rows=rows, speed_ratio_silhouette_vs_plain=ratio,
+               speed_ratio_of_mean_fps=fps_sil / fps_plain)
     out = Path(__file__).resolve().parent / "results" / "vision.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2))

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
+import yaml
 
 from weldsense.session.reader import load_session
 from weldsense.vision import observations_to_frame, track_session
@@ -54,14 +55,75 @@ def test_good_frames_are_accurate(silhouette_run):
     assert math.sqrt(np.mean(err[tq >= 0.5] ** 2)) < 8.0
     assert math.sqrt(np.mean((err / sig) ** 2)) < 2.0
     seen = err[tq >= 1.0]
-    # the electrode is not always resolved (weak contrast): then the tip must not claim a
-    # blur-sized σ
-    assert (sig[tq < 1.0] >= 3.0).all()
+    # the electrode is not always resolved (weak contrast): unless its end is tracked on the
+    # rigid torch (tip_quality >= 0.8), the tip must not claim a blur-sized σ
+    assert (sig[tq < 0.8] >= 3.0).all()
     if len(seen) >= 10:
-        # known weakness: 1-4 px short of the ground point's end (tapered, blurred)
-        assert math.sqrt(np.mean(seen**2)) < 4.5
+        # the ground point's apex, tracked on the rigid torch
+        assert math.sqrt(np.mean(seen**2)) < 1.5
     # the placed tips (glare) are flagged as such
-    assert (tq[[o.diagnostics["tip_source"] == "offset" for o in obs if o.is_good]] <= 0.3).all()
+    placed = [o.diagnostics["tip_source"] in ("offset", "glare") for o in obs if o.is_good]
+    assert (tq[placed] <= 0.3).all() and (sig[placed] >= 3.0).all()
+
+
+def _arc(root, m):
+    """Frames captured while the arc burns (sim_truth.yaml's timeline), as a mask over m."""
+    st = yaml.safe_load((root / "sim_truth.yaml").read_text())
+    tc = (m["t_capture_ns"] - st["t0_ns"]) / 1e9
+    return ((tc >= st["timeline"]["t_arc_on_s"]) & (tc <= st["timeline"]["t_arc_off_s"])).to_numpy()
+
+
+def _tip_table(obs, m):
+    """Per good observation: tip error (px) against the truth, tip σ, quality, tip-good."""
+    good = [o for o in obs if o.is_good]
+    mm = m.set_index("t").loc[[o.t for o in good]]
+    err = np.hypot([o.tip_uv[0] for o in good] - mm["tip_u_true"].to_numpy(),
+                   [o.tip_uv[1] for o in good] - mm["tip_v_true"].to_numpy())
+    sig = np.array([o.diagnostics["tip_sigma_px"] for o in good], float)
+    tg = np.array([o.tip_is_good for o in good], bool)
+    return good, err, sig, tg
+
+
+def test_tip_good_frames_are_within_a_pixel(silhouette_run, sim_session):
+    """Tip-good (Observation.tip_is_good: good and tip_sigma_px <= 1 px) means the tip was
+    measured: within ~1 px RMS of the truth, and no tip-good frame is more than 3 px (3 σ)
+    off.  During the arc (glare) the tip is placed, never tip-good, and its σ is honest."""
+    name, s, obs, m = silhouette_run
+    good, err, sig, tg = _tip_table(obs, m)
+    wrong = err[tg] > 3.0
+    assert not wrong.any(), f"{wrong.sum()} of {tg.sum()} tip-good frames more than 3 px off: {np.sort(err[tg])[-5:]}"
+    if tg.sum() >= 10:
+        assert math.sqrt(np.mean(err[tg] ** 2)) <= 1.0
+    # under the glare: placed (tip_quality <= 0.3), not tip-good, within a few px, and the
+    # error consistent with the stated σ
+    arc = _arc(s.path, m.set_index("t").loc[[o.t for o in good]].reset_index())
+    glare = np.array([o.diagnostics["tip_source"] == "glare" for o in good])
+    assert not (tg & glare).any()
+    if (arc & glare).sum() >= 10:
+        e = err[arc & glare]
+        assert math.sqrt(np.mean(e**2)) < 4.0
+        assert math.sqrt(np.mean((e / sig[arc & glare]) ** 2)) < 1.5
+
+
+def test_some_tips_are_tip_good(sim_session):
+    """The tip-good test is not vacuous: on a clean session the electrode's end is tracked."""
+    root = sim_session("gtaw-side", seed=1, duration_s=6.0)
+    _, obs, m = _joined(root)
+    good, err, sig, tg = _tip_table(obs, m)
+    assert tg.sum() >= 0.1 * len(good)
+    assert math.sqrt(np.mean(err[tg] ** 2)) <= 1.0 and (err[tg] <= 3.0).all()
+
+
+def test_no_tip_good_claims_on_a_view_the_silhouette_cannot_follow(sim_session):
+    """gtaw-fillet: the torch leans toward the camera (work angle 45 deg), off the side plane
+    the silhouette tracker assumes; whatever it reports, no tip is claimed good yet wrong."""
+    root = sim_session("gtaw-fillet", seed=1, duration_s=3.0)
+    _, obs, m = _joined(root)
+    assert len(obs) > 0.5 * len(m)  # it does find (and flag) something
+    good, err, sig, tg = _tip_table(obs, m)
+    assert not (err[tg] > 3.0).any()
+    assert np.isfinite(sig).all() and (sig > 0).all()
+    assert all(np.isfinite(o.diagnostics["tip_sigma_px"]) and o.diagnostics["tip_sigma_px"] > 0 for o in obs)
 
 
 def test_no_frame_wrong_yet_marked_good(silhouette_run):

@@ -254,3 +254,76 @@ def test_tip_world_matches_ray_plane(cam):
     tr = SilhouetteTracker(cam, rig=Rig())
     for uv in ((100.0, 50.0), (320.5, 240.25), (600.0, 400.0)):
         np.testing.assert_allclose(tr._tip_world(uv), ray_plane_y0(cam, uv), atol=1e-12)
+
+
+def test_glare_kernels_match_numpy():
+    rng = np.random.default_rng(6)
+    img = rng.integers(200, 256, (60, 80, 3)).astype(np.uint8)
+    for step in (1, 3):
+        sub = img[5:50:step, 7:70:step]
+        sat = (sub >= 250).all(axis=2)
+        n, u, v = K.saturated_centroid(img, 7, 5, 70, 50, 250, step)
+        ys, xs = np.nonzero(sat)
+        assert n == sat.sum()
+        assert u == pytest.approx(7 + step * xs.mean(), abs=1e-9) and v == pytest.approx(5 + step * ys.mean(), abs=1e-9)
+    g = img[:, :, 1].copy()
+    for frame, ch in ((img, 1), (g, 0)):
+        for lvl in (250, 256):
+            want = bool((g[5:50:2, 7:70:2] >= lvl).any())
+            assert K.any_at_least(frame, 7, 5, 70, 50, lvl, ch, 2) == want
+
+
+def test_boundary_gradient_row_step_keeps_the_means():
+    gray = np.full((40, 20), 50, np.uint8)
+    gray[:, 10:] = 150
+    labels = np.zeros((40, 20), np.int32)
+    labels[:, 10:] = 1
+    for step in (1, 2, 3):
+        g, inner, outer = K.boundary_gradient(gray, labels, 1, 10, 0, 10, 40, step)
+        assert g == pytest.approx(100.0) and inner == pytest.approx(150.0) and outer == pytest.approx(50.0)
+
+
+def test_tip_under_glare_is_placed_at_the_glare_centre_and_flagged(cam):
+    """A saturated disc (the arc's glare) centred on the torch's end hides it: the tip is then
+    the disc's centre projected on the axis (the arc column's luminance peaks at the
+    electrode), never tip-good, with σ >= glare_tip_sigma_px."""
+    rng = np.random.default_rng(8)
+    tip_W = (0.03, 0.0, 0.003)
+    clean = [render(cam, tip_W, 15.0 + 0.3 * k, rng=rng) for k in range(5)]
+    tr, obs = _run(cam, clean)
+    assert all(o.is_good for o in obs)
+
+    def glare(big, ss, uv):
+        cv2.circle(big, (int(round(uv[0] * ss)), int(round(uv[1] * ss))), 11 * ss, 255.0, -1)
+
+    for k in range(5):
+        _, truth = render(cam, tip_W, 16.5 + 0.3 * k)
+        uv = truth["tip_uv"] + np.array([0.0, -1.5])  # a little above the end, toward the torch
+        img, truth = render(cam, tip_W, 16.5 + 0.3 * k, rng=rng, noise=0.5, extra=lambda b, s, uv=uv: glare(b, s, uv))
+        o = tr.update(img, 1.0 + k / 30)
+        assert o is not None and o.diagnostics["glare_at_tip"]
+        d = o.diagnostics
+        assert d["tip_source"] == "glare" and d["tip_quality"] <= 0.3
+        assert d["tip_sigma_px"] >= TrackerSettings().glare_tip_sigma_px and not o.tip_is_good
+        # on the axis, at the disc centre's projection on it (the work surface is further on)
+        e = o.axis_uv
+        assert abs((uv - o.tip_uv) @ e) < 0.6
+        assert abs((o.tip_uv - uv) @ np.array([-e[1], e[0]])) < 1.5  # the disc's centre is ~1 px off the axis
+
+
+@pytest.mark.parametrize("level", [120, 230])
+def test_tip_sigma_is_honest_with_an_electrode(cam, level):
+    """A 5 mm electrode (r 1.2 mm, 1.2 mm ground point) beyond the body, darker or brighter
+    than the background (another renderer than the simulator's): wherever the tracker puts
+    the tip, it is within 3 of its own σ, and a tip-good tip within 3 px (Observation.tip_is_good)."""
+    rng = np.random.default_rng(level)
+    for k in range(10):
+        img, truth = render(cam, (0.03 + 0.001 * k, 0, 0.003), 12 + 6 * math.sin(k / 4), rng=rng,
+                            electrode=(0.005, 0.0012, 0.0012, level))
+        if k == 0:
+            tr = TorchTracker(cam, rig=Rig())
+        o = tr.update(img, k / 30)
+        assert o is not None and o.is_good
+        err = float(np.hypot(*(o.tip_uv - truth["tip_uv"])))
+        assert err <= 3.0 * o.diagnostics["tip_sigma_px"]
+        assert not o.tip_is_good or err <= 3.0

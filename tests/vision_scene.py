@@ -44,8 +44,12 @@ def torch_points(tip_W, travel_deg, length=0.20):
 
 
 def render(camera, tip_W, travel_deg, radius=0.010, length=0.20, bg=190, torch=45, plate=120, noise=2.0,
-           rng=None, ss=4, extra=None, blur=0.0, contrast=1.0, color=False):
-    """Frame (uint8) and truth dict (tip_uv, tail_uv, angle_rad) of one side view."""
+           rng=None, ss=4, extra=None, blur=0.0, contrast=1.0, color=False, electrode=None):
+    """Frame (uint8) and truth dict (tip_uv, tail_uv, angle_rad) of one side view.
+
+    ``electrode=(stick_out_m, radius_m, point_m, level)``: the body ends stick_out_m short of
+    the tip and a rod of that radius and grey level continues to it, its last point_m a cone
+    to the apex (the tip)."""
     W, H = camera.width, camera.height
     big = np.full((H * ss, W * ss), float(bg), np.float32)
     # plate: the region below the joint line (z < 0 on y = 0) and its top face up to y = +0.05
@@ -59,11 +63,18 @@ def render(camera, tip_W, travel_deg, radius=0.010, length=0.20, bg=190, torch=4
     # torch silhouette: points along the axis, offset ± r perpendicular in the plane y = 0
     a = (tip - tail) / np.linalg.norm(tip - tail)
     n = np.array([-a[2], 0.0, a[0]])
+    end = tip if electrode is None else tip - electrode[0] * a
     s = np.linspace(0, 1, 40)[:, None]
-    left = tail + s * (tip - tail) + radius * n
-    right = (tail + s * (tip - tail) - radius * n)[::-1]
+    left = tail + s * (end - tail) + radius * n
+    right = (tail + s * (end - tail) - radius * n)[::-1]
     tp = camera.project(np.vstack([left, right])) * ss + 0.5 * (ss - 1)
     cv2.fillPoly(big, [np.round(tp * 8).astype(np.int32)], float(torch), lineType=cv2.LINE_8, shift=3)
+    if electrode is not None:
+        stick, r_e, point, level = electrode
+        cone = tip - point * a
+        poly = np.vstack([end + r_e * n, cone + r_e * n, tip, cone - r_e * n, end - r_e * n])
+        ep = camera.project(poly) * ss + 0.5 * (ss - 1)
+        cv2.fillPoly(big, [np.round(ep * 8).astype(np.int32)], float(level), lineType=cv2.LINE_8, shift=3)
     if extra is not None:
         extra(big, ss)
     img = cv2.resize(big, (W, H), interpolation=cv2.INTER_AREA)

@@ -7,7 +7,7 @@
 """
 
 from ..geometry.camera import CameraModel
-from .observation import GOOD_QUALITY, REASONS, Observation
+from .observation import GOOD_QUALITY, REASONS, TIP_GOOD_SIGMA_PX, Observation
 from .offline import observations_to_frame, track_session
 from .settings import TrackerSettings
 from .tracker import TorchTracker
@@ -16,6 +16,7 @@ __all__ = [
     "CameraModel",
     "Observation",
     "GOOD_QUALITY",
+    "TIP_GOOD_SIGMA_PX",
     "REASONS",
     "TrackerSettings",
     "TorchTracker",

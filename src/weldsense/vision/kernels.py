@@ -108,12 +108,13 @@ def edge_crossing(gray, cx, cy, ux, uy, s0, half, thr, dark):
 
 
 @njit(cache=True)
-def boundary_gradient(gray, labels, lab, x0, y0, w, h):
+def boundary_gradient(gray, labels, lab, x0, y0, w, h, row_step=1):
     """Mean forward-difference gradient |dx| + |dy| at the object's boundary (V4), the mean
     grey level inside the object and the mean level of the pixels just outside it.
 
     dx = I(x+1, y) - I(x, y), dy = I(x, y+1) - I(x, y), taken where the label changes
     between the two pixels (the edge), so the value measures how sharp the silhouette is.
+    ``row_step`` > 1 takes every so many rows (the means, not the sums, are returned).
     """
     H, W = labels.shape
     acc = 0.0
@@ -122,7 +123,7 @@ def boundary_gradient(gray, labels, lab, x0, y0, w, h):
     ni = 0
     outer = 0.0
     no = 0
-    for y in range(max(y0 - 1, 0), min(y0 + h + 1, H - 1)):
+    for y in range(max(y0 - 1, 0), min(y0 + h + 1, H - 1), row_step):
         for x in range(max(x0 - 1, 0), min(x0 + w + 1, W - 1)):
             a = labels[y, x] == lab
             if a:
@@ -575,6 +576,162 @@ def electrode_end(gray, ex, ey, ux, uy, nx, ny, s_far, inner, side, thr, skip, m
     a = prof[i - 1] - prof[i]
     f = (prof[i - 1] - half) / a if a > 0 else 0.5
     return 0.25 * (i - 1) + 0.25 * min(max(f, 0.0), 1.0)
+
+
+@njit(cache=True)
+def electrode_fit(gray, ex, ey, ux, uy, nx, ny, s0, s_far, inner, side, sigmas, prof, out):
+    """Sub-pixel end of a thin electrode (or wire stub) beyond the torch body, by a blurred-step fit.
+
+    From the body's end (ex, ey) the signed contrast along the axis (ux, uy),
+
+        c(s) = (I(p) + I(p + i n) + I(p − i n))/3 − (I(p + w n) + I(p − w n))/2,   p = e + s u,
+
+    (i = ``inner`` px inside the electrode, w = ``side`` px just beyond it, n = (nx, ny),
+    bilinear samples every 0.25 px of the blurred grey image, s0 <= s <= s_far) is fitted
+    with the image of a rod ending at s_e seen through a Gaussian blur of std σ:
+
+        c(s) = b + A Φ((s_e − s)/σ),       Φ the normal CDF,
+
+    b absorbing a constant mismatch of the sides.  For each s_e on the 0.25 px grid and
+    each σ in ``sigmas`` the linear part (b, A) has the closed least-squares form
+        [N  ΣΦ; ΣΦ ΣΦ²] [b; A] = [Σc; ΣcΦ],     SSE = Σc² − b Σc − A ΣcΦ;
+    the minimum over the grid is refined by the parabola through its three SSE values
+    (s_e ± 0.25).  Uncertainty (Cramér-Rao, with the residual as the noise, which
+    includes the background's texture): σ_se = σ_r √(k / J),
+        J = Σ (A φ((s_e − s)/σ)/σ)²,   σ_r² = SSE/(N − 3),
+    k the number of 0.25 px samples per independent noise sample (the blurred
+    image's noise is correlated over ~3 px: k = 12), and σ_A = σ_r √(k (XᵀX)⁻¹_AA).
+
+    out[:] = (s_e, A, σ_se, σ_A, σ, σ_r); returns False when the fit is impossible
+    (window too short or outside the image).
+    """
+    n = int((s_far - s0) / 0.25) + 1
+    if n < 12 or n > len(prof):
+        return False
+    for i in range(n):
+        s = s0 + 0.25 * i
+        px = ex + s * ux
+        py = ey + s * uy
+        c = _bilinear(gray, px, py)
+        ca = _bilinear(gray, px + inner * nx, py + inner * ny)
+        cb = _bilinear(gray, px - inner * nx, py - inner * ny)
+        l = _bilinear(gray, px + side * nx, py + side * ny)
+        r = _bilinear(gray, px - side * nx, py - side * ny)
+        if c < 0.0 or l < 0.0 or r < 0.0 or ca < 0.0 or cb < 0.0:
+            return False
+        prof[i] = (c + ca + cb) / 3.0 - 0.5 * (l + r)
+    sc = 0.0
+    scc = 0.0
+    for i in range(n):
+        sc += prof[i]
+        scc += prof[i] * prof[i]
+    best = 1e300
+    bj = -1
+    bk = 0
+    m = n  # candidates: s_e = s0 + 0.25 j, j = 1 .. n - 2
+    sse = np.empty((len(sigmas), m))
+    for k in range(len(sigmas)):
+        sg = sigmas[k]
+        for j in range(m):
+            sse[k, j] = 1e300
+        for j in range(1, m - 1):
+            se = s0 + 0.25 * j
+            sp = 0.0
+            spp = 0.0
+            scp = 0.0
+            for i in range(n):
+                f = 0.5 * (1.0 + math.erf((se - (s0 + 0.25 * i)) / (sg * math.sqrt(2.0))))
+                sp += f
+                spp += f * f
+                scp += prof[i] * f
+            det = n * spp - sp * sp
+            if det <= 1e-9:
+                continue
+            b = (spp * sc - sp * scp) / det
+            a = (n * scp - sp * sc) / det
+            v = scc - b * sc - a * scp
+            sse[k, j] = v
+            if v < best:
+                best = v
+                bj = j
+                bk = k
+    if bj < 0:
+        return False
+    sg = sigmas[bk]
+    # parabolic refinement of the minimum: δ = (S₋ − S₊) / (2 (S₋ − 2 S₀ + S₊)) grid steps
+    d = 0.0
+    if 1 < bj < m - 2:
+        sm, s0v, spv = sse[bk, bj - 1], sse[bk, bj], sse[bk, bj + 1]
+        den = sm - 2.0 * s0v + spv
+        if den > 0.0:
+            d = min(max(0.5 * (sm - spv) / den, -0.5), 0.5)
+    se = s0 + 0.25 * (bj + d)
+    sp = 0.0
+    spp = 0.0
+    scp = 0.0
+    for i in range(n):
+        f = 0.5 * (1.0 + math.erf((se - (s0 + 0.25 * i)) / (sg * math.sqrt(2.0))))
+        sp += f
+        spp += f * f
+        scp += prof[i] * f
+    det = n * spp - sp * sp
+    b = (spp * sc - sp * scp) / det
+    a = (n * scp - sp * sc) / det
+    v = max(scc - b * sc - a * scp, 0.0)
+    sr = math.sqrt(v / max(n - 3, 1))
+    kk = 12.0
+    J = 0.0
+    for i in range(n):
+        z = (se - (s0 + 0.25 * i)) / sg
+        g = math.exp(-0.5 * z * z) / (sg * math.sqrt(2.0 * math.pi))
+        J += (a * g) ** 2
+    out[0] = se
+    out[1] = a
+    out[2] = sr * math.sqrt(kk / J) if J > 0.0 else 1e9
+    out[3] = sr * math.sqrt(kk * n / det)
+    out[4] = sg
+    out[5] = sr
+    return True
+
+
+@njit(cache=True)
+def any_at_least(img, x0, y0, x1, y1, level, channel, step):
+    """Is any value of img[y0:y1:step, x0:x1:step] (of ``channel`` when img is HxWxC) >= level?
+    (Stops at the first.)"""
+    for y in range(y0, y1, step):
+        for x in range(x0, x1, step):
+            if img.ndim == 3:
+                if img[y, x, channel] >= level:
+                    return True
+            elif img[y, x] >= level:
+                return True
+    return False
+
+
+@njit(cache=True)
+def saturated_centroid(img, x0, y0, x1, y1, level, step):
+    """Count and centroid (u, v) of the pixels of img[y0:y1:step, x0:x1:step] at or above
+    ``level`` in every channel (saturated white: the arc's glare), in full-image coordinates."""
+    n = 0
+    su = 0.0
+    sv = 0.0
+    for y in range(y0, y1, step):
+        for x in range(x0, x1, step):
+            ok = True
+            if img.ndim == 3:
+                for ch in range(img.shape[2]):
+                    if img[y, x, ch] < level:
+                        ok = False
+                        break
+            elif img[y, x] < level:
+                ok = False
+            if ok:
+                n += 1
+                su += x
+                sv += y
+    if n == 0:
+        return 0, 0.0, 0.0
+    return n, su / n, sv / n
 
 
 @njit(cache=True)

@@ -11,6 +11,15 @@ A frame is *good* (:attr:`Observation.is_good`) when ``quality >= GOOD_QUALITY``
 (0.5).  The trackers lower the quality below that whenever they see a flash,
 an occlusion, smoke, foreshortening (features lost, METHODS.md V9) or an
 ambiguous marker pose, and put the cause in ``reason``.
+
+The tip has its own honesty, in ``diagnostics["tip_sigma_px"]`` (1-σ uncertainty of
+``tip_uv``, px) and ``diagnostics["tip_quality"]`` (how it was got, see
+:mod:`weldsense.vision.silhouette`).  A frame is *tip-good*
+(:attr:`Observation.tip_is_good`) when it is good and ``tip_sigma_px <=
+TIP_GOOD_SIGMA_PX`` (1 px): the tip was measured, not placed — in the silhouette
+tracker only where the electrode's end is seen and tracked on the rigid torch.  A
+tip-good tip is within about 1 px RMS of the truth and never more than 3 px
+(3 σ) off; a tip placed under the arc's glare (σ >= 3 px) never is tip-good.
 """
 
 from __future__ import annotations
@@ -22,6 +31,9 @@ import numpy as np
 
 #: quality at or above which an observation counts as good (see Observation.is_good).
 GOOD_QUALITY = 0.5
+
+#: tip σ (px) at or below which a good observation's tip is tip-good (Observation.tip_is_good).
+TIP_GOOD_SIGMA_PX = 1.0
 
 #: the values ``Observation.reason`` may take ("" = nothing wrong).
 REASONS = ("", "flash", "occlusion", "smoke", "features_lost", "not_found", "ambiguous")
@@ -47,6 +59,13 @@ class Observation:
     def is_good(self) -> bool:
         """quality >= GOOD_QUALITY (0.5): fusion may trust the angle and the tip."""
         return bool(self.quality >= GOOD_QUALITY)
+
+    @property
+    def tip_is_good(self) -> bool:
+        """is_good and diagnostics["tip_sigma_px"] <= TIP_GOOD_SIGMA_PX (1 px): the tip was
+        measured to about a pixel (False when the tracker gives no tip σ)."""
+        sig = (self.diagnostics or {}).get("tip_sigma_px")
+        return bool(self.is_good and sig is not None and sig <= TIP_GOOD_SIGMA_PX)
 
     @property
     def angle_deg(self) -> float:

@@ -41,6 +41,7 @@ class TrackerSettings:
     # -- region of interest (speed) ---------------------------------------------------------------
     roi: bool = True  # search around the last observation; full frame when lost
     roi_margin_frac: float = 0.05  # least ROI margin as a fraction of the expected torch length
+    roi_wide_frac: float = 0.25  # margin (fraction of the torch length) of the wider region searched when the torch is not in the ROI
     roi_motion_k: float = 3.0  # ROI margin at least this many times the silhouette's last per-frame motion (px)
     keep_score_frac: float = 0.5  # tracking keeps last frame's threshold while the blob scores >= this x usual
     anchor_score: float = 0.1  # a found blob scoring this keeps the ROI on it even when flagged
@@ -63,10 +64,12 @@ class TrackerSettings:
     electrode_radius_m: float = 0.0012  # m, radius of the electrode / wire stub (side window of its profile)
     electrode_max_m: float = 0.015  # m, longest stick-out searched beyond the cup / nozzle
     glare_tip_sigma_px: float = 3.0  # px, floor of the tip σ when the tip is hidden by the arc's glare
+    electrode_point_m: float = 0.0012  # m, length of the electrode's ground point (cone to the apex; 0 = blunt)
+    tip_track_n: int = 3  # electrode ends seen before the rigid-body tip track is trusted
 
     # -- estimators ------------------------------------------------------------------------------------
     angle_estimator: str = "edges"  # in angle_rad: "combined" (mean of sweep and edges) | "edges" | "sweep" (V8) | "moments"
-    sweep_rays: int = 90  # rays over 360° in the coarse sweep (4°)
+    sweep_rays: int = 60  # rays over 360° in the coarse sweep (6°; it only brackets the level crossings, which bisection refines)
 
     # -- marker mode --------------------------------------------------------------------------------
     pixel_sigma: float = 0.3  # px, corner noise for the pose covariance Σ = σ² (JᵀJ)⁻¹

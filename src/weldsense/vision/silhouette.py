@@ -2,8 +2,9 @@
 
 Per frame, inside a region of interest (ROI) around the last place the torch was
 found, its margin the larger of ``roi_margin_frac`` of the torch's length and
-``roi_motion_k`` times the silhouette's last per-frame motion (the full frame when
-lost for ``max_misses`` frames):
+``roi_motion_k`` times the silhouette's last per-frame motion (a wider one, margin
+``roi_wide_frac`` of its length, when the torch is not in it just after it was found;
+the full frame when lost for ``max_misses`` frames):
 
 1. V3 denoise: ``cv2.GaussianBlur`` (3x3, σ = 1.5, BORDER_REFLECT) on the grey ROI
    (BGR frames are converted only inside the ROI).
@@ -34,15 +35,37 @@ lost for ``max_misses`` frames):
    diagnostics and checked against it.
 7. The tip: the silhouette's plate-side end (sub-pixel) plus the torch body beyond it
    (cup, nozzle) found on a colour-contrast profile along the axis against the sides
-   (sides taken along the plate line, so lines on the work piece cancel); under the
-   arc's glare the learned distance from the silhouette's end is used, moved on by the
-   visible length the glare ate and capped at the work surface (the plate's image line)
-   (``diagnostics["tip_observed"]``, ``diagnostics["tip_sigma_px"]``).  Beyond the
+   (sides taken along the plate line, so lines on the work piece cancel).  Beyond the
    body's end the thin electrode is followed on its own narrow profile
-   (:func:`kernels.electrode_end`, window from ``electrode_radius_m`` and search
-   length ``electrode_max_m`` converted to px with the calibration's scale);
-   ``diagnostics["tip_quality"]`` says how the tip was got (1 electrode end seen,
-   0.5 body end only, <= 0.3 placed under glare) and ``tip_sigma_px`` matches it.
+   (:func:`kernels.electrode_end`, window from ``electrode_radius_m`` and search length
+   ``electrode_max_m`` converted to px with the calibration's scale); its half-level end
+   is moved on by half the ground point's length ``electrode_point_m`` (the contrast of a
+   rod thinner than the blur falls linearly along the cone).  The torch is rigid: the
+   distance D from the silhouette's end to the electrode's end is tracked (EMA over the
+   frames where it is seen, with its innovation variance) and the tip is end + D̂, which
+   averages the electrode's noisy end over frames.  Under the arc's glare the arc column
+   runs from the electrode's end to the work surface along the axis and its luminance
+   peaks at the electrode: the centre of the saturated glare, projected on the axis and
+   capped at the work surface (the plate's image line), places the tip
+   (:meth:`SilhouetteTracker._glare_centroid`); without glare centre the learned distance
+   from the silhouette's end, moved on by the visible length the glare ate.
+   ``diagnostics["tip_quality"]`` says how the tip was got and ``tip_sigma_px`` (1 σ, px)
+   its uncertainty:
+
+   ====  =====================================================  ===========================
+   tq    source                                                 σ (px)
+   ====  =====================================================  ===========================
+   1.0   electrode end seen, rigid-body track established       σ_D̂ ⊕ σ_end ⊕ l_p/√12 (≈0.7)
+   0.8   body end seen, electrode tracked (not resolved now)    same
+   0.6   electrode end seen, track not yet established          ≥ 2 r_electrode
+   0.5   body end only (electrode unseen)                       ≥ stick-out/√12
+   0.3   placed from the glare's centre (``tip_source`` glare)  ≥ ``glare_tip_sigma_px``
+   ≤0.3  placed at the learned distance (``offset``)            ≥ ``glare_tip_sigma_px``
+   0.1   the silhouette's end                                   ≥ stick-out
+   ====  =====================================================  ===========================
+
+   *Tip-good* (:attr:`Observation.tip_is_good`) is a good frame with ``tip_sigma_px`` <=
+   ``TIP_GOOD_SIGMA_PX`` (1 px): in practice the first two rows.
 8. Quality (honest, see :mod:`weldsense.vision.observation`): flash (saturated
    fraction of the frame, jump of its mean level), smoke (contrast or V4 edge
    sharpness lost against their usual values, or contrast at the noise), occlusion and
@@ -111,6 +134,9 @@ class TrackerState:
     tip_n: int = 0  # rod measurements behind tip_offset
     ref_score: float = 0.0  # usual shape/continuity score of the torch's blob
     tip_elec: bool = False  # tip_offset includes a seen electrode
+    elec_offset: float = 0.0  # px, tracked distance from the silhouette's end to the seen electrode's end
+    elec_var: float = 0.0  # px², EMA of its squared innovations
+    elec_n: int = 0  # frames behind elec_offset
     anchor: tuple = ((0.0, 0.0), (0.0, 0.0))  # (tip, tail) px of the last frame the torch was found in
     motion: float = 0.0  # px, silhouette motion between the last two frames it was found in
     anchor_c: tuple = (0.0, 0.0)  # centroid (px) of the last frame the torch was found in
@@ -129,7 +155,8 @@ class SilhouetteTracker:
         self._gray = np.zeros((H, W), np.uint8)
         self._blur = np.zeros((H, W), np.uint8)
         self._local = np.zeros((H, W), np.uint8)
-        self._seg = np.zeros((H, W), np.uint8)  # the image segmentation works on (normalised)
+        # the image segmentation works on: the blurred one itself, or its normalised copy
+        self._seg = np.zeros((H, W), np.uint8) if self.s.normalize else self._blur
         self._mask = np.zeros((H, W), np.uint8)
         self._tmp = np.zeros((H, W), np.uint8)
         self._labels = np.zeros((H, W), np.int32)
@@ -221,14 +248,15 @@ class SilhouetteTracker:
         self.state = TrackerState()
 
     # -- the pipeline ---------------------------------------------------------------------------------
-    def _roi(self):
+    def _roi(self, wide=False):
         st, s = self.state, self.s
         if not (s.roi and st.have and st.misses < s.max_misses):
             return 0, 0, self.W, self.H, True
         L = self.exp_length or st.ref_length or 0.5 * max(self.W, self.H)
         # margin: the torch may move by about its last per-frame motion again (times k), but
         # never less than a small fraction of its length plus the blur/morphology reach
-        m = max(s.roi_margin_frac * L, s.roi_motion_k * st.motion) + 8
+        # (wide: the fallback when the torch is not in that region)
+        m = max((s.roi_wide_frac if wide else s.roi_margin_frac) * L, s.roi_motion_k * st.motion) + 8
         (tu, tv), (lu, lv) = st.anchor
         u0 = min(tu, lu) - m
         u1 = max(tu, lu) + m
@@ -270,14 +298,21 @@ class SilhouetteTracker:
     def _update(self, image, t):
         s, st = self.s, self.state
         self._img = self._check(image)
-        # whole-frame photometry for the flash test (every 8th pixel; green ~ luminance)
-        self._frame_mean, self._frame_sat = kernels.frame_photometry(self._img, 8, 1, 250)
+        # whole-frame photometry for the flash test (every 32nd pixel of every 32nd row of a
+        # VGA frame: 300 samples, the saturated fraction to ~1 % against the 5 % of a flash;
+        # green ~ luminance)
+        self._frame_mean, self._frame_sat = kernels.frame_photometry(self._img, 32, 1, 250)
         x0, y0, w, h, full = self._roi()
         self._to_gray(x0, y0, w, h)
         obs = self._search(t, x0, y0, w, h)
-        if obs is None and not full:
-            self._to_gray(0, 0, self.W, self.H)
-            obs = self._search(t, 0, 0, self.W, self.H)
+        if obs is None and not full and st.misses == 0:
+            # not in the region, just after it was found: search a wider one (the torch cannot
+            # have moved further than roi_wide_frac of its length in one frame); while it stays
+            # hidden (flash, smoke, a hand) the region is searched, and once lost for
+            # max_misses frames the full frame (_roi)
+            x0, y0, w, h, full = self._roi(wide=True)
+            self._to_gray(x0, y0, w, h)
+            obs = self._search(t, x0, y0, w, h)
         if obs is None:
             st.misses += 1
             return None
@@ -314,12 +349,16 @@ class SilhouetteTracker:
             self._noise = kernels.noise_sigma(self._gray, self._blur, x0, y0, w, h, 3)
             self._noise_age = 0
         noise = self._noise * self._seg_gain
-        peaks = {}
-        for pol in ("dark", "bright"):
-            # object levels: peaks beyond the background's own spread (2 σ_hist)
-            n = kernels.histogram_peaks(hist, mode, sigma, 2.0, pol == "dark", self._peaks)
-            peaks[pol] = [float(v) for v in self._peaks[:n]]
-        return dict(mode=float(mode), sigma=float(sigma), noise=float(noise), sat=sat, peaks=peaks)
+        return dict(mode=float(mode), sigma=float(sigma), noise=float(noise), sat=sat)
+
+    def _peaks_of(self, lv, pol):
+        """Object levels of one polarity: the histogram's peaks beyond the background's own
+        spread (2 σ_hist); found when the candidate thresholds are first needed."""
+        key = "peaks_" + pol
+        if key not in lv:
+            n = kernels.histogram_peaks(self._hist[:, 0], lv["mode"], lv["sigma"], 2.0, pol == "dark", self._peaks)
+            lv[key] = [float(v) for v in self._peaks[:n]]
+        return lv[key]
 
     def _thresholds(self, lv, pol, x0, y0, w, h):
         """Candidate thresholds of one polarity: half way between successive levels of the chain
@@ -334,7 +373,7 @@ class SilhouetteTracker:
             thr = float(thr)
             ok = thr < mode - lim if pol == "dark" else thr > mode + lim
             return [thr] if ok else []
-        pk = sorted(lv["peaks"][pol], key=lambda v: abs(v - mode))
+        pk = sorted(self._peaks_of(lv, pol), key=lambda v: abs(v - mode))
         chain = [mode] + pk
         out = []
         for a, b in zip(chain[:-1], chain[1:], strict=True):
@@ -450,8 +489,7 @@ class SilhouetteTracker:
             cv2.divide(blur, local, dst=seg, scale=128.0)
             self._seg_gain = 128.0 / max(cv2.mean(blur)[0], 1.0)
         else:
-            np.copyto(seg, blur)
-            self._seg_gain = 1.0
+            self._seg_gain = 1.0  # self._seg is self._blur
         lv = self._levels(x0, y0, w, h)
         tracking = bool(st.polarity and st.have and st.misses < s.max_misses)
         if s.polarity in ("bright", "dark"):
@@ -505,7 +543,8 @@ class SilhouetteTracker:
         dark = pol == "dark"
         # V8 sweep line and the moments axis (both undirected)
         rmax = 0.6 * c.length + 4 * GAP
-        th_sweep, fmin, _ = sweep_axis(labels, c.lab, c.cx, c.cy, rmax, s.sweep_rays, 1.0, 12)
+        # (8 bisections of the coarse ray step, 6° / 2⁸ = 0.02°: far below the estimators' scatter)
+        th_sweep, fmin, _ = sweep_axis(labels, c.lab, c.cx, c.cy, rmax, s.sweep_rays, 1.0, 8)
         th_mom = c.theta
         ux, uy = math.cos(th_mom), math.sin(th_mom)
         e_pos = kernels.axis_extent(labels, c.lab, c.cx, c.cy, ux, uy, rmax + 8, GAP)
@@ -593,36 +632,91 @@ class SilhouetteTracker:
             sig_con = sig / self._seg_gain * self._blur_gain * math.sqrt(1.5 / 3.0)
             elec = kernels.electrode_end(self._blur, bx, by, e[0], e[1], nx, ny, e_far, 0.7 * self._electrode_r_px(), side_e, 4.0 * sig_con,
                                          2.0 * s.blur_sigma, 2.0 * self._electrode_r_px(), self._prof)
+            if elec > 0:
+                # the half-level point of a blurred cone (the ground point, length l_p) lies
+                # l_p / 2 short of its apex: a rod thinner than the blur shows a contrast
+                # proportional to its width, which falls linearly along the cone
+                elec += 0.5 * self._point_px()
             rod = body + elec if elec >= 0 else -1.0
         # a rigid torch: once learned, the electrode's length beyond the silhouette changes
         # only slowly (foreshortening); a rod end far from it is the bead, the puddle or the filler
         if rod > 0 and st.tip_n >= 3 and abs(rod - st.tip_offset) > max(2.0, 0.04 * st.tip_offset):
             rod = -1.0
+        seen = rod > 0 and elec > 0
+        if seen and st.elec_n >= s.tip_track_n and abs(rod - st.elec_offset) > max(2.0, 4.0 * math.sqrt(st.elec_var)):
+            seen, rod = False, -1.0  # an electrode end far off its track: the filler, the bead
         eaten = 0.0
-        if rod > 0:
+        g_sig = 0.0
+        tip_src = "silhouette"
+        tip_off = 0.0
+        n_e = st.elec_n + (1 if seen else 0)
+        if seen or (rod > 0 and st.elec_n >= s.tip_track_n):
+            # rigid body: tip = silhouette end + D, D the end-to-tip distance along the axis,
+            # tracked by its EMA over the frames whose electrode end was seen (this one
+            # included):  D̂ ← (1 − α) D̂ + α D,  α = 4 × reference_rate; the EMA's noise is
+            # σ_D̂² = σ_D² α / (2 − α), σ_D² the EMA of the squared innovations
+            a4 = 4.0 * s.reference_rate
+            if st.elec_n > 0:
+                d_hat = (1.0 - a4) * st.elec_offset + a4 * rod if seen else st.elec_offset
+            else:
+                d_hat = rod
+            tip_off, tip_src = d_hat, "rod"
+        elif rod > 0:
             tip_off, tip_src = rod, "rod"
-        elif st.tip_offset > 0:
+        elif glare and self.keep is not None:
+            # under the arc's glare: the arc column runs from the electrode's end to the work
+            # surface along the axis; its luminance peaks at the electrode (GTAW: the cathode
+            # region under the tungsten; GMAW: the droplet at the wire's end), so the centre of
+            # the saturated glare, projected on the axis, marks the tip (capped at the work
+            # surface P, the axis meeting the plate line):
+            #     s_T = min((C − end)·e, s_P),   σ_T² = (0.1 R_sat)² + (s_P − s_C)²/12
+            # (the centroid of a clipped, asymmetric blob of radius R_sat moves by a fraction of
+            # it; the peak may lie anywhere along the column up to P)
+            g = self._glare_centroid(end, e)
+            if g is not None:
+                s_c, r_sat = g
+                tip_off, tip_src = max(s_c, 0.0), "glare"
+                dpl = self._plate_distance(*end)
+                s_p = tip_off
+                if dpl is not None and abs(e[1]) > 0.2:
+                    s_p = max(0.0, dpl / abs(e[1]))
+                    tip_off = min(tip_off, s_p)
+                g_sig = math.hypot(0.1 * r_sat, (s_p - tip_off) / math.sqrt(12.0))
+        if tip_src == "silhouette" and st.tip_offset > 0:
             # under glare the learned distance, from where the silhouette's end would be: the
             # glare eats the body's end, the far end (tail) stays, so the end moved back by
             # the visible length lost against its usual value; never beyond the work surface
             # (the plate's image line)
             eaten = max(0.0, st.ref_length - vis_len) if glare else 0.0
-            tip_off, tip_src = st.tip_offset + eaten, "offset"
+            base = st.elec_offset if st.elec_n >= s.tip_track_n else st.tip_offset
+            tip_off, tip_src = base + eaten, "offset"
             dpl = self._plate_distance(*end)
             if dpl is not None and abs(e[1]) > 0.2:
                 tip_off = min(tip_off, max(0.0, dpl / abs(e[1])))
-        else:
-            tip_off, tip_src = 0.0, "silhouette"
         tip = (end[0] + tip_off * e[0], end[1] + tip_off * e[1])
-        # the tip's honesty: seen to the electrode's end (σ ~ the blur), seen to the body's
-        # end only (the electrode, if any, unseen: up to the longest stick-out beyond), or
-        # placed at the learned distance (glare; the silhouette's end itself moves with it)
+        # the tip's honesty (σ in px, quality): tracked rigid-body tip with the electrode's
+        # end seen often enough; the body's end seen only (the electrode, if any, unseen: up
+        # to the longest stick-out beyond); placed from the glare; placed at the learned
+        # distance (the silhouette's end itself moves under glare)
         e_max = s.electrode_max_m * self.px_per_m if self.px_per_m else 0.1 * (st.ref_length or vis_len)
-        if tip_src == "rod" and elec > 0:
-            # the ground point fades over about the electrode's diameter in the blurred image
-            tip_sigma, tip_q = max(s.blur_sigma, 2.0 * self._electrode_r_px()), 1.0
+        if tip_src == "rod" and (seen or st.elec_n >= s.tip_track_n) and n_e >= s.tip_track_n:
+            # σ² = σ_D̂² + σ_end² + σ_p²: the tracked distance's noise (its scatter, at least the
+            # blur's reach over the track length), the silhouette end's own jitter (its share
+            # of the scatter, at least a tenth of the blur) and the ground point's length
+            # uncertainty (uniform over ± l_p / 2)
+            a4 = 4.0 * s.reference_rate
+            var_d = max(st.elec_var, 0.25 * s.blur_sigma**2)
+            tip_sigma = math.sqrt(var_d * a4 / (2.0 - a4) + max(0.25 * var_d, (0.1 * s.blur_sigma) ** 2)
+                                  + self._point_px() ** 2 / 12.0)
+            tip_q = 1.0 if seen else 0.8
+        elif tip_src == "rod" and seen:
+            # an electrode end seen before its track is established: the ground point fades
+            # over about the electrode's diameter in the blurred image
+            tip_sigma, tip_q = max(s.blur_sigma, 2.0 * self._electrode_r_px()), 0.6
         elif tip_src == "rod":
             tip_sigma, tip_q = max(s.blur_sigma, e_max / math.sqrt(12.0)), 0.5
+        elif tip_src == "glare":
+            tip_sigma, tip_q = max(s.glare_tip_sigma_px, g_sig), 0.3
         elif tip_src == "offset":
             tip_sigma = max(s.glare_tip_sigma_px, 0.1 * tip_off + 2.0 + 0.5 * eaten)
             if not st.tip_elec:  # the learned distance stops at the body: the electrode is unknown
@@ -630,7 +724,8 @@ class SilhouetteTracker:
             tip_q = 0.3 if st.tip_elec else 0.2
         else:
             tip_sigma, tip_q = max(s.blur_sigma, e_max), 0.1
-        edge, inner, outer = kernels.boundary_gradient(blur, labels, c.lab, c.x0, c.y0, c.w, c.h)
+        # (every second row: means over a long boundary, compared with their own usual values)
+        edge, inner, outer = kernels.boundary_gradient(blur, labels, c.lab, c.x0, c.y0, c.w, c.h, 2)
         # contrast against the immediate surround (pixels just outside the boundary sit
         # on the blurred edge, so this is about half the full step)
         contrast = abs(float(v_in) - float(v_out)) if math.isfinite(v_in) and math.isfinite(v_out) else 0.0
@@ -659,12 +754,13 @@ class SilhouetteTracker:
             frame_mean=self._frame_mean,
             glare_at_tip=bool(glare),
             tip_source=tip_src,
-            # the tip is seen ("rod": the electrode's end) or placed at the learned distance
-            # beyond the silhouette ("offset", under the arc's glare): its uncertainty differs
+            # the tip is seen ("rod": the body's or the electrode's end) or placed ("glare": the
+            # glare's centre; "offset": the learned distance beyond the silhouette)
             tip_observed=tip_src == "rod",
             tip_sigma_px=float(tip_sigma),
-            # 1: the electrode's end seen; 0.5: the body's end only; <= 0.3: the tip is placed,
-            # not seen (fusion down-weights the tip by this, independently of ``quality``)
+            # 1: the electrode's end seen (0.8: tracked); 0.5: the body's end only; <= 0.3: the
+            # tip is placed, not seen (fusion down-weights the tip by this and by
+            # tip_sigma_px, independently of ``quality``); see the module docstring
             tip_quality=float(tip_q),
             electrode_px=float(elec),
             tip_offset_px=float(tip_off),
@@ -687,7 +783,7 @@ class SilhouetteTracker:
             diagnostics=diag,
         )
         if obs.is_good:
-            self._learn(diag, angle, end, tip, tail, vis_len, c, pol, rod)
+            self._learn(diag, angle, end, tip, tail, vis_len, c, pol, rod, seen)
             if tip_src == "rod" and elec > 0:
                 st.tip_elec = True
         return obs
@@ -697,6 +793,31 @@ class SilhouetteTracker:
         if self.px_per_m:
             return max(0.5, self.s.electrode_radius_m * self.px_per_m)
         return max(0.5, 0.12 * 0.5 * (self.state.ref_width or 16.0))
+
+    def _point_px(self):
+        """Length of the electrode's ground point (settings, metres) in px at the side plane."""
+        if self.px_per_m:
+            return self.s.electrode_point_m * self.px_per_m
+        return 0.0
+
+    def _glare_centroid(self, end, e):
+        """Centre of the saturated glare beyond the silhouette's end, as (s_C, R_sat): s_C its
+        distance (px) along the axis e from ``end``, R_sat = √(n/π) the radius of a disc of its
+        n saturated pixels; None when none are saturated.  The window reaches 3 torch widths
+        around the axis beyond the end."""
+        r = 3.0 * (self.exp_width or self.state.ref_width or 20.0)
+        cu, cv = end[0] + 0.5 * r * e[0], end[1] + 0.5 * r * e[1]
+        x0, x1 = max(0, int(cu - r)), min(self.W, int(cu + r) + 1)
+        y0, y1 = max(0, int(cv - r)), min(self.H, int(cv + r) + 1)
+        if x1 - x0 < 2 or y1 - y0 < 2:
+            return None
+        # every third pixel in both directions (the centroid of the sampled grid is unbiased)
+        n, mu, mv = kernels.saturated_centroid(self._img, x0, y0, x1, y1, 250, 3)
+        n *= 9
+        if n < 36:
+            return None
+        s_c = (mu - end[0]) * e[0] + (mv - end[1]) * e[1]
+        return s_c, math.sqrt(n / math.pi)
 
     def _plate_dir(self, u):
         """Unit image direction of the plate line (the weld axis X_W) at column u."""
@@ -713,7 +834,9 @@ class SilhouetteTracker:
         y0, y1 = max(0, v - r), min(self.H, v + 3 * r + 1)
         if x1 <= x0 or y1 <= y0:
             return False
-        return bool(self._img[y0:y1, x0:x1].max() >= 250)
+        # green (~ luminance; the glare is white) on every second pixel: the arc's saturated
+        # glare is many pixels across
+        return kernels.any_at_least(self._img, x0, y0, x1, y1, 250, 1, 2)
 
     def _tip_is_pos(self, p_pos, p_neg):
         """Is the +axis end the tip?  The tip is the end nearer the work piece (plate line);
@@ -784,7 +907,7 @@ class SilhouetteTracker:
         q = min(q, 0.5 + 0.5 * min(1.0, c.score / 0.3)) if q >= 0.5 else q
         return q, reason if q < 0.5 else ""
 
-    def _learn(self, diag, angle, end, tip, tail, vis_len, c, pol, rod):
+    def _learn(self, diag, angle, end, tip, tail, vis_len, c, pol, rod, seen=False):
         st, a = self.state, self.s.reference_rate
         first = not st.have
 
@@ -799,6 +922,15 @@ class SilhouetteTracker:
         if rod > 0:
             st.tip_offset = rod if st.tip_offset <= 0 else (1 - 4 * a) * st.tip_offset + 4 * a * rod
             st.tip_n += 1
+        if seen:
+            # the electrode end's track: D̂ (EMA, rate 4a) and its innovation variance σ_D²
+            if st.elec_n == 0:
+                st.elec_offset, st.elec_var = rod, 0.0
+            else:
+                dv = rod - st.elec_offset
+                st.elec_offset += 4 * a * dv
+                st.elec_var = dv * dv if st.elec_n == 1 else (1 - 4 * a) * st.elec_var + 4 * a * dv * dv
+            st.elec_n += 1
         st.have = True
         st.tip, st.tail, st.end = tuple(tip), tuple(tail), tuple(end)
         st.anchor = (st.tip, st.tail)
