@@ -113,11 +113,23 @@ def throughput(n_target=2_000_000):
     rows = observations_to_rows(obs, r.latency_s)
     g = Geometry(R_TS=r.R_TS, t_TS=r.t_TS, torch_length_m=r.torch_length_m, camera=r.camera)
     FusionEstimator(FusionSettings(), g).run(t[:1000], gyr[:1000], acc[:1000], rows[:5])  # compile / load cache
-    est = FusionEstimator(FusionSettings(), g)
-    # CPU time of this process: the machine is shared, wall time measures the neighbours too
-    t0, c0 = time.perf_counter(), time.process_time()
-    est.run(t, gyr, acc, rows)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    # CPU time of this process: the machine is shared, wall time measures the neighbours too.
+    # The first full-size run also pays the first touch of its output memory (26 floats per
+    # sample), which on a fresh virtual machine costs more than the filter itself; it is
+    # reported apart ("cold"), and the filter's own rate is the best of three warm runs.
+    first_touch = time.perf_counter()
+    scratch = np.empty((len(t), 26))
+    scratch[:] = 0.0
+    first_touch = time.perf_counter() - first_touch
+    del scratch
+    runs = []
+    for _ in range(4):
+        est = FusionEstimator(FusionSettings(), g)
+        t0, c0 = time.perf_counter(), time.process_time()
+        est.run(t, gyr, acc, rows)
+        runs.append((time.perf_counter() - t0, time.process_time() - c0))
+    wall, cpu = min(r[0] for r in runs[1:]), min(r[1] for r in runs[1:])
+    cold_wall, cold_cpu = runs[0]
     live = FusionEstimator(FusionSettings(), g)
     n_live = 20000
     c0 = time.process_time()
@@ -125,11 +137,14 @@ def throughput(n_target=2_000_000):
         live.update_imu(t[k], gyr[k], acc[k])
     per = (time.process_time() - c0) / n_live
     res = {"batch_samples": int(len(t)), "batch_vision_rows": int(len(rows)), "batch_cpu_s": cpu, "batch_wall_s": wall,
-           "batch_samples_per_s": len(t) / cpu, "batch_samples_per_wall_s": len(t) / wall, "live_update_imu_us": per * 1e6,
+           "batch_samples_per_s": len(t) / cpu, "batch_samples_per_wall_s": len(t) / wall,
+           "batch_cold_cpu_s": cold_cpu, "batch_cold_samples_per_s": len(t) / cold_cpu,
+           "first_touch_of_output_memory_s": first_touch, "live_update_imu_us": per * 1e6,
            "one_hour_1kHz_s": 3.6e6 / (len(t) / cpu), "load_average": list(__import__("os").getloadavg())}
     print(f"\nthroughput: {res['batch_samples_per_s'] / 1e6:.2f} M IMU samples per CPU-second in batch "
           f"({res['batch_samples_per_wall_s'] / 1e6:.2f} M per wall-second at load {res['load_average'][0]:.1f}) "
-          f"({len(rows)} vision updates in {len(t)} samples), live update_imu {res['live_update_imu_us']:.1f} µs/sample, "
+          f"({len(rows)} vision updates in {len(t)} samples); cold first run {res['batch_cold_samples_per_s'] / 1e6:.2f} M/s "
+          f"(first touch of that much memory alone: {first_touch:.2f} s); live update_imu {res['live_update_imu_us']:.1f} µs/sample, "
           f"one hour at 1 kHz in {res['one_hour_1kHz_s']:.1f} s")
     return res
 

@@ -72,6 +72,7 @@ def main(argv=None) -> int:
         "estimator_p95_ms": stats.get("process_p95_ms"),
         "imu_samples": stats.get("n_imu"),
         "frames": stats.get("n_frames"),
+        "frames_skipped": stats.get("skipped_frames"),
         "source_rate_hz": src.get("rate_hz"),
         "page_shows": shown,
         "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} {platform.python_version()}",
@@ -82,7 +83,8 @@ def main(argv=None) -> int:
             ("samples reported by the page", result["latency_samples"]),
             ("estimator per event, median (ms)", result["estimator_median_ms"]),
             ("estimator per event, p95 (ms)", result["estimator_p95_ms"]),
-            ("IMU samples / frames processed", f"{result['imu_samples']} / {result['frames']}")]
+            ("IMU samples / frames processed", f"{result['imu_samples']} / {result['frames']}"),
+            ("frames recorded but not tracked (behind)", result["frames_skipped"])]
     print(f"live latency, {spec}, {args.seconds:g} s, {result['machine']}")
     for name, v in rows:
         print(f"  {name:<40} {v if not isinstance(v, float) else f'{v:.1f}'}")

@@ -131,3 +131,29 @@ def test_imu_health_drops_while_the_gyro_saturates():
     ok = out.flag("imu_ok")
     assert ok[(r.t > 2.0) & (r.t < 4.0)].all()
     assert not ok[(r.t > 4.5) & (r.t < 5.5)].any()
+
+
+def test_tips_the_tracker_could_only_place_vaguely_are_not_used():
+    """A tip with tip_sigma_px above tip_max_sigma_px (here 40 mm off) neither seeds nor moves the tip."""
+    import dataclasses
+
+    r = make_run(duration_s=6.0, seed=12)
+    g = _geometry(r)
+    good = [(st, ob) for st, ob in r.observations]
+    vague = []
+    for k, (st, ob) in enumerate(good):
+        if ob is None:
+            vague.append((st, ob))
+            continue
+        far = k % 2 == 0  # every other frame: the tip placed 40 mm up the torch, sigma 20 px
+        tip = np.asarray(ob.tip_W) + (np.array([0.0, 0.0, 0.04]) if far else 0.0)
+        vague.append((st, dataclasses.replace(ob, tip_W=tip, diagnostics={"tip_sigma_px": 20.0 if far else 0.7, "tip_quality": 1.0})))
+    rows = observations_to_rows(vague, r.latency_s)
+    used = FusionEstimator(FusionSettings(), g).run(r.t, r.gyr, r.acc, rows)
+    every = FusionEstimator(FusionSettings(tip_max_sigma_px=0.0), g).run(r.t, r.gyr, r.acc, rows)
+    m = used.t > 2.0
+    z_used = used.tip_W[m, 2]
+    z_every = every.tip_W[m, 2]
+    ref = r.p_tip[m, 2]  # truth at the IMU samples
+    assert np.nanmax(np.abs(z_used - ref)) < 0.004  # the vague tips did not pull it
+    assert np.nanmean(z_every - ref) > 0.005  # using them all biases the tip upwards

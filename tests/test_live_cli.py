@@ -134,8 +134,11 @@ def test_sigkill_leaves_a_readable_session(tmp_path, env, SIM):
             p = pass_dir / rel
             return p.read_bytes().count(b"\n") - 1 if p.is_file() else 0
 
-        t0 = time.monotonic()  # until 2 s of IMU and 20 frames have reached the files
-        while (on_disk("mav0/imu0/data.csv") < 400 or on_disk("mav0/cam0/data.csv") < 20) and time.monotonic() - t0 < 60:
+        # until 2 s of IMU, 20 frames and 100 settled estimate rows (the first wait for the
+        # first time-offset estimate, 3 s into the pass) have reached the files
+        t0 = time.monotonic()
+        while (on_disk("mav0/imu0/data.csv") < 400 or on_disk("mav0/cam0/data.csv") < 20
+               or on_disk("live_estimates.csv") < 100) and time.monotonic() - t0 < 60:
             time.sleep(0.05)
         n_imu, n_frames = on_disk("mav0/imu0/data.csv"), on_disk("mav0/cam0/data.csv")
     finally:

@@ -8,6 +8,7 @@ import pytest
 
 from weldsense.cli import main
 from weldsense.live.offline import reprocess
+from weldsense.pipeline import process
 from weldsense.session.reader import load_session
 
 
@@ -29,9 +30,9 @@ def _run(session, out, monkeypatch, tmp_path, *extra):
     return pass_dir
 
 
-# The live rows are causal; weldsense process (batch) may use the whole pass.  They agree to
-# this median difference (measured 0.2 deg travel / 0.5 deg work, IMU only, gtaw-side seed 4).
-BATCH_MEDIAN_DEG = 1.0
+# IMU only, live and batch run the same filter on the same samples: equal rows, up to the
+# 6 significant digits of the batch's estimates.csv (measured median 3e-5 deg)
+BATCH_MEDIAN_DEG = 1e-3
 
 
 def test_replay_imu_only_equals_the_per_sample_path_and_is_near_batch(session, tmp_path, monkeypatch):
@@ -49,7 +50,9 @@ def test_replay_imu_only_equals_the_per_sample_path_and_is_near_batch(session, t
         assert np.nanmedian(d) <= BATCH_MEDIAN_DEG, f"{col}: live and batch differ by {np.nanmedian(d):.3f} deg (median)"
 
 
-def test_replay_with_vision_equals_the_per_sample_path_and_is_near_batch(session, tmp_path, monkeypatch):
+@pytest.mark.parametrize("seed", [4, 5])
+def test_replay_with_vision_equals_the_per_sample_path_and_is_near_batch(sim_session, seed, tmp_path, monkeypatch):
+    session = sim_session("gtaw-side", seed=seed, duration_s=12.0)
     pass_dir = _run(session, tmp_path / "rec", monkeypatch, tmp_path, "--no-process")
     live = pd.read_csv(pass_dir / "live_estimates.csv")
     recorded = load_session(pass_dir)
@@ -60,8 +63,18 @@ def test_replay_with_vision_equals_the_per_sample_path_and_is_near_batch(session
     np.testing.assert_array_equal(recorded.frame_t_ns, original.frame_t_ns)
     for (_, a), (_, b) in zip(recorded.frames(0, 40), original.frames(0, 40), strict=True):
         np.testing.assert_array_equal(a, b)
+    assert not (pass_dir / "live_frames_skipped.csv").exists()  # a replay tracks every frame
+    # frames were tracked on their own thread while the IMU went on: the recorded (settled)
+    # rows are still exactly those of the per-sample path run offline
     offline = reprocess(original)
-    assert len(offline) == len(live)
+    assert len(offline) == len(live) == len(original.imu.t)
+    np.testing.assert_array_equal(live["t_ns"].to_numpy(), original.imu.t_ns)
+    for col in ("travel_angle_deg", "work_angle_deg", "tip_x_mm"):
+        np.testing.assert_allclose(live[col].to_numpy(), offline[col].to_numpy(), atol=1e-9, rtol=0, err_msg=col)
+    # and near the batch: the difference is the causal time offset (see test_live_processor)
+    batch = process(original).estimates
+    late = (live["t_ns"] - live["t_ns"].iloc[0]).to_numpy() > 5e9
     for col in ("travel_angle_deg", "work_angle_deg"):
-        d = np.abs(_wrap_deg(live[col].to_numpy() - offline[col].to_numpy()))
-        assert np.nanmax(d) <= 0.1, f"{col}: live and offline differ by up to {np.nanmax(d):.3f} deg"
+        d = np.abs(_wrap_deg(live[col].to_numpy() - batch[col].to_numpy()))
+        assert np.nanmedian(d) <= 0.3, f"{col}: live and batch differ by {np.nanmedian(d):.3f} deg (median)"
+        assert np.nanpercentile(d[late], 99) <= 2.5, f"{col}: p99 {np.nanpercentile(d[late], 99):.3f} deg after 5 s"

@@ -91,9 +91,10 @@ def test_fused_accuracy_with_an_ideal_tracker(sim_session, scenario, seed):
     e = _truth_errors(s, res.estimates)
     assert len(res.estimates) == len(s.imu.t)
     assert e["travel"] <= 0.5 and e["work"] <= 1.0, e
-    # reached (seeds 6-8 not used for development): 0.40-0.64 mm/s, CTWD 0.30-0.57 mm;
-    # the Done-when targets 0.3 mm/s / 0.5 mm are NOT reached for speed
-    assert e["speed"] <= 0.75 and e["ctwd"] <= 0.7, e
+    # reached with the offline tip smoother (seeds 6-8 and 11-15 of five scenarios, not used
+    # to choose its acceleration density): speed 0.15-0.34 mm/s (marker the highest), CTWD
+    # 0.21-0.62 mm; the Done-when's 0.3 mm/s is not reached on every marker seed
+    assert e["speed"] <= 0.45 and e["ctwd"] <= 0.7, e
     imu = _truth_errors(s, pipeline.process(s, sensors=("imu",)).estimates)
     assert e["travel"] < 0.5 * imu["travel"], (e, imu)
 

@@ -35,7 +35,7 @@ import pandas as pd
 from .errors import ConfigError, SessionError
 from .fusion import layout as L
 from .fusion.estimator import FusionEstimator, Geometry, observation_row, observations_to_rows
-from .fusion.settings import FLAG_NAMES, Flags, FusionSettings
+from .fusion.settings import FLAG_NAMES, FusionSettings
 from .geometry import quantities as wq
 from .geometry import quaternion as quat
 
@@ -188,45 +188,18 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
     mounting["t_TS_m"] = np.asarray(t_TS).tolist()
     summary["mounting"] = mounting
     if use_vision:
-        from .fusion.time_offset import refine_time_offset_filter
-
-        geo = _geometry(session, R_TS, t_TS, marker)
-        # frames arrive late, never early: τ ∈ [0, max_time_offset_s]
-        tau, curve = refine_time_offset_filter(
-            lambda: FusionEstimator(settings, geo, use_vision=True),
-            t, gyr, acc, _frames_with_obs(session, observations), 0.0, settings.max_time_offset_s,
-        )
-        diagnostics["time_offset_filter_curve"] = curve
+        frames = _frames_with_obs(session, observations)
         summary["time_offset_crosscorr_s"] = time_offset
-        # the filter curve is trusted when the filter used most frames near its optimum;
-        # with vision mostly lost its innovations are recovery transients, not timing
-        used = float(curve[int(np.nanargmin(curve[:, 1])), 2]) if tau is not None else 0.0
-        summary["time_offset_filter_used_fraction"] = used
-        cc_ok = summary.get("time_offset_quality", 0.0) >= 0.3
-        summary["time_offset_confident"] = True
-        if tau is not None and used >= 0.5:
-            time_offset = tau
-            summary["time_offset_method"] = "filter innovations"
-        elif cc_ok and not to.ambiguous:
-            summary["time_offset_method"] = "cross-correlation"
-        elif cc_ok:
-            summary["time_offset_method"] = "cross-correlation (ambiguous: several minima)"
-            summary["time_offset_confident"] = False
-        elif tau is not None:
-            time_offset = tau
-            summary["time_offset_method"] = "filter innovations (few frames used: uncertain)"
-            summary["time_offset_confident"] = False
-        else:
-            time_offset = 0.0  # no information in the data: say so rather than guess
-            summary["time_offset_method"] = "none (too few good frames with motion)"
-            summary["time_offset_confident"] = False
-        if mounting["estimated"]:  # once more with the refined offset
+        cc_offset = time_offset
+        time_offset = _choose_time_offset(settings, _geometry(session, R_TS, t_TS, marker), t, gyr, acc, frames, to, cc_offset, summary, diagnostics)
+        if mounting["estimated"]:  # once more with the refined offset, then the offset with that mounting
             from .fusion.mounting import estimate_mounting
 
-            m = estimate_mounting(t, gyr, acc, _frames_with_obs(session, observations), time_offset, session.camera, L_torch)
+            m = estimate_mounting(t, gyr, acc, frames, time_offset, session.camera, L_torch)
             if m is not None:
                 R_TS = m.R_TS
                 mounting.update(residual_rad=m.residual_rad, q_TS=quat.from_matrix(R_TS).tolist(), R_TS=R_TS.tolist())
+                time_offset = _choose_time_offset(settings, _geometry(session, R_TS, t_TS, marker), t, gyr, acc, frames, to, cc_offset, summary, diagnostics)
 
     if method == "thesis":
         from .fusion.thesis import run_thesis
@@ -242,13 +215,17 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
             stride = max(1, int(round(imu.rate_hz / float(rate_hz))))
         fo = est.run(t, gyr, acc, rows, stride=stride)
         tip = fo.tip_W if use_vision else np.full_like(fo.tip_W, np.nan)
+        vel = fo.vel_W if use_vision else None
+        if use_vision and settings.tip_smooth:
+            tip, vel, n_smoothed = _smoothed_tip(fo, settings)
+            summary["tip_smoothed_fraction"] = n_smoothed
         vision_ok = fo.flag("vision_ok") if use_vision else np.zeros(len(fo.t), bool)
         extra = {name: fo.flag(name).astype(np.int8) for name in FLAG_NAMES if name not in ("vision_ok", "imu_ok")}
         extra["p_vision_good"] = fo.p_vision_good
         extra["p_imu_good"] = fo.p_imu_good
         for i, ax in enumerate("xyz"):
             extra[f"gyro_bias_{ax}_rad_s"] = fo.gyro_bias_S[:, i]
-        df = _table(session, fo.t, fo.q_WT, tip, vision_ok, fo.flag("imu_ok"), settings, extra, vel=fo.vel_W if use_vision else None)
+        df = _table(session, fo.t, fo.q_WT, tip, vision_ok, fo.flag("imu_ok"), settings, extra, vel=vel)
         diagnostics.update(
             t=fo.t,
             gyro_bias_S=fo.gyro_bias_S,
@@ -270,6 +247,38 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
     summary["time_offset_s"] = time_offset if use_vision else None
     summary.update(_summary_common(session, df, t))
     return _finish(session, df, summary, diagnostics)
+
+
+def _choose_time_offset(settings, geo, t, gyr, acc, frames, to, cc_offset, summary, diagnostics) -> float:
+    """The camera–IMU offset: the filter-innovation search where the filter used most frames,
+    else the cross-correlation's ``cc_offset`` when it is clear, else what is left; the
+    choice and its confidence go into ``summary``."""
+    from .fusion.time_offset import refine_time_offset_filter
+
+    # frames arrive late, never early: τ ∈ [0, max_time_offset_s]
+    tau, curve = refine_time_offset_filter(
+        lambda: FusionEstimator(settings, geo, use_vision=True), t, gyr, acc, frames, 0.0, settings.max_time_offset_s,
+    )
+    diagnostics["time_offset_filter_curve"] = curve
+    # the filter curve is trusted when the filter used most frames near its optimum;
+    # with vision mostly lost its innovations are recovery transients, not timing
+    used = float(curve[int(np.nanargmin(curve[:, 1])), 2]) if tau is not None else 0.0
+    summary["time_offset_filter_used_fraction"] = used
+    cc_ok = summary.get("time_offset_quality", 0.0) >= 0.3
+    summary["time_offset_confident"] = True
+    if tau is not None and used >= 0.5:
+        summary["time_offset_method"] = "filter innovations"
+        return tau
+    if cc_ok:
+        summary["time_offset_method"] = "cross-correlation" + (" (ambiguous: several minima)" if to.ambiguous else "")
+        summary["time_offset_confident"] = not to.ambiguous
+        return cc_offset
+    summary["time_offset_confident"] = False
+    if tau is not None:
+        summary["time_offset_method"] = "filter innovations (few frames used: uncertain)"
+        return tau
+    summary["time_offset_method"] = "none (too few good frames with motion)"
+    return 0.0  # no information in the data: say so rather than guess
 
 
 def _finish(session, df, summary, diagnostics) -> Result:
@@ -401,16 +410,21 @@ def _vision_only(session, observations):
 # ---- the estimates table --------------------------------------------------------------------------
 
 
-def _causal_mean(t, x, window_s):
-    """Mean of x over (t − window_s, t] at every sample (NaN-aware), by prefix sums."""
-    ok = np.isfinite(x)
-    cs = np.concatenate([[0.0], np.cumsum(np.where(ok, x, 0.0))])
-    cn = np.concatenate([[0], np.cumsum(ok)])
-    lo = np.searchsorted(t, t - window_s, side="right")
-    hi = np.arange(1, len(t) + 1)
-    n = cn[hi] - cn[lo]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(n > 0, (cs[hi] - cs[lo]) / np.maximum(n, 1), np.nan)
+def _smoothed_tip(fo, settings):
+    """The causal filter's tip and velocity, replaced by the fixed-interval smoother's
+    (:mod:`weldsense.fusion.smoother`) wherever it has frames on both sides; returns
+    (tip, vel, fraction of rows smoothed)."""
+    from .fusion.smoother import smooth_tip
+
+    d = fo.frame_diag
+    pos_s, vel_s = smooth_tip(fo.frame_t, d[:, L.D_TIP_Z : L.D_TIP_Z + 3], d[:, L.D_TIP_R : L.D_TIP_R + 3], fo.t,
+                              settings.tip_smooth_acc_noise, settings.tip_smooth_max_gap_s, settings.tip_init_vel_std)
+    have = np.isfinite(fo.tip_W)
+    ok = np.isfinite(pos_s) & have
+    tip = np.where(ok, pos_s, fo.tip_W)
+    vel = np.where(ok, vel_s, fo.vel_W)
+    frac = float(ok[:, 0].sum() / max(1, have[:, 0].sum()))
+    return tip, vel, frac
 
 
 def _table(session, t, q, tip, vision_ok, imu_ok, settings, extra, vel=None) -> pd.DataFrame:
@@ -425,8 +439,9 @@ def _table(session, t, q, tip, vision_ok, imu_ok, settings, extra, vel=None) -> 
     speed = np.full(len(t), np.nan)
     win = min(settings.speed_window_s, 0.5)
     if vel is not None and have_tip.any():
-        # the filter's tip velocity (IMU rate), averaged over a causal window <= 0.5 s
-        speed = _causal_mean(t, vel[:, 0], win) * 1000.0
+        # the filter's tip velocity (IMU rate), smoothed as DESIGN §3 defines the speed
+        vx = np.where(have_tip, vel[:, 0], np.nan)
+        speed = wq.travel_speed_from_velocity(t, vx, win) * 1000.0
         speed[~have_tip] = np.nan
     elif have_tip.sum() >= 2:
         speed = wq.travel_speed(t, np.where(have_tip, tip[:, 0], np.nan), window_s=win) * 1000.0
@@ -462,32 +477,61 @@ def _table(session, t, q, tip, vision_ok, imu_ok, settings, extra, vel=None) -> 
 class LiveProcessor:
     """The batch estimator, one sample at a time, for the live dashboard.
 
-    ``push_imu(t, gyr, acc) -> dict`` (latest estimate row: the estimates.csv columns
-    plus the flags), ``push_frame(t, image) -> Observation | None``, ``latest()``,
-    ``get_state()`` / ``set_state()``.  Frames arrive late (their stamps are later than
-    the capture): a frame is applied at its capture time stamp − τ by restoring the
-    saved state of the IMU sample just before it and replaying the IMU samples since
-    (exactly what the batch loop does in time order).  τ is estimated from the data
-    (:func:`weldsense.fusion.time_offset.estimate_time_offset`) once enough frames
-    have been seen, and re-estimated every ``offset_every_s``.
+    ``push_imu(t, gyr, acc) -> dict`` (the newest estimate row: the estimates.csv columns
+    plus the flags, what the dashboard shows), ``push_frame(t, image) -> Observation |
+    None``, ``push_observation(t, obs)``, ``latest()``, ``final_rows()`` / ``flush()``
+    (the settled rows, below), ``get_state()`` / ``set_state()`` (a split run equals an
+    unsplit one).
+
+    Late frames.  A frame stamped t was captured at t − τ (τ: the camera–IMU offset),
+    so it reaches us after the IMU samples up to t.  It is applied where the batch loop
+    (:func:`weldsense.fusion.kernels.run_batch`) applies it — after the last IMU sample
+    at or before t − τ — by going back to a *checkpoint* and replaying the IMU samples
+    since, in one compiled loop (the batch loop on views of the log, :func:`_imu_replay`).  The checkpoint is the filter
+    state right after the last frame applied; states are not copied per sample.  The IMU
+    samples and the output rows live in preallocated, growing arrays.
+
+    Settled rows.  Once a frame captured after sample k has been applied (or sample k
+    is older than the frame horizon ``max_time_offset_s + 0.1`` s), no frame can change
+    row k any more: ``final_rows()`` returns such rows, in order, each once.  They are
+    what the batch loop computes with the same τ; the newest row (``push_imu``) lacks the
+    frames still in flight (about τ ≈ 30 ms of data).
+
+    τ.  Given (``time_offset_s``), or estimated from the data the way
+    :func:`weldsense.pipeline.process` does: the cross-correlation
+    (:func:`weldsense.fusion.time_offset.estimate_time_offset`) at ``offset_at_s`` seconds
+    of data and then every ``offset_every_s``, each once every frame captured by then has
+    been applied (so the result never depends on a tracking thread's timing); the pass's
+    first ``settle_after_s`` of rows are settled only after the estimate at that time
+    (they are recomputed with it); once ``refine_after_s`` (30 s, the
+    segment the batch refines on) of data exist, also the filter-innovation search
+    (:func:`weldsense.fusion.time_offset.refine_time_offset_filter`) on the same segment
+    with the same choice rule as ``process``.  Without ``T_BS`` in imu0/sensor.yaml the
+    mounting is estimated at the same times (:func:`weldsense.fusion.mounting.estimate_mounting`).
+    When τ or the mounting changes the filter is re-run from the pass's start over the
+    logged data (the batch loop: milliseconds), so the state continues as if that τ had
+    been used from the start; rows already settled keep their values.
     """
 
-    def __init__(self, camera, rig, imu_sensor, sensors=("imu", "vision"), settings=None, t0_ns=0, time_offset_s=None, offset_every_s=10.0):
+    def __init__(self, camera, rig, imu_sensor, sensors=("imu", "vision"), settings=None, t0_ns=0, time_offset_s=None,
+                 offset_every_s=60.0, offset_at_s=(1.5, 3.0, 4.5, 6.0, 8.0, 12.0, 16.0, 24.0), settle_after_s=3.0,
+                 refine_after_s=30.0, restart_max_s=300.0, background=False):
         self.settings = settings or FusionSettings()
         self.camera = camera
         self.rig = rig
         self.sensors = tuple(sensors)
         self.use_vision = "vision" in self.sensors and camera is not None
         T = getattr(imu_sensor, "T_BS", None) if imu_sensor is not None else None
-        Lt = float(getattr(rig, "torch_length_m", 0.2))
+        self.Lt = float(getattr(rig, "torch_length_m", 0.2))
         if T is not None:
             T = np.asarray(T, float)
-            R_TS, t_TS = T[:3, :3], T[:3, 3]
+            self.R_TS, self.t_TS = T[:3, :3].copy(), T[:3, 3].copy()
+            self.mounting_source = "imu0/sensor.yaml T_BS"
         else:
-            R_TS, t_TS = np.eye(3), np.array([0.0, 0.0, -Lt])
+            self.R_TS, self.t_TS = np.eye(3), np.array([0.0, 0.0, -self.Lt])
+            self.mounting_source = "assumed identity (no T_BS, not estimated yet)"
+        self.mounting_given = T is not None
         self.marker = self.use_vision and getattr(rig, "vision_mode", "silhouette") == "marker"
-        geo = Geometry(R_TS=R_TS, t_TS=t_TS, torch_length_m=Lt, camera=camera, marker=self.marker)
-        self.estimator = FusionEstimator(self.settings, geo, use_vision=self.use_vision)
         self.t0_ns = int(t0_ns)
         self.tracker = None
         if self.use_vision:
@@ -496,32 +540,90 @@ class LiveProcessor:
             self.tracker = TorchTracker(camera, mode="marker" if self.marker else "silhouette", rig=rig)
         self.fixed_offset = time_offset_s
         self.time_offset_s = 0.0 if time_offset_s is None else float(time_offset_s)
-        self.offset_every_s = offset_every_s
-        self._t_offset_done = -np.inf
-        self._hist = deque()  # (t, gyr, acc, state after the sample)
-        self._imu_log_t: deque = deque(maxlen=200_000)
-        self._imu_log_g: deque = deque(maxlen=200_000)
-        self._obs_log: deque = deque(maxlen=3000)
-        self._speed_buf: deque = deque()
+        self.time_offset_method = "given" if time_offset_s is not None else "none yet (0)"
+        self.offset_every_s = float(offset_every_s)
+        self.offset_at_s = tuple(float(x) for x in offset_at_s)
+        self.refine_after_s = float(refine_after_s)
+        self.restart_max_s = float(restart_max_s)
+        self.horizon_s = self.settings.max_time_offset_s + 0.1
+        self._win = min(self.settings.speed_window_s, 0.5)
+        self._build_estimator()
+        self._d = np.empty(L.N_DIAG)
+        # IMU log (all samples; the τ estimators and restarts read it) and output rows
+        self.n = 0
+        self._T = np.empty(4096)
+        self._G = np.empty((4096, 3))
+        self._A = np.empty((4096, 3))
+        self._R = np.full((1024, L.N_ROW), np.nan)
+        self._rbase = 0  # absolute index of _R[0]
+        # frames: (stamp, obs) pairs and their observation rows at τ = 0
+        self._frames: list = []
+        self._orows = np.empty((256, L.N_OBS))
+        self._pending: list = []  # (capture time, frame index) captured after the newest sample
+        self._ck_s = self.s.copy()  # checkpoint: state after sample _ck_k and the last frame applied
+        self._ck_k = -1
+        self._final_next = 0  # next row to hand out as settled
+        self._finals: list = []
+        self._speed = _SpeedWindow(self._win)  # travel speed over the settled rows
+        self._next_offset = self.offset_at_s[0] if self.offset_at_s else self.offset_every_s
+        self._offset_i = 0
+        self._due = None  # τ is re-estimated once every frame captured by this time is in
+        # rows wait to be settled until this much data (and its τ) is in, when τ is estimated
+        self._hold_s = float(settle_after_s) if (self.use_vision and time_offset_s is None) else None
+        self._inflight: deque = deque()  # stamps of frames being tracked elsewhere
+        self.background = bool(background)  # τ estimates on a worker thread
+        self._pool = None
+        self._est_job = None  # (future, sample index) of the estimate running there
+        self._refined = None  # (τ or None, used fraction) of the filter search, once done
+        self.n_dropped = 0  # frames older than the checkpoint (not applied)
+        self.n_restarts = 0
         self._latest: dict = {}
-        self._pending: list = []  # (capture time, obs) not yet reached by the IMU
+
+    def _build_estimator(self) -> None:
+        geo = Geometry(R_TS=self.R_TS, t_TS=self.t_TS, torch_length_m=self.Lt, camera=self.camera, marker=self.marker)
+        self.geometry = geo
+        self.estimator = FusionEstimator(self.settings, geo, use_vision=self.use_vision)
+        self.c = self.estimator.c
+        self.s = self.estimator.s
 
     # -- samples ---------------------------------------------------------------------------------
     def push_imu(self, t, gyr, acc) -> dict:
+        from .fusion.kernels import imu_step, vision_step
+
         t = float(t)
+        n = self.n
         # frames captured after the previous sample and before this one (batch order)
-        while self._pending and self._pending[0][0] < t:
-            tc, obs = self._pending.pop(0)
-            self.estimator.update_vision(obs, tc)
-        row = self.estimator.update_imu(t, gyr, acc)
-        self._hist.append((t, np.asarray(gyr, float).copy(), np.asarray(acc, float).copy(), self.estimator.get_state()))
-        horizon = self.settings.max_time_offset_s + 0.1
-        while self._hist and self._hist[0][0] < t - horizon:
-            self._hist.popleft()
-        if self.use_vision and self.fixed_offset is None:
-            self._imu_log_t.append(t)
-            self._imu_log_g.append(np.asarray(gyr, float).copy())
-        self._latest = self._row_dict(t, row)
+        while self._pending and n > 0 and self._pending[0][0] < t:
+            tc, i = self._pending.pop(0)
+            o = self._orow(i, tc)
+            vision_step(self.s, self.c, o, self._d)
+            self._ck_s[:] = self.s
+            self._ck_k = n - 1
+        if n == len(self._T):
+            self._grow_log()
+        g0, g1, g2 = float(gyr[0]), float(gyr[1]), float(gyr[2])
+        a0, a1, a2 = float(acc[0]), float(acc[1]), float(acc[2])
+        self._T[n] = t
+        G, A = self._G[n], self._A[n]
+        G[0], G[1], G[2] = g0, g1, g2
+        A[0], A[1], A[2] = a0, a1, a2
+        if n - self._rbase >= len(self._R):
+            self._compact_rows()
+        row = self._R[n - self._rbase]
+        imu_step(self.s, self.c, t, g0, g1, g2, a0, a1, a2, row)
+        self.n = n + 1
+        if n == 0 and self.use_vision and self.fixed_offset is None:
+            self._due = t + self._next_offset
+        if not self.use_vision:
+            self._ck_k = n  # no frame can arrive: every row is settled at once
+            self._ck_s = self.s
+        elif t - self._T[self._ck_k + 1] > 2.0 * self.horizon_s:
+            t_old = t - self.horizon_s
+            if self._inflight:  # a frame being tracked may still land there
+                t_old = min(t_old, self._inflight[0] - self.time_offset_s - self.horizon_s)
+            self._advance_checkpoint(t_old)
+        self._settle()
+        self._latest = self._row_dict(self.n - 1)
         return dict(self._latest)
 
     def push_frame(self, t, image):
@@ -531,94 +633,476 @@ class LiveProcessor:
         self.push_observation(float(t), obs)
         return obs
 
+    # tracking on another thread: expect(t); obs = track(t, image) there; push_observation(t, obs)
+    # here, or cancel(t).  Rows are not settled past a frame still being tracked.
+    def track(self, t, image):
+        """The tracker alone (no estimator state is touched: safe on a tracking thread)."""
+        return self.tracker.update(image, float(t)) if self.tracker is not None else None
+
+    def expect(self, t) -> None:
+        if self.use_vision:
+            self._inflight.append(float(t))
+
+    def cancel(self, t) -> None:
+        try:
+            self._inflight.remove(float(t))
+        except ValueError:
+            pass
+
     def push_observation(self, t, obs) -> None:
         """A frame's observation (or None) with its stamp t: applied at t − τ, replaying the IMU since."""
-        if self.fixed_offset is None:
-            self._obs_log.append((t, obs))
-            self._maybe_estimate_offset(t)
+        from .fusion.estimator import observation_row
+
+        if not self.use_vision:
+            return
+        t = float(t)
+        if self._inflight:
+            self.cancel(t)
+        i = len(self._frames)
+        self._frames.append((t, obs))
+        if i == len(self._orows):
+            self._orows = np.concatenate([self._orows, np.empty_like(self._orows)])
+        self._orows[i] = observation_row(obs, t)
         tc = t - self.time_offset_s
-        hist = self._hist
-        if not hist or tc >= hist[-1][0]:
-            # captured after the newest IMU sample: apply it when the IMU passes tc
-            self._pending.append((tc, obs))
-            self._pending.sort(key=lambda x: x[0])
+        n = self.n
+        if n == 0 or tc > self._T[n - 1]:
+            # captured after the newest IMU sample: applied when the IMU passes tc
+            insort(self._pending, (tc, i))
             return
-        # the last sample at or before tc
-        idx = None
-        for i in range(len(hist) - 1, -1, -1):
-            if hist[i][0] <= tc:
-                idx = i
-                break
-        if idx is None:
-            return  # older than the buffer: drop
-        self.estimator.set_state(hist[idx][3])
-        self.estimator.update_vision(obs, tc)
-        replay = [hist[j] for j in range(idx + 1, len(hist))]
-        for _ in range(len(hist) - idx - 1):
-            hist.pop()
-        row = None
-        for ti, g, a, _ in replay:
-            row = self.estimator.update_imu(ti, g, a)
-            hist.append((ti, g, a, self.estimator.get_state()))
-        if row is not None:
-            self._latest = self._row_dict(replay[-1][0], row)
-
-    def _maybe_estimate_offset(self, t):
-        if t - self._t_offset_done < self.offset_every_s or len(self._obs_log) < 150:
+        j = max(int(np.searchsorted(self._T[:n], tc, side="right")) - 1, 0)  # before the first sample: after it
+        if j < self._ck_k:
+            self.n_dropped += 1  # older than the last frame applied (τ grew) or than the horizon
             return
-        from .fusion.time_offset import estimate_time_offset
+        self._apply_at(j, self._orow(i, tc))
+        self._settle()
+        self._latest = self._row_dict(self.n - 1)
 
-        ti = np.array(self._imu_log_t)
-        g = np.array(self._imu_log_g)
-        to = estimate_time_offset(ti, g, list(self._obs_log), max_offset_s=self.settings.max_time_offset_s)
-        self._t_offset_done = t
-        if to.quality > 0.05:
-            self.time_offset_s = to.offset_s
+    # -- replay ----------------------------------------------------------------------------------
+    def _orow(self, i, tc):
+        o = self._orows[i].copy()
+        o[L.O_T] = tc
+        return o
+
+    def _apply_at(self, j, o) -> None:
+        """Frame row o after sample j: from the checkpoint, replay to j, apply, replay to now."""
+        from .fusion.kernels import vision_step
+
+        s = self._ck_s.copy()
+        rb = self._rbase
+        _imu_replay(s, self.c, self._T, self._G, self._A, self._ck_k + 1, j + 1, self._R, rb)
+        vision_step(s, self.c, o, self._d)
+        self._ck_s = s.copy()
+        self._ck_k = j
+        _imu_replay(s, self.c, self._T, self._G, self._A, j + 1, self.n, self._R, rb)
+        self.s = s
+        self.estimator.s = s
+
+    def _advance_checkpoint(self, t_old) -> None:
+        """No frame for a while: move the checkpoint to the last sample at or before t_old."""
+        j = int(np.searchsorted(self._T[: self.n], t_old, side="right")) - 1
+        if j <= self._ck_k:
+            return
+        s = self._ck_s.copy()
+        _imu_replay(s, self.c, self._T, self._G, self._A, self._ck_k + 1, j + 1, self._R, self._rbase)
+        self._ck_s, self._ck_k = s, j
+
+    def _grow_log(self) -> None:
+        m = 2 * len(self._T)
+        for name in ("_T", "_G", "_A"):
+            old = getattr(self, name)
+            new = np.empty((m,) + old.shape[1:])
+            new[: len(old)] = old
+            setattr(self, name, new)
+
+    def _compact_rows(self) -> None:
+        lo = min(self._final_next, self._ck_k + 1)
+        keep = self.n - lo
+        if keep > len(self._R) // 2:
+            new = np.full((2 * len(self._R), L.N_ROW), np.nan)
+        else:
+            new = self._R
+        new[:keep] = self._R[lo - self._rbase : self.n - self._rbase]
+        self._R = new
+        self._rbase = lo
+
+    # -- settled rows ------------------------------------------------------------------------------
+    def _settle(self, wait=False) -> None:
+        # τ re-estimates due: run once every frame captured by then is in (the checkpoint is
+        # past the due time), from exactly the data up to it; rows up to that time are
+        # settled with the τ they had, the rows after it with the new one — whatever the
+        # timing of a tracking thread or of the estimate's worker, so live equals offline
+        while True:
+            if self._est_job is not None:  # an estimate on the worker: rows after its sample wait
+                fut, k_job = self._est_job
+                if not (fut.done() or wait):
+                    self._emit(min(self._ck_k, k_job) if self._hold_s is None else -1)
+                    return
+                self._est_job = None
+                self._apply_estimate(fut.result())
+            ck = self._ck_k
+            if (self._hold_s is not None and ck >= 0 and self._T[ck] - self._T[0] >= self._hold_s
+                    and (self._due is None or self._due > self._T[0] + self._hold_s)):
+                self._hold_s = None  # the pass's first rows: the estimates up to the hold's end are in
+            if self._due is not None and ck >= 0 and self._T[ck] > self._due:
+                k = max(int(np.searchsorted(self._T[: ck + 1], self._due, side="right")) - 1, 0)
+                if self._hold_s is None:
+                    self._emit(k)
+                self._estimate_offset(k)
+                continue
+            break
+        if self._hold_s is None:
+            self._emit(self._ck_k)
+
+    def _emit(self, k1) -> None:
+        while self._final_next <= k1:
+            k = self._final_next
+            self._finals.append(self._row_dict(k, final=True))
+            self._final_next = k + 1
+
+    def final_rows(self) -> list[dict]:
+        """Rows no frame can change any more, in order, each handed out once."""
+        out, self._finals = self._finals, []
+        return out
+
+    def flush(self) -> list[dict]:
+        """End of the pass: every remaining row as it stands (no more frames will come)."""
+        self._pending.clear()
+        self._inflight.clear()
+        self._settle(wait=True)  # an estimate still running: its result first
+        self._ck_k = self.n - 1
+        self._ck_s = self.s.copy()
+        self._due = None
+        self._hold_s = None
+        self._settle()
+        return self.final_rows()
 
     def latest(self) -> dict:
         return dict(self._latest)
 
-    def _row_dict(self, t, row) -> dict:
-        q = row[L.R_Q : L.R_Q + 4]
-        tip = row[L.R_TIP : L.R_TIP + 3] if self.use_vision else np.full(3, np.nan)
-        flags = Flags.from_bits(int(row[L.R_FLAGS]))
-        win = min(self.settings.speed_window_s, 0.5)
-        vx = float(row[L.R_VTIP])
-        if np.isfinite(vx) and np.isfinite(tip[0]):
-            self._speed_buf.append((t, vx))
-        while self._speed_buf and self._speed_buf[0][0] <= t - win:
-            self._speed_buf.popleft()
-        speed = float(np.mean([x[1] for x in self._speed_buf]) * 1000.0) if self._speed_buf and np.isfinite(tip[0]) else float("nan")
-        ctwd = float(wq.ctwd(q, tip) * 1000.0)
+    def _row_dict(self, k, final=False) -> dict:
+        r = self._R[k - self._rbase]
+        t = float(self._T[k])
+        qw, qx, qy, qz = float(r[0]), float(r[1]), float(r[2]), float(r[3])
+        if self.use_vision:
+            px, py, pz = float(r[L.R_TIP]), float(r[L.R_TIP + 1]), float(r[L.R_TIP + 2])
+        else:
+            px = py = pz = math.nan
+        # a = R_WT e_z (geometry.quantities.pointing), the torch's pointing direction in W
+        ax = 2.0 * (qw * qy + qx * qz)
+        ay = 2.0 * (qy * qz - qw * qx)
+        az = 1.0 - 2.0 * (qx * qx + qy * qy)
+        travel = math.degrees(math.asin(min(1.0, max(-1.0, ax))))  # asin(a_x)
+        work = math.degrees(math.atan2(-az, -ay))  # atan2(b_z, b_y), b = −a
+        ctwd = pz / -az * 1000.0 if -az > 1e-6 else math.nan  # p_z / (−a_z)
+        # travel speed: the causal LS slope of the integrated tip velocity (as process,
+        # geometry.quantities.travel_speed_from_velocity); NaN without a tip
+        have_tip = math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)
+        vx = float(r[L.R_VTIP]) if have_tip else math.nan
+        if final:
+            speed = self._speed.push(t, vx) * 1000.0
+        else:
+            # the settled window plus the newer rows (all of the window's when none is settled:
+            # the slope does not depend on where the integral starts)
+            k0 = int(np.searchsorted(self._T[: k + 1], t - self._win, side="left"))
+            fresh = k0 > self._final_next
+            extra = []
+            for kk in range(k0 if fresh else self._final_next, k + 1):
+                rr = self._R[kk - self._rbase]
+                if math.isfinite(rr[L.R_TIP]) and math.isfinite(rr[L.R_TIP + 1]) and math.isfinite(rr[L.R_TIP + 2]):
+                    extra.append((float(self._T[kk]), float(rr[L.R_VTIP])))
+            speed = self._speed.peek(t, extra, fresh) * 1000.0 if math.isfinite(vx) else math.nan
+        bits = int(r[L.R_FLAGS])
         d = {
             "t_ns": int(round(t * 1e9)) + self.t0_ns,
-            "q_w": float(q[0]),
-            "q_x": float(q[1]),
-            "q_y": float(q[2]),
-            "q_z": float(q[3]),
-            "tip_x_mm": float(tip[0] * 1000),
-            "tip_y_mm": float(tip[1] * 1000),
-            "tip_z_mm": float(tip[2] * 1000),
-            "work_angle_deg": float(np.degrees(wq.work_angle(q))),
-            "travel_angle_deg": float(np.degrees(wq.travel_angle(q))),
+            "q_w": qw, "q_x": qx, "q_y": qy, "q_z": qz,
+            "tip_x_mm": px * 1000.0, "tip_y_mm": py * 1000.0, "tip_z_mm": pz * 1000.0,
+            "work_angle_deg": work,
+            "travel_angle_deg": travel,
             "travel_speed_mm_s": speed,
             "ctwd_mm": ctwd,
-            "aim_mm": float(tip[1] * 1000) if self.marker else float("nan"),
-            "vision_ok": int(flags.vision_ok and self.use_vision),
-            "imu_ok": int(flags.imu_ok),
-        }
-        d.update({k: bool(v) for k, v in flags.__dict__.items() if k not in ("vision_ok", "imu_ok")})
+            "aim_mm": py * 1000.0 if self.marker else math.nan,
+            "vision_ok": int(bool(bits >> _FLAG_BIT["vision_ok"] & 1) and self.use_vision),
+            "imu_ok": int(bits >> _FLAG_BIT["imu_ok"] & 1),
+        }  # fmt: skip
+        for name, b in _FLAG_BIT.items():
+            if name not in ("vision_ok", "imu_ok"):
+                d[name] = bool(bits >> b & 1)
         d["time_offset_s"] = self.time_offset_s
         return d
 
+    # -- τ and mounting from the data so far -------------------------------------------------------
+    def _estimate_offset(self, k) -> None:
+        """τ (and the mounting) from IMU samples 0..k and the frames captured by sample k.
+
+        In the background (``background=True``) the estimate runs on a worker thread and
+        rows after sample k wait to be settled until its result has been applied; either way
+        the settled rows are the same.
+        """
+        n = k + 1
+        span = float(self._T[k] - self._T[0])
+        self._offset_i += 1
+        self._next_offset = self.offset_at_s[self._offset_i] if self._offset_i < len(self.offset_at_s) else span + self.offset_every_s
+        self._due = float(self._T[0]) + self._next_offset
+        if span > self.restart_max_s:
+            self._due = None  # τ from minutes of data: the last estimate of the pass
+        t_k = float(self._T[k]) + self.time_offset_s
+        args = (self._T[:n].copy(), self._G[:n].copy(), self._A[:n].copy(), [f for f in self._frames if f[0] <= t_k],
+                self.time_offset_s, self.time_offset_method, self.R_TS, self.mounting_source, self._refined)
+        if self.background:
+            if self._pool is None:
+                from concurrent.futures import ThreadPoolExecutor
+
+                self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="live time offset")
+            self._est_job = (self._pool.submit(self._offset_from, *args), k)
+        else:
+            self._apply_estimate(self._offset_from(*args))
+
+    def _offset_from(self, t, gyr, acc, frames, tau, method, R_TS, mounting_source, refined):
+        """The choice of ``process`` on the data given (touches no state: safe on a worker)."""
+        from .fusion.time_offset import estimate_time_offset, refine_time_offset_filter
+
+        span = float(t[-1] - t[0])
+        max_off = self.settings.max_time_offset_s
+        to = estimate_time_offset(t, gyr, frames, max_offset_s=max_off)
+        if not self.mounting_given:
+            R_TS, mounting_source = self._mounting(t, gyr, acc, frames, to.offset_s) or (R_TS, mounting_source)
+        cc_ok = to.quality >= 0.3
+        if span >= self.refine_after_s and refined is None:
+            geo = Geometry(R_TS=R_TS, t_TS=self.t_TS, torch_length_m=self.Lt, camera=self.camera, marker=self.marker)
+            tau_f, curve = refine_time_offset_filter(
+                lambda: FusionEstimator(self.settings, geo, use_vision=True), t, gyr, acc, frames, 0.0, max_off,
+                segment_s=self.refine_after_s,
+            )
+            used = float(curve[int(np.nanargmin(curve[:, 1])), 2]) if tau_f is not None else 0.0
+            refined = (tau_f, used)
+        if refined is not None:  # the choice of process()
+            tau_f, used = refined
+            if tau_f is not None and used >= 0.5:
+                tau, method = tau_f, "filter innovations"
+            elif cc_ok:
+                tau, method = to.offset_s, "cross-correlation" + (" (ambiguous: several minima)" if to.ambiguous else "")
+            elif tau_f is not None:
+                tau, method = tau_f, "filter innovations (few frames used: uncertain)"
+        elif cc_ok:  # before the filter search's segment is complete: the cross-correlation
+            tau, method = to.offset_s, "cross-correlation"
+        if not self.mounting_given and abs(tau - to.offset_s) > 1e-9:
+            R_TS, mounting_source = self._mounting(t, gyr, acc, frames, tau) or (R_TS, mounting_source)
+        return tau, method, R_TS, mounting_source, refined
+
+    def _apply_estimate(self, result) -> None:
+        tau, method, R_TS, mounting_source, refined = result
+        self.time_offset_method, self.mounting_source, self._refined = method, mounting_source, refined
+        if tau != self.time_offset_s or not np.array_equal(R_TS, self.R_TS):
+            self._restart(tau, R_TS)
+
+    def _mounting(self, t, gyr, acc, frames, tau):
+        from .fusion.mounting import estimate_mounting
+
+        m = estimate_mounting(t, gyr, acc, frames, tau, self.camera, self.Lt)
+        if m is None:
+            return None
+        return np.asarray(m.R_TS, float), m.method
+
+    def _restart(self, tau, R_TS) -> None:
+        """New τ or mounting: re-run the filter from the start over the logged data (run_batch)."""
+        from .fusion.kernels import run_batch
+
+        n = self.n
+        span = float(self._T[n - 1] - self._T[0]) if n else 0.0
+        old_R = self.R_TS
+        self.time_offset_s = float(tau)
+        self.R_TS = R_TS
+        if span > self.restart_max_s:
+            # a long pass: only frames from now on use the new τ (the state is not recomputed)
+            if not np.array_equal(old_R, R_TS):
+                s = self.s
+                self._build_estimator()
+                self.s[:] = s
+            self._pending = sorted((self._frames[i][0] - tau, i) for _, i in self._pending)
+            return
+        self.n_restarts += 1
+        if not np.array_equal(old_R, R_TS):
+            self._build_estimator()
+        t_last = self._T[n - 1]
+        nf = len(self._frames)
+        tcs = np.array([f[0] for f in self._frames]) - tau
+        applied = np.flatnonzero(tcs <= t_last)
+        self._pending = sorted((float(tcs[i]), int(i)) for i in np.flatnonzero(tcs > t_last))
+        from .fusion.estimator import new_state
+
+        s = new_state()
+        T, G, A = self._T[:n], self._G[:n], self._A[:n]
+        if len(applied):
+            obs = self._orows[:nf][applied].copy()
+            obs[:, L.O_T] = tcs[applied]
+            obs = obs[np.argsort(obs[:, L.O_T], kind="stable")]
+            j = max(int(np.searchsorted(T, obs[-1, L.O_T], side="right")) - 1, 0)
+        else:
+            obs = np.zeros((0, L.N_OBS))
+            j = -1
+        out = np.full((n, L.N_ROW), np.nan)
+        if j >= 0:
+            run_batch(s, self.c, np.ascontiguousarray(T[: j + 1]), np.ascontiguousarray(G[: j + 1]),
+                      np.ascontiguousarray(A[: j + 1]), obs, 1, out, np.full((len(obs), L.N_DIAG), np.nan))
+        self._ck_s, self._ck_k = s.copy(), j
+        # rows from the first not yet settled on: the recomputed ones
+        lo = min(self._final_next, j + 1)
+        R = np.full((max(2 * (n - lo), 1024), L.N_ROW), np.nan)
+        R[: max(0, j + 1 - lo)] = out[lo : j + 1]
+        self._R, self._rbase = R, lo
+        _imu_replay(s, self.c, self._T, self._G, self._A, j + 1, n, self._R, lo)
+        self.s = s
+        self.estimator.s = s
+
+    # -- state -------------------------------------------------------------------------------------
+    _STATE_KEYS = ("n", "_T", "_G", "_A", "_R", "_rbase", "_frames", "_orows", "_pending", "_ck_s", "_ck_k",
+                   "_final_next", "_finals", "_speed", "_next_offset", "_offset_i", "_due", "_hold_s", "_inflight", "_refined", "n_dropped",
+                   "n_restarts", "time_offset_s", "time_offset_method", "R_TS", "mounting_source", "_latest")
+
     def get_state(self) -> dict:
-        return {"filter": self.estimator.get_state(), "time_offset_s": self.time_offset_s, "hist": list(self._hist), "pending": list(self._pending)}
+        """Everything needed to continue (a split run equals an unsplit one)."""
+        import copy
+
+        if self._est_job is not None:
+            self._settle(wait=True)  # an estimate still running: its result becomes part of the state
+
+        st = {k: copy.copy(getattr(self, k)) for k in self._STATE_KEYS}
+        for k in ("_T", "_G", "_A", "_R", "_orows", "_ck_s", "R_TS"):
+            st[k] = np.array(st[k], copy=True)
+        st["filter"] = self.s.copy()
+        st["tracker"] = self.tracker.get_state() if self.tracker is not None else None
+        return copy.deepcopy(st)
 
     def set_state(self, state: dict) -> None:
-        self.estimator.set_state(state["filter"])
-        self.time_offset_s = float(state["time_offset_s"])
-        self._hist = deque(state.get("hist", []))
-        self._pending = list(state.get("pending", []))
+        import copy
+
+        state = copy.deepcopy(state)
+        R_TS = state["R_TS"]
+        if not np.array_equal(R_TS, self.R_TS):
+            self.R_TS = R_TS
+            self._build_estimator()
+        for k in self._STATE_KEYS:
+            setattr(self, k, state[k])
+        self.s = np.asarray(state["filter"], float).copy()
+        self.estimator.s = self.s
+        if self.tracker is not None and state.get("tracker") is not None:
+            self.tracker.set_state(state["tracker"])
+
+
+# the live part's own imports (the top of the module is process()'s)
+import math  # noqa: E402
+from bisect import insort  # noqa: E402
+
+_FLAG_BIT = {name: i for i, name in enumerate(FLAG_NAMES)}
+
+
+class _SpeedWindow:
+    """Travel speed from the tip velocity, sample by sample, as the batch computes it.
+
+    :func:`weldsense.geometry.quantities.travel_speed_from_velocity`: the velocity's
+    trapezoid integral X over the valid samples, X_k = X_{k-1} + ½ (v_k + v_{k-1})(t_k − t_{k-1}),
+    and the least-squares slope of X over the samples with t ≥ t_k − W
+    (:func:`weldsense.geometry.quantities.travel_speed`):
+
+        slope = (S·Σtx − Σt·Σx) / (S·Σt² − (Σt)²)
+
+    The five sums are kept running over the window (times re-based to the window's first
+    sample at least every second, so the cancellation stays small).  ``push`` adds a
+    settled sample and returns its speed; ``peek`` gives the speed of a newer sample from
+    the settled window plus provisional (t, v) samples, without keeping them.
+    """
+
+    def __init__(self, window_s):
+        self.win = float(window_s)
+        self.q: deque = deque()  # (t, X) of valid samples in the window
+        self.last = None  # (t, v, X) of the newest valid sample
+        self.t_o = 0.0
+        self.sums = [0.0] * 5  # S, Σt, Σx, Σt², Σtx with t relative to t_o
+
+    def _rebase(self):
+        self.t_o = self.q[0][0] if self.q else 0.0
+        S = St = Sx = Stt = Stx = 0.0
+        for t, x in self.q:
+            u = t - self.t_o
+            S += 1.0
+            St += u
+            Sx += x
+            Stt += u * u
+            Stx += u * x
+        self.sums = [S, St, Sx, Stt, Stx]
+
+    def _add(self, sums, t, x, sign=1.0, t_o=None):
+        u = t - (self.t_o if t_o is None else t_o)
+        sums[0] += sign
+        sums[1] += sign * u
+        sums[2] += sign * x
+        sums[3] += sign * u * u
+        sums[4] += sign * u * x
+
+    def _next_x(self, last, t, v):
+        return 0.0 if last is None else last[2] + 0.5 * (v + last[1]) * (t - last[0])
+
+    def _slope(self, sums):
+        s, st, sx, stt, stx = sums
+        den = s * stt - st * st
+        if s >= 2 and den > 1e-12 * max(s * stt, 1e-300):
+            return (s * stx - st * sx) / den
+        return math.nan
+
+    def push(self, t, v) -> float:
+        if not math.isfinite(v):
+            return math.nan
+        x = self._next_x(self.last, t, v)
+        self.last = (t, v, x)
+        self.q.append((t, x))
+        self._add(self.sums, t, x)
+        lo = t - self.win
+        popped = False
+        while self.q and self.q[0][0] < lo:
+            ot, ox = self.q.popleft()
+            self._add(self.sums, ot, ox, -1.0)
+            popped = True
+        if popped and (not self.q or self.q[0][0] - self.t_o > 1.0):
+            self._rebase()
+        return self._slope(self.sums)
+
+    def peek(self, t, extra, fresh=False) -> float:
+        lo = t - self.win
+        t_o = None
+        if fresh:  # none of the settled samples is in the window
+            sums, last = [0.0] * 5, None
+            t_o = extra[0][0] if extra else 0.0
+        else:
+            sums, last = list(self.sums), self.last
+            for ot, ox in self.q:
+                if ot >= lo:
+                    break
+                self._add(sums, ot, ox, -1.0)
+        for te, ve in extra:
+            if not math.isfinite(ve):
+                continue
+            x = self._next_x(last, te, ve)
+            last = (te, ve, x)
+            if te >= lo:
+                self._add(sums, te, x, 1.0, t_o)
+        return self._slope(sums)
+
+
+_NO_OBS = np.zeros((0, L.N_OBS))
+_NO_DIAG = np.zeros((0, L.N_DIAG))
+
+
+def _imu_replay(s, c, t, gyr, acc, i0, i1, rows, r0):
+    """IMU samples i0..i1-1 through imu_step from state s, their rows into rows[k - r0].
+
+    The batch loop itself (:func:`weldsense.fusion.kernels.run_batch`, no frames) on views
+    of the logged arrays: the same compiled code as ``process``, no copies.
+    """
+    from .fusion.kernels import run_batch
+
+    if i1 <= i0:
+        return
+    run_batch(s, c, t[i0:i1], gyr[i0:i1], acc[i0:i1], _NO_OBS, 1, rows[i0 - r0 : i1 - r0], _NO_DIAG)
 
 
 __all__ = ["process", "Result", "LiveProcessor", "COLUMNS", "observation_row"]

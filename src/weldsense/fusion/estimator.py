@@ -70,6 +70,7 @@ def pack_coefficients(settings: FusionSettings, geometry: Geometry, use_vision: 
     c[L.C_HEADING_SCAN] = 1.0 if s.heading_scan else 0.0
     c[L.C_RAY_ONLY] = 1.0 if s.angle_ray_only else 0.0
     c[L.C_TIP_SIG_PX] = 1.0 if s.tip_sigma_from_tracker else 0.0
+    c[L.C_TIP_MAX_SIG] = s.tip_max_sigma_px if s.tip_max_sigma_px > 0 else np.inf
     c[L.C_GYRO_INTERVAL] = 1.0 if s.gyro_interval_mean else 0.0
     c[L.C_DECOUPLE_HEADING] = 1.0 if s.decouple_heading else 0.0
     c[L.C_DRIFT_MAX] = s.bias_drift_max
@@ -249,7 +250,7 @@ class FusionEstimator:
         obs = np.zeros((0, L.N_OBS)) if obs_rows is None else np.ascontiguousarray(obs_rows, dtype=float)
         stride = max(1, int(stride))
         n_out = (len(t) + stride - 1) // stride
-        out = np.full((n_out, L.N_ROW), np.nan)
+        out = np.empty((n_out, L.N_ROW))  # every row is written by run_batch
         diag = np.full((len(obs), L.N_DIAG), np.nan)
         used = run_batch(self.s, self.c, t, gyr, acc, obs, stride, out, diag)
         return self._to_output(t[::stride], out, obs, diag, used)

@@ -122,6 +122,7 @@ from .layout import (
     C_TIP_B0,
     C_TIP_BIAS,
     C_TIP_HOLD,
+    C_TIP_MAX_SIG,
     C_TIP_SIG_PX,
     C_TIP_V0,
     C_USE_VIS,
@@ -133,6 +134,8 @@ from .layout import (
     D_NIS,
     D_POS_INNOV,
     D_SYMBOL,
+    D_TIP_R,
+    D_TIP_Z,
     D_USED,
     F_ACC_REJ,
     F_IMU_OK,
@@ -1014,8 +1017,17 @@ def _tip_from_vision(s, c, o, kind, qf, d):
         z0, z1, z2 = o[O_PWT], o[O_PWT + 1], o[O_PWT + 2]
     if not math.isfinite(z0):
         return
+    # a silhouette tip the tracker could only place within tip_max_sigma_px or worse (the
+    # electrode not seen, the arc's glare hiding it) says less about the tip height than
+    # the procedure's CTWD band: it neither seeds nor corrects the tip
+    if kind == 1 and c[C_TIP_SIG_PX] != 0.0 and math.isfinite(o[O_TSIG]) and o[O_TSIG] > c[C_TIP_MAX_SIG]:
+        return
     if s[POS_INIT] != 1.0:
         tip_seed(s, c, z0, z1 if kind == 2 else 0.0, z2)
+        for i in range(3):
+            if kind == 2 or i != 1:
+                d[D_TIP_Z + i] = o[O_PWT + i] if kind == 2 else o[O_TIP + i]
+                d[D_TIP_R + i] = s[PP + 9 * i]
         return
     z = (z0, z1, z2)
     r = c[C_VIS_POS] / qf
@@ -1046,6 +1058,8 @@ def _tip_from_vision(s, c, o, kind, qf, d):
         s[T_TIP] = o[O_T]
         d[D_POS_INNOV] = tip_update_axis(s, 0, z[0], r2)
         d[D_POS_INNOV + 2] = tip_update_axis(s, 2, z[2], r2)
+        d[D_TIP_Z], d[D_TIP_Z + 2] = z[0], z[2]
+        d[D_TIP_R], d[D_TIP_R + 2] = r2, r2
         d[D_POS_INNOV + 1] = tip_update_axis(s, 1, 0.0, c[C_AIM_PRIOR] ** 2)
     else:
         s[T_TIP] = o[O_T]
@@ -1053,6 +1067,8 @@ def _tip_from_vision(s, c, o, kind, qf, d):
             sp = o[O_SPOS + i]
             rr = sp / qf if (math.isfinite(sp) and sp > 0.0) else r
             d[D_POS_INNOV + i] = tip_update_axis(s, i, z[i], rr * rr)
+            d[D_TIP_Z + i] = z[i]
+            d[D_TIP_R + i] = rr * rr
 
 
 # ---- the batch loop ----------------------------------------------------------------------------

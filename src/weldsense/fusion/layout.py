@@ -99,7 +99,8 @@ C_DRIFT_MAX = 70  # gyro-bias drift rate above which the IMU looks degraded, rad
 C_RAY_ONLY = 71  # 1: a silhouette angle corrects only the rotation about the viewing ray
 C_TIP_SIG_PX = 72  # 1: scale the tip noise by the tracker's tip_sigma_px
 C_DECOUPLE_HEADING = 73  # 1: the gravity update never rotates the estimate about the vertical
-N_COEF = 74
+C_TIP_MAX_SIG = 74  # tip_sigma_px above which a silhouette tip is not used, px
+N_COEF = 75
 
 # ---- vision observation rows (batch input) ------------------------------------------
 O_T = 0  # capture time on the IMU clock (stamp − time offset), s
@@ -133,5 +134,7 @@ D_INNOV = 0  # 3 innovation (angle: [rad, NaN, NaN]; marker: rotvec)
 D_NIS = 3
 D_USED = 4  # 1 used, 0 rejected/not used
 D_SYMBOL = 5  # health symbol fed to the HMM (0 good, 1 degraded, 2 lost)
-D_POS_INNOV = 6  # 3 tip innovation, m
-N_DIAG = 9
+D_POS_INNOV = 6  # 3 tip NIS per world axis (y² / S)
+D_TIP_Z = 9  # 3 tip position used as a measurement per world axis, m (NaN: axis not updated)
+D_TIP_R = 12  # 3 its variance, m² (what the fixed-interval smoother re-uses)
+N_DIAG = 15

@@ -83,15 +83,29 @@ class FusionSettings:
 
     Tip filter (per world axis: position, velocity, accelerometer bias in W):
 
-    * ``tip_acc_noise`` — std density of the tip acceleration input, m/s²/√Hz (0.05).
-    * ``tip_acc_bias_walk`` — random walk of the W-frame acceleration bias (absorbs tilt
-      errors leaking gravity), m/s²/√s (0.02).
+    * ``tip_acc_noise`` — std density of the tip's white acceleration, m/s²/√Hz (0.02).
+    * ``tip_acc_bias_walk`` — random walk of the tip's slowly varying acceleration β,
+      m/s²/√s (0.02).
     * ``tip_init_vel_std`` — m/s (0.02);
       ``tip_init_bias_std`` — m/s² (0.1).
     * ``tip_hold_s`` — after this long without a vision tip the tip coasts at constant
       velocity instead of integrating the accelerometer, s (0.3).
+    * ``tip_max_sigma_px`` — silhouette tips whose ``tip_sigma_px`` exceeds this are not
+      used for the tip (their axis angle still is), px (8; 0 = use every tip).  At the
+      side camera's ~0.5 mm/px, 8 px is 4 mm: wider than any CTWD tolerance band.
     * ``aim_prior_noise`` — std of the "tip on the side plane" pseudo-measurement of
       p_y in silhouette mode, m (0.002).
+
+    Offline tip smoother (``process`` only; live shows the causal filter):
+
+    * ``tip_smooth`` — 1: the batch output's tip, travel speed and CTWD come from a
+      fixed-interval (Rauch–Tung–Striebel) smoother over the vision tips the filter
+      accepted, 0: from the causal filter (1).
+    * ``tip_smooth_acc_noise`` — the smoother's white-acceleration density of a hand-held
+      torch tip, m/s²/√Hz (0.005; the travel-speed error has a broad minimum over
+      0.005–0.01 on every simulated scenario, and grows slowly outside it).
+    * ``tip_smooth_max_gap_s`` — vision gaps longer than this are not bridged by the
+      smoother; the causal filter's coasting estimate is kept there, s (3.0).
 
     Sensor health (X1, hidden Markov model):
 
@@ -145,6 +159,10 @@ class FusionSettings:
     tip_init_bias_std: float = 0.1
     tip_hold_s: float = 0.3
     aim_prior_noise: float = 0.002
+    tip_max_sigma_px: float = 8.0
+    tip_smooth: float = 1.0
+    tip_smooth_acc_noise: float = 0.005
+    tip_smooth_max_gap_s: float = 3.0
     health_stay: float = 0.98
     health_ok: float = 0.5
     bias_drift_max: float = 0.01

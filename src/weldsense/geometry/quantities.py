@@ -106,6 +106,35 @@ def travel_speed(t, p_x, window_s=0.5, block=4096):
     return out
 
 
+def travel_speed_from_velocity(t, v_x, window_s=0.5):
+    """The travel speed of :func:`travel_speed` from a velocity signal instead of positions.
+
+    A filter that estimates the tip velocity v_x (at the IMU rate) gives the same quantity
+    as DESIGN §3's causal least-squares slope of p_x by taking that slope of the
+    velocity's integral, so estimate and definition are smoothed alike:
+
+        X_k = Σ_{j≤k} ½ (v_j + v_{j−1}) (t_j − t_{j−1})       (trapezoid, X_0 = 0)
+        speed_k = travel_speed(t, X)_k                           (LS slope over window_s)
+
+    which weighs v over the window with the parabola 6 s (W − s) / W³ (s: age).  Across
+    samples where v_x is NaN, X is carried on with the mean of the velocities at the
+    gap's edges, and the output is NaN there.
+    """
+    t = np.asarray(t, dtype=float)
+    v = np.asarray(v_x, dtype=float)
+    ok = np.isfinite(v)
+    out = np.full(len(t), np.nan)
+    if ok.sum() < 2:
+        return out
+    idx = np.flatnonzero(ok)
+    vi = v[idx]
+    ti = t[idx]
+    # trapezoid between consecutive valid samples (a gap is bridged by its edges' mean)
+    X = np.concatenate([[0.0], np.cumsum(0.5 * (vi[1:] + vi[:-1]) * np.diff(ti))])
+    out[idx] = travel_speed(ti, X, window_s)
+    return out
+
+
 def torch_from_angles(travel, work, roll=0.0):
     """q_WT of a torch with the given travel and work angles (rad) and a roll about its axis.
 

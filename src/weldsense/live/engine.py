@@ -2,12 +2,19 @@
 
 ::
 
-    sources (threads, bounded queues) --> merge by t_ns --> LiveProcessor.push_imu / push_frame
-                                                   |                     |
-                                                   v                     v
-                                     recorder thread (SessionWriter)   latest estimate row
-                                                                         |-> FeedbackTracker
-                                                                         '-> snapshot() (60 Hz)
+    sources (threads, bounded queues) --> merge by t_ns --> LiveProcessor.push_imu
+                                                   |           ^        |
+                                      frames       |           |        v
+                              tracking thread <----+   push_observation  latest row -> FeedbackTracker
+                              (LiveProcessor.track) -----------'        |            '-> snapshot() (60 Hz)
+                                                   v                    v
+                                     recorder thread (SessionWriter) <- settled rows (live_estimates.csv)
+
+Tracking.  Frames are tracked on their own thread (``frames_in_flight`` out at most) while
+the IMU goes on; the observation is applied at the frame's capture time when it comes
+back (the estimator replays the IMU since).  Only *settled* rows — rows no frame in flight
+can change any more — are recorded, so a recording does not depend on thread timing and
+equals :func:`weldsense.live.offline.reprocess` of it.
 
 Merging.  Each source stamps its events at arrival (``t_ns``).  An event is handed to
 the estimator once every other running source has produced something at least as
@@ -55,8 +62,16 @@ GAUGES = {"travel_angle": "travel_angle_deg", "work_angle": "work_angle_deg",
           "travel_speed": "travel_speed_mm_s", "ctwd": "ctwd_mm", "aim": "aim_mm"}
 
 
+_SKIPPED = object()  # a frame the tracking thread did not track (the engine was behind)
+
+
 class Processor(Protocol):
-    """What the engine needs of the estimator (weldsense.pipeline.LiveProcessor has it)."""
+    """What the engine needs of the estimator (weldsense.pipeline.LiveProcessor has it).
+
+    Optional, used when present: ``track(t, image)`` / ``expect(t)`` / ``cancel(t)`` /
+    ``push_observation(t, obs)`` (tracking on the tracking thread), ``final_rows()`` /
+    ``flush()`` (settled rows to record; without them the newest row is recorded).
+    """
 
     def push_imu(self, t: float, gyr, acc) -> dict | None: ...
 
@@ -77,6 +92,8 @@ class EngineSettings:
     max_frame_lag_s: float = 0.2 — a live frame older than this (s since it arrived) when its turn
         comes is recorded but not tracked: the engine has fallen behind and the IMU must not wait
         for vision.  Recordings that must equal offline processing (``replay:``) are never skipped.
+    frames_in_flight: int = 4 — frames handed to the tracking thread and not back yet, at most;
+        the engine waits when that many are out (0: track on the engine thread itself).
     """
 
     publish_hz: float = 60.0
@@ -86,6 +103,7 @@ class EngineSettings:
     record_estimates: bool = True
     process_at_end: bool = True
     max_frame_lag_s: float = 0.2
+    frames_in_flight: int = 4
 
     def __post_init__(self):
         if not (1.0 <= self.publish_hz <= 1000.0):
@@ -146,7 +164,7 @@ class _Recorder:
 
         self.info = info
         self.writer = SessionWriter(info.path, rig=rig, imu_sensor=imu_sensor, camera=camera, frames=frames)
-        self.q: queue.Queue = queue.Queue(maxsize=4096)
+        self.q: collections.deque = collections.deque()  # appended by the engine, drained here
         self.est_file = None
         self.est_csv = None
         if record_estimates:
@@ -159,26 +177,54 @@ class _Recorder:
         self.thread = threading.Thread(target=self._run, name=f"recorder {info.id}", daemon=True)
         self.thread.start()
 
+    #: items waiting before put() makes the engine wait (a disk that cannot keep up slows the
+    #: engine instead of filling the memory; a recording must be complete)
+    max_backlog = 50_000
+
     def put(self, item) -> None:
-        self.q.put(item)  # lossless: a recording must be complete
+        self.q.append(item)  # deque.append is atomic: no lock, no wake-up per item
+        while len(self.q) > self.max_backlog and self.thread.is_alive():
+            time.sleep(0.001)
+
+    def _items(self):
+        q = self.q
+        idle = 0.0
+        while True:
+            if q:
+                idle = 0.0
+                yield q.popleft()
+            else:
+                time.sleep(0.005)
+                idle += 0.005
+                if idle >= 0.2:
+                    idle = 0.0
+                    yield ("tick",)
+                elif time.monotonic() - self._last_flush > 0.2:
+                    yield ("tick",)
 
     def _run(self) -> None:
         w = self.writer
-        while True:
-            try:
-                item = self.q.get(timeout=0.2)
-            except queue.Empty:
-                item = ("tick",)
+        for item in self._items():
             kind = item[0]
             try:
                 if kind == "imu":
-                    w.add_imu(item[1], item[2], item[3])
-                    if item[4] is not None:
-                        w.add_mag(item[1], item[4])
-                    if item[5] is not None and self.est_csv is not None:
-                        self.est_csv.writerow(item[5])
+                    # this sample and those queued right behind it, written in one block
+                    batch = [item]
+                    q = self.q
+                    while q and q[0][0] == "imu" and len(batch) < 512:
+                        batch.append(q.popleft())
+                    t_ns = np.array([b[1] for b in batch], np.int64)
+                    w.add_imu(t_ns, np.array([b[2] for b in batch], float), np.array([b[3] for b in batch], float))
+                    mags = [(b[1], b[4]) for b in batch if b[4] is not None]
+                    if mags:
+                        w.add_mag(np.array([m[0] for m in mags], np.int64), np.array([m[1] for m in mags], float))
+                    if self.est_csv is not None:
+                        self.est_csv.writerows(b[5] for b in batch if b[5] is not None)
                 elif kind == "frame":
-                    w.add_frame(item[1], item[2])
+                    w.add_frame(item[1], item[2], source=item[3])
+                elif kind == "est":
+                    if self.est_csv is not None:
+                        self.est_csv.writerow(item[1])
                 elif kind == "skip":
                     if self.skip_file is None:
                         self.skip_file = open(self.info.path / SKIPPED_CSV, "w", buffering=1 << 12)
@@ -203,7 +249,7 @@ class _Recorder:
                 f.close()
 
     def close(self, timeout: float = 30.0) -> None:
-        self.q.put(("close",))
+        self.q.append(("close",))
         self.thread.join(timeout)
 
 
@@ -268,6 +314,11 @@ class Engine:
         self.passes: list[PassInfo] = []
         self._recorder: _Recorder | None = None
         self._finishers: list[threading.Thread] = []
+        # tracking thread: (processor, event, t, exact) in; (processor, event, t, obs) out
+        self._track_in: queue.Queue = queue.Queue(maxsize=max(1, self.settings.frames_in_flight))
+        self._track_out: collections.deque = collections.deque()
+        self._inflight = 0
+        self._track_thread: threading.Thread | None = None
         self.latency: collections.deque = collections.deque(maxlen=5000)  # ms, reported by pages
         self.proc_ms: collections.deque = collections.deque(maxlen=2000)  # estimator time per event
         self._new_processor()
@@ -292,7 +343,13 @@ class Engine:
         from ..weld.feedback import FeedbackTracker
 
         self.processor = self._factory(self.camera, self.rig, self.imu_sensor, self.vision)
+        if hasattr(self.processor, "background"):
+            self.processor.background = True  # slow re-estimates (time offset) off the engine thread
         self.tracker = FeedbackTracker(self.procedure)
+        # rows the estimator has settled (no frame in flight can change them) are recorded;
+        # the stamps of the samples still waiting for theirs
+        self._settled = getattr(self.processor, "final_rows", None)
+        self._unsettled: collections.deque = collections.deque()
         self.t0_ns = None
         self._last_imu_t = None
         self._last_frame_t = None
@@ -332,6 +389,9 @@ class Engine:
             s.start(self.wake)
         self._thread = threading.Thread(target=self._run, name="live engine", daemon=True)
         self._thread.start()
+        if self.vision and self.settings.frames_in_flight > 0:
+            self._track_thread = threading.Thread(target=self._track_loop, name="live tracker", daemon=True)
+            self._track_thread.start()
 
     def stop(self, finish_pass: bool = True, timeout: float = 120.0) -> None:
         """Stop sources and the engine; end the current pass (processing it when asked)."""
@@ -343,6 +403,12 @@ class Engine:
         self.wake.set()
         if self._thread is not None:
             self._thread.join(5.0)
+        if self._track_thread is not None:
+            try:
+                self._track_in.put(None, timeout=5.0)
+            except queue.Full:
+                pass
+            self._track_thread.join(5.0)
         if self.current is not None:
             self.stop_pass(process=finish_pass and self.settings.process_at_end)
         self.wait_passes(timeout)
@@ -387,6 +453,10 @@ class Engine:
             info, rec = self.current, self._recorder
             if info is None:
                 return None
+            self._wait_tracked()
+            flush = getattr(self.processor, "flush", None)
+            if flush is not None and self._settled is not None:
+                self._record_settled(flush())  # the pass's last rows, as they stand
             self.current, self._recorder = None, None
         info.stopped_wall = time.time()
         rec.close()
@@ -452,11 +522,14 @@ class Engine:
             try:
                 self._drain()
                 self._merge()
+                if self._track_out:
+                    with self._proc_lock:
+                        self._apply_tracked()
             except Exception:  # an estimator bug must be seen, but must not stop the sources
                 log.exception("engine: event failed")
             if all(s.ended for s in self.sources) and all(s.queue.empty() for s in self.sources) and not any(
                 self._deques.values()
-            ):
+            ) and self._inflight == 0 and not self._track_out:
                 self.finished.set()
 
     def _drain(self) -> None:
@@ -499,6 +572,8 @@ class Engine:
 
     def _handle(self, ev) -> None:
         t_start = time.perf_counter()
+        if self._track_out:
+            self._apply_tracked()  # frames tracked meanwhile, before the next sample
         if isinstance(ev, ImuEvent):
             if self._last_imu_t is not None and ev.t_ns <= self._last_imu_t:
                 self.n_late += 1
@@ -511,8 +586,14 @@ class Engine:
             self.n_imu += 1
             est = self._publish_row(row, ev, t) if row is not None else None
             rec = self._recorder
-            if rec is not None:  # sample and its estimate in one item: both or neither are recorded
+            if self._settled is not None:
+                est = None
+                if rec is not None and self.settings.record_estimates:
+                    self._unsettled.append(ev.t_ns)
+            if rec is not None:  # without settled rows: sample and estimate in one item
                 rec.put(("imu", ev.t_ns, ev.gyr, ev.acc, ev.mag, est))
+            if self._settled is not None:
+                self._record_settled(self._settled())
         else:
             if self.t0_ns is None or ev.t_ns < self.t0_ns:
                 return  # the session starts with its first IMU sample
@@ -529,7 +610,7 @@ class Engine:
         t = (ev.t_ns - self.t0_ns) / 1e9
         rec = self._recorder
         if rec is not None:
-            rec.put(("frame", ev.t_ns, ev.image))
+            rec.put(("frame", ev.t_ns, ev.image, ev.path))
         self.n_frames += 1
         if not self.vision:
             return
@@ -539,7 +620,84 @@ class Engine:
             if rec is not None:
                 rec.put(("skip", ev.t_ns))
             return
-        self.last_observation = self.processor.push_frame(t, ev.image)
+        proc = self.processor
+        if self._track_thread is not None and hasattr(proc, "track") and hasattr(proc, "expect"):
+            # tracked on the tracking thread; the estimator meanwhile goes on with the IMU
+            # and applies the observation at the frame's capture time when it comes back
+            proc.expect(t)
+            self._inflight += 1
+            item = (proc, ev, t, src is None or src.exact)
+            while True:
+                try:
+                    self._track_in.put(item, timeout=0.002)
+                    break
+                except queue.Full:
+                    if self._track_out:
+                        self._apply_tracked()
+            return
+        self.last_observation = proc.push_frame(t, ev.image)
+        if self._settled is not None:
+            self._record_settled(self._settled())
+
+    def _track_loop(self) -> None:
+        """The tracking thread: frames in, observations out, in order."""
+        lag_ns = self.settings.max_frame_lag_s * 1e9
+        while True:
+            item = self._track_in.get()
+            if item is None:
+                return
+            proc, ev, t, exact = item
+            if not exact and time.time_ns() - ev.wall_ns > lag_ns:
+                obs = _SKIPPED  # fell behind: keep the IMU real time, this frame is only recorded
+            else:
+                try:
+                    obs = proc.track(t, ev.image)
+                except Exception:  # a tracker bug must be seen, but must not stop the others
+                    log.exception("tracker: frame at %.3f s failed", t)
+                    obs = None
+            self._track_out.append((proc, ev, t, obs))
+            self.wake.set()
+
+    def _apply_tracked(self) -> None:
+        """Observations back from the tracking thread, to the estimator (engine thread)."""
+        out = self._track_out
+        while out:
+            proc, ev, t, obs = out.popleft()
+            self._inflight -= 1
+            if proc is not self.processor:
+                continue  # the pass ended meanwhile
+            if obs is _SKIPPED:
+                proc.cancel(t)
+                self.n_skipped += 1
+                rec = self._recorder
+                if rec is not None:
+                    rec.put(("skip", ev.t_ns))
+                continue
+            proc.push_observation(t, obs)
+            self.last_observation = obs
+        if self._settled is not None:
+            self._record_settled(self._settled())
+
+    def _wait_tracked(self, timeout: float = 30.0) -> None:
+        """Every frame handed to the tracking thread back and applied (the end of a pass)."""
+        deadline = time.monotonic() + timeout
+        while self._inflight > 0 and time.monotonic() < deadline:
+            if self._track_out:
+                self._apply_tracked()
+            else:
+                time.sleep(0.001)
+
+    def _record_settled(self, rows) -> None:
+        """Settled estimate rows to PASS/live_estimates.csv, each with its sample's stamp."""
+        rec = self._recorder
+        if rec is None or not self.settings.record_estimates:
+            return
+        stamps = self._unsettled
+        for r in rows:
+            if not stamps:
+                break  # rows of samples from before the pass started
+            t_ns = stamps.popleft()
+            rec.put(("est", [t_ns if c == "t_ns" else r.get(c) for c in EST_COLUMNS]))
 
     def _publish_row(self, row: dict, ev: ImuEvent, t: float) -> list | None:
         row = dict(row)
@@ -552,7 +710,7 @@ class Engine:
             self.seq += 1
             for e in events:
                 self.events.append(e.to_dict())
-        if self.settings.record_estimates:
+        if self.settings.record_estimates and self._settled is None:
             return [row.get(c) if c != "t_ns" else int(ev.t_ns) for c in EST_COLUMNS]
         return None
 

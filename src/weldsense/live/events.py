@@ -31,6 +31,7 @@ class FrameEvent:
     wall_ns: int
     image: np.ndarray  # uint8 HxW or HxWx3 (BGR)
     source: str = ""
+    path: str | None = None  # a PNG file holding exactly this image (a replayed recording), else None
 
 
 def now_ns() -> tuple[int, int]:

@@ -4,8 +4,10 @@
 sample before a frame with the same stamp; frames before the first IMU sample dropped,
 as the engine does; frames the engine skipped because it was behind — listed in the pass's
 ``live_frames_skipped.csv`` — are skipped again), feeds them to ``weldsense.pipeline.LiveProcessor`` and returns the
-row of every IMU sample — what the dashboard showed, sample for sample, when the session
-was recorded live.  Used to check that a recording is complete and that the live path is
+row of every IMU sample: by default the settled rows (``rows="settled"``: each row once no
+frame still in flight could change it — what a live pass records in
+``live_estimates.csv``), or ``rows="shown"``: the newest row at each sample, what the
+dashboard showed.  Used to check that a recording is complete and that the live path is
 deterministic; ``weldsense.pipeline.process`` is the batch (best) estimate of the same data.
 """
 
@@ -32,8 +34,11 @@ def skipped_stamps(session) -> set[int]:
     return out
 
 
-def reprocess(session, *, vision: bool = True, processor_factory=None, skip=None) -> pd.DataFrame:
-    """``skip``: frame stamps not to track (default: those the live engine skipped)."""
+def reprocess(session, *, vision: bool = True, processor_factory=None, skip=None, rows: str = "settled") -> pd.DataFrame:
+    """``skip``: frame stamps not to track (default: those the live engine skipped);
+    ``rows``: "settled" or "shown" (see the module docstring)."""
+    if rows not in ("settled", "shown"):
+        raise ValueError(f"rows must be 'settled' or 'shown', got {rows!r}")
     skip = skipped_stamps(session) if skip is None else set(skip)
     factory = processor_factory or _default_processor_factory
     use_vision = vision and session.camera is not None and session.n_frames > 0
@@ -45,16 +50,24 @@ def reprocess(session, *, vision: bool = True, processor_factory=None, skip=None
     if use_vision:
         streams.append(((int(t), 1, i) for i, t in enumerate(session.frame_t_ns.tolist())))
         frames = session.frames()
-    rows = []
+    settled = getattr(proc, "final_rows", None) if rows == "settled" else None
+    out, stamps = [], []
     for t, kind, i in heapq.merge(*streams):
         if kind == 0:
-            row = dict(proc.push_imu((t - t0) / 1e9, imu.gyr[i], imu.acc[i]))
-            row["t_ns"] = t
-            rows.append(row)
+            row = proc.push_imu((t - t0) / 1e9, imu.gyr[i], imu.acc[i])
+            stamps.append(t)
+            if settled is None:
+                out.append(dict(row))
         else:
             _, image = next(frames)
             if t >= t0 and t not in skip:
                 proc.push_frame((t - t0) / 1e9, image)
-    df = pd.DataFrame(rows)
+        if settled is not None:
+            out += settled()
+    if settled is not None:
+        out += proc.flush()
+    for row, t in zip(out, stamps, strict=True):
+        row["t_ns"] = t
+    df = pd.DataFrame(out)
     cols = [c for c in EST_COLUMNS if c in df.columns]
     return df[cols + [c for c in df.columns if c not in cols]]

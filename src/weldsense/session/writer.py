@@ -385,8 +385,12 @@ class SessionWriter:
             )
             self._movement.append(text, n)
 
-    def add_frame(self, t_ns: int, image) -> None:
-        """One frame, uint8 HxW (grayscale) or HxWx3 (BGR): a PNG, or the next video frame."""
+    def add_frame(self, t_ns: int, image, source=None) -> None:
+        """One frame, uint8 HxW (grayscale) or HxWx3 (BGR): a PNG, or the next video frame.
+
+        ``source``: a PNG file that holds exactly this image (a replayed recording); it is
+        hard-linked (copied across file systems) instead of encoded again.
+        """
         self._check_open()
         t = _as_stamps(t_ns, "add_frame")
         if t.size != 1:
@@ -408,7 +412,14 @@ class SessionWriter:
             name = f"{stamp}.png"
             target = self.path / L.CAM_FRAMES / name
             tmp = target.with_name(f".{name}.tmp.png")
-            if not cv2.imwrite(str(tmp), img):
+            if source is not None and str(source).lower().endswith(".png"):
+                try:
+                    os.link(source, tmp)
+                except OSError:
+                    import shutil
+
+                    shutil.copyfile(source, tmp)
+            elif not cv2.imwrite(str(tmp), img):
                 raise SessionError(f"add_frame: could not write {tmp}")
             os.replace(tmp, target)  # the row below only ever names a complete file
             self._cam.append(f"{stamp},{name}\n", 1)

@@ -4,6 +4,11 @@ Events keep the session's own stamps (``clock = "session"``), so the estimator s
 exactly what ``weldsense process`` sees; only the pacing follows the wall clock:
 the event at session time t is released at ``start + (t - t0) / speed``
 (``speed=0`` means as fast as possible).  The queue is lossless.
+
+PNG frames are decoded ahead on ``decode_workers`` threads
+(:func:`weldsense.live.png.read_png`: OpenCV's pixels, faster, without the GIL, so decoding
+runs beside the estimator); each frame event carries the path of its
+file, so a recording of the replay links or copies the file instead of encoding it again.
 """
 
 from __future__ import annotations
@@ -21,6 +26,10 @@ class ReplaySource(Source):
     kind = "imu+camera"
     clock = "session"
     exact = True
+
+    #: threads decoding PNG frames ahead, and how many frames each may be ahead
+    decode_workers = 2
+    read_ahead = 6
 
     def __init__(self, spec: str, session, speed: float = 1.0, vision: bool = True, **kw):
         kw.setdefault("queue_size", 256)
@@ -80,14 +89,46 @@ class ReplaySource(Source):
         frames = None
         if self.vision:
             ft = s.frame_t_ns.tolist()
-            frames = s.frames()
+            frames = self._frames()
             streams.append(((t, 1, i) for i, t in enumerate(ft)))
         for t, kind, i in heapq.merge(*streams):
             if kind == 0:
                 yield t, ImuEvent(int(t), 0, gyr[i], acc[i], None, self.name)
             else:
-                _, image = next(frames)
-                yield t, FrameEvent(int(t), 0, image, self.name)
+                image, path = next(frames)
+                yield t, FrameEvent(int(t), 0, image, self.name, path)
+
+    def _frames(self):
+        """(image, PNG path or None) for every frame in order; PNGs decoded ahead on worker threads."""
+        from ...session.reader import PngFrames
+
+        reader = getattr(self.session, "_frame_reader", None)
+        if not isinstance(reader, PngFrames):
+            for _t, image in self.session.frames():
+                yield image, None
+            return
+        import collections
+        from concurrent.futures import ThreadPoolExecutor
+
+        from ...session import layout as SL
+        from ..png import read_png
+
+        paths = [str(reader.root / SL.CAM_FRAMES / name) for name in reader.names]
+        def read(i):
+            image = read_png(paths[i])
+            if image is None:
+                return reader._read(i)  # OpenCV's reading, and the reader's message naming the file
+            return image
+
+        with ThreadPoolExecutor(max_workers=self.decode_workers, thread_name_prefix="replay-png") as pool:
+            pending: collections.deque = collections.deque()
+            nxt = 0
+            for i in range(len(paths)):
+                while nxt < len(paths) and len(pending) < self.read_ahead * self.decode_workers:
+                    pending.append(pool.submit(read, nxt))
+                    nxt += 1
+                image = pending.popleft().result()  # re-raises a bad frame's SessionError, in order
+                yield image, paths[i]
 
     def open(self) -> None:
         if self._done:
