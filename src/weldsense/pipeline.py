@@ -253,7 +253,7 @@ def _choose_time_offset(settings, geo, t, gyr, acc, frames, to, cc_offset, summa
     """The camera–IMU offset: the filter-innovation search where the filter used most frames,
     else the cross-correlation's ``cc_offset`` when it is clear, else what is left; the
     choice and its confidence go into ``summary``."""
-    from .fusion.time_offset import refine_time_offset_filter
+    from .fusion.time_offset import choose_time_offset, refine_time_offset_filter
 
     # frames arrive late, never early: τ ∈ [0, max_time_offset_s]
     tau, curve = refine_time_offset_filter(
@@ -264,21 +264,10 @@ def _choose_time_offset(settings, geo, t, gyr, acc, frames, to, cc_offset, summa
     # with vision mostly lost its innovations are recovery transients, not timing
     used = float(curve[int(np.nanargmin(curve[:, 1])), 2]) if tau is not None else 0.0
     summary["time_offset_filter_used_fraction"] = used
-    cc_ok = summary.get("time_offset_quality", 0.0) >= 0.3
-    summary["time_offset_confident"] = True
-    if tau is not None and used >= 0.5:
-        summary["time_offset_method"] = "filter innovations"
-        return tau
-    if cc_ok:
-        summary["time_offset_method"] = "cross-correlation" + (" (ambiguous: several minima)" if to.ambiguous else "")
-        summary["time_offset_confident"] = not to.ambiguous
-        return cc_offset
-    summary["time_offset_confident"] = False
-    if tau is not None:
-        summary["time_offset_method"] = "filter innovations (few frames used: uncertain)"
-        return tau
-    summary["time_offset_method"] = "none (too few good frames with motion)"
-    return 0.0  # no information in the data: say so rather than guess
+    tau, method, confident = choose_time_offset(tau, used, cc_offset, summary.get("time_offset_quality", 0.0), to.ambiguous)
+    summary["time_offset_method"] = method
+    summary["time_offset_confident"] = confident
+    return 0.0 if tau is None else tau  # None: no information in the data, say so rather than guess
 
 
 def _finish(session, df, summary, diagnostics) -> Result:
@@ -859,7 +848,11 @@ class LiveProcessor:
 
     def _offset_from(self, t, gyr, acc, frames, tau, method, R_TS, mounting_source, refined):
         """The choice of ``process`` on the data given (touches no state: safe on a worker)."""
-        from .fusion.time_offset import estimate_time_offset, refine_time_offset_filter
+        from .fusion.time_offset import (
+            choose_time_offset,
+            estimate_time_offset,
+            refine_time_offset_filter,
+        )
 
         span = float(t[-1] - t[0])
         max_off = self.settings.max_time_offset_s
@@ -876,13 +869,9 @@ class LiveProcessor:
             used = float(curve[int(np.nanargmin(curve[:, 1])), 2]) if tau_f is not None else 0.0
             refined = (tau_f, used)
         if refined is not None:  # the choice of process()
-            tau_f, used = refined
-            if tau_f is not None and used >= 0.5:
-                tau, method = tau_f, "filter innovations"
-            elif cc_ok:
-                tau, method = to.offset_s, "cross-correlation" + (" (ambiguous: several minima)" if to.ambiguous else "")
-            elif tau_f is not None:
-                tau, method = tau_f, "filter innovations (few frames used: uncertain)"
+            tau_c, method_c, _ = choose_time_offset(refined[0], refined[1], to.offset_s, to.quality, to.ambiguous)
+            if tau_c is not None:
+                tau, method = tau_c, method_c
         elif cc_ok:  # before the filter search's segment is complete: the cross-correlation
             tau, method = to.offset_s, "cross-correlation"
         if not self.mounting_given and abs(tau - to.offset_s) > 1e-9:

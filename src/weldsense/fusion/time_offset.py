@@ -286,3 +286,20 @@ def refine_time_offset_filter(make_estimator, t_imu, gyr, acc, frames, lo, hi, s
     if res.success and res.fun <= costs[i]:
         tau = float(res.x)
     return tau, curve
+
+
+def choose_time_offset(tau_filter, used_fraction, tau_cc, cc_quality, cc_ambiguous, min_used=0.5, min_cc_quality=0.3):
+    """The offset to use, from the filter-innovation search and the cross-correlation.
+
+    The filter's curve is trusted when the filter used at least ``min_used`` of the frames
+    near its optimum (with vision mostly lost its innovations are recovery transients, not
+    timing); else the cross-correlation when its quality is at least ``min_cc_quality``;
+    else the filter's, flagged uncertain.  Returns (τ or None, method, confident).
+    """
+    if tau_filter is not None and used_fraction >= min_used:
+        return float(tau_filter), "filter innovations", True
+    if tau_cc is not None and cc_quality >= min_cc_quality:
+        return float(tau_cc), "cross-correlation" + (" (ambiguous: several minima)" if cc_ambiguous else ""), not cc_ambiguous
+    if tau_filter is not None:
+        return float(tau_filter), "filter innovations (few frames used: uncertain)", False
+    return None, "none (too few good frames with motion)", False
