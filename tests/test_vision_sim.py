@@ -106,8 +106,11 @@ def test_tip_good_frames_are_within_a_pixel(silhouette_run, sim_session):
 
 
 def test_some_tips_are_tip_good(sim_session):
-    """The tip-good test is not vacuous: on a clean session the electrode's end is tracked."""
-    root = sim_session("gtaw-side", seed=1, duration_s=6.0)
+    """The tip-good test is not vacuous: on a clean session the electrode's end is tracked.
+    (Seed 2 at its full length: its rest phase shows the electrode against a background plain
+    enough to measure its end to a pixel; where the plate's texture beyond the end is as strong
+    as the electrode, as in the short sessions of CASES, the tracker no longer claims it.)"""
+    root = sim_session("gtaw-side", seed=2)
     _, obs, m = _joined(root)
     good, err, sig, tg = _tip_table(obs, m)
     assert tg.sum() >= 0.1 * len(good)

@@ -513,7 +513,7 @@ def profile_end(prof, n, thr):
 
 
 @njit(cache=True)
-def electrode_end(gray, ex, ey, ux, uy, nx, ny, s_far, inner, side, thr, skip, min_len, prof):
+def electrode_end(gray, ex, ey, ux, uy, nx, ny, s_far, inner, side, thr, skip, min_len, prof, clutter=0.0):
     """End of a thin electrode (or wire stub) continuing the axis beyond the torch body's end.
 
     From the body's end (ex, ey) the contrast of the electrode against its sides,
@@ -524,8 +524,10 @@ def electrode_end(gray, ex, ey, ux, uy, nx, ny, s_far, inner, side, thr, skip, m
     along (ux, uy) on the blurred grey image into ``prof``.  The electrode's level is the
     stretch from where the contrast first exceeds ``thr`` (within 3 px of the
     body) to where it stays below ``thr`` for 1 px (4 samples); its level is the median
-    over that stretch (it must exceed ``thr``, and the stretch be ``min_len`` px long) and its
-    end the last fall through half that level, interpolated.  Returns s (px from the body's end), 0 when no electrode shows (level <= thr),
+    over that stretch's plateau (the samples above half its peak; it must exceed ``thr``, and
+    the stretch be ``min_len`` px long, and the level exceed ``clutter``, the background
+    texture's level, see :func:`contrast_clutter`) and its end the first fall through half that level
+    after the peak, interpolated.  Returns s (px from the body's end), 0 when no electrode shows (level <= thr),
     or -1 when the profile never falls (the electrode runs into something: not measured).
     """
     n = min(int(s_far / 0.25) + 1, len(prof))
@@ -564,134 +566,71 @@ def electrode_end(gray, ex, ey, ux, uy, nx, ny, s_far, inner, side, thr, skip, m
             break
     if stop < 0:
         return -1.0
-    # its level: the median over the stretch (the body's blurred rim does not set it);
-    # the end: the last fall through half that level, interpolated
-    level = np.median(prof[start:stop])
-    if level <= thr or 0.25 * (stop - start) < min_len:
-        return 0.0  # a noise blip or the rim's tail, not an electrode
+    # its level: the median over the stretch's plateau (the samples above half its peak:
+    # neither the body's blurred rim nor the background texture the stretch may run on into
+    # beyond the end set it); the end: the first fall through half that level after the
+    # peak, interpolated (a textured background beyond the end may rise again, the rod
+    # does not fall through half its level before its end)
+    pk = start
+    for i in range(start, stop):
+        if prof[i] > prof[pk]:
+            pk = i
+    top = 0.5 * prof[pk]
+    m = 0
+    for i in range(start, stop):
+        if prof[i] >= top:
+            m += 1
+    plateau = np.empty(m)
+    m = 0
+    for i in range(start, stop):
+        if prof[i] >= top:
+            plateau[m] = prof[i]
+            m += 1
+    level = np.median(plateau)
+    if level <= thr or level <= clutter or 0.25 * (stop - start) < min_len:
+        return 0.0  # a noise blip, the rim's tail or the background's texture, not an electrode
     half = 0.5 * level
-    i = stop
-    while i > start and prof[i - 1] < half:
-        i -= 1
+    i = pk + 1
+    while i < stop and prof[i] >= half:
+        i += 1
     a = prof[i - 1] - prof[i]
     f = (prof[i - 1] - half) / a if a > 0 else 0.5
     return 0.25 * (i - 1) + 0.25 * min(max(f, 0.0), 1.0)
 
 
 @njit(cache=True)
-def electrode_fit(gray, ex, ey, ux, uy, nx, ny, s0, s_far, inner, side, sigmas, prof, out):
-    """Sub-pixel end of a thin electrode (or wire stub) beyond the torch body, by a blurred-step fit.
-
-    From the body's end (ex, ey) the signed contrast along the axis (ux, uy),
-
-        c(s) = (I(p) + I(p + i n) + I(p − i n))/3 − (I(p + w n) + I(p − w n))/2,   p = e + s u,
-
-    (i = ``inner`` px inside the electrode, w = ``side`` px just beyond it, n = (nx, ny),
-    bilinear samples every 0.25 px of the blurred grey image, s0 <= s <= s_far) is fitted
-    with the image of a rod ending at s_e seen through a Gaussian blur of std σ:
-
-        c(s) = b + A Φ((s_e − s)/σ),       Φ the normal CDF,
-
-    b absorbing a constant mismatch of the sides.  For each s_e on the 0.25 px grid and
-    each σ in ``sigmas`` the linear part (b, A) has the closed least-squares form
-        [N  ΣΦ; ΣΦ ΣΦ²] [b; A] = [Σc; ΣcΦ],     SSE = Σc² − b Σc − A ΣcΦ;
-    the minimum over the grid is refined by the parabola through its three SSE values
-    (s_e ± 0.25).  Uncertainty (Cramér-Rao, with the residual as the noise, which
-    includes the background's texture): σ_se = σ_r √(k / J),
-        J = Σ (A φ((s_e − s)/σ)/σ)²,   σ_r² = SSE/(N − 3),
-    k the number of 0.25 px samples per independent noise sample (the blurred
-    image's noise is correlated over ~3 px: k = 12), and σ_A = σ_r √(k (XᵀX)⁻¹_AA).
-
-    out[:] = (s_e, A, σ_se, σ_A, σ, σ_r); returns False when the fit is impossible
-    (window too short or outside the image).
-    """
-    n = int((s_far - s0) / 0.25) + 1
-    if n < 12 or n > len(prof):
-        return False
+def contrast_clutter(gray, ex, ey, ux, uy, nx, ny, s0, s_far, inner, side, off, q):
+    """Clutter level of :func:`electrode_end`'s contrast: the same operator sampled (every
+    0.5 px, s0 <= s <= s_far along (ux, uy) from (ex, ey)) on two control lines ``off`` px to
+    either side of the axis along (nx, ny), where no electrode is; returns the q-quantile
+    (0 <= q <= 1) of those values (0 when none lie in the image).  The contrast is rectified
+    (|.|), so a textured background (a plate's surface, spatter, the bead's ripples) gives it
+    a positive level that the sensor noise alone does not predict: an electrode must stand
+    above this level to be told from the background (a constant false-alarm rate test)."""
+    n = int((s_far - s0) / 0.5) + 1
+    if n < 1:
+        return 0.0
+    vals = np.empty(2 * n)
+    k = 0
     for i in range(n):
-        s = s0 + 0.25 * i
-        px = ex + s * ux
-        py = ey + s * uy
-        c = _bilinear(gray, px, py)
-        ca = _bilinear(gray, px + inner * nx, py + inner * ny)
-        cb = _bilinear(gray, px - inner * nx, py - inner * ny)
-        l = _bilinear(gray, px + side * nx, py + side * ny)
-        r = _bilinear(gray, px - side * nx, py - side * ny)
-        if c < 0.0 or l < 0.0 or r < 0.0 or ca < 0.0 or cb < 0.0:
-            return False
-        prof[i] = (c + ca + cb) / 3.0 - 0.5 * (l + r)
-    sc = 0.0
-    scc = 0.0
-    for i in range(n):
-        sc += prof[i]
-        scc += prof[i] * prof[i]
-    best = 1e300
-    bj = -1
-    bk = 0
-    m = n  # candidates: s_e = s0 + 0.25 j, j = 1 .. n - 2
-    sse = np.empty((len(sigmas), m))
-    for k in range(len(sigmas)):
-        sg = sigmas[k]
-        for j in range(m):
-            sse[k, j] = 1e300
-        for j in range(1, m - 1):
-            se = s0 + 0.25 * j
-            sp = 0.0
-            spp = 0.0
-            scp = 0.0
-            for i in range(n):
-                f = 0.5 * (1.0 + math.erf((se - (s0 + 0.25 * i)) / (sg * math.sqrt(2.0))))
-                sp += f
-                spp += f * f
-                scp += prof[i] * f
-            det = n * spp - sp * sp
-            if det <= 1e-9:
+        s = s0 + 0.5 * i
+        for sg in (-1.0, 1.0):
+            px = ex + s * ux + sg * off * nx
+            py = ey + s * uy + sg * off * ny
+            c = _bilinear(gray, px, py)
+            ca = _bilinear(gray, px + inner * nx, py + inner * ny)
+            cb = _bilinear(gray, px - inner * nx, py - inner * ny)
+            l = _bilinear(gray, px + side * nx, py + side * ny)
+            r = _bilinear(gray, px - side * nx, py - side * ny)
+            if c < 0.0 or l < 0.0 or r < 0.0 or ca < 0.0 or cb < 0.0:
                 continue
-            b = (spp * sc - sp * scp) / det
-            a = (n * scp - sp * sc) / det
-            v = scc - b * sc - a * scp
-            sse[k, j] = v
-            if v < best:
-                best = v
-                bj = j
-                bk = k
-    if bj < 0:
-        return False
-    sg = sigmas[bk]
-    # parabolic refinement of the minimum: δ = (S₋ − S₊) / (2 (S₋ − 2 S₀ + S₊)) grid steps
-    d = 0.0
-    if 1 < bj < m - 2:
-        sm, s0v, spv = sse[bk, bj - 1], sse[bk, bj], sse[bk, bj + 1]
-        den = sm - 2.0 * s0v + spv
-        if den > 0.0:
-            d = min(max(0.5 * (sm - spv) / den, -0.5), 0.5)
-    se = s0 + 0.25 * (bj + d)
-    sp = 0.0
-    spp = 0.0
-    scp = 0.0
-    for i in range(n):
-        f = 0.5 * (1.0 + math.erf((se - (s0 + 0.25 * i)) / (sg * math.sqrt(2.0))))
-        sp += f
-        spp += f * f
-        scp += prof[i] * f
-    det = n * spp - sp * sp
-    b = (spp * sc - sp * scp) / det
-    a = (n * scp - sp * sc) / det
-    v = max(scc - b * sc - a * scp, 0.0)
-    sr = math.sqrt(v / max(n - 3, 1))
-    kk = 12.0
-    J = 0.0
-    for i in range(n):
-        z = (se - (s0 + 0.25 * i)) / sg
-        g = math.exp(-0.5 * z * z) / (sg * math.sqrt(2.0 * math.pi))
-        J += (a * g) ** 2
-    out[0] = se
-    out[1] = a
-    out[2] = sr * math.sqrt(kk / J) if J > 0.0 else 1e9
-    out[3] = sr * math.sqrt(kk * n / det)
-    out[4] = sg
-    out[5] = sr
-    return True
+            m = 0.5 * (l + r)
+            vals[k] = (abs(c - m) + abs(ca - m) + abs(cb - m)) / 3.0 - 0.5 * abs(l - r)
+            k += 1
+    if k == 0:
+        return 0.0
+    v = np.sort(vals[:k])
+    return v[min(k - 1, int(q * (k - 1) + 0.5))]
 
 
 @njit(cache=True)

@@ -19,7 +19,9 @@ the full frame when lost for ``max_misses`` frames):
 3. V6 opening with an ellipse (cuts noise and thin bridges, e.g. to a filler rod),
    closing with a cross (fills pin holes).
 4. Work-piece removal: pixels beyond the plate's image line (the joint line
-   y = z = 0 of W projected with T_WC) are cleared.
+   y = z = 0 of W projected with T_WC, only its points on the lens model's one-to-one
+   branch: far outside the field of view a k1 < 0 polynomial folds them back into the frame)
+   are cleared.
 5. Connected components (``CCL_GRANA``) scored by shape against what the calibration
    expects (width 2 r of the torch at the side plane's distance, in px; no longer than
    its length L), elongation, a plate-side end near the plate line, an axis that is
@@ -38,8 +40,10 @@ the full frame when lost for ``max_misses`` frames):
    (sides taken along the plate line, so lines on the work piece cancel).  Beyond the
    body's end the thin electrode is followed on its own narrow profile
    (:func:`kernels.electrode_end`, window from ``electrode_radius_m`` and search length
-   ``electrode_max_m`` converted to px with the calibration's scale); its half-level end
-   is moved on by half the ground point's length ``electrode_point_m`` (the contrast of a
+   ``electrode_max_m`` converted to px with the calibration's scale; it must stand above the
+   background's own texture, :func:`kernels.contrast_clutter`, whose level also enters the
+   tip's σ as σ_tex = √(2π) σ_b c₉₀ / A — a static texture biases every frame alike); its
+   half-level end is moved on by half the ground point's length ``electrode_point_m`` (the contrast of a
    rod thinner than the blur falls linearly along the cone).  The torch is rigid: the
    distance D from the silhouette's end to the electrode's end is tracked (EMA over the
    frames where it is seen, with its innovation variance) and the tip is end + D̂, which
@@ -136,6 +140,7 @@ class TrackerState:
     tip_elec: bool = False  # tip_offset includes a seen electrode
     elec_offset: float = 0.0  # px, tracked distance from the silhouette's end to the seen electrode's end
     elec_var: float = 0.0  # px², EMA of its squared innovations
+    elec_tex_var: float = 0.0  # px², EMA of the texture's share σ_tex² of the seen electrode end's uncertainty
     elec_n: int = 0  # frames behind elec_offset
     anchor: tuple = ((0.0, 0.0), (0.0, 0.0))  # (tip, tail) px of the last frame the torch was found in
     motion: float = 0.0  # px, silhouette motion between the last two frames it was found in
@@ -169,6 +174,7 @@ class SilhouetteTracker:
         self._fitbuf = np.zeros((3, 64))
         self._noise = None
         self._noise_age = 0
+        self._tex_var = 0.0
         g = kernels.gaussian_weights(self.s.blur_ksize, self.s.blur_sigma)
         self._blur_gain = float(np.sqrt(np.sum(g * g)))  # noise gain √(Σ g²) of the 2-D blur
         self._cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (self.s.close_px, self.s.close_px))
@@ -209,14 +215,27 @@ class SilhouetteTracker:
     def _plate_mask(self):
         """Keep-mask: 255 on the torch's side of the joint line's image, 0 on the work piece."""
         cam = self.camera
-        xs = np.linspace(-2.0, 2.0, 801)
+        xs = np.linspace(-2.0, 2.0, 4001)
         P = np.column_stack([xs, np.zeros_like(xs), np.zeros_like(xs)])
         Pc = pose.apply(cam.T_CW, P)
         front = Pc[:, 2] > 0.05
         if front.sum() < 2:
             return
         uv = cam.project(P[front])
-        below = cam.project(P[front] + np.array([0.0, 0.0, -0.01]))
+        # the lens polynomial is only a valid (one-to-one) model inside the field of view:
+        # far outside it the radial term turns over and points fold back into the frame
+        # (k1 < 0: a point metres to the side projects onto a visible column).  Keep only the
+        # points whose projection undistorts back to their own ray (the invertible branch)
+        # and that land near the frame
+        xy = Pc[front, :2] / Pc[front, 2:3]
+        back = cam.undistort_points(uv)
+        ok = (np.linalg.norm(back - xy, axis=1) < 1e-3 * (1.0 + np.linalg.norm(xy, axis=1)))
+        ok &= (uv[:, 0] > -self.W) & (uv[:, 0] < 2 * self.W) & (uv[:, 1] > -self.H) & (uv[:, 1] < 2 * self.H)
+        if ok.sum() < 2:
+            return
+        P = P[front][ok]
+        uv = uv[ok]
+        below = cam.project(P + np.array([0.0, 0.0, -0.01]))
         n = below - uv
         # the plate side is the side where points below z = 0 project; mostly +v
         sign = 1.0 if np.median(n[:, 1]) > 0 else -1.0
@@ -630,9 +649,25 @@ class SilhouetteTracker:
             # noise of the contrast on the blurred image: σ_con = σ √(Σ g²) √(3/2) (g the 2-D blur
             # weights; three inner samples against the mean of two sides); the electrode must stand 4 σ_con out
             sig_con = sig / self._seg_gain * self._blur_gain * math.sqrt(1.5 / 3.0)
-            elec = kernels.electrode_end(self._blur, bx, by, e[0], e[1], nx, ny, e_far, 0.7 * self._electrode_r_px(), side_e, 4.0 * sig_con,
+            # ... and above the background's own texture: the same (rectified) contrast beside
+            # the axis, two windows out, past the body's blurred rim; the electrode must stand
+            # above what the background reaches on 1 sample in 10 there (a textured plate, the
+            # bead's ripples would otherwise continue the electrode beyond its end)
+            clutter = kernels.contrast_clutter(
+                self._blur, bx, by, e[0], e[1], nx, ny, 2.0 * s.blur_sigma, e_far, 0.7 * self._electrode_r_px(), side_e,
+                2.0 * side_e, 0.9)
+            thr_e = max(4.0 * sig_con, clutter)
+            elec = kernels.electrode_end(self._blur, bx, by, e[0], e[1], nx, ny, e_far, 0.7 * self._electrode_r_px(), side_e, thr_e,
                                          2.0 * s.blur_sigma, 2.0 * self._electrode_r_px(), self._prof)
             if elec > 0:
+                # the texture moves the half-level crossing: a contrast error δ shifts it by
+                # δ / slope, the blurred fall's slope at most A / (√(2π) σ_b) (A the electrode's
+                # peak contrast, σ_b the blur): σ_tex = √(2π) σ_b c₉₀ / A, c₉₀ the clutter level.
+                # A static texture (torch at rest) biases every frame alike, so this is not in
+                # the tracked distance's scatter and is carried on its own (elec_tex_var)
+                n_p = min(int((elec + 2.0) / 0.25) + 1, len(self._prof))
+                peak = float(self._prof[:n_p].max()) if n_p > 0 else 0.0
+                self._tex_var = (math.sqrt(2.0 * math.pi) * s.blur_sigma * max(clutter, 0.0) / peak) ** 2 if peak > 0 else 0.0
                 # the half-level point of a blurred cone (the ground point, length l_p) lies
                 # l_p / 2 short of its apex: a rod thinner than the blur shows a contrast
                 # proportional to its width, which falls linearly along the cone
@@ -643,6 +678,8 @@ class SilhouetteTracker:
         if rod > 0 and st.tip_n >= 3 and abs(rod - st.tip_offset) > max(2.0, 0.04 * st.tip_offset):
             rod = -1.0
         seen = rod > 0 and elec > 0
+        if not seen:
+            self._tex_var = 0.0
         if seen and st.elec_n >= s.tip_track_n and abs(rod - st.elec_offset) > max(2.0, 4.0 * math.sqrt(st.elec_var)):
             seen, rod = False, -1.0  # an electrode end far off its track: the filler, the bead
         eaten = 0.0
@@ -706,14 +743,19 @@ class SilhouetteTracker:
             # uncertainty (uniform over ± l_p / 2)
             a4 = 4.0 * s.reference_rate
             var_d = max(st.elec_var, 0.25 * s.blur_sigma**2)
+            # ... and the background texture's share σ_tex² (this frame's where the end is seen,
+            # else its usual value: a bias, it does not average out over the track)
+            tex = self._tex_var if seen else st.elec_tex_var
             tip_sigma = math.sqrt(var_d * a4 / (2.0 - a4) + max(0.25 * var_d, (0.1 * s.blur_sigma) ** 2)
-                                  + self._point_px() ** 2 / 12.0)
+                                  + self._point_px() ** 2 / 12.0 + tex)
             tip_q = 1.0 if seen else 0.8
         elif tip_src == "rod" and seen:
             # an electrode end seen before its track is established: the ground point fades
             # over about the electrode's diameter in the blurred image
-            tip_sigma, tip_q = max(s.blur_sigma, 2.0 * self._electrode_r_px()), 0.6
+            tip_sigma, tip_q = math.hypot(max(s.blur_sigma, 2.0 * self._electrode_r_px()), math.sqrt(self._tex_var)), 0.6
         elif tip_src == "rod":
+            # the body's end seen, the electrode not (none, or too faint against the
+            # background): its stick-out is anywhere in [0, l_e] (l_e the longest one)
             tip_sigma, tip_q = max(s.blur_sigma, e_max / math.sqrt(12.0)), 0.5
         elif tip_src == "glare":
             tip_sigma, tip_q = max(s.glare_tip_sigma_px, g_sig), 0.3
@@ -723,7 +765,19 @@ class SilhouetteTracker:
                 tip_sigma = math.hypot(tip_sigma, e_max / math.sqrt(12.0))
             tip_q = 0.3 if st.tip_elec else 0.2
         else:
-            tip_sigma, tip_q = max(s.blur_sigma, e_max), 0.1
+            # only the silhouette's end: the body beyond it (cup, nozzle) and the electrode are
+            # unknown; the tip is at the end or anywhere up to the work surface (the torch does
+            # not go through the plate), at distance s_P along the axis; without the plate's
+            # line, within the torch's unseen length plus the longest stick-out.  The tip stays
+            # at the end (on a bare torch it is the tip); for a tip uniform over [0, s_P] the
+            # RMS error of that is s_P / √3
+            dpl = self._plate_distance(*end)
+            if dpl is not None and abs(e[1]) > 0.2:
+                span = max(0.0, dpl / abs(e[1]))
+            else:
+                span = max(0.0, (self.exp_length or st.ref_length or vis_len) - vis_len) + e_max
+            tip_sigma, tip_q = max(s.blur_sigma, e_max, span / math.sqrt(3.0)), 0.1
+        tip = (end[0] + tip_off * e[0], end[1] + tip_off * e[1])
         # (every second row: means over a long boundary, compared with their own usual values)
         edge, inner, outer = kernels.boundary_gradient(blur, labels, c.lab, c.x0, c.y0, c.w, c.h, 2)
         # contrast against the immediate surround (pixels just outside the boundary sit
@@ -924,6 +978,8 @@ class SilhouetteTracker:
             st.tip_n += 1
         if seen:
             # the electrode end's track: D̂ (EMA, rate 4a) and its innovation variance σ_D²
+            tv = getattr(self, "_tex_var", 0.0)
+            st.elec_tex_var = tv if st.elec_n == 0 else (1 - 4 * a) * st.elec_tex_var + 4 * a * tv
             if st.elec_n == 0:
                 st.elec_offset, st.elec_var = rod, 0.0
             else:
