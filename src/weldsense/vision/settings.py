@@ -47,7 +47,6 @@ class TrackerSettings:
     anchor_score: float = 0.1  # a found blob scoring this keeps the ROI on it even when flagged
     accept_score: float = 0.8  # a candidate scoring this ends the threshold search early
     max_misses: int = 10  # frames without a good detection before searching the full frame
-    roi_lost_frac: float = 0.6  # lost: margin (fraction of the torch length) of the region searched around its last place
 
     # -- quality (honest flags) ---------------------------------------------------------------------
     flash_saturated_frac: float = 0.05  # fraction of the region at grey >= 250 that means a flash

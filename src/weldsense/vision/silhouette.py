@@ -4,9 +4,7 @@ Per frame, inside a region of interest (ROI) around the last place the torch was
 found, its margin the larger of ``roi_margin_frac`` of the torch's length and
 ``roi_motion_k`` times the silhouette's last per-frame motion (a wider one, margin
 ``roi_wide_frac`` of its length, when the torch is not in it just after it was found;
-when lost for ``max_misses`` frames, a region ``roi_lost_frac`` of its length around its
-last place and, where that finds no good torch, the full frame; a lost search tries the
-learned polarity and threshold first):
+the full frame when lost for ``max_misses`` frames):
 
 1. V3 denoise: ``cv2.GaussianBlur`` (3x3, σ = 1.5, BORDER_REFLECT) on the grey ROI
    (BGR frames are converted only inside the ROI).
@@ -271,18 +269,13 @@ class SilhouetteTracker:
     # -- the pipeline ---------------------------------------------------------------------------------
     def _roi(self, wide=False):
         st, s = self.state, self.s
-        if not (s.roi and st.have):
+        if not (s.roi and st.have and st.misses < s.max_misses):
             return 0, 0, self.W, self.H, True
-        lost = st.misses >= s.max_misses
         L = self.exp_length or st.ref_length or 0.5 * max(self.W, self.H)
         # margin: the torch may move by about its last per-frame motion again (times k), but
         # never less than a small fraction of its length plus the blur/morphology reach
-        # (wide: the fallback when the torch is not in that region).  Lost for max_misses
-        # frames: first a region roi_lost_frac of its length around where it was (over a
-        # whole frame the torch is too small a part of the histogram for its level to show,
-        # around its last place it is not), then the full frame (see _update)
-        frac = s.roi_lost_frac if lost else (s.roi_wide_frac if wide else s.roi_margin_frac)
-        m = max(frac * L, s.roi_motion_k * st.motion) + 8
+        # (wide: the fallback when the torch is not in that region)
+        m = max((s.roi_wide_frac if wide else s.roi_margin_frac) * L, s.roi_motion_k * st.motion) + 8
         (tu, tv), (lu, lv) = st.anchor
         u0 = min(tu, lu) - m
         u1 = max(tu, lu) + m
@@ -310,10 +303,6 @@ class SilhouetteTracker:
         if img.ndim == 3 and img.shape[2] == 1:
             img = img[:, :, 0]
         return img
-
-    def _full_gray(self):
-        self._to_gray(0, 0, self.W, self.H)
-        return 0, 0, self.W, self.H
 
     def _to_gray(self, x0, y0, w, h):
         """Grey levels of the region (BGR -> grey only where it is needed)."""
@@ -343,11 +332,6 @@ class SilhouetteTracker:
             x0, y0, w, h, full = self._roi(wide=True)
             self._to_gray(x0, y0, w, h)
             obs = self._search(t, x0, y0, w, h)
-        if not full and st.misses >= s.max_misses and (obs is None or not obs.is_good):
-            # lost, and not good around its last place: the whole frame, the better of the two
-            obs_full = self._search(t, *self._full_gray())
-            if obs_full is not None and (obs is None or obs_full.is_good or obs_full.diagnostics["score"] > obs.diagnostics["score"]):
-                obs = obs_full
         if obs is None:
             st.misses += 1
             return None
@@ -531,12 +515,6 @@ class SilhouetteTracker:
             pols = [s.polarity]
         elif tracking:
             pols = [st.polarity]
-        elif st.polarity:
-            # lost, but the torch's polarity is known: a torch does not change from dark to
-            # bright against its background within a pass, while the arc's glow and the hot
-            # cup are bright blobs that can outscore a partly hidden dark torch — the other
-            # polarity is tried only when the learned one finds nothing torch-like
-            pols = [st.polarity, "bright" if st.polarity == "dark" else "dark"]
         else:
             pols = ["dark", "bright"]
         best = None
@@ -553,12 +531,8 @@ class SilhouetteTracker:
                 if cands[0].score >= s.keep_score_frac * st.ref_score:
                     return self._measure(t, *best, lv, x0, y0, w, h)
         trials = []
-        if not tracking and st.polarity and st.thr > 0 and s.polarity not in ("bright", "dark"):
-            # lost: the threshold that last cut the torch out comes first — over a whole frame
-            # the torch is too small a part of the histogram to make a peak of its own
-            trials.append((st.polarity, st.thr))
         for pol in pols:
-            trials += [(pol, v) for v in self._thresholds(lv, pol, x0, y0, w, h) if (pol, v) != last and (pol, v) not in trials]
+            trials += [(pol, v) for v in self._thresholds(lv, pol, x0, y0, w, h) if (pol, v) != last]
         best = None
         last = None
         # good enough to stop: a clear torch, or (tracking) one scoring as it usually does
@@ -568,9 +542,6 @@ class SilhouetteTracker:
         for pol, thr in trials:
             if best is not None and best[0].score >= enough:
                 break  # the other candidates cannot do much better
-            if not tracking and st.polarity and pol != st.polarity and best is not None and best[1] == st.polarity \
-                    and best[0].score >= s.keep_score_frac * st.ref_score:
-                break  # the learned polarity found a torch scoring as it usually does
             self._segment(x0, y0, w, h, pol, thr)
             cands = self._candidates(x0, y0, w, h)
             last = (pol, thr)
