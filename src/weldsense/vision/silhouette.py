@@ -4,7 +4,8 @@ Per frame, inside a region of interest (ROI) around the last place the torch was
 found, its margin the larger of ``roi_margin_frac`` of the torch's length and
 ``roi_motion_k`` times the silhouette's last per-frame motion (a wider one, margin
 ``roi_wide_frac`` of its length, when the torch is not in it just after it was found;
-the full frame when lost for ``max_misses`` frames):
+the full frame when lost for ``max_misses`` frames, trying the learned polarity and
+threshold first):
 
 1. V3 denoise: ``cv2.GaussianBlur`` (3x3, σ = 1.5, BORDER_REFLECT) on the grey ROI
    (BGR frames are converted only inside the ROI).
@@ -515,6 +516,12 @@ class SilhouetteTracker:
             pols = [s.polarity]
         elif tracking:
             pols = [st.polarity]
+        elif st.polarity:
+            # lost, but the torch's polarity is known: a torch does not change from dark to
+            # bright against its background within a pass, while the arc's glow and the hot
+            # cup are bright blobs that can outscore a partly hidden dark torch — the other
+            # polarity is tried only when the learned one finds nothing torch-like
+            pols = [st.polarity, "bright" if st.polarity == "dark" else "dark"]
         else:
             pols = ["dark", "bright"]
         best = None
@@ -531,8 +538,12 @@ class SilhouetteTracker:
                 if cands[0].score >= s.keep_score_frac * st.ref_score:
                     return self._measure(t, *best, lv, x0, y0, w, h)
         trials = []
+        if not tracking and st.polarity and st.thr > 0 and s.polarity not in ("bright", "dark"):
+            # lost: the threshold that last cut the torch out comes first — over a whole frame
+            # the torch is too small a part of the histogram to make a peak of its own
+            trials.append((st.polarity, st.thr))
         for pol in pols:
-            trials += [(pol, v) for v in self._thresholds(lv, pol, x0, y0, w, h) if (pol, v) != last]
+            trials += [(pol, v) for v in self._thresholds(lv, pol, x0, y0, w, h) if (pol, v) != last and (pol, v) not in trials]
         best = None
         last = None
         # good enough to stop: a clear torch, or (tracking) one scoring as it usually does
@@ -542,6 +553,9 @@ class SilhouetteTracker:
         for pol, thr in trials:
             if best is not None and best[0].score >= enough:
                 break  # the other candidates cannot do much better
+            if not tracking and st.polarity and pol != st.polarity and best is not None and best[1] == st.polarity \
+                    and best[0].score >= s.keep_score_frac * st.ref_score:
+                break  # the learned polarity found a torch scoring as it usually does
             self._segment(x0, y0, w, h, pol, thr)
             cands = self._candidates(x0, y0, w, h)
             last = (pol, thr)
