@@ -512,6 +512,23 @@ def profile_end(prof, n, thr):
 
 
 
+
+@njit(cache=True)
+def _rod_contrast(gray, px, py, nx, ny, inner, side):
+    """Contrast of a thin rod at (px, py) across the normal n: the mean |level − m| of the
+    centre and of ±inner against m, the mean of the two sides at ±side, less half the sides'
+    own difference (a single edge is not a rod); NaN where a sample leaves the image.
+    """
+    c = _bilinear(gray, px, py)
+    ca = _bilinear(gray, px + inner * nx, py + inner * ny)
+    cb = _bilinear(gray, px - inner * nx, py - inner * ny)
+    l = _bilinear(gray, px + side * nx, py + side * ny)  # noqa: E741
+    r = _bilinear(gray, px - side * nx, py - side * ny)
+    if c < 0.0 or l < 0.0 or r < 0.0 or ca < 0.0 or cb < 0.0:
+        return math.nan
+    m = 0.5 * (l + r)
+    return (abs(c - m) + abs(ca - m) + abs(cb - m)) / 3.0 - 0.5 * abs(l - r)
+
 @njit(cache=True)
 def electrode_end(gray, ex, ey, ux, uy, nx, ny, s_far, inner, side, thr, skip, min_len, prof, clutter=0.0):
     """End of a thin electrode (or wire stub) continuing the axis beyond the torch body's end.
@@ -537,16 +554,8 @@ def electrode_end(gray, ex, ey, ux, uy, nx, ny, s_far, inner, side, thr, skip, m
         s = 0.25 * i
         px = ex + s * ux
         py = ey + s * uy
-        c = _bilinear(gray, px, py)
-        ca = _bilinear(gray, px + inner * nx, py + inner * ny)
-        cb = _bilinear(gray, px - inner * nx, py - inner * ny)
-        l = _bilinear(gray, px + side * nx, py + side * ny)
-        r = _bilinear(gray, px - side * nx, py - side * ny)
-        if c < 0.0 or l < 0.0 or r < 0.0 or ca < 0.0 or cb < 0.0:
-            prof[i] = 0.0
-        else:
-            m = 0.5 * (l + r)
-            prof[i] = (abs(c - m) + abs(ca - m) + abs(cb - m)) / 3.0 - 0.5 * abs(l - r)
+        v = _rod_contrast(gray, px, py, nx, ny, inner, side)
+        prof[i] = 0.0 if math.isnan(v) else v
     # the electrode shows past the body's blurred rim (``skip`` px) and within 3 px of it
     i0 = int(skip / 0.25)
     start = -1
@@ -617,15 +626,10 @@ def contrast_clutter(gray, ex, ey, ux, uy, nx, ny, s0, s_far, inner, side, off, 
         for sg in (-1.0, 1.0):
             px = ex + s * ux + sg * off * nx
             py = ey + s * uy + sg * off * ny
-            c = _bilinear(gray, px, py)
-            ca = _bilinear(gray, px + inner * nx, py + inner * ny)
-            cb = _bilinear(gray, px - inner * nx, py - inner * ny)
-            l = _bilinear(gray, px + side * nx, py + side * ny)
-            r = _bilinear(gray, px - side * nx, py - side * ny)
-            if c < 0.0 or l < 0.0 or r < 0.0 or ca < 0.0 or cb < 0.0:
+            v = _rod_contrast(gray, px, py, nx, ny, inner, side)
+            if math.isnan(v):
                 continue
-            m = 0.5 * (l + r)
-            vals[k] = (abs(c - m) + abs(ca - m) + abs(cb - m)) / 3.0 - 0.5 * abs(l - r)
+            vals[k] = v
             k += 1
     if k == 0:
         return 0.0
