@@ -1026,21 +1026,17 @@ class SilhouetteTracker:
         self._uv1[0, 0, 0], self._uv1[0, 0, 1] = tip
         xy = cv2.undistortPoints(self._uv1, cam.K, cam.dist)[0, 0]
         R, c = self._R_WC, self._c_W
-        d = R[:, 0] * xy[0] + R[:, 1] * xy[1] + R[:, 2]
-        if abs(d[1]) < 1e-12:
-            return None
-        lam = -c[1] / d[1]
-        if lam <= 0:
-            return None
-        p = c + lam * d
-        p[1] = 0.0
-        return p
+        return _hit_y0(c, R[:, 0] * xy[0] + R[:, 1] * xy[1] + R[:, 2])
 
 
 def ray_plane_y0(camera: CameraModel, uv) -> np.ndarray | None:
     """Point of the side plane y = 0 of W seen at distorted pixel uv (ray-plane intersection)."""
     d, c = camera.ray_world(np.asarray(uv, float).reshape(1, 2))
-    d = d[0]
+    return _hit_y0(c, d[0])
+
+
+def _hit_y0(c, d) -> np.ndarray | None:
+    """The ray c + λ d (λ > 0) meets the plane y = 0 at c + λ d, λ = −c_y / d_y (None: parallel or behind)."""
     if abs(d[1]) < 1e-12:
         return None
     lam = -c[1] / d[1]
