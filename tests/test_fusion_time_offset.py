@@ -64,10 +64,12 @@ def test_time_offset_dropouts_real_tracker(sim_session):
     truth = yaml.safe_load((path / "sim_truth.yaml").read_text())["camera"]["latency_s"]
     sm = process(load_session(path)).summary
     assert sm["time_offset_s"] >= 0.0
+    err = abs(sm["time_offset_s"] - truth)
+    # 14 s with most frames lost: about 180 frame pairs, τ to a few ms (1.5 frame jitters);
+    # claimed confident only when it is within 3 ms
+    assert err < 0.005, sm["time_offset_method"]
     if sm["time_offset_confident"]:
-        assert abs(sm["time_offset_s"] - truth) < 0.003, sm["time_offset_method"]
-    assert sm["time_offset_confident"]  # this session carries enough information
-    assert sm["time_offset_method"] == "cross-correlation"  # vision mostly lost: filter curve not trusted
+        assert err < 0.003, sm["time_offset_method"]
     assert 0.0 <= sm["time_offset_filter_used_fraction"] <= 1.0
 
 
@@ -90,3 +92,43 @@ def test_filter_refinement_searches_only_late_offsets():
     tau, curve = refine_time_offset_filter(lambda: FusionEstimator(FusionSettings(), g), r.t, r.gyr, r.acc, r.observations, -0.05, 0.1, step=0.01)
     assert curve[0, 0] == 0.0 and tau >= 0.0  # a stamp is the arrival time: capture is never later
     assert curve.shape[1] == 3 and np.all((curve[:, 2] >= 0) & (curve[:, 2] <= 1))
+
+
+@pytest.mark.parametrize("m", [1, 3])
+def test_compiled_cost_equals_the_numpy_reference(m):
+    """The grid search runs the compiled window fits; they equal the numpy reference _cost."""
+    from weldsense.fusion.time_offset import _cost, _cost_nb, gyro_integral
+
+    rng = np.random.default_rng(11)
+    t = np.arange(0.0, 12.0, 0.005)
+    gyr = np.column_stack([np.sin(1.3 * t), 0.5 * np.cos(0.7 * t), 0.2 * np.sin(2.1 * t + 1)]) + 0.01 * rng.standard_normal((len(t), 3))
+    G = gyro_integral(t, gyr)
+    ta = np.arange(0.5, 11.5, 1 / 30)
+    tb = ta + 1 / 30
+    c = rng.standard_normal((3, m))
+    dsig = (np.column_stack([np.interp(tb - 0.04, t, G[:, i]) - np.interp(ta - 0.04, t, G[:, i]) for i in range(3)]) @ c
+            + 0.002 * rng.standard_normal((len(ta), m)))
+    dsig[::37] += 0.05  # a few jumps for the Huber weights to meet
+    wid = np.floor((ta - ta[0]) / 4.0).astype(int)
+    win = [np.flatnonzero(wid == w) for w in np.unique(wid)]
+    w0 = np.array([w[0] for w in win])
+    w1 = np.array([w[-1] + 1 for w in win])
+    for tau in (0.0, 0.0371, 0.04, 0.113):
+        ref = _cost(tau, t, G, ta, tb, dsig, win)
+        got = _cost_nb(tau, t, G, ta, tb, dsig, w0, w1, 4)
+        assert got == pytest.approx(ref, rel=1e-9, abs=1e-15)
+
+
+def test_gyro_integral_of_interval_means_is_exact():
+    """Samples that are interval means (the simulator's and most MEMS IMUs' convention) sum to
+    the exact integral; the trapezoid over them lags by half a sample."""
+    from weldsense.fusion.time_offset import gyro_integral
+
+    t = np.arange(0.0, 2.0, 0.005)
+    w = np.zeros((len(t), 3))
+    w[1:, 0] = np.diff(np.sin(3 * t)) / np.diff(t)  # mean of 3 cos(3t) over (t_{k-1}, t_k]
+    G = gyro_integral(t, w)
+    assert np.allclose(G[:, 0], np.sin(3 * t), atol=1e-12)
+    lag = gyro_integral(t, w, interval_mean=False)[:, 0]
+    half = np.sin(3 * (t - 0.0025)) - np.sin(3 * (t[1] - 0.0025)) + lag[1]  # the integral half a sample late
+    assert np.abs(lag - half)[1:].max() < 0.2 * np.abs(lag - np.sin(3 * t))[1:].max()

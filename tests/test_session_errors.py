@@ -192,6 +192,16 @@ def test_mag_file_is_validated(tmp_path):
         ),
         (
             "weld.yaml",
+            "torch: {electrode: {radius_m: -0.001}}\n",
+            "weld.yaml: torch.electrode.radius_m: expected a positive number, got -0.001",
+        ),
+        (
+            "weld.yaml",
+            "torch: {electrode: {point_m: -1}}\n",
+            "weld.yaml: torch.electrode.point_m: expected a number >= 0 (0 = blunt), got -1",
+        ),
+        (
+            "weld.yaml",
             "torch: {radius_m: -0.01}\n",
             "weld.yaml: torch.radius_m: expected a positive number",
         ),

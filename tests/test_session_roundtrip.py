@@ -9,6 +9,7 @@ import yaml
 from weldsense.geometry import pose
 from weldsense.geometry.camera import CameraModel
 from weldsense.session import (
+    ElectrodeSpec,
     ImuSensor,
     MarkerSpec,
     Rig,
@@ -71,7 +72,8 @@ def parts():
         vision_mode="marker",
         marker=MarkerSpec(dictionary="DICT_5X5_100", id=3, size_m=0.0312345, T_TM=_rigid(rng)),
         welder="A. Welder",
-        extra={"station": {"booth": 4, "note": "left"}, "torch": {"model": "WP-17"}},
+        electrode=ElectrodeSpec(radius_m=0.00045, point_m=0.0, stickout_max_m=0.018),
+        extra={"station": {"booth": 4, "note": "left"}, "torch": {"model": "WP-17", "electrode": {"alloy": "ER70S-6"}}},
     )
     sensor = ImuSensor(
         T_BS=_rigid(rng),
@@ -156,6 +158,7 @@ def _assert_same_session(s, P):
         "torch_radius_m",
         "vision_mode",
         "welder",
+        "electrode",
         "extra",
     ):
         assert getattr(rig, key) == getattr(rr, key), key

@@ -327,3 +327,16 @@ def test_tip_sigma_is_honest_with_an_electrode(cam, level):
         err = float(np.hypot(*(o.tip_uv - truth["tip_uv"])))
         assert err <= 3.0 * o.diagnostics["tip_sigma_px"]
         assert not o.tip_is_good or err <= 3.0
+
+
+def test_electrode_geometry_from_settings_then_rig_then_process():
+    """The tip's electrode: the settings where set, else weld.yaml's torch.electrode, else the
+    process's usual (a GMAW wire is thinner than a tungsten and has no ground point)."""
+    from weldsense.session.model import ElectrodeSpec, Rig
+    from weldsense.vision.settings import ELECTRODE_DEFAULTS, TrackerSettings, electrode_geometry
+
+    assert electrode_geometry(TrackerSettings(), Rig(process="GMAW")) == ELECTRODE_DEFAULTS["GMAW"]
+    assert electrode_geometry(TrackerSettings(), None) == ELECTRODE_DEFAULTS["GTAW"]
+    rig = Rig(process="GTAW", electrode=ElectrodeSpec(radius_m=0.0008, point_m=None, stickout_max_m=0.01))
+    assert electrode_geometry(TrackerSettings(), rig) == (0.0008, ELECTRODE_DEFAULTS["GTAW"][1], 0.01)
+    assert electrode_geometry(TrackerSettings(electrode_point_m=0.0), rig) == (0.0008, 0.0, 0.01)

@@ -162,7 +162,8 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
 
     time_offset = 0.0
     if use_vision:
-        to = estimate_time_offset(t, gyr, _frames_with_obs(session, observations), max_offset_s=settings.max_time_offset_s)
+        to = estimate_time_offset(t, gyr, _frames_with_obs(session, observations), max_offset_s=settings.max_time_offset_s,
+                                  interval_mean=bool(settings.gyro_interval_mean))
         time_offset = to.offset_s
         diagnostics["time_offset_curve"] = to.cost_curve
         summary["time_offset_quality"] = to.quality
@@ -176,7 +177,8 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
     else:
         from .fusion.mounting import estimate_mounting
 
-        m = estimate_mounting(t, gyr, acc, _frames_with_obs(session, observations), time_offset, session.camera, L_torch) if use_vision else None
+        m = (estimate_mounting(t, gyr, acc, _frames_with_obs(session, observations), time_offset, session.camera, L_torch,
+                               interval_mean=bool(settings.gyro_interval_mean)) if use_vision else None)
         if m is None:
             R_TS, t_TS = np.eye(3), np.array([0.0, 0.0, -L_torch])
             mounting = {"source": "assumed identity (no T_BS, no usable vision)", "estimated": False}
@@ -195,7 +197,8 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
         if mounting["estimated"]:  # once more with the refined offset, then the offset with that mounting
             from .fusion.mounting import estimate_mounting
 
-            m = estimate_mounting(t, gyr, acc, frames, time_offset, session.camera, L_torch)
+            m = estimate_mounting(t, gyr, acc, frames, time_offset, session.camera, L_torch,
+                                  interval_mean=bool(settings.gyro_interval_mean))
             if m is not None:
                 R_TS = m.R_TS
                 mounting.update(residual_rad=m.residual_rad, q_TS=quat.from_matrix(R_TS).tolist(), R_TS=R_TS.tolist())
@@ -856,7 +859,7 @@ class LiveProcessor:
 
         span = float(t[-1] - t[0])
         max_off = self.settings.max_time_offset_s
-        to = estimate_time_offset(t, gyr, frames, max_offset_s=max_off)
+        to = estimate_time_offset(t, gyr, frames, max_offset_s=max_off, interval_mean=bool(self.settings.gyro_interval_mean))
         if not self.mounting_given:
             R_TS, mounting_source = self._mounting(t, gyr, acc, frames, to.offset_s) or (R_TS, mounting_source)
         cc_ok = to.quality >= 0.3
@@ -887,7 +890,7 @@ class LiveProcessor:
     def _mounting(self, t, gyr, acc, frames, tau):
         from .fusion.mounting import estimate_mounting
 
-        m = estimate_mounting(t, gyr, acc, frames, tau, self.camera, self.Lt)
+        m = estimate_mounting(t, gyr, acc, frames, tau, self.camera, self.Lt, interval_mean=bool(self.settings.gyro_interval_mean))
         if m is None:
             return None
         return np.asarray(m.R_TS, float), m.method

@@ -35,11 +35,6 @@ class Mounting:
     n: int
 
 
-def _gyro_integral(t, gyr):
-    inc = 0.5 * (gyr[1:] + gyr[:-1]) * np.diff(t)[:, None]
-    return np.vstack([np.zeros((1, 3)), np.cumsum(inc, axis=0)])
-
-
 def _good(observations, time_offset):
     out = []
     for it in observations:
@@ -51,8 +46,9 @@ def _good(observations, time_offset):
     return out
 
 
-def mounting_from_poses(t, gyr, poses, baseline_s=0.2) -> Mounting | None:
-    """Wahba/hand-eye on angular velocities; poses: list of (capture time, R_WT 3x3).
+def mounting_from_poses(t, gyr, poses, baseline_s=0.2, interval_mean=True) -> Mounting | None:
+    """Wahba/hand-eye on angular velocities; poses: list of (capture time, R_WT 3x3);
+    interval_mean: the gyro samples are interval means (time_offset.gyro_integral).
 
     Rates are taken over a baseline of ~``baseline_s`` (several frames) so that the pose
     noise, divided by the baseline, stays below the welder's angular rates.
@@ -60,7 +56,9 @@ def mounting_from_poses(t, gyr, poses, baseline_s=0.2) -> Mounting | None:
     from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation
 
-    G = _gyro_integral(t, gyr)
+    from .time_offset import gyro_integral
+
+    G = gyro_integral(t, gyr, interval_mean)
     wT, wS = [], []
     tp = np.array([p[0] for p in poses])
     max_gap_s = 2.0 * baseline_s
@@ -163,7 +161,8 @@ def _smallest_rotation(u, v):
     return quat.to_matrix(quat.from_rotvec(ax / s * np.arctan2(s, cth)))
 
 
-def estimate_mounting(t, gyr, acc, observations, time_offset, camera, torch_length_m, max_segment_s=30.0) -> Mounting | None:
+def estimate_mounting(t, gyr, acc, observations, time_offset, camera, torch_length_m, max_segment_s=30.0,
+                      interval_mean=True) -> Mounting | None:
     """R_TS from the first ``max_segment_s`` of motion: marker poses if present, else silhouette angles."""
     t = np.asarray(t, float)
     good = _good(observations, time_offset)
@@ -172,5 +171,5 @@ def estimate_mounting(t, gyr, acc, observations, time_offset, camera, torch_leng
     ts, gs, as_ = t[:m], np.asarray(gyr, float)[:m], np.asarray(acc, float)[:m]
     poses = [(tc, np.asarray(ob.pose_WT, float)[:3, :3]) for tc, ob in good if ob.pose_WT is not None]
     if len(poses) >= 20:
-        return mounting_from_poses(ts, gs, poses)
+        return mounting_from_poses(ts, gs, poses, interval_mean=interval_mean)
     return mounting_from_silhouette(ts, gs, as_, good, camera, torch_length_m)

@@ -31,9 +31,11 @@ Robustness (the ``dropouts`` scenario: most frames lost to flash, occlusion, smo
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 
 @dataclass
@@ -81,9 +83,19 @@ def is_ambiguous(taus, costs, n_eff, n_par, sep_s, level=0.95):
     return bool(np.isfinite(j2) and (j2 - j1) / (j1 / dof) < crit)
 
 
-def _gyro_integral(t, gyr):
-    dt = np.diff(t)
-    inc = 0.5 * (gyr[1:] + gyr[:-1]) * dt[:, None]
+def gyro_integral(t, gyr, interval_mean=True):
+    r"""G(t_k) = ∫₀^{t_k} ω dt (N, 3), the gyro's integral at its own sample times.
+
+    interval_mean (the simulator's and most MEMS IMUs' convention, FusionSettings
+    ``gyro_interval_mean``): sample k is the mean rate over (t_{k−1}, t_k], so
+        G(t_k) = Σ_{j ≤ k} ω_j (t_j − t_{j−1});
+    else an instantaneous rate and the trapezoid Σ (ω_{j−1} + ω_j)/2 (t_j − t_{j−1}).
+    The trapezoid over interval means lags by half a sample (2.5 ms at 200 Hz), which
+    would shift the estimated offset by as much.
+    """
+    gyr = np.asarray(gyr, float)
+    dt = np.diff(np.asarray(t, float))[:, None]
+    inc = gyr[1:] * dt if interval_mean else 0.5 * (gyr[1:] + gyr[:-1]) * dt
     return np.vstack([np.zeros((1, 3)), np.cumsum(inc, axis=0)])
 
 
@@ -172,16 +184,54 @@ def _cost(tau, t_imu, G, ta, tb, dsig, win, robust=True, n_irls=4):
     return total
 
 
-def estimate_time_offset(t_imu, gyr, observations, max_offset_s=0.2, window_s=4.0, min_quality=0.5, min_offset_s=0.0) -> TimeOffset:
+@njit(cache=True, nogil=True)
+def _cost_nb(tau, t_imu, G, ta, tb, dsig, w0, w1, n_irls):
+    """:func:`_cost` (robust) compiled: the same window fits, windows as index ranges
+    [w0[j], w1[j]) of the pairs (sorted by t_a); releases the GIL (the live processor runs
+    it beside the tracker).  tests/test_fusion_time_offset.py checks both agree."""
+    n, m = dsig.shape
+    X = np.empty((n, 4))
+    for k in range(3):
+        X[:, k] = np.interp(tb - tau, t_imu, G[:, k]) - np.interp(ta - tau, t_imu, G[:, k])
+    X[:, 3] = tb - ta
+    total = 0.0
+    for j in range(len(w0)):
+        Xi = np.ascontiguousarray(X[w0[j] : w1[j]])
+        Yi = np.ascontiguousarray(dsig[w0[j] : w1[j]])
+        rc = 2.220446049250313e-16 * max(Xi.shape[0], 4)
+        coef = np.linalg.lstsq(Xi, Yi, rc)[0]
+        r = Yi - Xi @ coef
+        for _ in range(n_irls):
+            sig = 1.4826 * np.median(np.abs(r)) + 1e-12
+            sw = np.empty((Xi.shape[0], 1))
+            for i in range(Xi.shape[0]):
+                wmin = 1.0
+                for c in range(m):
+                    wmin = min(wmin, HUBER_K * sig / (abs(r[i, c]) + 1e-300))
+                sw[i, 0] = math.sqrt(wmin)
+            coef = np.linalg.lstsq(Xi * sw, Yi * sw, rc)[0]
+            r = Yi - Xi @ coef
+        sig = 1.4826 * np.median(np.abs(r)) + 1e-12
+        for i in range(r.shape[0]):
+            for c in range(m):
+                u = abs(r[i, c]) / sig
+                rho = 0.5 * u * u if u <= HUBER_K else HUBER_K * u - 0.5 * HUBER_K * HUBER_K
+                total += sig * sig * rho
+    return total
+
+
+def estimate_time_offset(t_imu, gyr, observations, max_offset_s=0.2, window_s=4.0, min_quality=0.5, min_offset_s=0.0,
+                         interval_mean=True) -> TimeOffset:
     """Camera–IMU offset τ (s) with capture time = stamp − τ; see the module docstring.
 
-    t_imu (N,) s, gyr (N, 3) rad/s in S, observations: Observation list or (stamp, obs) pairs.
+    t_imu (N,) s, gyr (N, 3) rad/s in S, observations: Observation list or (stamp, obs) pairs;
+    interval_mean: the gyro samples are interval means (:func:`gyro_integral`).
     Returns offset 0 with quality 0 when there is too little motion or too few frames.
     """
     from scipy.optimize import minimize_scalar
 
     t_imu = np.asarray(t_imu, float)
-    G = _gyro_integral(t_imu, np.asarray(gyr, float))
+    G = gyro_integral(t_imu, gyr, interval_mean)
     ta, tb, dsig = _pairs_from_observations(observations, min_quality)
     keep = (ta - max_offset_s >= t_imu[0]) & (tb - min_offset_s <= t_imu[-1]) if len(ta) else np.zeros(0, bool)
     ta, tb, dsig = ta[keep], tb[keep], dsig[keep]
@@ -192,8 +242,17 @@ def estimate_time_offset(t_imu, gyr, observations, max_offset_s=0.2, window_s=4.
     win = [np.flatnonzero(wid == w) for w in np.unique(wid)]
     win = [w for w in win if len(w) >= 8]
     sst = float(np.sum((dsig - dsig.mean(axis=0)) ** 2)) or 1.0
+    # (the pairs are in t_a order: each window is a contiguous range)
+    w0 = np.array([w[0] for w in win], np.int64)
+    w1 = np.array([w[-1] + 1 for w in win], np.int64)
+    G = np.ascontiguousarray(G)
+    dsig = np.ascontiguousarray(dsig, dtype=float)
+
+    def cost(x):
+        return _cost_nb(float(x), t_imu, G, ta, tb, dsig, w0, w1, 4)
+
     taus = np.arange(min_offset_s, max_offset_s + 1e-12, 0.001)
-    costs = np.array([_cost(x, t_imu, G, ta, tb, dsig, win) for x in taus]) / sst
+    costs = np.array([cost(x) for x in taus]) / sst
     i = int(np.argmin(costs))
     tau = float(taus[i])
     if 0 < i < len(taus) - 1:
@@ -202,7 +261,7 @@ def estimate_time_offset(t_imu, gyr, observations, max_offset_s=0.2, window_s=4.
         if den > 0:
             tau = float(taus[i] + 0.5 * (y0 - y2) / den * 0.001)
     res = minimize_scalar(
-        lambda x: _cost(x, t_imu, G, ta, tb, dsig, win),
+        cost,
         bounds=(tau - 0.002, tau + 0.002),
         method="bounded",
         options={"xatol": 1e-5},

@@ -6,7 +6,7 @@ describes the files.
 """
 
 from ..errors import SessionError
-from .model import GroundTruth, ImuData, ImuSensor, MarkerSpec, Rig, Session
+from .model import ElectrodeSpec, GroundTruth, ImuData, ImuSensor, MarkerSpec, Rig, Session
 from .reader import load_session
 from .writer import SessionWriter, write_camera_yaml, write_imu_yaml, write_session
 
@@ -17,6 +17,7 @@ __all__ = [
     "ImuSensor",
     "GroundTruth",
     "Rig",
+    "ElectrodeSpec",
     "MarkerSpec",
     "load_session",
     "SessionWriter",

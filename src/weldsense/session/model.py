@@ -75,6 +75,19 @@ class MarkerSpec:
 
 
 @dataclass
+class ElectrodeSpec:
+    """weld.yaml ``torch.electrode``: what stands beyond the cup or nozzle (the tracker's tip).
+
+    GTAW: the tungsten (radius, ground point's length); GMAW: the wire stub (point 0).
+    A field left None takes the process's usual value (vision.settings.electrode_defaults).
+    """
+
+    radius_m: float | None = None  # m, electrode / wire radius
+    point_m: float | None = None  # m, length of the ground point (cone to the apex); 0 = blunt
+    stickout_max_m: float | None = None  # m, the longest stick-out beyond the cup / nozzle
+
+
+@dataclass
 class Rig:
     """weld.yaml: process, procedure, torch geometry, vision mode."""
 
@@ -85,6 +98,7 @@ class Rig:
     vision_mode: str = "silhouette"
     marker: MarkerSpec | None = None
     welder: str | None = None
+    electrode: ElectrodeSpec | None = None  # torch.electrode, None: the process's usual one
     extra: dict[str, Any] = field(default_factory=dict)  # keys not listed in DESIGN.md §4
 
 

@@ -19,7 +19,7 @@ from ..geometry.camera import CameraModel
 from . import layout as L
 from . import yamlio as Y
 from .csvio import read_table
-from .model import GroundTruth, ImuData, ImuSensor, MarkerSpec, Rig, Session
+from .model import ElectrodeSpec, GroundTruth, ImuData, ImuSensor, MarkerSpec, Rig, Session
 
 log = logging.getLogger(__name__)
 
@@ -106,7 +106,21 @@ def read_rig(root: Path) -> Rig:
     radius = Y.number(
         torch, "radius_m", rel, prefix="torch.", positive=True, default=base.torch_radius_m
     )
-    torch_extra = {k: v for k, v in torch.items() if k not in ("length_m", "radius_m")}
+    electrode = None
+    el = Y.mapping(torch, "electrode", rel, prefix="torch.")
+    if el is not None:
+        pe = "torch.electrode."
+        electrode = ElectrodeSpec(
+            radius_m=Y.number(el, "radius_m", rel, prefix=pe, positive=True),
+            point_m=Y.number(el, "point_m", rel, prefix=pe),
+            stickout_max_m=Y.number(el, "stickout_max_m", rel, prefix=pe, positive=True),
+        )
+        if electrode.point_m is not None and electrode.point_m < 0:
+            raise SessionError(f"{rel}: {pe}point_m: expected a number >= 0 (0 = blunt), got {el['point_m']!r}")
+    torch_extra = {k: v for k, v in torch.items() if k not in ("length_m", "radius_m", "electrode")}
+    el_extra = {k: v for k, v in (el or {}).items() if k not in ("radius_m", "point_m", "stickout_max_m")}
+    if el_extra:
+        torch_extra["electrode"] = el_extra
     vision = dict(Y.mapping(d, "vision", rel) or {})
     mode = Y.string(
         vision, "mode", rel, prefix="vision.", default=base.vision_mode, choices=VISION_MODES
@@ -149,6 +163,7 @@ def read_rig(root: Path) -> Rig:
         vision_mode=mode,
         marker=marker,
         welder=welder,
+        electrode=electrode,
         extra=extra,
     )
 
@@ -305,37 +320,45 @@ def read_frames(root: Path, t0: int, camera: CameraModel | None):
 
 
 class PngFrames:
-    """Lazy PNG frames: ``reader(start, stop)`` yields (t s, image) — gray HxW or BGR HxWx3 uint8."""
+    """Lazy PNG frames: ``reader(start, stop)`` yields (t s, image) — gray HxW or BGR HxWx3 uint8.
+
+    Frames are decoded ahead of the consumer on ``workers`` threads with
+    :func:`.png.read_png` (OpenCV's pixels, about a third of its time, without the GIL, so
+    decoding overlaps with tracking), at most ``read_ahead`` per worker: memory stays small.
+    """
+
+    workers = 2
+    read_ahead = 4
 
     def __init__(self, root: Path, names: list[str], t_ns: np.ndarray, t0: int, line_of):
         self.root, self.names, self.t_ns, self.t0, self.line_of = root, names, t_ns, t0, line_of
 
-    #: frames decoded ahead of the consumer on a worker thread (cv2.imread releases the GIL,
-    #: so decoding overlaps with tracking on a second core); bounded, so memory stays small
-    read_ahead = 4
+    def path(self, i: int) -> Path:
+        return self.root / L.CAM_FRAMES / self.names[i]
 
     def _read(self, i):
-        import cv2
+        from .png import read_png
 
-        rel = f"{L.CAM_FRAMES}/{self.names[i]}"
-        image = cv2.imread(str(self.root / rel), cv2.IMREAD_ANYCOLOR)
+        image = read_png(self.path(i))
         if image is None:
+            rel = f"{L.CAM_FRAMES}/{self.names[i]}"
             raise SessionError(
                 f"{rel} (listed in {L.CAM_CSV} line {self.line_of(i)}): cannot be decoded as an image"
             )
         return image
 
-    def __call__(self, start: int = 0, stop: int | None = None):
+    def images(self, start: int = 0, stop: int | None = None, workers: int | None = None):
+        """(index, image) in order; a bad frame raises its SessionError when its turn comes."""
         from collections import deque
         from concurrent.futures import ThreadPoolExecutor
 
-        t = _seconds(self.t_ns, self.t0)
+        workers = max(1, int(workers or self.workers))
         order = iter(range(*slice(start, stop).indices(len(self.names))))
-        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="png-read") as pool:
+        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="png-read") as pool:
             pending: deque = deque()
             for i in order:
                 pending.append((i, pool.submit(self._read, i)))
-                if len(pending) > self.read_ahead:
+                if len(pending) >= self.read_ahead * workers:
                     break
             while pending:
                 i, fut = pending.popleft()
@@ -343,7 +366,12 @@ class PngFrames:
                 nxt = next(order, None)
                 if nxt is not None:
                     pending.append((nxt, pool.submit(self._read, nxt)))
-                yield float(t[i]), image
+                yield i, image
+
+    def __call__(self, start: int = 0, stop: int | None = None):
+        t = _seconds(self.t_ns, self.t0)
+        for i, image in self.images(start, stop):
+            yield float(t[i]), image
 
 
 class VideoFrames:

@@ -98,7 +98,15 @@ def rig_yaml_dict(rig: Rig) -> dict:
     """weld.yaml (DESIGN.md §4); unknown keys of ``rig.extra`` are written back where they came from."""
     extra = _plain(dict(rig.extra))
     torch = {"length_m": float(rig.torch_length_m), "radius_m": float(rig.torch_radius_m)}
-    torch.update(extra.pop("torch", None) or {})
+    torch_extra = dict(extra.pop("torch", None) or {})
+    el_extra = dict(torch_extra.pop("electrode", None) or {})
+    torch.update(torch_extra)
+    el = getattr(rig, "electrode", None)
+    if el is not None:
+        el_extra.update({k: float(v) for k, v in (("radius_m", el.radius_m), ("point_m", el.point_m),
+                                                   ("stickout_max_m", el.stickout_max_m)) if v is not None})
+    if el_extra:
+        torch["electrode"] = el_extra
     vision: dict = {"mode": str(rig.vision_mode)}
     vision_extra = dict(extra.pop("vision", None) or {})
     marker_extra = dict(vision_extra.pop("marker", None) or {})

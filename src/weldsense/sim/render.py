@@ -47,6 +47,15 @@ class Section:
     ribs: float = 0.0  # spacing of dark ribs (m), 0 = none
 
 
+#: the electrodes drawn (m): GTAW tungsten radius and ground-point length, GMAW wire radius
+TUNGSTEN_RADIUS, TUNGSTEN_POINT, WIRE_RADIUS = 0.0012, 0.0012, 0.0006
+
+
+def electrode_of(process: str) -> tuple[float, float]:
+    """(radius_m, point_m) of the electrode :func:`torch_sections` draws (weld.yaml torch.electrode)."""
+    return (WIRE_RADIUS, 0.0) if process == "GMAW" else (TUNGSTEN_RADIUS, TUNGSTEN_POINT)
+
+
 def torch_sections(process: str, length: float, radius: float, ctwd: float):
     """The torch's profile, tip at z = 0, tail at z = -length (GTAW: tungsten + ceramic cup)."""
     L, R = length, radius
@@ -57,15 +66,15 @@ def torch_sections(process: str, length: float, radius: float, ctwd: float):
             Section(-0.55 * L, -0.28 * L, 0.7 * R, 0.7 * R, (70, 70, 75), 0.5, 40),  # neck
             Section(-0.28 * L, -0.23 * L, 0.9 * R, 0.9 * R, (30, 30, 32), 0.2),  # insulator
             Section(-0.23 * L, 0.015, 0.95 * R, 0.75 * R, (105, 122, 140), 0.9, 60),  # copper nozzle
-            Section(0.015, max(0.8 * ctwd, 0.02), 0.0006, 0.0006, (70, 120, 175), 0.8, 60),  # wire stub
+            Section(0.015, max(0.8 * ctwd, 0.02), WIRE_RADIUS, WIRE_RADIUS, (70, 120, 175), 0.8, 60),  # wire stub
         ]
     return [
         Section(-L, -0.9 * L, 0.65 * R, 0.75 * R, (30, 30, 33), 0.3, 30),  # back cap
         Section(-0.9 * L, -0.45 * L, 0.85 * R, 0.95 * R, (48, 48, 52), 0.25, 25, ribs=0.007),  # handle
         Section(-0.45 * L, -0.2 * L, 1.0 * R, 1.0 * R, (34, 34, 37), 0.35, 30),  # head
         Section(-0.2 * L, -0.005, 0.85 * R, 0.55 * R, (120, 145, 200), 0.15, 10),  # alumina cup
-        Section(-0.005, -0.0012, 0.0012, 0.0012, (150, 150, 158), 0.9, 60),  # tungsten stick-out
-        Section(-0.0012, 0.0, 0.0012, 0.0002, (170, 170, 178), 0.9, 60),  # ground point
+        Section(-0.005, -TUNGSTEN_POINT, TUNGSTEN_RADIUS, TUNGSTEN_RADIUS, (150, 150, 158), 0.9, 60),  # tungsten stick-out
+        Section(-TUNGSTEN_POINT, 0.0, TUNGSTEN_RADIUS, 0.0002, (170, 170, 178), 0.9, 60),  # ground point
     ]
 
 

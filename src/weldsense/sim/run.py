@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry import quaternion as quat
-from ..session.model import ImuSensor, MarkerSpec, Rig
+from ..session.model import ElectrodeSpec, ImuSensor, MarkerSpec, Rig
 from . import events as ev
 from . import kinematics, rig
 from .imu_model import ImuErrorModel
@@ -63,6 +63,8 @@ def simulate(scenario: str | Scenario = "gtaw-side", seed: int = 0, out=Path("se
 
 
 def make_rig(scn: Scenario, marker: MarkerSpec | None = None) -> Rig:
+    from .render import electrode_of
+
     mode = scn.vision_mode if scn.vision_mode in ("silhouette", "marker") else "silhouette"
     return Rig(
         process=scn.process,
@@ -71,6 +73,7 @@ def make_rig(scn: Scenario, marker: MarkerSpec | None = None) -> Rig:
         torch_radius_m=float(scn.torch_radius_m),
         vision_mode=mode,
         marker=marker,
+        electrode=ElectrodeSpec(*electrode_of(scn.process)),
         extra={"simulator": {"scenario": scn.name}},
     )
 

@@ -35,6 +35,9 @@ class TrackerSettings:
     min_area_frac: float = 0.05  # ignore components below this fraction of the expected area
     width_tol: float = 0.45  # log-width tolerance of the shape score (≈ ±55 %)
     min_elongation: float = 2.5  # length/width below which a blob cannot be the torch (unless features lost)
+    min_cut_elongation: float = 1.5  # ... unless cut (glove): straight edges of the torch's width this many widths long
+    cut_quality: float = 0.55  # quality of such a cut torch (>= 0.5: good, down-weighted by fusion)
+    cut_width_tol: float = 0.25  # the torch's own outline: width within this factor (1 ± tol) of the expected
     min_plate_angle_deg: float = 30.0  # the torch's image axis makes at least this angle with the plate line
     plate_margin_px: float = 1.0  # pixels beyond the plate's image line (joint line at z = 0) are the work piece
 
@@ -61,10 +64,11 @@ class TrackerSettings:
     reference_rate: float = 0.05  # EMA rate of the usual contrast / sharpness / length from good frames
 
     # -- the tip (electrode beyond the torch body) ---------------------------------------------------
-    electrode_radius_m: float = 0.0012  # m, radius of the electrode / wire stub (side window of its profile)
-    electrode_max_m: float = 0.015  # m, longest stick-out searched beyond the cup / nozzle
+    # None: weld.yaml's torch.electrode, else the process's usual electrode (electrode_defaults)
+    electrode_radius_m: float | None = None  # m, radius of the electrode / wire stub (side window of its profile)
+    electrode_max_m: float | None = None  # m, longest stick-out searched beyond the cup / nozzle
     glare_tip_sigma_px: float = 3.0  # px, floor of the tip σ when the tip is hidden by the arc's glare
-    electrode_point_m: float = 0.0012  # m, length of the electrode's ground point (cone to the apex; 0 = blunt)
+    electrode_point_m: float | None = None  # m, length of the electrode's ground point (cone to the apex; 0 = blunt)
     tip_track_n: int = 3  # electrode ends seen before the rigid-body tip track is trusted
 
     # -- estimators ------------------------------------------------------------------------------------
@@ -75,3 +79,27 @@ class TrackerSettings:
     pixel_sigma: float = 0.3  # px, corner noise for the pose covariance Σ = σ² (JᵀJ)⁻¹
     ambiguity_ratio: float = 2.0  # second IPPE solution's error / first's below this: ambiguous
     marker_roi: bool = True  # detect in a window around the last marker first
+
+
+#: the usual electrode per process: (radius_m, point_m, stickout_max_m).  GTAW: a 2.4 mm
+#: tungsten ground to a point about half its diameter long, up to 15 mm out of the cup;
+#: GMAW: a 1.2 mm wire cut blunt, up to 20 mm beyond the nozzle; SMAW: a 3.2 mm rod.
+ELECTRODE_DEFAULTS = {
+    "GTAW": (0.0012, 0.0012, 0.015),
+    "GMAW": (0.0006, 0.0, 0.020),
+    "SMAW": (0.0016, 0.0, 0.010),
+}
+
+
+def electrode_geometry(settings: TrackerSettings, rig=None) -> tuple[float, float, float]:
+    """(radius_m, point_m, stickout_max_m) of the tip's electrode: the settings where they
+    are set, else weld.yaml's ``torch.electrode`` (Rig.electrode), else the process's usual."""
+    process = str(getattr(rig, "process", "GTAW") or "GTAW").upper()
+    base = ELECTRODE_DEFAULTS.get(process, ELECTRODE_DEFAULTS["GTAW"])
+    el = getattr(rig, "electrode", None)
+    out = []
+    for i, (mine, key) in enumerate(((settings.electrode_radius_m, "radius_m"), (settings.electrode_point_m, "point_m"),
+                                     (settings.electrode_max_m, "stickout_max_m"))):
+        given = getattr(el, key, None) if el is not None else None
+        out.append(float(mine if mine is not None else given if given is not None else base[i]))
+    return out[0], out[1], out[2]

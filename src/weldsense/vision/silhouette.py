@@ -40,11 +40,12 @@ threshold first):
    (cup, nozzle) found on a colour-contrast profile along the axis against the sides
    (sides taken along the plate line, so lines on the work piece cancel).  Beyond the
    body's end the thin electrode is followed on its own narrow profile
-   (:func:`kernels.electrode_end`, window from ``electrode_radius_m`` and search length
-   ``electrode_max_m`` converted to px with the calibration's scale; it must stand above the
+   (:func:`kernels.electrode_end`, window from the electrode's radius and search length
+   its longest stick-out — weld.yaml's ``torch.electrode`` or the process's usual one,
+   :func:`settings.electrode_geometry` — converted to px with the calibration's scale; it must stand above the
    background's own texture, :func:`kernels.contrast_clutter`, whose level also enters the
    tip's σ as σ_tex = √(2π) σ_b c₉₀ / A — a static texture biases every frame alike); its
-   half-level end is moved on by half the ground point's length ``electrode_point_m`` (the contrast of a
+   half-level end is moved on by half the ground point's length (the contrast of a
    rod thinner than the blur falls linearly along the cone).  The torch is rigid: the
    distance D from the silhouette's end to the electrode's end is tracked (EMA over the
    frames where it is seen, with its innovation variance) and the tip is end + D̂, which
@@ -97,7 +98,7 @@ from ..geometry import pose
 from ..geometry.camera import CameraModel
 from . import kernels
 from .observation import Observation
-from .settings import TrackerSettings
+from .settings import TrackerSettings, electrode_geometry
 from .sweep import GAP, moments_axis, sweep_axis
 
 
@@ -133,6 +134,7 @@ class TrackerState:
     ref_width: float = 0.0  # usual width (px)
     ref_bg: float = -1.0  # usual mean grey level of the frame
     thr: float = 0.0  # last good threshold (grey level)
+    ref_object: float = -1.0  # usual grey level on the torch's axis (its own level, whatever is behind it)
     end: tuple = (0.0, 0.0)  # plate-side end of the silhouette (px)
     centroid: tuple = (0.0, 0.0)  # last good centroid (px)
     tip_offset: float = 0.0  # learned distance (px) from the silhouette's end to the tip along the axis
@@ -156,6 +158,8 @@ class SilhouetteTracker:
         self.camera = camera
         self.rig = rig
         self.s = settings or TrackerSettings()
+        # the electrode's size (settings, else weld.yaml, else the process's usual one)
+        self._el_radius_m, self._el_point_m, self._el_max_m = electrode_geometry(self.s, rig)
         W, H = int(camera.width), int(camera.height)
         self.W, self.H = W, H
         self._gray = np.zeros((H, W), np.uint8)
@@ -542,6 +546,15 @@ class SilhouetteTracker:
             # lost: the threshold that last cut the torch out comes first — over a whole frame
             # the torch is too small a part of the histogram to make a peak of its own
             trials.append((st.polarity, st.thr))
+            # ... and cuts nearer the torch's own level: the learned threshold sat between the
+            # torch and what was behind it then; over the whole frame (or after the torch has
+            # moved in front of a darker floor or a brighter wall) that background may reach
+            # it, while a cut half or a quarter of the way from the torch's level still
+            # separates them (at least k σ_noise inside the torch's side of the background)
+            obj = st.ref_object
+            if obj >= 0 and abs(st.thr - obj) > 2 * s.noise_k * lv["noise"]:
+                for f in (0.5, 0.25):
+                    trials.append((st.polarity, obj + f * (st.thr - obj)))
         for pol in pols:
             trials += [(pol, v) for v in self._thresholds(lv, pol, x0, y0, w, h) if (pol, v) != last and (pol, v) not in trials]
         best = None
@@ -655,7 +668,7 @@ class SilhouetteTracker:
             # side plane's scale) but not beyond the plate line
             body = max(rod, 0.0)
             bx, by = end[0] + body * e[0], end[1] + body * e[1]
-            e_far = s.electrode_max_m * self.px_per_m if self.px_per_m else 0.1 * (st.ref_length or vis_len)
+            e_far = self._el_max_m * self.px_per_m if self.px_per_m else 0.1 * (st.ref_length or vis_len)
             dpl_b = self._plate_distance(bx, by)
             if dpl_b is not None and abs(e[1]) > 0.2:
                 e_far = min(e_far, max(2.0, (dpl_b + 2.0) / abs(e[1])))
@@ -749,7 +762,7 @@ class SilhouetteTracker:
         # end seen often enough; the body's end seen only (the electrode, if any, unseen: up
         # to the longest stick-out beyond); placed from the glare; placed at the learned
         # distance (the silhouette's end itself moves under glare)
-        e_max = s.electrode_max_m * self.px_per_m if self.px_per_m else 0.1 * (st.ref_length or vis_len)
+        e_max = self._el_max_m * self.px_per_m if self.px_per_m else 0.1 * (st.ref_length or vis_len)
         if tip_src == "rod" and (seen or st.elec_n >= s.tip_track_n) and n_e >= s.tip_track_n:
             # σ² = σ_D̂² + σ_end² + σ_p²: the tracked distance's noise (its scatter, at least the
             # blur's reach over the track length), the silhouette end's own jitter (its share
@@ -859,13 +872,13 @@ class SilhouetteTracker:
     def _electrode_r_px(self):
         """The electrode's radius in px at the side plane (from settings, metres), >= 0.5 px."""
         if self.px_per_m:
-            return max(0.5, self.s.electrode_radius_m * self.px_per_m)
+            return max(0.5, self._el_radius_m * self.px_per_m)
         return max(0.5, 0.12 * 0.5 * (self.state.ref_width or 16.0))
 
     def _point_px(self):
         """Length of the electrode's ground point (settings, metres) in px at the side plane."""
         if self.px_per_m:
-            return self.s.electrode_point_m * self.px_per_m
+            return self._el_point_m * self.px_per_m
         return 0.0
 
     def _glare_centroid(self, end, e):
@@ -946,19 +959,33 @@ class SilhouetteTracker:
         exp_w = self.exp_width or st.ref_width
         if exp_w and not (0.55 * exp_w < width < 1.6 * exp_w):
             worse(0.3, "occlusion" if width < exp_w else "features_lost")
+        sw, ed, mo = diag["sweep_angle_rad"], diag["edges_angle_rad"], diag["moments_angle_rad"]
+        dis = abs(_wrap(sw - ed)) if math.isfinite(sw) and math.isfinite(ed) else math.pi
+        straight = (dis <= math.radians(s.max_disagreement_deg) and math.isfinite(ed)
+                    and diag["edge_fit_rms_px"] <= s.max_edge_rms_px)
+        # the torch's own outline: two straight edges, its expected width
+        outline = bool(straight and exp_w and abs(math.log(max(width, 1e-6) / exp_w)) < math.log1p(s.cut_width_tol))
+        # short: seen end-on (the axis is lost, V9) — or cut by a glove or a hand that has slid
+        # down the handle, its outline still showing the axis over at least
+        # min_cut_elongation widths (measured, but with less weight)
+        cut = outline and ratio <= 1.0 / s.min_cut_elongation
         if ratio > 1.0 / s.min_elongation:
-            worse(0.1, "features_lost")
+            worse(s.cut_quality if cut else 0.1, "occlusion" if cut else "features_lost")
         if st.ref_length > 0:
             frac = vis_len / st.ref_length
             if frac < s.short_frac:
                 # foreshortened (end on, wide for its length) or cut (occluded)
-                worse(0.15, "features_lost" if ratio > 1.3 * st.ref_width / st.ref_length else "occlusion")
+                why = "features_lost" if ratio > 1.3 * st.ref_width / st.ref_length else "occlusion"
+                worse(s.cut_quality if cut else 0.15, why)
             if frac > 1.0 / s.short_frac:
                 worse(0.3, "occlusion")  # merged with something (a hand, the rod)
+                if outline and vis_len <= (self.exp_length or math.inf):
+                    # ... or more of the torch seen (the glove moved back up the handle): its own
+                    # outline, no longer than the torch, teaches the usual length — slowly, so a
+                    # passing merge or turn stays flagged while a lasting change is learned
+                    st.ref_length += s.reference_rate * (vis_len - st.ref_length)
         # the axis estimators must agree (V9 shows as disagreement): sweep line and edge fit
         # closely, the moments (biased by cut ends) loosely
-        sw, ed, mo = diag["sweep_angle_rad"], diag["edges_angle_rad"], diag["moments_angle_rad"]
-        dis = abs(_wrap(sw - ed)) if math.isfinite(sw) and math.isfinite(ed) else math.pi
         diag["axis_disagreement_rad"] = float(dis)
         if dis > math.radians(s.max_disagreement_deg):
             worse(0.3, "features_lost")
@@ -987,6 +1014,8 @@ class SilhouetteTracker:
         st.ref_length = ema(st.ref_length, vis_len)
         st.ref_width = ema(st.ref_width, diag["width_px"])
         st.ref_bg = ema(st.ref_bg, diag["frame_mean"])
+        if math.isfinite(diag["axis_level"]):
+            st.ref_object = ema(st.ref_object, diag["axis_level"])
         if rod > 0:
             st.tip_offset = rod if st.tip_offset <= 0 else (1 - 4 * a) * st.tip_offset + 4 * a * rod
             st.tip_n += 1

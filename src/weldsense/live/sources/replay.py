@@ -6,7 +6,7 @@ the event at session time t is released at ``start + (t - t0) / speed``
 (``speed=0`` means as fast as possible).  The queue is lossless.
 
 PNG frames are decoded ahead on ``decode_workers`` threads
-(:func:`weldsense.live.png.read_png`: OpenCV's pixels, faster, without the GIL, so decoding
+(:func:`weldsense.session.png.read_png`: OpenCV's pixels, faster, without the GIL, so decoding
 runs beside the estimator); each frame event carries the path of its
 file, so a recording of the replay links or copies the file instead of encoding it again.
 """
@@ -27,9 +27,8 @@ class ReplaySource(Source):
     clock = "session"
     exact = True
 
-    #: threads decoding PNG frames ahead, and how many frames each may be ahead
+    #: threads decoding PNG frames ahead (each at most PngFrames.read_ahead frames ahead)
     decode_workers = 2
-    read_ahead = 6
 
     def __init__(self, spec: str, session, speed: float = 1.0, vision: bool = True, **kw):
         kw.setdefault("queue_size", 256)
@@ -107,28 +106,8 @@ class ReplaySource(Source):
             for _t, image in self.session.frames():
                 yield image, None
             return
-        import collections
-        from concurrent.futures import ThreadPoolExecutor
-
-        from ...session import layout as SL
-        from ..png import read_png
-
-        paths = [str(reader.root / SL.CAM_FRAMES / name) for name in reader.names]
-        def read(i):
-            image = read_png(paths[i])
-            if image is None:
-                return reader._read(i)  # OpenCV's reading, and the reader's message naming the file
-            return image
-
-        with ThreadPoolExecutor(max_workers=self.decode_workers, thread_name_prefix="replay-png") as pool:
-            pending: collections.deque = collections.deque()
-            nxt = 0
-            for i in range(len(paths)):
-                while nxt < len(paths) and len(pending) < self.read_ahead * self.decode_workers:
-                    pending.append(pool.submit(read, nxt))
-                    nxt += 1
-                image = pending.popleft().result()  # re-raises a bad frame's SessionError, in order
-                yield image, paths[i]
+        for i, image in reader.images(workers=self.decode_workers):
+            yield image, str(reader.path(i))
 
     def open(self) -> None:
         if self._done:

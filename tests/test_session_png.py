@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from weldsense.live.png import _parse, read_png
+from weldsense.session.png import _parse, read_png
 
 FILTERS = {0: cv2.IMWRITE_PNG_FILTER_NONE, 1: cv2.IMWRITE_PNG_FILTER_SUB, 2: cv2.IMWRITE_PNG_FILTER_UP,
            3: cv2.IMWRITE_PNG_FILTER_AVG, 4: cv2.IMWRITE_PNG_FILTER_PAETH}

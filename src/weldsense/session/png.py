@@ -1,4 +1,4 @@
-"""A fast PNG reader for replayed frames: the same pixels as ``cv2.imread``, in about a third of the time.
+"""A fast PNG reader for recorded frames (process and replay): the same pixels as ``cv2.imread``, in about a third of the time.
 
 A recorded frame is a noisy 8-bit image that deflate barely compresses, so decoding it is
 almost all inflate: libpng's zlib spends ~5 ms on a 640x480 BGR frame.  This reader
