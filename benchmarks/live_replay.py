@@ -2,8 +2,10 @@
 
 Simulates a 60 s gtaw-side session (200 Hz IMU, 30 fps camera), then runs
 ``weldsense live --source replay:SESSION?speed=10 --exit-when-done`` twice — IMU only and
-IMU + vision — timing the stream from the first sample to the last (``--no-process``,
-so the offline processing at the end is not counted), and compares the recorded live
+IMU + vision — timing the whole command (wall: start-up, the stream, shutdown;
+``--no-process``, so the offline processing at the end is not counted) and the stream
+itself (from the engine's start until its last event was processed, as the command
+prints it), and compares the recorded live
 estimates (PASS/live_estimates.csv: the settled rows) with ``weldsense.pipeline.process``
 (batch) and with ``weldsense.live.offline.reprocess`` (the per-sample path run offline),
 and the rows the dashboard showed (``reprocess(rows="shown")``) with the batch.  The
@@ -16,9 +18,12 @@ estimates).  Prints a table, writes benchmarks/results/live_replay.json.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import os
 import platform
+import re
 import tempfile
 import time
 from pathlib import Path
@@ -63,9 +68,14 @@ def main(argv=None) -> int:
         for sensors in ("imu", "imu,vision"):
             rec = Path(tmp) / f"rec-{sensors.replace(',', '-')}"
             t0 = time.perf_counter()
-            code = cli(["live", "--source", f"replay:{session}?speed={args.speed:g}", "--port", "0", "--record",
-                        str(rec), "--exit-when-done", "--no-process", "--sensors", sensors])
+            out = io.StringIO()
+            with contextlib.redirect_stdout(out):
+                code = cli(["live", "--source", f"replay:{session}?speed={args.speed:g}", "--port", "0", "--record",
+                            str(rec), "--exit-when-done", "--no-process", "--sensors", sensors])
             wall = time.perf_counter() - t0
+            print(out.getvalue(), end="")
+            m = re.search(r"every source has ended, ([0-9.]+) s after the start", out.getvalue())
+            stream = float(m.group(1)) if m else float("nan")
             (pass_dir,) = list(rec.iterdir())
             live = pd.read_csv(pass_dir / "live_estimates.csv")
             t_batch = time.perf_counter()
@@ -75,7 +85,7 @@ def main(argv=None) -> int:
             shown = reprocess(s, vision="vision" in sensors, rows="shown")
             skipped = pass_dir / "live_frames_skipped.csv"
             rows.append({
-                "sensors": sensors, "exit_code": code, "wall_s": wall,
+                "sensors": sensors, "exit_code": code, "wall_s": wall, "stream_s": stream,
                 "ideal_s": args.duration / args.speed, "rows": len(live),
                 "frames_skipped": max(0, len(skipped.read_text().splitlines()) - 1) if skipped.exists() else 0,
                 "batch_process_s": t_batch,
@@ -84,15 +94,15 @@ def main(argv=None) -> int:
             })
     machine = f"{platform.machine()} {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}"
     print(f"replay of a {args.duration:g} s session at {args.speed:g}x ({machine}); wall time includes start-up")
-    print(f"  {'sensors':<12}{'wall s':>8}{'ideal s':>9}{'batch s':>9}{'skipped':>9}  "
+    print(f"  {'sensors':<12}{'wall s':>8}{'stream s':>9}{'ideal s':>9}{'batch s':>9}{'skipped':>9}  "
           "vs batch, travel/work deg: median | p99 after 5 s | max    live-per-sample max deg")
     for r in rows:
         vp = r["vs_per_sample_deg"]
         for name, key in (("recorded", "vs_batch_deg"), ("shown", "shown_vs_batch_deg")):
             v = r[key]
             tr, wo = v["travel_angle_deg"], v["work_angle_deg"]
-            head = (f"  {r['sensors']:<12}{r['wall_s']:>8.1f}{r['ideal_s']:>9.1f}{r['batch_process_s']:>9.1f}"
-                    f"{r['frames_skipped']:>9d}") if name == "recorded" else " " * 49
+            head = (f"  {r['sensors']:<12}{r['wall_s']:>8.1f}{r['stream_s']:>9.1f}{r['ideal_s']:>9.1f}"
+                    f"{r['batch_process_s']:>9.1f}{r['frames_skipped']:>9d}") if name == "recorded" else " " * 58
             tail = f"{vp['travel_angle_deg']['max']:.3f} {vp['work_angle_deg']['max']:.3f}" if name == "recorded" else ""
             print(f"{head}  {name:<9}{tr['median']:.3f}/{wo['median']:.3f} | {tr['p99_after_5s']:.3f}/{wo['p99_after_5s']:.3f}"
                   f" | {tr['max']:.2f}/{wo['max']:.2f}     {tail}")

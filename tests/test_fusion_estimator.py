@@ -20,11 +20,16 @@ def run_side():
     return make_run(duration_s=12.0, seed=11)
 
 
-def test_live_equals_batch(run_side):
+# the default, and the bias-rate state forced on in silhouette mode (default: marker mode only)
+SETTINGS = [FusionSettings(), FusionSettings(bias_rate_pose_only=0.0)]
+
+
+@pytest.mark.parametrize("st", SETTINGS, ids=["default", "bias-rate"])
+def test_live_equals_batch(run_side, st):
     r = run_side
     rows = observations_to_rows(r.observations, r.latency_s)
-    batch = FusionEstimator(FusionSettings(), _geometry(r)).run(r.t, r.gyr, r.acc, rows)
-    live = FusionEstimator(FusionSettings(), _geometry(r))
+    batch = FusionEstimator(st, _geometry(r)).run(r.t, r.gyr, r.acc, rows)
+    live = FusionEstimator(st, _geometry(r))
     out = np.empty((len(r.t), L.N_ROW))
     j = 0
     for k in range(len(r.t)):
@@ -36,6 +41,10 @@ def test_live_equals_batch(run_side):
             j += 1
     np.testing.assert_allclose(out[:, L.R_Q : L.R_Q + 4], batch.q_WT, atol=1e-12)
     np.testing.assert_allclose(out[:, L.R_TIP : L.R_TIP + 3], batch.tip_W, atol=1e-12)
+    np.testing.assert_allclose(out[:, L.R_BD : L.R_BD + 3], batch.gyro_bias_rate_S @ live.R_ST, atol=1e-15)
+    # diagnostics: the covariance diagonal of [δθ, δb, δḃ]; the rate's variance only with the rate state
+    assert batch.p_diag.shape == (len(r.t), L.NE) and np.isfinite(batch.p_diag).all()
+    assert (batch.p_diag[-1, 6:] > 0).all() == (st.bias_rate_pose_only == 0.0)
 
 
 def test_stamps_one_ulp_apart_give_the_same_estimates(run_side):
@@ -49,19 +58,22 @@ def test_stamps_one_ulp_apart_give_the_same_estimates(run_side):
     np.testing.assert_allclose(a.q_WT, b.q_WT, atol=1e-9)
 
 
-def test_split_run_equals_unsplit(run_side):
+@pytest.mark.parametrize("st", SETTINGS, ids=["default", "bias-rate"])
+def test_split_run_equals_unsplit(run_side, st):
     r = run_side
     rows = observations_to_rows(r.observations, r.latency_s)
-    full = FusionEstimator(FusionSettings(), _geometry(r)).run(r.t, r.gyr, r.acc, rows)
+    full = FusionEstimator(st, _geometry(r)).run(r.t, r.gyr, r.acc, rows)
     k = len(r.t) // 2
-    first = FusionEstimator(FusionSettings(), _geometry(r))
+    first = FusionEstimator(st, _geometry(r))
     a = first.run(r.t[:k], r.gyr[:k], r.acc[:k], rows[rows[:, L.O_T] < r.t[k]])
     saved = first.get_state()
-    second = FusionEstimator(FusionSettings(), _geometry(r))
+    second = FusionEstimator(st, _geometry(r))
     second.set_state(saved)
     b = second.run(r.t[k:], r.gyr[k:], r.acc[k:], rows[rows[:, L.O_T] >= r.t[k]])
     np.testing.assert_array_equal(np.vstack([a.q_WT, b.q_WT]), full.q_WT)
     np.testing.assert_array_equal(np.vstack([a.gyro_bias_S, b.gyro_bias_S]), full.gyro_bias_S)
+    np.testing.assert_array_equal(np.vstack([a.gyro_bias_rate_S, b.gyro_bias_rate_S]), full.gyro_bias_rate_S)
+    np.testing.assert_array_equal(np.vstack([a.p_diag, b.p_diag]), full.p_diag)
     with pytest.raises(ValueError):
         second.set_state(np.zeros(3))
 

@@ -1,22 +1,30 @@
 """The estimated gyro bias against the simulator's true, temperature-drifting bias b_w(t).
 
 Target 0.05 °/s after 10 s.  Reached (ideal tracker, max |error| over the three S
-axes at t = 10 s): gtaw-side seeds 6 / 9: 0.061 / 0.047 °/s; gmaw-marker 7 / 9: 0.049
-/ 0.054 °/s — the 0.05 °/s target is NOT reached on every seed; this test asserts the
-level reached, with a margin, so a regression shows.  The remaining error is not
-noise (vision would pin a constant bias to ~0.003 °/s in 10 s) but what the filter
-does not model: the gyro's scale and misalignment (0.25 %, 3 mrad) read as a bias
-while the torch turns, and the thermal drift of the bias near the arc.
+axes at t = 10 s), with the default settings: gtaw-side seeds 6 / 9: 0.062 / 0.045 °/s
+(silhouette: no bias-rate state, see ``FusionSettings.bias_rate_pose_only``);
+gmaw-marker seeds 7 / 9: 0.044 / 0.056 °/s (bias-rate state on; 0.049 / 0.058 without
+it, and 0.026 / 0.007 instead of 0.030 / 0.018 at the end of the 12 s run) — the
+0.05 °/s target is NOT reached on every seed; this test asserts the level reached,
+with a margin, so a regression shows.  The remaining error is mostly the thermal drift
+of the bias near the arc (without it the same runs reach 0.015–0.04 °/s): with a
+silhouette the bias about the vertical is barely observable, and even marker poses
+carry little bias information against the filter's large gyro noise density.
+
+The closed-form test below shows what the bias-rate state is for: a random-walk bias
+model lags a linear bias ramp r by r σ_z / σ_bw (σ_z the zero-rate measurement noise
+density), the [b, ḃ] model follows it.
 """
 
 import numpy as np
 import pytest
 
 from weldsense import pipeline
+from weldsense.fusion import FusionEstimator, FusionSettings, Geometry
 from weldsense.fusion.synthetic import observations_from_sim_truth
 from weldsense.session.reader import load_session
 
-REACHED_DEG_S = 0.075
+REACHED_DEG_S = {"gtaw-side": 0.07, "gmaw-marker": 0.062}
 
 
 @pytest.mark.parametrize("scenario,seed", [("gtaw-side", 6), ("gtaw-side", 9), ("gmaw-marker", 7), ("gmaw-marker", 9)])
@@ -30,4 +38,33 @@ def test_gyro_bias_after_10_s(sim_session, scenario, seed):
     err = np.degrees(np.abs(b - b_true))
     # the bias is really estimated: far closer to the truth than the zero it starts from
     assert err.max() < 0.5 * np.degrees(np.abs(b_true)).max(), (err, np.degrees(b_true))
-    assert err.max() < REACHED_DEG_S, err
+    assert err.max() < REACHED_DEG_S[scenario], err
+
+
+def test_the_bias_rate_state_follows_a_bias_ramp_that_a_random_walk_lags():
+    """Torch at rest, gyro bias ramping at r: zero-rate updates every 20 ms (σ_z = 0.002 rad/s).
+
+    With the IMU's specified bias walk σ_bw = 2e-5 rad/s/√s the random-walk model's
+    steady-state lag is r σ_z √(Δt_z) / σ_bw (the gain of a random walk observed with
+    white noise of density σ_z √Δt_z is σ_bw / (σ_z √Δt_z)); the bias-rate model
+    estimates ḃ = r and has no lag.
+    """
+    rate = 200.0
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 40.0, 1.0 / rate)
+    r = np.array([1e-4, -1e-4, 0.5e-4])  # rad/s², within the default ḃ prior
+    b = np.array([0.005, -0.003, 0.002]) + np.outer(t, r)
+    gyr = b + 1e-4 * np.sqrt(rate) * rng.standard_normal((len(t), 3))
+    acc = np.array([0.0, 0.0, 9.81]) + 1.5e-3 * np.sqrt(rate) * rng.standard_normal((len(t), 3))
+    sbw = 2e-5
+    lag = np.abs(r) * 0.002 * np.sqrt(1.0 / 50.0) / sbw
+    late = t > 30.0
+    walk = FusionEstimator(FusionSettings(gyro_bias_walk=sbw, gyro_bias_rate_walk=0.0), Geometry()).run(t, gyr, acc)
+    both = FusionEstimator(FusionSettings(gyro_bias_walk=sbw, bias_rate_pose_only=0.0), Geometry()).run(t, gyr, acc)
+    assert walk.flag("at_rest")[t > 1.0].all() and both.flag("at_rest")[t > 1.0].all()
+    e_walk = np.abs((walk.gyro_bias_S[late] - b[late]).mean(axis=0))
+    e_both = np.abs((both.gyro_bias_S[late] - b[late]).mean(axis=0))
+    assert (e_walk > 0.6 * lag).all() and (e_walk < 1.2 * lag).all(), (e_walk, lag)  # the closed-form lag
+    assert (e_both < 0.1 * lag).all(), (e_both, lag)
+    np.testing.assert_allclose(both.gyro_bias_rate_S[-1], r, atol=0.25 * np.abs(r).max())
+    assert np.all(walk.gyro_bias_rate_S == 0.0)

@@ -13,18 +13,22 @@ from weldsense.fusion.kernels import (
     predict_angle,
     project,
     tip_propagate,
+    zero_rate_update,
 )
 from weldsense.fusion.settings import FusionSettings
 from weldsense.fusion.synthetic import side_camera
 from weldsense.geometry import quaternion as quat
+
+NP = L.PA + L.NE * L.NE  # end of the attitude filter in the state
 
 
 def _random_state(rng):
     s = new_state()
     s[L.Q : L.Q + 4] = quat.normalize(rng.standard_normal(4))
     s[L.BG : L.BG + 3] = 0.01 * rng.standard_normal(3)
-    A = rng.standard_normal((6, 6)) * 0.05
-    s[L.PA : L.PA + 36] = (A @ A.T + 1e-4 * np.eye(6)).ravel()
+    s[L.BD : L.BD + 3] = 1e-3 * rng.standard_normal(3)
+    A = rng.standard_normal((L.NE, L.NE)) * 0.05
+    s[L.PA : NP] = (A @ A.T + 1e-4 * np.eye(L.NE)).ravel()
     for i in range(3):
         B = rng.standard_normal((3, 3)) * 0.01
         s[L.PP + 9 * i : L.PP + 9 * i + 9] = (B @ B.T + 1e-6 * np.eye(3)).ravel()
@@ -34,7 +38,8 @@ def _random_state(rng):
 
 @pytest.fixture(scope="module")
 def coeffs():
-    return pack_coefficients(FusionSettings(), Geometry(camera=side_camera()))
+    # a bias-rate walk well above the default, so every term of Q is exercised
+    return pack_coefficients(FusionSettings(gyro_bias_rate_walk=0.05, bias_rate_pose_only=0.0), Geometry(camera=side_camera()))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -46,7 +51,7 @@ def test_propagation_matches_reference(coeffs, seed):
     s_nb = s.copy()
     att_propagate(s_nb, coeffs, w[0], w[1], w[2], dt)
     s_ref = ref.att_propagate(s, coeffs, w, dt)
-    np.testing.assert_allclose(s_nb[: L.PA + 36], s_ref[: L.PA + 36], atol=1e-13, rtol=1e-11)
+    np.testing.assert_allclose(s_nb[:NP], s_ref[:NP], atol=1e-13, rtol=1e-11)
     u = rng.standard_normal(3)
     s_nb2 = s.copy()
     tip_propagate(s_nb2, coeffs, u[0], u[1], u[2], dt)
@@ -64,25 +69,95 @@ def test_gravity_and_joseph_update_match_reference(coeffs, seed):
     nis_nb = gravity_update(s_nb, coeffs, f[0], f[1], f[2])
     s_ref, nis_ref = ref.gravity_update(s, coeffs, f)
     assert nis_nb == pytest.approx(nis_ref, rel=1e-10)
-    np.testing.assert_allclose(s_nb[: L.PA + 36], s_ref[: L.PA + 36], atol=1e-12)
+    np.testing.assert_allclose(s_nb[:NP], s_ref[:NP], atol=1e-12)
     # a generic 2-d measurement through the same Joseph update
-    H = rng.standard_normal((2, 6))
+    H = rng.standard_normal((2, L.NE))
     y = 0.01 * rng.standard_normal(2)
     R = np.diag([1e-4, 2e-4])
     s_nb = s.copy()
     nis_nb = att_update(s_nb, H, y, R, 0.0)
     s_ref, nis_ref = ref.att_update(s, H, y, R, 0.0)
     assert nis_nb == pytest.approx(nis_ref, rel=1e-10)
-    np.testing.assert_allclose(s_nb[: L.PA + 36], s_ref[: L.PA + 36], atol=1e-12)
-    P = s_nb[L.PA : L.PA + 36].reshape(6, 6)
+    np.testing.assert_allclose(s_nb[:NP], s_ref[:NP], atol=1e-12)
+    P = s_nb[L.PA : NP].reshape(L.NE, L.NE)
     assert np.allclose(P, P.T) and np.linalg.eigvalsh(P).min() > 0
+
+
+def test_propagation_q_is_the_discretised_bias_rate_walk(coeffs):
+    """Q's b–ḃ block is the exact discretisation of db/dt = ḃ + w_b, dḃ/dt = w_ḃ (Van Loan)."""
+    from scipy.linalg import expm
+
+    dt = 0.005
+    sbw, sbd = coeffs[L.C_BIAS_WALK], coeffs[L.C_BIAS_RATE_WALK]
+    # continuous model of one axis [b, ḃ]: A = [[0, 1], [0, 0]], G Gᵀ = diag(σ_bw², σ_bd²)
+    A = np.array([[0.0, 1.0], [0.0, 0.0]])
+    W = np.diag([sbw**2, sbd**2])
+    M = expm(np.block([[-A, W], [np.zeros((2, 2)), A.T]]) * dt)
+    Phi = M[2:, 2:].T
+    Qd = Phi @ M[:2, 2:]
+    s = new_state()  # P = 0: one step from zero gives Q itself
+    att_propagate(s, coeffs, 0.3, -0.2, 0.1, dt)
+    P = s[L.PA : NP].reshape(L.NE, L.NE)
+    for i in range(3):
+        blk = P[np.ix_([3 + i, 6 + i], [3 + i, 6 + i])]
+        np.testing.assert_allclose(blk, Qd, rtol=1e-9, atol=1e-18)
+    np.testing.assert_allclose(np.diag(P)[:3], coeffs[L.C_GYRO_NOISE] ** 2 * dt, rtol=1e-12)
+
+
+def test_the_bias_rate_state_is_used_only_where_it_is_observable():
+    st = FusionSettings(gyro_bias_rate_walk=3e-5)
+    cam = side_camera()
+    assert pack_coefficients(st, Geometry(camera=cam, marker=True))[L.C_BIAS_RATE_WALK] == 3e-5
+    assert pack_coefficients(st, Geometry(camera=cam, marker=False))[L.C_BIAS_RATE_WALK] == 0.0
+    assert pack_coefficients(st, Geometry(camera=cam, marker=True), use_vision=False)[L.C_BIAS_RATE_WALK] == 0.0
+    st_all = FusionSettings(gyro_bias_rate_walk=3e-5, bias_rate_pose_only=0.0)
+    assert pack_coefficients(st_all, Geometry(camera=cam, marker=False))[L.C_BIAS_RATE_WALK] == 3e-5
+
+
+def test_zero_bias_rate_walk_is_the_6_state_filter():
+    """gyro_bias_rate_walk = 0: the 9-state kernels reproduce the [δθ, δb] filter step by step."""
+    c = pack_coefficients(FusionSettings(gyro_bias_rate_walk=0.0), Geometry(camera=side_camera()))
+    rng = np.random.default_rng(8)
+    q = quat.normalize(rng.standard_normal(4))
+    b = 0.01 * rng.standard_normal(3)
+    A = rng.standard_normal((6, 6)) * 0.05
+    P6 = A @ A.T + 1e-4 * np.eye(6)
+    s = new_state()
+    s[L.Q : L.Q + 4] = q
+    s[L.BG : L.BG + 3] = b
+    P9 = np.zeros((L.NE, L.NE))
+    P9[:6, :6] = P6
+    s[L.PA : NP] = P9.ravel()
+    for k in range(200):
+        w = rng.standard_normal(3)
+        att_propagate(s, c, w[0], w[1], w[2], 0.005)
+        q, b, P6 = ref.att_propagate_6state(q, b, P6, c, w, 0.005)
+        if k % 10 == 9:
+            h = quat.to_matrix(q).T @ [0, 0, 1.0]
+            f = 9.81 * h + 0.1 * rng.standard_normal(3)
+            n = np.linalg.norm(f)
+            gravity_update(s, c, f[0], f[1], f[2])
+            R = np.eye(3) * (c[L.C_ACC_DIR] ** 2 + (abs(n - c[L.C_G]) / c[L.C_G]) ** 2)
+            q, b, P6, _ = ref.att_update_6state(q, b, P6, ref.gravity_H(h)[:, :6], f / n - h, R, c[L.C_CHI2], keep_off=h)
+        if k % 25 == 24:
+            z = b + 0.002 * rng.standard_normal(3)
+            zero_rate_update(s, c, z[0], z[1], z[2])
+            H = np.hstack([np.zeros((3, 3)), np.eye(3)])
+            q, b, P6, _ = ref.att_update_6state(q, b, P6, H, z - b, np.eye(3) * c[L.C_ZR_NOISE] ** 2, c[L.C_CHI3])
+    P = s[L.PA : NP].reshape(L.NE, L.NE)
+    np.testing.assert_allclose(s[L.Q : L.Q + 4], q, atol=1e-12)
+    np.testing.assert_allclose(s[L.BG : L.BG + 3], b, atol=1e-13)
+    np.testing.assert_allclose(P[:6, :6], P6, atol=1e-13, rtol=1e-9)
+    # the rate state never moves and never gains covariance
+    assert np.all(s[L.BD : L.BD + 3] == 0.0)
+    assert np.all(P[6:, :] == 0.0) and np.all(P[:, 6:] == 0.0)
 
 
 def test_gate_rejects_an_outlier_without_touching_the_state(coeffs):
     rng = np.random.default_rng(5)
     s = _random_state(rng)
     before = s.copy()
-    H = np.zeros((1, 6))
+    H = np.zeros((1, L.NE))
     H[0, 0] = 1.0
     nis = att_update(s, H, np.array([10.0]), np.eye(1) * 1e-4, coeffs[L.C_CHI1])
     assert nis > coeffs[L.C_CHI1]

@@ -232,6 +232,7 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
         diagnostics.update(
             t=fo.t,
             gyro_bias_S=fo.gyro_bias_S,
+            gyro_bias_rate_S=fo.gyro_bias_rate_S,
             p_diag=fo.p_diag,
             pos_var=fo.pos_var,
             nis_gravity=fo.nis_gravity,

@@ -156,7 +156,7 @@ def run(args) -> int:
     if args.exit_when_done:
         def watch():
             engine.finished.wait()
-            log.info("every source has ended")
+            _print(f"weldsense live: every source has ended, {engine.stream_s:.1f} s after the start")
             server.should_exit = True
 
         threading.Thread(target=watch, name="exit when done", daemon=True).start()

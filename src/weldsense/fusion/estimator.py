@@ -45,6 +45,10 @@ def pack_coefficients(settings: FusionSettings, geometry: Geometry, use_vision: 
     c = np.zeros(L.N_COEF)
     c[L.C_GYRO_NOISE] = s.gyro_noise
     c[L.C_BIAS_WALK] = s.gyro_bias_walk
+    # the bias-rate state only where it is observable (settings.bias_rate_pose_only)
+    rate_on = use_vision and (bool(geometry.marker) or not s.bias_rate_pose_only)
+    c[L.C_BIAS_RATE_WALK] = s.gyro_bias_rate_walk if rate_on else 0.0
+    c[L.C_INIT_BIAS_RATE] = s.init_bias_rate_std
     c[L.C_INIT_TILT] = s.init_tilt_std
     c[L.C_INIT_HEADING] = s.init_heading_std
     c[L.C_INIT_BIAS] = s.init_bias_std
@@ -176,7 +180,7 @@ class FusionOutput:
     vel_W: np.ndarray  # (N,3) m/s
     gyro_bias_S: np.ndarray  # (N,3) rad/s
     flags: np.ndarray  # (N,) int bits of settings.FLAG_NAMES
-    p_diag: np.ndarray  # (N,6) attitude covariance diagonal
+    p_diag: np.ndarray  # (N,9) attitude covariance diagonal [δθ, δb, δḃ] (T), rad², (rad/s)², (rad/s²)²
     pos_var: np.ndarray  # (N,3)
     nis_gravity: np.ndarray  # (N,)
     p_vision_good: np.ndarray  # (N,)
@@ -184,13 +188,14 @@ class FusionOutput:
     frame_t: np.ndarray  # (M,) capture time of each vision row
     frame_diag: np.ndarray  # (M, N_DIAG)
     n_vision_used: int = 0
+    gyro_bias_rate_S: np.ndarray | None = None  # (N,3) rad/s², estimated ḃ (0 without the rate state)
 
     def flag(self, name: str) -> np.ndarray:
         return (self.flags >> FLAG_NAMES.index(name) & 1).astype(bool)
 
 
 class FusionEstimator:
-    """Error-state Kalman filter over q_WT and the gyro bias plus the tip filter.
+    """Error-state Kalman filter over q_WT, the gyro bias and its rate, plus the tip filter.
 
     Equations: see :mod:`weldsense.fusion.kernels`.
     """
@@ -241,6 +246,11 @@ class FusionEstimator:
     def gyro_bias_S(self) -> np.ndarray:
         return self.R_ST @ self.s[L.BG : L.BG + 3]
 
+    @property
+    def gyro_bias_rate_S(self) -> np.ndarray:
+        """Estimated rate of change of the gyro bias in S, rad/s² (0 without the rate state)."""
+        return self.R_ST @ self.s[L.BD : L.BD + 3]
+
     # -- batch -----------------------------------------------------------------------------------
     def run(self, t, gyr, acc, obs_rows=None, stride: int = 1) -> FusionOutput:
         """Batch over IMU arrays and observation rows (see observations_to_rows)."""
@@ -263,7 +273,7 @@ class FusionEstimator:
             vel_W=out[:, L.R_VTIP : L.R_VTIP + 3],
             gyro_bias_S=out[:, L.R_BG : L.R_BG + 3] @ self.R_ST.T,
             flags=out[:, L.R_FLAGS].astype(np.int64),
-            p_diag=out[:, L.R_PDIAG : L.R_PDIAG + 6],
+            p_diag=out[:, L.R_PDIAG : L.R_PDIAG + L.NE],
             pos_var=out[:, L.R_PPDIAG : L.R_PPDIAG + 3],
             nis_gravity=out[:, L.R_NISG],
             p_vision_good=out[:, L.R_HV],
@@ -271,6 +281,7 @@ class FusionEstimator:
             frame_t=obs[:, L.O_T].copy() if len(obs) else np.zeros(0),
             frame_diag=diag,
             n_vision_used=int(used),
+            gyro_bias_rate_S=out[:, L.R_BD : L.R_BD + 3] @ self.R_ST.T,
         )
 
     @staticmethod

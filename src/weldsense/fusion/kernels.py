@@ -8,14 +8,27 @@ full matrices; a test checks both agree.
 
 Error-state (multiplicative) Kalman filter
 ------------------------------------------
-Nominal state: q = q_WT, b = gyro bias expressed in T (b_T = R_TS b_S).
-Error state x = [δθ, δb] (6), the true orientation being q ⊗ exp(δθ/2)
-(δθ in the torch frame).  With ω = R_TS ω_meas − b:
+Nominal state: q = q_WT, b = gyro bias expressed in T (b_T = R_TS b_S), ḃ = the
+bias's rate of change in T.  Error state x = [δθ, δb, δḃ] (9), the true orientation
+being q ⊗ exp(δθ/2) (δθ in the torch frame).  With ω = R_TS ω_meas − b:
 
     q_{k+1}  = q_k ⊗ exp(ω_{k+1} Δt / 2)  (sample k+1 = mean rate of the interval ending
                at t_{k+1}; or the trapezoid for instantaneous samples), then q ← q / |q|
-    F = [[R_Δᵀ, −Δt I], [0, I]],  R_Δ = R(exp(ω Δt / 2))
-    P ← F P Fᵀ + diag(σ_g² Δt I, σ_bw² Δt I)
+    b_{k+1}  = b_k + ḃ_k Δt,   ḃ_{k+1} = ḃ_k          (b held at b_k over the interval)
+    F = [[R_Δᵀ, −Δt I, 0], [0, I, Δt I], [0, 0, I]],  R_Δ = R(exp(ω Δt / 2))
+    Q = [[σ_g² Δt I, 0, 0],
+         [0, (σ_bw² Δt + σ_bd² Δt³/3) I, σ_bd² Δt²/2 I],
+         [0, σ_bd² Δt²/2 I, σ_bd² Δt I]]
+    P ← F P Fᵀ + Q
+
+The bias model is db/dt = ḃ + w_b, dḃ/dt = w_ḃ (w_b, w_ḃ white with densities σ_bw,
+σ_bd): a random walk on the bias plus a random walk on its rate; the b–ḃ block of Q is
+that model's exact discretisation over Δt.  The rate state is there for the thermal
+drift of a MEMS gyro near the arc: the torch warms by tens of kelvin along a
+first-order rise with τ of tens of seconds, so the bias ramps nearly linearly for
+several seconds — which a pure random walk can only follow with a lag of
+ḃ / (the walk's bandwidth).  With σ_bd = 0 the prior of ḃ is taken as 0 too, ḃ stays
+0 and the filter is exactly the 6-state [δθ, δb] one.
 
 Renormalising q after every product keeps it on the unit sphere: the product of
 two unit quaternions in floating point drifts from |q| = 1 by ~1e-16 per step and
@@ -29,22 +42,22 @@ Every correction z = h(x) + v, v ~ N(0, R):
                                               positive semi-definite with any gain,
                                               unlike P − K H P, which round-off can
                                               make indefinite after many updates)
-    q ← q ⊗ exp(δθ / 2), q ← q / |q|,  b ← b + δb
+    q ← q ⊗ exp(δθ / 2), q ← q / |q|,  b ← b + δb,  ḃ ← ḃ + δḃ
 
 (the reset Jacobian I − [δθ/2]× is taken as I: δθ is small after each update).
 
 Corrections:
 
 * gravity (tilt): z = f̄ / |f̄| (averaged specific force in T), h = R_WTᵀ e_z,
-  H = [[h]×, 0]; skipped ("acceleration rejected") when | |f̄| − g | > acc_reject,
+  H = [[h]×, 0, 0]; skipped ("acceleration rejected") when | |f̄| − g | > acc_reject,
   σ grows with | |f̄| − g |.  With decouple_heading the gain's attitude rows are
   projected off h, K_θ ← (I − h hᵀ) K_θ: gravity never rotates the estimate about the
   vertical (it carries no heading information; see :func:`att_update_proj`).
-* zero rate at rest: z = ω̄_meas (in T), h = b, H = [0, I].
+* zero rate at rest: z = ω̄_meas (in T), h = b, H = [0, I, 0].
 * silhouette: z = α, the in-image angle of the torch axis; h = atan2(Δv, Δu) of the
   tip p and the tail p − L a (a = R_WT e_z) projected through the full camera model
   (pinhole + Brown–Conrady distortion); H by finite differences of h over δθ.
-* marker: z = q_meas, y = 2 log(q̂* ⊗ q_meas), H = [I, 0].
+* marker: z = q_meas, y = 2 log(q̂* ⊗ q_meas), H = [I, 0, 0].
 
 When no vision tip has come for ``tip_hold_s`` the tip coasts at constant velocity
 (u − β := 0) instead of double-integrating the accelerometer, whose bias and the
@@ -80,12 +93,14 @@ from .layout import (
     AM,
     ASQ,
     BA,
+    BD,
     BG,
     BPREV,
     C_ACC_DIR,
     C_ACC_RANGE,
     C_ACC_REJ,
     C_AIM_PRIOR,
+    C_BIAS_RATE_WALK,
     C_BIAS_WALK,
     C_CHI1,
     C_CHI2,
@@ -106,6 +121,7 @@ from .layout import (
     C_HEADING_SCAN,
     C_HSTAY,
     C_INIT_BIAS,
+    C_INIT_BIAS_RATE,
     C_INIT_HEADING,
     C_INIT_TILT,
     C_LEN,
@@ -155,6 +171,7 @@ from .layout import (
     N_ACC,
     N_DIAG,
     N_ROW,
+    NE,
     NIS_G,
     O_ANGLE,
     O_KIND,
@@ -171,6 +188,7 @@ from .layout import (
     PA,
     POS_INIT,
     PP,
+    R_BD,
     R_BG,
     R_FLAGS,
     R_HI,
@@ -256,13 +274,26 @@ def predict_angle(c, qw, qx, qy, qz, tx, ty, tz):
 
 @njit(cache=True)
 def _inject(s, dx):
-    """q ← q ⊗ exp(δθ/2) (renormalised), b ← b + δb."""
+    """q ← q ⊗ exp(δθ/2) (renormalised), b ← b + δb, ḃ ← ḃ + δḃ."""
     e = exp_s(0.5 * dx[0], 0.5 * dx[1], 0.5 * dx[2])
     w, x, y, z = mul_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], e[0], e[1], e[2], e[3])
     w, x, y, z = normalize_s(w, x, y, z)
     s[Q], s[Q + 1], s[Q + 2], s[Q + 3] = w, x, y, z
     for i in range(3):
         s[BG + i] += dx[3 + i]
+        s[BD + i] += dx[6 + i]
+
+
+@njit(cache=True)
+def _n_active(s):
+    """NE, or 6 while the bias rate has no covariance (P_ḃḃ = 0: no rate state).
+
+    P is positive semi-definite, so a zero diagonal block means zero rows and columns;
+    the loops then skip them — the same numbers, the 6-state filter's cost.
+    """
+    if s[PA + NE * 6 + 6] == 0.0 and s[PA + NE * 7 + 7] == 0.0 and s[PA + NE * 8 + 8] == 0.0:
+        return 6
+    return NE
 
 
 @njit(cache=True)
@@ -299,10 +330,10 @@ def _inv_small(S, m):
 
 @njit(cache=True)
 def att_update(s, H, y, R, gate):
-    """Kalman update of [δθ, δb] with innovation y (m,), H (m, 6), R (m, m), m <= 3.
+    """Kalman update of [δθ, δb, δḃ] with innovation y (m,), H (m, NE), R (m, m), m <= 3.
 
     Returns the NIS; the state is changed only if NIS <= gate (gate <= 0: no gate).
-    Explicit loops (m <= 3, 6 states): BLAS calls on such tiny matrices cost more
+    Explicit loops (m <= 3, NE = 9 states): BLAS calls on such tiny matrices cost more
     than the arithmetic.
     """
     return att_update_proj(s, H, y, R, gate, 0.0, 0.0, 0.0)
@@ -324,18 +355,19 @@ def att_update_proj(s, H, y, R, gate, ux, uy, uz):
     with any gain, this suboptimal one included.
     """
     m = y.shape[0]
-    PHt = np.zeros((6, m))
-    for i in range(6):
+    n = _n_active(s)
+    PHt = np.zeros((NE, m))
+    for i in range(n):
         for j in range(m):
             acc = 0.0
-            for k in range(6):
-                acc += s[PA + 6 * i + k] * H[j, k]
+            for k in range(n):
+                acc += s[PA + NE * i + k] * H[j, k]
             PHt[i, j] = acc
     S = np.empty((m, m))
     for i in range(m):
         for j in range(m):
             acc = R[i, j]
-            for k in range(6):
+            for k in range(n):
                 acc += H[i, k] * PHt[k, j]
             S[i, j] = acc
     Si = _inv_small(S, m)
@@ -345,8 +377,8 @@ def att_update_proj(s, H, y, R, gate, ux, uy, uz):
             nis += y[i] * Si[i, j] * y[j]
     if gate > 0.0 and nis > gate:
         return nis
-    K = np.zeros((6, m))
-    for i in range(6):
+    K = np.zeros((NE, m))
+    for i in range(n):
         for j in range(m):
             acc = 0.0
             for k in range(m):
@@ -359,62 +391,125 @@ def att_update_proj(s, H, y, R, gate, ux, uy, uz):
             K[0, j] -= d * ux
             K[1, j] -= d * uy
             K[2, j] -= d * uz
-    dx = np.zeros(6)
-    for i in range(6):
+    dx = np.zeros(NE)
+    for i in range(n):
         acc = 0.0
         for j in range(m):
             acc += K[i, j] * y[j]
         dx[i] = acc
     # Joseph form (see module docstring): P ← (I − K H) P (I − K H)ᵀ + K R Kᵀ
-    IKH = np.eye(6)
-    for i in range(6):
-        for j in range(6):
+    IKH = np.eye(NE)
+    for i in range(n):
+        for j in range(n):
             acc = 0.0
             for k in range(m):
                 acc += K[i, k] * H[k, j]
             IKH[i, j] -= acc
-    T = np.zeros((6, 6))
-    for i in range(6):
-        for j in range(6):
+    T = np.zeros((NE, NE))
+    for i in range(n):
+        for j in range(n):
             acc = 0.0
-            for k in range(6):
-                acc += IKH[i, k] * s[PA + 6 * k + j]
+            for k in range(n):
+                acc += IKH[i, k] * s[PA + NE * k + j]
             T[i, j] = acc
-    KR = np.zeros((6, m))
-    for i in range(6):
+    KR = np.zeros((NE, m))
+    for i in range(n):
         for j in range(m):
             acc = 0.0
             for k in range(m):
                 acc += K[i, k] * R[k, j]
             KR[i, j] = acc
-    for i in range(6):
-        for j in range(i, 6):
+    for i in range(n):
+        for j in range(i, n):
             acc = 0.0
-            for k in range(6):
+            for k in range(n):
                 acc += T[i, k] * IKH[j, k]
             for k in range(m):
                 acc += KR[i, k] * K[j, k]
-            s[PA + 6 * i + j] = acc
-            s[PA + 6 * j + i] = acc
+            s[PA + NE * i + j] = acc
+            s[PA + NE * j + i] = acc
     _inject(s, dx)
     return nis
 
 
 @njit(cache=True)
-def att_propagate(s, c, wx, wy, wz, dt):
-    """q ← q ⊗ exp(ω Δt/2); P ← F P Fᵀ + Q in 3x3 blocks P = [[A, B], [Bᵀ, C]]:
+def _propagate_cov6(s, c, dt, r00, r01, r02, r10, r11, r12, r20, r21, r22):
+    """P ← F P Fᵀ + Q of the 6-state filter (no rate state), in 3x3 blocks P = [[A, B], [Bᵀ, C]]:
 
     A' = R_Δᵀ A R_Δ − Δt (R_Δᵀ B + Bᵀ R_Δ) + Δt² C + σ_g² Δt I
     B' = R_Δᵀ B − Δt C
     C' = C + σ_bw² Δt I
 
-    Scalar loops over the flat state, no temporary arrays (this runs at the IMU rate).
+    (what the general two-pass form of :func:`att_propagate` gives with D, E, G = 0,
+    at the cost of the earlier 6-state filter).
+    """
+    qg = c[C_GYRO_NOISE] ** 2 * dt
+    qb = c[C_BIAS_WALK] ** 2 * dt
+    # M = R_Δᵀ A  and  N = R_Δᵀ B  (row i of R_Δᵀ = column i of R_Δ)
+    for blk in range(2):
+        off = 0 if blk == 0 else 3
+        for j in range(3):
+            a0 = s[PA + NE * 0 + off + j]
+            a1 = s[PA + NE * 1 + off + j]
+            a2 = s[PA + NE * 2 + off + j]
+            m0 = r00 * a0 + r10 * a1 + r20 * a2
+            m1 = r01 * a0 + r11 * a1 + r21 * a2
+            m2 = r02 * a0 + r12 * a1 + r22 * a2
+            # column j of A (blk 0) or B (blk 1) is replaced by column j of R_Δᵀ A / R_Δᵀ B
+            s[PA + NE * 0 + off + j] = m0
+            s[PA + NE * 1 + off + j] = m1
+            s[PA + NE * 2 + off + j] = m2
+    # now the upper-left block holds M = R_Δᵀ A, the upper-right N = R_Δᵀ B
+    for i in range(3):
+        m0 = s[PA + NE * i + 0]
+        m1 = s[PA + NE * i + 1]
+        m2 = s[PA + NE * i + 2]
+        # row i of M R_Δ
+        s[PA + NE * i + 0] = m0 * r00 + m1 * r10 + m2 * r20
+        s[PA + NE * i + 1] = m0 * r01 + m1 * r11 + m2 * r21
+        s[PA + NE * i + 2] = m0 * r02 + m1 * r12 + m2 * r22
+    for i in range(3):
+        for j in range(i, 3):
+            a = (
+                s[PA + NE * i + j]
+                - dt * (s[PA + NE * i + 3 + j] + s[PA + NE * j + 3 + i])
+                + dt * dt * s[PA + NE * (3 + i) + 3 + j]
+            )
+            if i == j:
+                a += qg
+            s[PA + NE * i + j] = a
+            s[PA + NE * j + i] = a
+    for i in range(3):
+        for j in range(3):
+            b = s[PA + NE * i + 3 + j] - dt * s[PA + NE * (3 + i) + 3 + j]
+            s[PA + NE * i + 3 + j] = b
+            s[PA + NE * (3 + j) + i] = b
+        s[PA + NE * (3 + i) + 3 + i] += qb
+
+
+@njit(cache=True)
+def att_propagate(s, c, wx, wy, wz, dt):
+    """q ← q ⊗ exp(ω Δt/2), b ← b + ḃ Δt;  P ← F P Fᵀ + Q (see the module docstring).
+
+    F = [[R_Δᵀ, −Δt I, 0], [0, I, Δt I], [0, 0, I]] is applied in two passes over the
+    flat P, rows then columns, with scalar loops and no temporary arrays (this runs
+    at the IMU rate; without a rate state the 6-state block form :func:`_propagate_cov6`):
+
+        X = F P:    X_θ· = R_Δᵀ P_θ· − Δt P_b·,   X_b· = P_b· + Δt P_ḃ·,   X_ḃ· = P_ḃ·
+        P' = X Fᵀ:  P'_·θ = X_·θ R_Δ − Δt X_·b,   P'_·b = X_·b + Δt X_·ḃ,   P'_·ḃ = X_·ḃ
+
+    then P' ← (P' + P'ᵀ)/2 + Q.  In 3x3 blocks P = [[A, B, D], [Bᵀ, C, E], [Dᵀ, Eᵀ, G]]
+    this is A' = R_Δᵀ A R_Δ − Δt (R_Δᵀ B + Bᵀ R_Δ) + Δt² C + σ_g² Δt I, and with D, E,
+    G = 0 (σ_bd = 0) exactly the 6-state filter's A', B' = R_Δᵀ B − Δt C, C' = C + σ_bw² Δt I.
     """
     e0, e1, e2, e3 = exp_s(0.5 * dt * wx, 0.5 * dt * wy, 0.5 * dt * wz)
     w, x, y, z = mul_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], e0, e1, e2, e3)
     # renormalise (see module docstring)
     w, x, y, z = normalize_s(w, x, y, z)
     s[Q], s[Q + 1], s[Q + 2], s[Q + 3] = w, x, y, z
+    # b ← b + ḃ Δt (the bias is held at b_k over the interval just integrated)
+    for i in range(3):
+        s[BG + i] += s[BD + i] * dt
     # R_Δ entries
     r00 = 1 - 2 * (e2 * e2 + e3 * e3)
     r01 = 2 * (e1 * e2 - e0 * e3)
@@ -425,48 +520,59 @@ def att_propagate(s, c, wx, wy, wz, dt):
     r20 = 2 * (e1 * e3 - e0 * e2)
     r21 = 2 * (e2 * e3 + e0 * e1)
     r22 = 1 - 2 * (e1 * e1 + e2 * e2)
+    n = _n_active(s)
+    if n == 6 and c[C_BIAS_RATE_WALK] == 0.0:
+        _propagate_cov6(s, c, dt, r00, r01, r02, r10, r11, r12, r20, r21, r22)
+        return
+    # rows: X = F P, column by column (row i of R_Δᵀ = column i of R_Δ)
+    for j in range(n):
+        a0 = s[PA + NE * 0 + j]
+        a1 = s[PA + NE * 1 + j]
+        a2 = s[PA + NE * 2 + j]
+        b0 = s[PA + NE * 3 + j]
+        b1 = s[PA + NE * 4 + j]
+        b2 = s[PA + NE * 5 + j]
+        s[PA + NE * 0 + j] = r00 * a0 + r10 * a1 + r20 * a2 - dt * b0
+        s[PA + NE * 1 + j] = r01 * a0 + r11 * a1 + r21 * a2 - dt * b1
+        s[PA + NE * 2 + j] = r02 * a0 + r12 * a1 + r22 * a2 - dt * b2
+        if n == NE:
+            s[PA + NE * 3 + j] = b0 + dt * s[PA + NE * 6 + j]
+            s[PA + NE * 4 + j] = b1 + dt * s[PA + NE * 7 + j]
+            s[PA + NE * 5 + j] = b2 + dt * s[PA + NE * 8 + j]
+    # columns: P' = X Fᵀ, row by row (X_i· R_Δ: element k = Σ_l X_il R_Δ[l, k])
+    for i in range(n):
+        k = PA + NE * i
+        a0 = s[k]
+        a1 = s[k + 1]
+        a2 = s[k + 2]
+        b0 = s[k + 3]
+        b1 = s[k + 4]
+        b2 = s[k + 5]
+        s[k] = a0 * r00 + a1 * r10 + a2 * r20 - dt * b0
+        s[k + 1] = a0 * r01 + a1 * r11 + a2 * r21 - dt * b1
+        s[k + 2] = a0 * r02 + a1 * r12 + a2 * r22 - dt * b2
+        if n == NE:
+            s[k + 3] = b0 + dt * s[k + 6]
+            s[k + 4] = b1 + dt * s[k + 7]
+            s[k + 5] = b2 + dt * s[k + 8]
+    for i in range(n):
+        for j in range(i + 1, n):
+            a = 0.5 * (s[PA + NE * i + j] + s[PA + NE * j + i])
+            s[PA + NE * i + j] = a
+            s[PA + NE * j + i] = a
+    # Q: white rate noise on δθ; white noise on ḃ integrated into b (Q_bb, Q_bḃ)
     qg = c[C_GYRO_NOISE] ** 2 * dt
-    qb = c[C_BIAS_WALK] ** 2 * dt
-    # M = R_Δᵀ A  and  N = R_Δᵀ B  (row i of R_Δᵀ = column i of R_Δ)
-    for blk in range(2):
-        off = 0 if blk == 0 else 3
-        for j in range(3):
-            a0 = s[PA + 6 * 0 + off + j]
-            a1 = s[PA + 6 * 1 + off + j]
-            a2 = s[PA + 6 * 2 + off + j]
-            m0 = r00 * a0 + r10 * a1 + r20 * a2
-            m1 = r01 * a0 + r11 * a1 + r21 * a2
-            m2 = r02 * a0 + r12 * a1 + r22 * a2
-            # column j of A (blk 0) or B (blk 1) is replaced by column j of R_Δᵀ A / R_Δᵀ B
-            s[PA + 6 * 0 + off + j] = m0
-            s[PA + 6 * 1 + off + j] = m1
-            s[PA + 6 * 2 + off + j] = m2
-    # now the upper-left block holds M = R_Δᵀ A, the upper-right N = R_Δᵀ B
+    qd = c[C_BIAS_RATE_WALK] ** 2
+    qbb = c[C_BIAS_WALK] ** 2 * dt + qd * dt * dt * dt / 3.0
+    qbd = qd * dt * dt / 2.0
+    qdd = qd * dt
     for i in range(3):
-        m0 = s[PA + 6 * i + 0]
-        m1 = s[PA + 6 * i + 1]
-        m2 = s[PA + 6 * i + 2]
-        # row i of M R_Δ
-        s[PA + 6 * i + 0] = m0 * r00 + m1 * r10 + m2 * r20
-        s[PA + 6 * i + 1] = m0 * r01 + m1 * r11 + m2 * r21
-        s[PA + 6 * i + 2] = m0 * r02 + m1 * r12 + m2 * r22
-    for i in range(3):
-        for j in range(i, 3):
-            a = (
-                s[PA + 6 * i + j]
-                - dt * (s[PA + 6 * i + 3 + j] + s[PA + 6 * j + 3 + i])
-                + dt * dt * s[PA + 6 * (3 + i) + 3 + j]
-            )
-            if i == j:
-                a += qg
-            s[PA + 6 * i + j] = a
-            s[PA + 6 * j + i] = a
-    for i in range(3):
-        for j in range(3):
-            b = s[PA + 6 * i + 3 + j] - dt * s[PA + 6 * (3 + i) + 3 + j]
-            s[PA + 6 * i + 3 + j] = b
-            s[PA + 6 * (3 + j) + i] = b
-        s[PA + 6 * (3 + i) + 3 + i] += qb
+        s[PA + NE * i + i] += qg
+        s[PA + NE * (3 + i) + 3 + i] += qbb
+        if qd > 0.0:
+            s[PA + NE * (3 + i) + 6 + i] += qbd
+            s[PA + NE * (6 + i) + 3 + i] += qbd
+            s[PA + NE * (6 + i) + 6 + i] += qdd
 
 
 @njit(cache=True)
@@ -506,14 +612,18 @@ def init_attitude(s, c, fx, fy, fz):
     st = c[C_INIT_TILT] ** 2
     sh = c[C_INIT_HEADING] ** 2
     u = (ux, uy, uz)
-    for i in range(6):
-        for j in range(6):
-            s[PA + 6 * i + j] = 0.0
+    # P_bb = σ_b0² I;  P_ḃḃ = σ_ḃ0² I, ḃ = 0 (0 without a bias-rate walk: the 6-state filter)
+    for i in range(NE):
+        for j in range(NE):
+            s[PA + NE * i + j] = 0.0
+    sd = c[C_INIT_BIAS_RATE] ** 2 if c[C_BIAS_RATE_WALK] > 0.0 else 0.0
     for i in range(3):
         for j in range(3):
             d = 1.0 if i == j else 0.0
-            s[PA + 6 * i + j] = st * (d - u[i] * u[j]) + sh * u[i] * u[j]
-        s[PA + 6 * (3 + i) + 3 + i] = c[C_INIT_BIAS] ** 2
+            s[PA + NE * i + j] = st * (d - u[i] * u[j]) + sh * u[i] * u[j]
+        s[PA + NE * (3 + i) + 3 + i] = c[C_INIT_BIAS] ** 2
+        s[PA + NE * (6 + i) + 6 + i] = sd
+        s[BD + i] = 0.0
     s[INIT] = 1.0
 
 
@@ -559,7 +669,7 @@ def gravity_update(s, c, fx, fy, fz):
         return -1.0
     hx, hy, hz = rotate_s(s[Q], -s[Q + 1], -s[Q + 2], -s[Q + 3], 0.0, 0.0, 1.0)
     y = np.array([fx / n - hx, fy / n - hy, fz / n - hz])
-    H = np.zeros((3, 6))
+    H = np.zeros((3, NE))
     # [h]× : h × δθ ... z ≈ h + [h]× δθ
     H[0, 1] = -hz
     H[0, 2] = hy
@@ -577,9 +687,9 @@ def gravity_update(s, c, fx, fy, fz):
 
 @njit(cache=True)
 def zero_rate_update(s, c, wx, wy, wz):
-    """At rest the raw rate ω̄ (in T) measures the bias: y = ω̄ − b, H = [0, I]."""
+    """At rest the raw rate ω̄ (in T) measures the bias: y = ω̄ − b, H = [0, I, 0]."""
     y = np.array([wx - s[BG], wy - s[BG + 1], wz - s[BG + 2]])
-    H = np.zeros((3, 6))
+    H = np.zeros((3, NE))
     H[0, 3] = 1.0
     H[1, 4] = 1.0
     H[2, 5] = 1.0
@@ -844,8 +954,10 @@ def _write_row(s, c, row, flags, nis_g):
             row[R_PPDIAG + i] = math.nan
     for i in range(3):
         row[R_BG + i] = s[BG + i]
-    for i in range(6):
-        row[R_PDIAG + i] = s[PA + 7 * i]
+    for i in range(3):
+        row[R_BD + i] = s[BD + i]
+    for i in range(NE):
+        row[R_PDIAG + i] = s[PA + (NE + 1) * i]
     row[R_FLAGS] = flags
     row[R_NISG] = nis_g
     row[R_HV] = s[HV]
@@ -918,7 +1030,7 @@ def vision_step(s, c, o, d):
             _heading_scan(s, c, alpha, tx, ty, tz)
             qw, qx, qy, qz = mul_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], e[0], e[1], e[2], e[3])
         h0 = predict_angle(c, qw, qx, qy, qz, tx, ty, tz)
-        H = np.zeros((1, 6))
+        H = np.zeros((1, NE))
         eps = 1e-6
         for j in range(3):
             v0 = 0.5 * eps if j == 0 else 0.0
@@ -953,7 +1065,7 @@ def vision_step(s, c, o, d):
         used = nis <= gate
         d[D_INNOV] = y[0]
     else:
-        # marker: y = 2 log(q̂* ⊗ q_meas), H = [I, 0]
+        # marker: y = 2 log(q̂* ⊗ q_meas), H = [I, 0, 0]
         mw, mx, my, mz = o[O_QWT], o[O_QWT + 1], o[O_QWT + 2], o[O_QWT + 3]
         if s[INIT] == 1.0:
             # pose gives the full orientation: adopt it (extrapolated back to now)
@@ -961,7 +1073,7 @@ def vision_step(s, c, o, d):
             s[Q], s[Q + 1], s[Q + 2], s[Q + 3] = normalize_s(w2, x2, y2, z2)
             for i in range(3):
                 for j in range(3):
-                    s[PA + 6 * i + j] = (c[C_VIS_ROT] / qf) ** 2 * (1.0 if i == j else 0.0)
+                    s[PA + NE * i + j] = (c[C_VIS_ROT] / qf) ** 2 * (1.0 if i == j else 0.0)
             s[INIT] = 2.0
             qw, qx, qy, qz = mul_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], e[0], e[1], e[2], e[3])
         rw, rx_, ry_, rz_ = mul_s(qw, -qx, -qy, -qz, mw, mx, my, mz)
@@ -970,7 +1082,7 @@ def vision_step(s, c, o, d):
         sn = math.sqrt(rx_ * rx_ + ry_ * ry_ + rz_ * rz_)
         f = 2.0 if sn < 1e-12 else 2.0 * math.atan2(sn, rw) / sn
         y = np.array([rx_ * f, ry_ * f, rz_ * f])
-        H = np.zeros((3, 6))
+        H = np.zeros((3, NE))
         H[0, 0] = 1.0
         H[1, 1] = 1.0
         H[2, 2] = 1.0

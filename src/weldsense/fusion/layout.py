@@ -7,36 +7,39 @@ by :func:`weldsense.fusion.estimator.pack_coefficients`.  Module-level ints
 are compile-time constants for numba.
 """
 
+NE = 9  # dimension of the attitude error state [δθ, δb, δḃ]
+
 # ---- state s -----------------------------------------------------------------------
 Q = 0  # q_WT [w, x, y, z]
 BG = 4  # gyro bias, expressed in T (b_T = R_TS b_S), rad/s
-PA = 7  # 6x6 covariance of [δθ (T), δb_g (T)], row-major
-P = 43  # tip position in W, m
-V = 46  # tip velocity in W, m/s
-BA = 49  # accelerometer bias in W (absorbs gravity leaking through tilt errors), m/s²
-PP = 52  # 3 blocks of 3x3: covariance of [p_i, v_i, ba_i] for world axis i
-T_LAST = 79  # time of the last IMU sample, s (NaN before the first)
-ACC_SUM = 80  # Σ f_T since the last gravity update (3)
-N_ACC = 83  # number of samples in ACC_SUM
-GYR_SUM = 84  # Σ ω_T (raw, bias not removed) since the last gravity update (3)
-GM = 87  # rest detector: EMA of ω_T raw (3)
-GSQ = 90  # EMA of |ω_T|²
-AM = 91  # EMA of f_T (3)
-ASQ = 94  # EMA of |f_T|²
-OMEGA = 95  # last bias-corrected ω_T (3), for extrapolating to a frame's time
-HV = 98  # vision health probabilities [good, degraded, lost]
-HI = 101  # IMU health probabilities [good, degraded, lost]
-INIT = 104  # 0 nothing, 1 tilt from gravity, 2 heading fixed by vision
-T_VIS = 105  # time of the last accepted vision update, s (−inf: never)
-FLAGS = 106  # bits of settings.FLAG_NAMES at the last IMU sample
-POS_INIT = 107  # 1 once the tip filter has been seeded by a vision tip
-T_GRAV = 108  # time of the last gravity update
-NIS_G = 109  # last gravity NIS
-T_FRAME = 110  # time of the last frame event (any quality)
-T_TIP = 111  # time of the last vision tip update
-VS = 112  # tip velocity smoothed over ~0.5 s (3), the coasting velocity
-BPREV = 116  # gyro bias at the previous gravity step (3), for the drift-rate health check
-N_STATE = 120
+BD = 7  # gyro-bias rate ḃ in T, rad/s² (stays 0 with gyro_bias_rate_walk = 0)
+PA = 10  # NE x NE covariance of [δθ (T), δb_g (T), δḃ_g (T)], row-major
+P = 91  # tip position in W, m
+V = 94  # tip velocity in W, m/s
+BA = 97  # accelerometer bias in W (absorbs gravity leaking through tilt errors), m/s²
+PP = 100  # 3 blocks of 3x3: covariance of [p_i, v_i, ba_i] for world axis i
+T_LAST = 127  # time of the last IMU sample, s (NaN before the first)
+ACC_SUM = 128  # Σ f_T since the last gravity update (3)
+N_ACC = 131  # number of samples in ACC_SUM
+GYR_SUM = 132  # Σ ω_T (raw, bias not removed) since the last gravity update (3)
+GM = 135  # rest detector: EMA of ω_T raw (3)
+GSQ = 138  # EMA of |ω_T|²
+AM = 139  # EMA of f_T (3)
+ASQ = 142  # EMA of |f_T|²
+OMEGA = 143  # last bias-corrected ω_T (3), for extrapolating to a frame's time
+HV = 146  # vision health probabilities [good, degraded, lost]
+HI = 149  # IMU health probabilities [good, degraded, lost]
+INIT = 152  # 0 nothing, 1 tilt from gravity, 2 heading fixed by vision
+T_VIS = 153  # time of the last accepted vision update, s (−inf: never)
+FLAGS = 154  # bits of settings.FLAG_NAMES at the last IMU sample
+POS_INIT = 155  # 1 once the tip filter has been seeded by a vision tip
+T_GRAV = 156  # time of the last gravity update
+NIS_G = 157  # last gravity NIS
+T_FRAME = 158  # time of the last frame event (any quality)
+T_TIP = 159  # time of the last vision tip update
+VS = 160  # tip velocity smoothed over ~0.5 s (3), the coasting velocity
+BPREV = 164  # gyro bias at the previous gravity step (3), for the drift-rate health check
+N_STATE = 168
 
 # ---- flags (bit positions follow settings.FLAG_NAMES) --------------------------------
 F_INIT = 1
@@ -100,7 +103,9 @@ C_RAY_ONLY = 71  # 1: a silhouette angle corrects only the rotation about the vi
 C_TIP_SIG_PX = 72  # 1: scale the tip noise by the tracker's tip_sigma_px
 C_DECOUPLE_HEADING = 73  # 1: the gravity update never rotates the estimate about the vertical
 C_TIP_MAX_SIG = 74  # tip_sigma_px above which a silhouette tip is not used, px
-N_COEF = 75
+C_BIAS_RATE_WALK = 75  # random-walk density of the gyro-bias rate ḃ, rad/s²/√s
+C_INIT_BIAS_RATE = 76  # prior std of ḃ, rad/s²
+N_COEF = 77
 
 # ---- vision observation rows (batch input) ------------------------------------------
 O_T = 0  # capture time on the IMU clock (stamp − time offset), s
@@ -122,12 +127,13 @@ R_TIP = 4  # 3 tip in W (NaN until seeded)
 R_VTIP = 7  # 3 IMU velocity in W
 R_BG = 10  # 3 gyro bias in T
 R_FLAGS = 13
-R_PDIAG = 14  # 6 attitude covariance diagonal
-R_PPDIAG = 20  # 3 position variances
-R_NISG = 23  # gravity NIS at this sample (NaN if no gravity update)
-R_HV = 24  # P(vision good)
-R_HI = 25  # P(IMU good)
-N_ROW = 26
+R_PDIAG = 14  # 9 attitude covariance diagonal [δθ, δb, δḃ]
+R_PPDIAG = 23  # 3 position variances
+R_NISG = 26  # gravity NIS at this sample (NaN if no gravity update)
+R_HV = 27  # P(vision good)
+R_HI = 28  # P(IMU good)
+R_BD = 29  # 3 gyro-bias rate in T, rad/s²
+N_ROW = 32
 
 # ---- per-frame diagnostics ------------------------------------------------------------------
 D_INNOV = 0  # 3 innovation (angle: [rad, NaN, NaN]; marker: rotvec)

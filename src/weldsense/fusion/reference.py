@@ -3,6 +3,10 @@
 The compiled kernels (:mod:`.kernels`) use block forms and scalar loops for speed;
 this module states the same equations the textbook way so a test can check one
 against the other.  Slow; never used in production.
+
+The attitude filter's error state is [δθ, δb, δḃ] (``layout.NE`` = 9).  The
+``*_6state`` functions are the earlier [δθ, δb] filter (no bias rate), kept so a test
+can check that ``gyro_bias_rate_walk = 0`` reproduces it.
 """
 
 from __future__ import annotations
@@ -12,23 +16,42 @@ import numpy as np
 from ..geometry import quaternion as quat
 from . import layout as L
 
+NE = L.NE
+
 
 def skew(v):
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
+def transition(c, w, dt):
+    """F = [[R_Δᵀ, −Δt I, 0], [0, I, Δt I], [0, 0, I]] and
+
+    Q = [[σ_g² Δt I, 0, 0], [0, (σ_bw² Δt + σ_bd² Δt³/3) I, σ_bd² Δt²/2 I], [0, σ_bd² Δt²/2 I, σ_bd² Δt I]].
+    """
+    Rd = quat.to_matrix(quat.exp(0.5 * dt * np.asarray(w)))
+    I3 = np.eye(3)
+    F = np.eye(NE)
+    F[:3, :3] = Rd.T
+    F[:3, 3:6] = -dt * I3
+    F[3:6, 6:9] = dt * I3
+    sg, sbw, sbd = c[L.C_GYRO_NOISE], c[L.C_BIAS_WALK], c[L.C_BIAS_RATE_WALK]
+    Qn = np.zeros((NE, NE))
+    Qn[:3, :3] = sg**2 * dt * I3
+    Qn[3:6, 3:6] = (sbw**2 * dt + sbd**2 * dt**3 / 3.0) * I3
+    Qn[3:6, 6:9] = Qn[6:9, 3:6] = sbd**2 * dt**2 / 2.0 * I3
+    Qn[6:9, 6:9] = sbd**2 * dt * I3
+    return F, Qn
+
+
 def att_propagate(s, c, w, dt):
-    """q ← q ⊗ exp(ω Δt/2) (normalised); P ← F P Fᵀ + Q, F = [[R_Δᵀ, −Δt I], [0, I]]."""
+    """q ← q ⊗ exp(ω Δt/2) (normalised), b ← b + ḃ Δt; P ← F P Fᵀ + Q (see :func:`transition`)."""
     s = s.copy()
     q = quat.multiply(s[L.Q : L.Q + 4], quat.exp(0.5 * dt * np.asarray(w)))
     s[L.Q : L.Q + 4] = q / np.linalg.norm(q)
-    Rd = quat.to_matrix(quat.exp(0.5 * dt * np.asarray(w)))
-    F = np.eye(6)
-    F[:3, :3] = Rd.T
-    F[:3, 3:] = -dt * np.eye(3)
-    Qn = np.diag([c[L.C_GYRO_NOISE] ** 2 * dt] * 3 + [c[L.C_BIAS_WALK] ** 2 * dt] * 3)
-    P = s[L.PA : L.PA + 36].reshape(6, 6)
-    s[L.PA : L.PA + 36] = (F @ P @ F.T + Qn).ravel()
+    s[L.BG : L.BG + 3] += dt * s[L.BD : L.BD + 3]
+    F, Qn = transition(c, w, dt)
+    P = s[L.PA : L.PA + NE * NE].reshape(NE, NE)
+    s[L.PA : L.PA + NE * NE] = (F @ P @ F.T + Qn).ravel()
     return s
 
 
@@ -39,7 +62,7 @@ def att_update(s, H, y, R, gate, keep_off=None):
     K_θ ← (I − u uᵀ) K_θ (the gravity update's decoupled heading).
     """
     s = s.copy()
-    P = s[L.PA : L.PA + 36].reshape(6, 6)
+    P = s[L.PA : L.PA + NE * NE].reshape(NE, NE)
     S = H @ P @ H.T + R
     nis = float(y @ np.linalg.solve(S, y))
     if gate > 0 and nis > gate:
@@ -49,26 +72,62 @@ def att_update(s, H, y, R, gate, keep_off=None):
         u = np.asarray(keep_off, float)
         K[:3] = (np.eye(3) - np.outer(u, u)) @ K[:3]
     dx = K @ y
-    A = np.eye(6) - K @ H
+    A = np.eye(NE) - K @ H
     Pn = A @ P @ A.T + K @ R @ K.T
-    s[L.PA : L.PA + 36] = (0.5 * (Pn + Pn.T)).ravel()
+    s[L.PA : L.PA + NE * NE] = (0.5 * (Pn + Pn.T)).ravel()
     q = quat.multiply(s[L.Q : L.Q + 4], quat.exp(0.5 * dx[:3]))
     s[L.Q : L.Q + 4] = q / np.linalg.norm(q)
-    s[L.BG : L.BG + 3] += dx[3:]
+    s[L.BG : L.BG + 3] += dx[3:6]
+    s[L.BD : L.BD + 3] += dx[6:9]
     return s, nis
 
 
+def gravity_H(h):
+    """H = [[h]×, 0, 0] of the gravity direction h (world up in T)."""
+    return np.hstack([skew(h), np.zeros((3, NE - 3))])
+
+
 def gravity_update(s, c, f):
-    """z = f/|f|, h = R_WTᵀ e_z, H = [[h]×, 0], σ² = σ_dir² + (| |f| − g | / g)²; no correction about h."""
+    """z = f/|f|, h = R_WTᵀ e_z, H = [[h]×, 0, 0], σ² = σ_dir² + (| |f| − g | / g)²; no correction about h."""
     n = np.linalg.norm(f)
     dev = abs(n - c[L.C_G])
     if dev > c[L.C_ACC_REJ]:
         return s.copy(), -1.0
     q = s[L.Q : L.Q + 4]
     h = quat.to_matrix(q).T @ np.array([0.0, 0.0, 1.0])
-    H = np.hstack([skew(h), np.zeros((3, 3))])
     R = np.eye(3) * (c[L.C_ACC_DIR] ** 2 + (dev / c[L.C_G]) ** 2)
-    return att_update(s, H, np.asarray(f) / n - h, R, c[L.C_CHI2], keep_off=h if c[L.C_DECOUPLE_HEADING] else None)
+    return att_update(s, gravity_H(h), np.asarray(f) / n - h, R, c[L.C_CHI2], keep_off=h if c[L.C_DECOUPLE_HEADING] else None)
+
+
+# ---- the 6-state [δθ, δb] filter (no bias rate) ---------------------------------------------
+
+
+def att_propagate_6state(q, b, P, c, w, dt):
+    """q ← q ⊗ exp(ω Δt/2); P ← F P Fᵀ + Q, F = [[R_Δᵀ, −Δt I], [0, I]], Q = diag(σ_g² Δt I, σ_bw² Δt I)."""
+    qn = quat.multiply(q, quat.exp(0.5 * dt * np.asarray(w)))
+    Rd = quat.to_matrix(quat.exp(0.5 * dt * np.asarray(w)))
+    F = np.eye(6)
+    F[:3, :3] = Rd.T
+    F[:3, 3:] = -dt * np.eye(3)
+    Qn = np.diag([c[L.C_GYRO_NOISE] ** 2 * dt] * 3 + [c[L.C_BIAS_WALK] ** 2 * dt] * 3)
+    return qn / np.linalg.norm(qn), np.array(b, float), F @ P @ F.T + Qn
+
+
+def att_update_6state(q, b, P, H, y, R, gate, keep_off=None):
+    """The Joseph-form update of the 6-state filter; returns (q, b, P, NIS)."""
+    S = H @ P @ H.T + R
+    nis = float(y @ np.linalg.solve(S, y))
+    if gate > 0 and nis > gate:
+        return q, b, P, nis
+    K = P @ H.T @ np.linalg.inv(S)
+    if keep_off is not None:
+        u = np.asarray(keep_off, float)
+        K[:3] = (np.eye(3) - np.outer(u, u)) @ K[:3]
+    dx = K @ y
+    A = np.eye(6) - K @ H
+    Pn = A @ P @ A.T + K @ R @ K.T
+    qn = quat.multiply(q, quat.exp(0.5 * dx[:3]))
+    return qn / np.linalg.norm(qn), b + dx[3:], 0.5 * (Pn + Pn.T), nis
 
 
 def tip_propagate(s, c, u, dt):

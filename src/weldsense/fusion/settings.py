@@ -18,7 +18,7 @@ from ..errors import ConfigError
 class FusionSettings:
     """Parameters of the error-state Kalman filter and the tip filter.
 
-    Orientation / bias (error state δθ in T, δb_g in T):
+    Orientation / bias (error state δθ in T, δb_g in T, δḃ_g in T):
 
     * ``gyro_interval_mean`` — 1: gyro sample k is the mean rate over (t_{k−1}, t_k]
       (the simulator's and most MEMS IMUs' convention); 0: an instantaneous rate,
@@ -27,6 +27,22 @@ class FusionSettings:
     * ``gyro_noise`` — gyro white noise density σ_g, rad/s/√Hz (default 0.003).
     * ``gyro_bias_walk`` — bias random walk σ_bw, rad/s/√s (default 5e-4; covers thermal
       drift near the arc).
+    * ``gyro_bias_rate_walk`` — random-walk density σ_bd of the bias's rate of change ḃ
+      (the error state gains δḃ; b ← b + ḃ Δt), rad/s²/√s (default 3e-5).  0: no rate
+      state (ḃ ≡ 0: exactly the 6-state [δθ, δb] filter).  It lets the bias follow the
+      thermal ramp after arc-on (the torch warms along a first-order rise of tens of
+      seconds, so ḃ changes slowly: 3e-5 over 10 s is 1e-4 rad/s², the prior below).
+    * ``init_bias_rate_std`` — prior std of ḃ, rad/s² (default 1e-4 ≈ 0.006 °/s per s;
+      larger priors measured worse: the rate then soaks up every unmodelled error).
+    * ``bias_rate_pose_only`` — 1: use the rate state only when vision gives full poses
+      (marker mode), 0: in every mode with vision; never IMU-only (default 1).  With
+      marker poses every bias axis is observable, and the rate state measured better on
+      every bias metric with unchanged angles (ideal tracker, 5 simulated sessions: bias
+      error at 10 s −3…−16 %, at the end −15…−74 %, travel/work angle ±1 %).  A
+      silhouette measures only the rotation about the camera ray (gravity the tilt): the
+      bias about the vertical, hence its rate, is barely observable, and on 8 silhouette
+      sessions the rate state measured a final-bias gain (−19 % mean) for no gain at
+      10 s (−1 %) and a work-angle loss (+2.5 % mean, +0.05° on two of them).
     * ``init_tilt_std`` — prior std of tilt after gravity alignment, rad (0.05).
     * ``init_heading_std`` — prior std of heading, rad (0.5; vision pins it).
     * ``init_bias_std`` — prior std of the gyro bias, rad/s (0.02).
@@ -132,6 +148,9 @@ class FusionSettings:
     gyro_interval_mean: float = 1.0
     gyro_noise: float = 0.003
     gyro_bias_walk: float = 5e-4
+    gyro_bias_rate_walk: float = 3e-5
+    init_bias_rate_std: float = 1e-4
+    bias_rate_pose_only: float = 1.0
     init_tilt_std: float = 0.05
     init_heading_std: float = 0.5
     init_bias_std: float = 0.02

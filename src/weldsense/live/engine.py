@@ -290,6 +290,8 @@ class Engine:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.finished = threading.Event()  # every finite source ended and everything was processed
+        self.started_mono = math.nan  # time.monotonic() at start()
+        self.stream_s = math.nan  # s from start() until every finite source's last event was processed
         self._deques = {id(s): collections.deque() for s in self.sources}
         self._watermark = {id(s): -(1 << 62) for s in self.sources}
         self._hold_ns = int(round((self.settings.hold_s + max(self.settings.camera_offset_s, 0.0)) * 1e9))
@@ -385,6 +387,7 @@ class Engine:
         return time.perf_counter() - t_start
 
     def start(self) -> None:
+        self.started_mono = time.monotonic()
         for s in self.sources:
             s.start(self.wake)
         self._thread = threading.Thread(target=self._run, name="live engine", daemon=True)
@@ -530,6 +533,8 @@ class Engine:
             if all(s.ended for s in self.sources) and all(s.queue.empty() for s in self.sources) and not any(
                 self._deques.values()
             ) and self._inflight == 0 and not self._track_out:
+                if not self.finished.is_set():
+                    self.stream_s = time.monotonic() - self.started_mono  # start to the last event processed
                 self.finished.set()
 
     def _drain(self) -> None:
