@@ -14,7 +14,7 @@ from weldsense.session.reader import load_session
 from weldsense.vision import TorchTracker
 
 
-@pytest.mark.parametrize("seed", [3, 7])
+@pytest.mark.parametrize("seed", [0, 3, 7])
 def test_torch_found_again_after_it_was_lost(sim_session, seed):
     path = sim_session("gtaw-side", seed=seed, duration_s=20.0)
     s = load_session(path)
@@ -30,6 +30,27 @@ def test_torch_found_again_after_it_was_lost(sim_session, seed):
     good = np.array(good)
     n = len(good)
     quarters = [good[k * n // 4 : (k + 1) * n // 4].mean() for k in range(4)]
-    assert min(quarters) >= 0.4, quarters  # no quarter of the pass mostly lost
+    # no quarter of the pass mostly lost (the glove sliding down the handle cuts the torch:
+    # its straight outline still gives the axis; before, these quarters were 45-67 % good)
+    assert min(quarters) >= 0.6, quarters
     err = np.asarray(err)
     assert np.sqrt(np.mean(err**2)) < 0.3 and not np.any(np.abs(err) > 5.0)
+
+
+def test_a_torch_turned_toward_the_camera_while_lost_is_not_learned(sim_session):
+    """dropouts seed 2: the torch turns toward the camera (features lost) after it was lost to
+    smoke; its straight outline is then off the axis by 15 deg.  The length the tracker expects
+    is learned only from a torch tracked without a break, so none of those frames is good."""
+    path = sim_session("dropouts", seed=2, duration_s=20.0)
+    s = load_session(path)
+    truth = pd.read_csv(path / "mav0" / "cam0" / "truth.csv")
+    tr = TorchTracker(s.camera, mode="silhouette", rig=s.rig)
+    err, n = [], 0
+    for i, (t, img) in enumerate(s.frames()):
+        ob = tr.update(img, float(t))
+        n += 1
+        if ob is not None and ob.is_good:
+            err.append(np.degrees((ob.angle_rad - truth.axis_angle_rad[i] + np.pi) % (2 * np.pi) - np.pi))
+    err = np.asarray(err)
+    assert len(err) >= 0.4 * n
+    assert not np.any(np.abs(err) > 5.0), np.sort(np.abs(err))[-5:]

@@ -87,7 +87,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..geometry.quaternion_nb import exp_s, mul_s, normalize_s, rotate_s
+from ..geometry.quaternion_nb import exp_s, matrix_s, mul_s, normalize_s, rotate_s
 from .layout import (
     ACC_SUM,
     AM,
@@ -511,15 +511,7 @@ def att_propagate(s, c, wx, wy, wz, dt):
     for i in range(3):
         s[BG + i] += s[BD + i] * dt
     # R_Δ entries
-    r00 = 1 - 2 * (e2 * e2 + e3 * e3)
-    r01 = 2 * (e1 * e2 - e0 * e3)
-    r02 = 2 * (e1 * e3 + e0 * e2)
-    r10 = 2 * (e1 * e2 + e0 * e3)
-    r11 = 1 - 2 * (e1 * e1 + e3 * e3)
-    r12 = 2 * (e2 * e3 - e0 * e1)
-    r20 = 2 * (e1 * e3 - e0 * e2)
-    r21 = 2 * (e2 * e3 + e0 * e1)
-    r22 = 1 - 2 * (e1 * e1 + e2 * e2)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = matrix_s(e0, e1, e2, e3)
     n = _n_active(s)
     if n == 6 and c[C_BIAS_RATE_WALK] == 0.0:
         _propagate_cov6(s, c, dt, r00, r01, r02, r10, r11, r12, r20, r21, r22)

@@ -75,6 +75,16 @@ def normalize_s(w, x, y, z):
     return w * r, x * r, y * r, z * r
 
 
+@njit(cache=True, inline="always")
+def matrix_s(w, x, y, z):
+    """R(q) of a unit quaternion, its entries row-major (r00, r01, r02, r10, ..., r22)."""
+    return (
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+    )
+
+
 # --- array functions ----------------------------------------------------------------
 
 
@@ -132,15 +142,10 @@ def rotate_inverse(q, v):
 @njit(cache=True)
 def to_matrix_into(w, x, y, z, R):
     """Unit quaternion -> rotation matrix written into the preallocated (3, 3) ``R``."""
-    R[0, 0] = 1 - 2 * (y * y + z * z)
-    R[0, 1] = 2 * (x * y - w * z)
-    R[0, 2] = 2 * (x * z + w * y)
-    R[1, 0] = 2 * (x * y + w * z)
-    R[1, 1] = 1 - 2 * (x * x + z * z)
-    R[1, 2] = 2 * (y * z - w * x)
-    R[2, 0] = 2 * (x * z - w * y)
-    R[2, 1] = 2 * (y * z + w * x)
-    R[2, 2] = 1 - 2 * (x * x + y * y)
+    r = matrix_s(w, x, y, z)
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = r[3 * i + j]
 
 
 @njit(cache=True)

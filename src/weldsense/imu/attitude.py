@@ -76,7 +76,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import ConfigError
-from ..geometry.quaternion_nb import exp_s, mul_s, normalize_s, rotate_s
+from ..geometry.quaternion_nb import exp_s, matrix_s, mul_s, normalize_s, rotate_s
 
 # --- flags --------------------------------------------------------------------------
 ACC_REJECTED = 1  # the accelerometer sample was not used for the tilt
@@ -542,12 +542,7 @@ def _step(s, c, gx, gy, gz, ax, ay, az, mx, my, mz, dt):
     #     z = LP(R_ES b̂)_xy − r ≈ LP(R_ES)_xy b  ⇒  z = H b + v,  H = LP(R_ES)[0:2, :],
     # so the lag of the measurement matches the lag of its model.
     qw, qx, qy, qz = mul_s(cw, cx, cy, cz, w, x, y, z)  # q_ES
-    r00 = 1 - 2 * (qy * qy + qz * qz)
-    r01 = 2 * (qx * qy - qw * qz)
-    r02 = 2 * (qx * qz + qw * qy)
-    r10 = 2 * (qx * qy + qw * qz)
-    r11 = 1 - 2 * (qx * qx + qz * qz)
-    r12 = 2 * (qy * qz - qw * qx)
+    r00, r01, r02, r10, r11, r12, _, _, _ = matrix_s(qw, qx, qy, qz)
     rb0 = r00 * s[S_B] + r01 * s[S_B + 1] + r02 * s[S_B + 2]
     rb1 = r10 * s[S_B] + r11 * s[S_B + 1] + r12 * s[S_B + 2]
     h00 = _lp(s, S_RLP, r00, b0, b1, b2, a1, a2, startup)

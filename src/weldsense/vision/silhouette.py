@@ -979,10 +979,12 @@ class SilhouetteTracker:
                 worse(s.cut_quality if cut else 0.15, why)
             if frac > 1.0 / s.short_frac:
                 worse(0.3, "occlusion")  # merged with something (a hand, the rod)
-                if outline and vis_len <= (self.exp_length or math.inf):
+                if outline and st.misses == 0 and vis_len <= (self.exp_length or math.inf):
                     # ... or more of the torch seen (the glove moved back up the handle): its own
-                    # outline, no longer than the torch, teaches the usual length — slowly, so a
-                    # passing merge or turn stays flagged while a lasting change is learned
+                    # outline, tracked without a break and no longer than the torch, teaches the
+                    # usual length — slowly, so a passing merge stays flagged while a lasting
+                    # change is learned (never while the torch is lost: a turn toward the camera
+                    # shows a straight outline off the axis)
                     st.ref_length += s.reference_rate * (vis_len - st.ref_length)
         # the axis estimators must agree (V9 shows as disagreement): sweep line and edge fit
         # closely, the moments (biased by cut ends) loosely
