@@ -65,9 +65,10 @@ def test_time_offset_dropouts_real_tracker(sim_session):
     sm = process(load_session(path)).summary
     assert sm["time_offset_s"] >= 0.0
     err = abs(sm["time_offset_s"] - truth)
-    # 14 s with most frames lost: about 180 frame pairs, τ to a few ms (1.5 frame jitters);
-    # claimed confident only when it is within 3 ms
-    assert err < 0.005, sm["time_offset_method"]
+    # 14 s with most frames lost: under 200 good frame pairs, which pin τ to a few ms (the
+    # estimate moves by that much with which frames count as good), never to a wrong frame:
+    # within a quarter of the frame interval, and within 3 ms whenever it claims confident
+    assert err < 0.25 / 30.0, sm["time_offset_method"]
     if sm["time_offset_confident"]:
         assert err < 0.003, sm["time_offset_method"]
     assert 0.0 <= sm["time_offset_filter_used_fraction"] <= 1.0
@@ -132,3 +133,16 @@ def test_gyro_integral_of_interval_means_is_exact():
     lag = gyro_integral(t, w, interval_mean=False)[:, 0]
     half = np.sin(3 * (t - 0.0025)) - np.sin(3 * (t[1] - 0.0025)) + lag[1]  # the integral half a sample late
     assert np.abs(lag - half)[1:].max() < 0.2 * np.abs(lag - np.sin(3 * t))[1:].max()
+
+
+def test_choice_of_offset_trusts_the_cross_correlation_only_where_the_filter_agrees():
+    from weldsense.fusion.time_offset import choose_time_offset
+
+    # the filter used most frames: its curve decides
+    assert choose_time_offset(0.048, 0.8, 0.161, 0.9, False) == (0.048, "filter innovations", True)
+    # vision mostly lost: a clear cross-correlation that agrees with the filter's curve is used ...
+    tau, method, confident = choose_time_offset(0.046, 0.3, 0.049, 0.5, False)
+    assert (tau, confident) == (0.049, True) and method == "cross-correlation"
+    # ... one that does not (161 vs 43 ms: one of them is wrong) is not, and nothing is confident
+    tau, method, confident = choose_time_offset(0.043, 0.3, 0.161, 0.5, False)
+    assert (tau, confident) == (0.043, False) and "uncertain" in method

@@ -37,11 +37,13 @@ def test_torch_found_again_after_it_was_lost(sim_session, seed):
     assert np.sqrt(np.mean(err**2)) < 0.3 and not np.any(np.abs(err) > 5.0)
 
 
-def test_a_torch_turned_toward_the_camera_while_lost_is_not_learned(sim_session):
-    """dropouts seed 2: the torch turns toward the camera (features lost) after it was lost to
-    smoke; its straight outline is then off the axis by 15 deg.  The length the tracker expects
-    is learned only from a torch tracked without a break, so none of those frames is good."""
-    path = sim_session("dropouts", seed=2, duration_s=20.0)
+@pytest.mark.parametrize("seed", [2, 12])
+def test_a_torch_turned_toward_the_camera_while_lost_is_not_learned(sim_session, seed):
+    """dropouts: the torch turns toward the camera (features lost) after it was lost to smoke;
+    its nearly straight outline is then off the axis by 12-15 deg.  The length the tracker
+    expects is learned only from a torch tracked without a break (seed 2), and a weak candidate
+    found after a loss must be clearly straight (seed 12), so none of those frames is good."""
+    path = sim_session("dropouts", seed=seed, duration_s=20.0)
     s = load_session(path)
     truth = pd.read_csv(path / "mav0" / "cam0" / "truth.csv")
     tr = TorchTracker(s.camera, mode="silhouette", rig=s.rig)

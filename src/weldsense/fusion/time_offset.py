@@ -347,17 +347,21 @@ def refine_time_offset_filter(make_estimator, t_imu, gyr, acc, frames, lo, hi, s
     return tau, curve
 
 
-def choose_time_offset(tau_filter, used_fraction, tau_cc, cc_quality, cc_ambiguous, min_used=0.5, min_cc_quality=0.3):
+def choose_time_offset(tau_filter, used_fraction, tau_cc, cc_quality, cc_ambiguous, min_used=0.5, min_cc_quality=0.3,
+                       agree_s=0.01):
     """The offset to use, from the filter-innovation search and the cross-correlation.
 
     The filter's curve is trusted when the filter used at least ``min_used`` of the frames
     near its optimum (with vision mostly lost its innovations are recovery transients, not
-    timing); else the cross-correlation when its quality is at least ``min_cc_quality``;
-    else the filter's, flagged uncertain.  Returns (τ or None, method, confident).
+    timing); else the cross-correlation when its quality is at least ``min_cc_quality`` and
+    it agrees with the filter's curve within ``agree_s`` (two estimates of one delay that
+    disagree by a third of a frame say the data cannot tell); else the filter's, flagged
+    uncertain.  Returns (τ or None, method, confident).
     """
     if tau_filter is not None and used_fraction >= min_used:
         return float(tau_filter), "filter innovations", True
-    if tau_cc is not None and cc_quality >= min_cc_quality:
+    agree = tau_filter is None or tau_cc is None or abs(float(tau_cc) - float(tau_filter)) <= agree_s
+    if tau_cc is not None and cc_quality >= min_cc_quality and agree:
         return float(tau_cc), "cross-correlation" + (" (ambiguous: several minima)" if cc_ambiguous else ""), not cc_ambiguous
     if tau_filter is not None:
         return float(tau_filter), "filter innovations (few frames used: uncertain)", False

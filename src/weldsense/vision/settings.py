@@ -61,6 +61,7 @@ class TrackerSettings:
     max_disagreement_deg: float = 2.5  # sweep line vs edge fit; above: features lost (moments: 3x this)
     max_edge_rms_px: float = 0.5  # residual of the edge line fit above this: edges not straight (glove, glare)
     max_jump_deg: float = 12.0  # angle change from the last good frame above this (per frame): not trusted
+    reacquire_tol_frac: float = 0.5  # found again after a loss scoring < anchor_score: straightness tolerances x this
     reference_rate: float = 0.05  # EMA rate of the usual contrast / sharpness / length from good frames
 
     # -- the tip (electrode beyond the torch body) ---------------------------------------------------

@@ -1001,6 +1001,15 @@ class SilhouetteTracker:
                 worse(0.3, "features_lost")
         if not st.have and c.score < 0.3:
             worse(0.4, "ambiguous")
+        elif st.have and st.misses >= s.max_misses and c.score < s.anchor_score:
+            # found again after a loss, but scoring too weakly to anchor the region of interest
+            # (shape, place, direction unlike the torch it was): a weak candidate needs
+            # stronger evidence — the straightness tolerances tightened (hysteresis: a
+            # tighter gate to acquire than to keep); a torch turned toward the camera shows
+            # an outline nearly straight yet off the axis
+            k = s.reacquire_tol_frac
+            if dis > k * math.radians(s.max_disagreement_deg) or not diag["edge_fit_rms_px"] <= k * s.max_edge_rms_px:
+                worse(0.4, "ambiguous")
         q = min(q, 0.5 + 0.5 * min(1.0, c.score / 0.3)) if q >= 0.5 else q
         return q, reason if q < 0.5 else ""
 
