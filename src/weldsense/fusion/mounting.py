@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry import quaternion as quat
+from .time_offset import gyro_integral
 
 
 @dataclass
@@ -55,8 +56,6 @@ def mounting_from_poses(t, gyr, poses, baseline_s=0.2, interval_mean=True) -> Mo
     """
     from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation
-
-    from .time_offset import gyro_integral
 
     G = gyro_integral(t, gyr, interval_mean)
     wT, wS = [], []

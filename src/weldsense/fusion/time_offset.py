@@ -153,13 +153,14 @@ def _huber_rho(u, k=HUBER_K):
     return np.where(a <= k, 0.5 * u * u, k * a - 0.5 * k * k)
 
 
-def _cost(tau, t_imu, G, ta, tb, dsig, win, robust=True, n_irls=4):
-    r"""Σ_windows Σ_pairs σ_w² ρ(r/σ_w): the Huber cost of the window fits at offset τ.
+def _cost(tau, t_imu, G, ta, tb, dsig, win, n_irls=4):
+    r"""Σ_windows Σ_pairs σ_w² ρ(r/σ_w): the Huber cost of the window fits at offset τ
+    (the numpy reference of the compiled :func:`_cost_nb` the search runs).
 
     r = Δsig − X c_w with X = [ΔG(τ), Δt]; c_w by iteratively reweighted least squares
     (weights w = min(1, k σ_w / |r|), σ_w = 1.4826 MAD(r) re-estimated every pass), so a
     frame whose angle jumped (a mis-detection that still passed the quality test) pulls
-    the fit with a bounded force instead of a squared one.  robust=False: plain SSR.
+    the fit with a bounded force instead of a squared one.
     """
     Ga = np.column_stack([np.interp(ta - tau, t_imu, G[:, i]) for i in range(3)])
     Gb = np.column_stack([np.interp(tb - tau, t_imu, G[:, i]) for i in range(3)])
@@ -170,9 +171,6 @@ def _cost(tau, t_imu, G, ta, tb, dsig, win, robust=True, n_irls=4):
         Yi = dsig[idx]
         coef, *_ = np.linalg.lstsq(Xi, Yi, rcond=None)
         r = Yi - Xi @ coef
-        if not robust:
-            total += float(np.sum(r * r))
-            continue
         for _ in range(n_irls):
             sig = 1.4826 * float(np.median(np.abs(r))) + 1e-12
             w = np.minimum(1.0, HUBER_K * sig / (np.abs(r) + 1e-300))
@@ -186,7 +184,7 @@ def _cost(tau, t_imu, G, ta, tb, dsig, win, robust=True, n_irls=4):
 
 @njit(cache=True, nogil=True)
 def _cost_nb(tau, t_imu, G, ta, tb, dsig, w0, w1, n_irls):
-    """:func:`_cost` (robust) compiled: the same window fits, windows as index ranges
+    """:func:`_cost` compiled: the same window fits, windows as index ranges
     [w0[j], w1[j]) of the pairs (sorted by t_a); releases the GIL (the live processor runs
     it beside the tracker).  tests/test_fusion_time_offset.py checks both agree."""
     n, m = dsig.shape

@@ -98,9 +98,9 @@ def electrode_geometry(settings: TrackerSettings, rig=None) -> tuple[float, floa
     process = str(getattr(rig, "process", "GTAW") or "GTAW").upper()
     base = ELECTRODE_DEFAULTS.get(process, ELECTRODE_DEFAULTS["GTAW"])
     el = getattr(rig, "electrode", None)
-    out = []
-    for i, (mine, key) in enumerate(((settings.electrode_radius_m, "radius_m"), (settings.electrode_point_m, "point_m"),
-                                     (settings.electrode_max_m, "stickout_max_m"))):
-        given = getattr(el, key, None) if el is not None else None
-        out.append(float(mine if mine is not None else given if given is not None else base[i]))
-    return out[0], out[1], out[2]
+
+    def pick(mine, key, usual):
+        return float(next(v for v in (mine, getattr(el, key, None), usual) if v is not None))
+
+    return (pick(settings.electrode_radius_m, "radius_m", base[0]), pick(settings.electrode_point_m, "point_m", base[1]),
+            pick(settings.electrode_max_m, "stickout_max_m", base[2]))

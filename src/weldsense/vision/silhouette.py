@@ -961,8 +961,12 @@ class SilhouetteTracker:
             worse(0.3, "occlusion" if width < exp_w else "features_lost")
         sw, ed, mo = diag["sweep_angle_rad"], diag["edges_angle_rad"], diag["moments_angle_rad"]
         dis = abs(_wrap(sw - ed)) if math.isfinite(sw) and math.isfinite(ed) else math.pi
-        straight = (dis <= math.radians(s.max_disagreement_deg) and math.isfinite(ed)
-                    and diag["edge_fit_rms_px"] <= s.max_edge_rms_px)
+        diag["axis_disagreement_rad"] = float(dis)
+        # V9 shows as disagreement: the sweep line and the edge fit agree (bent: they do not),
+        # and the edges are straight lines (rough: they are not — a glove, glare)
+        bent = dis > math.radians(s.max_disagreement_deg)
+        rough = not (math.isfinite(ed) and diag["edge_fit_rms_px"] <= s.max_edge_rms_px)
+        straight = not bent and not rough
         # the torch's own outline: two straight edges, its expected width
         outline = bool(straight and exp_w and abs(math.log(max(width, 1e-6) / exp_w)) < math.log1p(s.cut_width_tol))
         # short: seen end-on (the axis is lost, V9) — or cut by a glove or a hand that has slid
@@ -986,14 +990,13 @@ class SilhouetteTracker:
                     # change is learned (never while the torch is lost: a turn toward the camera
                     # shows a straight outline off the axis)
                     st.ref_length += s.reference_rate * (vis_len - st.ref_length)
-        # the axis estimators must agree (V9 shows as disagreement): sweep line and edge fit
-        # closely, the moments (biased by cut ends) loosely
-        diag["axis_disagreement_rad"] = float(dis)
-        if dis > math.radians(s.max_disagreement_deg):
+        # the axis estimators must agree: sweep line and edge fit closely, the moments (biased
+        # by cut ends) loosely
+        if bent:
             worse(0.3, "features_lost")
         if not math.isfinite(mo) or abs(_wrap(mo - angle)) > math.radians(3 * s.max_disagreement_deg):
             worse(0.3, "features_lost")
-        if not math.isfinite(diag["edges_angle_rad"]) or not diag["edge_fit_rms_px"] <= s.max_edge_rms_px:
+        if rough:
             worse(0.35, "features_lost")
         if st.have and st.misses == 0:
             jump = abs(_wrap(angle - st.angle))
