@@ -187,19 +187,15 @@ class _Recorder:
             time.sleep(0.001)
 
     def _items(self):
+        """The queued items in order; while the queue is empty, a ("tick",) whenever the rows
+        written were last flushed more than 0.2 s ago (so they reach the OS while idle)."""
         q = self.q
-        idle = 0.0
         while True:
             if q:
-                idle = 0.0
                 yield q.popleft()
             else:
                 time.sleep(0.005)
-                idle += 0.005
-                if idle >= 0.2:
-                    idle = 0.0
-                    yield ("tick",)
-                elif time.monotonic() - self._last_flush > 0.2:
+                if time.monotonic() - self._last_flush > 0.2:
                     yield ("tick",)
 
     def _run(self) -> None:
