@@ -56,11 +56,14 @@ def test_mounting_from_marker_poses(seed):
     assert err < 2.0
 
 
-def test_time_offset_dropouts_real_tracker(sim_session):
-    """Frames lost to flashes/occlusion/smoke: only good, adjacent frames count, τ ≥ 0."""
+@pytest.mark.parametrize("seed", [2, 5])
+def test_time_offset_dropouts_real_tracker(sim_session, seed):
+    """Frames lost to flashes/occlusion/smoke: only good, adjacent frames count, τ ≥ 0.
+    Seed 5: the filter's curve (few frames used) sits 100 ms off; the cross-correlation,
+    sharp there, must win."""
     from weldsense.pipeline import process
 
-    path = sim_session("dropouts", seed=2, duration_s=14.0)
+    path = sim_session("dropouts", seed=seed, duration_s=14.0)
     truth = yaml.safe_load((path / "sim_truth.yaml").read_text())["camera"]["latency_s"]
     sm = process(load_session(path)).summary
     assert sm["time_offset_s"] >= 0.0
@@ -72,6 +75,32 @@ def test_time_offset_dropouts_real_tracker(sim_session):
     if sm["time_offset_confident"]:
         assert err < 0.003, sm["time_offset_method"]
     assert 0.0 <= sm["time_offset_filter_used_fraction"] <= 1.0
+    se = sm["time_offset_crosscorr_std_s"]
+    assert se is None or se > 0.0
+
+
+def test_standard_errors_closed_form():
+    """The jackknife over windows and the curvature's Gauss–Newton error, on costs whose
+    answers are known in closed form."""
+    from weldsense.fusion.time_offset import curvature_std, jackknife_std
+
+    taus = np.arange(0.0, 0.1, 0.001)
+    # equal parabolas per window: the summed minimum is the mean of the window minima, and
+    # the jackknife of a mean is the sample std / √W
+    m = np.array([0.040, 0.043, 0.047, 0.041, 0.044])
+    per = (taus[:, None] - m[None, :]) ** 2
+    assert jackknife_std(taus, per) == pytest.approx(np.std(m, ddof=1) / np.sqrt(len(m)), rel=1e-6)
+    assert jackknife_std(taus, per[:, :2]) == np.inf  # two windows: no error estimate
+    # y = τ x + ε: J(τ) = ½ Σ (y − τ x)², Var(τ̂) = σ̂² / Σx², σ̂² = Σ r² / (n − 1)
+    rng = np.random.default_rng(5)
+    x = rng.normal(0.0, 30.0, 400)
+    y = 0.05 * x + rng.normal(0.0, 0.2, 400)
+    J = np.array([0.5 * np.sum((y - tau * x) ** 2) for tau in taus])
+    t_hat = np.sum(x * y) / np.sum(x * x)
+    want = np.sqrt(np.sum((y - t_hat * x) ** 2) / 399 / np.sum(x * x))
+    assert curvature_std(taus, J, int(np.argmin(J)), 400, 1) == pytest.approx(want, rel=0.02)
+    assert curvature_std(taus, -J, int(np.argmin(-J)), 400, 1) == np.inf  # not a minimum
+
 
 
 def test_ambiguity_flags_two_equal_minima_and_flat_curves():
@@ -141,8 +170,16 @@ def test_choice_of_offset_trusts_the_cross_correlation_only_where_the_filter_agr
     # the filter used most frames: its curve decides
     assert choose_time_offset(0.048, 0.8, 0.161, 0.9, False) == (0.048, "filter innovations", True)
     # vision mostly lost: a clear cross-correlation that agrees with the filter's curve is used ...
-    tau, method, confident = choose_time_offset(0.046, 0.3, 0.049, 0.5, False)
+    tau, method, confident = choose_time_offset(0.046, 0.3, 0.049, 0.5, False, 0.001)
     assert (tau, confident) == (0.049, True) and method == "cross-correlation"
-    # ... one that does not (161 vs 43 ms: one of them is wrong) is not, and nothing is confident
-    tau, method, confident = choose_time_offset(0.043, 0.3, 0.161, 0.5, False)
+    # ... one that does not (161 vs 43 ms: one of them is wrong) and is vague is not, and
+    # nothing is confident
+    tau, method, confident = choose_time_offset(0.043, 0.3, 0.161, 0.5, False, 0.02)
     assert (tau, confident) == (0.043, False) and "uncertain" in method
+    # a sharp one that disagrees outweighs a filter that used few frames
+    tau, method, confident = choose_time_offset(0.15, 0.3, 0.05, 0.8, False, 0.0008)
+    assert (tau, confident) == (0.05, True) and method == "cross-correlation"
+    # agreeing but vague, or of unknown error: used, said uncertain
+    tau, method, confident = choose_time_offset(0.052, 0.3, 0.05, 0.8, False, 0.003)
+    assert tau == 0.05 and not confident and "standard error 3.0 ms" in method
+    assert choose_time_offset(0.052, 0.3, 0.05, 0.8, False)[1:] == ("cross-correlation (standard error unknown: uncertain)", False)

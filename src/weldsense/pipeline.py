@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -168,6 +169,7 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
         diagnostics["time_offset_curve"] = to.cost_curve
         summary["time_offset_quality"] = to.quality
         summary["time_offset_ambiguous"] = to.ambiguous
+        summary["time_offset_crosscorr_std_s"] = to.std_s if math.isfinite(to.std_s) else None
     # mounting -----------------------------------------------------------------------------------
     given = _given_mounting(session)
     L_torch = float(session.rig.torch_length_m)
@@ -268,7 +270,8 @@ def _choose_time_offset(settings, geo, t, gyr, acc, frames, to, cc_offset, summa
     # with vision mostly lost its innovations are recovery transients, not timing
     used = float(curve[int(np.nanargmin(curve[:, 1])), 2]) if tau is not None else 0.0
     summary["time_offset_filter_used_fraction"] = used
-    tau, method, confident = choose_time_offset(tau, used, cc_offset, summary.get("time_offset_quality", 0.0), to.ambiguous)
+    tau, method, confident = choose_time_offset(tau, used, cc_offset, summary.get("time_offset_quality", 0.0), to.ambiguous,
+                                                to.std_s, confident_std_s=settings.time_offset_confident_std_s)
     summary["time_offset_method"] = method
     summary["time_offset_confident"] = confident
     return 0.0 if tau is None else tau  # None: no information in the data, say so rather than guess
@@ -873,7 +876,8 @@ class LiveProcessor:
             used = float(curve[int(np.nanargmin(curve[:, 1])), 2]) if tau_f is not None else 0.0
             refined = (tau_f, used)
         if refined is not None:  # the choice of process()
-            tau_c, method_c, _ = choose_time_offset(refined[0], refined[1], to.offset_s, to.quality, to.ambiguous)
+            tau_c, method_c, _ = choose_time_offset(refined[0], refined[1], to.offset_s, to.quality, to.ambiguous, to.std_s,
+                                                    confident_std_s=self.settings.time_offset_confident_std_s)
             if tau_c is not None:
                 tau, method = tau_c, method_c
         elif cc_ok:  # before the filter search's segment is complete: the cross-correlation
@@ -983,7 +987,6 @@ class LiveProcessor:
 
 
 # the live part's own imports (the top of the module is process()'s)
-import math  # noqa: E402
 from bisect import insort  # noqa: E402
 
 _FLAG_BIT = {name: i for i, name in enumerate(FLAG_NAMES)}

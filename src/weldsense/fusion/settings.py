@@ -138,6 +138,9 @@ class FusionSettings:
     Time offset:
 
     * ``max_time_offset_s`` — the search range of the camera–IMU offset, s (0.2).
+    * ``time_offset_confident_std_s`` — the cross-correlation's offset is called confident
+      only when its standard error (the larger of the curvature's and the windows'
+      jackknife, :attr:`TimeOffset.std_s`) is at most this, s (0.0015: a 2 σ claim of 3 ms).
 
     Outputs:
 
@@ -188,6 +191,7 @@ class FusionSettings:
     gyro_range: float = 34.9
     acc_range: float = 156.9
     max_time_offset_s: float = 0.2
+    time_offset_confident_std_s: float = 0.0015
     speed_window_s: float = 0.5
 
     def __post_init__(self):

@@ -23,10 +23,14 @@ Robustness (the ``dropouts`` scenario: most frames lost to flash, occlusion, smo
 * the search range is physical: a stamp is the frame's *arrival* time on the IMU
   clock, so the capture is earlier, never later — τ ∈ [0, max_offset_s] (0.2 s by
   default; no camera link we know of delivers later than 0.3 s);
-* a confidence measure: ``quality`` (depth of the minimum) and ``ambiguous`` (an F
+* a confidence measure: ``quality`` (depth of the minimum), ``ambiguous`` (an F
   test of the best minimum against the best other one two frame intervals away; a
-  periodic weave makes the cost periodic too).  The pipeline reports an ambiguous or
-  flat curve in ``time_offset_method``/``time_offset_confident`` instead of trusting it.
+  periodic weave makes the cost periodic too) and ``std_s``, the standard error: the
+  larger of the curvature's (Gauss–Newton, :func:`curvature_std`) and the
+  delete-one-window jackknife's (:func:`jackknife_std`; windows that disagree, the
+  error that remains once the frame noise has averaged out).  The pipeline reports an
+  ambiguous, flat or vague curve in ``time_offset_method``/``time_offset_confident``
+  instead of trusting it.
 """
 
 from __future__ import annotations
@@ -45,6 +49,7 @@ class TimeOffset:
     n_pairs: int
     quality: float  # 1 − residual at the optimum / residual far from it (0 = no information)
     ambiguous: bool = False  # another, separate minimum of the cost is nearly as deep
+    std_s: float = math.inf  # standard error of offset_s (s), from the cost's curvature
 
 
 def _second_minimum(taus, costs, sep_s):
@@ -183,10 +188,11 @@ def _cost(tau, t_imu, G, ta, tb, dsig, win, n_irls=4):
 
 
 @njit(cache=True, nogil=True)
-def _cost_nb(tau, t_imu, G, ta, tb, dsig, w0, w1, n_irls):
+def _cost_nb(tau, t_imu, G, ta, tb, dsig, w0, w1, n_irls, per=None):
     """:func:`_cost` compiled: the same window fits, windows as index ranges
     [w0[j], w1[j]) of the pairs (sorted by t_a); releases the GIL (the live processor runs
-    it beside the tracker).  tests/test_fusion_time_offset.py checks both agree."""
+    it beside the tracker).  ``per`` (len(w0),), if given, receives each window's cost.
+    tests/test_fusion_time_offset.py checks both agree."""
     n, m = dsig.shape
     X = np.empty((n, 4))
     for k in range(3):
@@ -210,11 +216,15 @@ def _cost_nb(tau, t_imu, G, ta, tb, dsig, w0, w1, n_irls):
             coef = np.linalg.lstsq(Xi * sw, Yi * sw, rc)[0]
             r = Yi - Xi @ coef
         sig = 1.4826 * np.median(np.abs(r)) + 1e-12
+        cw = 0.0
         for i in range(r.shape[0]):
             for c in range(m):
                 u = abs(r[i, c]) / sig
                 rho = 0.5 * u * u if u <= HUBER_K else HUBER_K * u - 0.5 * HUBER_K * HUBER_K
-                total += sig * sig * rho
+                cw += sig * sig * rho
+        if per is not None:
+            per[j] = cw
+        total += cw
     return total
 
 
@@ -250,14 +260,10 @@ def estimate_time_offset(t_imu, gyr, observations, max_offset_s=0.2, window_s=4.
         return _cost_nb(float(x), t_imu, G, ta, tb, dsig, w0, w1, 4)
 
     taus = np.arange(min_offset_s, max_offset_s + 1e-12, 0.001)
-    costs = np.array([cost(x) for x in taus]) / sst
+    per = np.empty((len(taus), len(w0)))
+    costs = np.array([_cost_nb(float(x), t_imu, G, ta, tb, dsig, w0, w1, 4, per[k]) for k, x in enumerate(taus)]) / sst
     i = int(np.argmin(costs))
-    tau = float(taus[i])
-    if 0 < i < len(taus) - 1:
-        y0, y1, y2 = costs[i - 1], costs[i], costs[i + 1]
-        den = y0 - 2 * y1 + y2
-        if den > 0:
-            tau = float(taus[i] + 0.5 * (y0 - y2) / den * 0.001)
+    tau = _grid_argmin(taus, costs)
     res = minimize_scalar(
         cost,
         bounds=(tau - 0.002, tau + 0.002),
@@ -272,8 +278,66 @@ def estimate_time_offset(t_imu, gyr, observations, max_offset_s=0.2, window_s=4.
     # neighbouring increments share a frame, so only about half of them are independent
     sep = 2.0 * float(np.median(tb - ta))
     n_par = len(win) * 4 * dsig.shape[1]  # (c, β) per window and signal component
-    amb = is_ambiguous(taus, costs, 0.5 * len(ta) * dsig.shape[1], n_par, sep_s=sep)
-    return TimeOffset(tau, np.column_stack([taus, costs]), int(len(ta)), q, bool(amb))
+    n_eff = 0.5 * len(ta) * dsig.shape[1]
+    amb = is_ambiguous(taus, costs, n_eff, n_par, sep_s=sep)
+    std = max(curvature_std(taus, costs * sst, i, n_eff, n_par), jackknife_std(taus, per))
+    return TimeOffset(tau, np.column_stack([taus, costs]), int(len(ta)), q, bool(amb), std)
+
+
+def _grid_argmin(taus, y):
+    """Minimum of a cost sampled on a uniform grid, refined by a parabola through its
+    neighbours."""
+    i = int(np.nanargmin(y))
+    if 0 < i < len(taus) - 1:
+        den = y[i - 1] - 2 * y[i] + y[i + 1]
+        if den > 0:
+            return float(taus[i] + 0.5 * (y[i - 1] - y[i + 1]) / den * (taus[1] - taus[0]))
+    return float(taus[i])
+
+
+def jackknife_std(taus, per):
+    r"""Delete-one-window jackknife standard error of the offset.
+
+    per (K, W): each window's cost on the grid.  τ̂₍ᵢ₎ minimises the cost without window
+    i, and
+
+        SE² = (W − 1)/W Σᵢ (τ̂₍ᵢ₎ − τ̄)²
+
+    It catches what the curvature cannot: windows that disagree about the offset (the
+    linear map of a window, the view, the motion), the error that dominates once the
+    frame noise has averaged out.  inf with fewer than 3 windows.
+    """
+    W = per.shape[1]
+    if W < 3:
+        return math.inf
+    tot = per.sum(axis=1)
+    t_i = np.array([_grid_argmin(taus, tot - per[:, j]) for j in range(W)])
+    return float(math.sqrt((W - 1) / W * np.sum((t_i - t_i.mean()) ** 2)))
+
+
+def curvature_std(taus, J, i, n_eff, n_par, half_width=3):
+    r"""Standard error of the offset from the cost's curvature at its minimum (Gauss–Newton).
+
+    The cost is J(τ) = ½ Σ r² in its quadratic core, so J'' = Σ (∂r/∂τ)² and, with the
+    residual variance σ² = 2 J_min / (n_eff − n_par) over the n_eff independent residuals,
+
+        Var(τ̂) = σ² / J''.
+
+    J'' is the second coefficient of a least-squares parabola through the grid points
+    within ``half_width`` steps of the grid minimum i (the IRLS weights make single grid
+    steps rough).  Returns inf when the curve is not convex there or too short.
+    """
+    lo, hi = max(0, i - half_width), min(len(taus), i + half_width + 1)
+    x, y = np.asarray(taus[lo:hi], float), np.asarray(J[lo:hi], float)
+    ok = np.isfinite(y)
+    dof = n_eff - n_par
+    if ok.sum() < 3 or dof <= 0:
+        return math.inf
+    a2 = float(np.polyfit(x[ok] - x[ok].mean(), y[ok], 2)[0])  # J ≈ a2 τ² + …, J'' = 2 a2
+    if not a2 > 0:
+        return math.inf
+    sigma2 = 2.0 * float(np.nanmin(y)) / dof
+    return math.sqrt(sigma2 / (2.0 * a2))
 
 
 def refine_time_offset_filter(make_estimator, t_imu, gyr, acc, frames, lo, hi, step=0.004, segment_s=30.0):
@@ -333,34 +397,35 @@ def refine_time_offset_filter(make_estimator, t_imu, gyr, acc, frames, lo, hi, s
     if not np.isfinite(costs).any():
         return None, curve
     i = int(np.nanargmin(costs))
-    tau = float(taus[i])
-    if 0 < i < len(taus) - 1:
-        y0, y1, y2 = costs[i - 1], costs[i], costs[i + 1]
-        den = y0 - 2 * y1 + y2
-        if den > 0:
-            tau = float(taus[i] + 0.5 * (y0 - y2) / den * step)
+    tau = _grid_argmin(taus, costs)
     res = minimize_scalar(cost, bounds=(max(lo, tau - step), tau + step), method="bounded", options={"xatol": 2e-4})
     if res.success and res.fun <= costs[i]:
         tau = float(res.x)
     return tau, curve
 
 
-def choose_time_offset(tau_filter, used_fraction, tau_cc, cc_quality, cc_ambiguous, min_used=0.5, min_cc_quality=0.3,
-                       agree_s=0.01):
+def choose_time_offset(tau_filter, used_fraction, tau_cc, cc_quality, cc_ambiguous, cc_std_s=math.inf, min_used=0.5,
+                       min_cc_quality=0.3, agree_s=0.01, confident_std_s=0.0015):
     """The offset to use, from the filter-innovation search and the cross-correlation.
 
     The filter's curve is trusted when the filter used at least ``min_used`` of the frames
     near its optimum (with vision mostly lost its innovations are recovery transients, not
     timing); else the cross-correlation when its quality is at least ``min_cc_quality`` and
-    it agrees with the filter's curve within ``agree_s`` (two estimates of one delay that
-    disagree by a third of a frame say the data cannot tell); else the filter's, flagged
-    uncertain.  Returns (τ or None, method, confident).
+    either agrees with the filter's curve within ``agree_s`` or its standard error
+    ``cc_std_s`` is at most ``confident_std_s`` (the filter's innovations, with most frames
+    lost, are recovery transients: a sharp cross-correlation outweighs them, a vague one
+    that disagrees says the data cannot tell); else the filter's, flagged uncertain.  The
+    cross-correlation is confident when it is not ambiguous and its standard error is at
+    most ``confident_std_s``.  Returns (τ or None, method, confident).
     """
     if tau_filter is not None and used_fraction >= min_used:
         return float(tau_filter), "filter innovations", True
     agree = tau_filter is None or tau_cc is None or abs(float(tau_cc) - float(tau_filter)) <= agree_s
-    if tau_cc is not None and cc_quality >= min_cc_quality and agree:
-        return float(tau_cc), "cross-correlation" + (" (ambiguous: several minima)" if cc_ambiguous else ""), not cc_ambiguous
+    if tau_cc is not None and cc_quality >= min_cc_quality and (agree or cc_std_s <= confident_std_s):
+        confident = not cc_ambiguous and cc_std_s <= confident_std_s
+        se = f"{1e3 * cc_std_s:.1f} ms" if math.isfinite(cc_std_s) else "unknown"
+        why = " (ambiguous: several minima)" if cc_ambiguous else ("" if confident else f" (standard error {se}: uncertain)")
+        return float(tau_cc), "cross-correlation" + why, confident
     if tau_filter is not None:
         return float(tau_filter), "filter innovations (few frames used: uncertain)", False
     return None, "none (too few good frames with motion)", False

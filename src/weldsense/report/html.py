@@ -284,8 +284,11 @@ def render(summary: dict, df, diag=(None, None)) -> str:
             w(
                 f"<tr><td>Sensor health: {_esc(k.replace('_', ' '))}</td><td>{num(s, 'sensor_health.' + k, '{:.1f}')}</td></tr>"
             )
+    how = s.get("time_offset_method")
+    sure = s.get("time_offset_confident", True) or "uncertain" in (how or "")
+    how = f" ({_esc(how)}{'' if sure else ', uncertain'})" if how else ""
     w(
-        f"<tr><td>Camera–IMU time offset [ms]</td><td>{num(s, 'time_offset_s', '{:.1f}', 1000.0)}</td></tr>"
+        f"<tr><td>Camera–IMU time offset [ms]</td><td>{num(s, 'time_offset_s', '{:.1f}', 1000.0)}{how}</td></tr>"
     )
     gb = _fmt_bias(
         s.get("gyro_bias_rad_s") if s.get("gyro_bias_rad_s") is not None else s.get("gyro_bias")
