@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from vision_scene import render, side_camera
+from vision_scene import render, side_camera, torch_points
 from weldsense.session.model import Rig
 from weldsense.vision import GOOD_QUALITY, CameraModel, Observation, TorchTracker, TrackerSettings
 from weldsense.vision import kernels as K
@@ -340,3 +340,30 @@ def test_electrode_geometry_from_settings_then_rig_then_process():
     rig = Rig(process="GTAW", electrode=ElectrodeSpec(radius_m=0.0008, point_m=None, stickout_max_m=0.01))
     assert electrode_geometry(TrackerSettings(), rig) == (0.0008, ELECTRODE_DEFAULTS["GTAW"][1], 0.01)
     assert electrode_geometry(TrackerSettings(electrode_point_m=0.0), rig) == (0.0008, 0.0, 0.01)
+
+
+def test_a_glove_over_one_end_does_not_turn_the_axis(cam):
+    """A glove's edge over the handle widens the torch's outline near one end: the edge fit
+    over the middle turns by a third of a degree while staying within the straightness
+    tolerance; the clear half's fit keeps the axis (tracked torch only)."""
+    tip_W, travel, r_px = (0.03, 0, 0.003), 12.0, 15.2
+    tip, tail = torch_points(tip_W, travel)
+    uv_tip, uv_tail = cam.project(np.vstack([tip, tail]))
+    length = np.linalg.norm(uv_tip - uv_tail)
+    e = (uv_tip - uv_tail) / length
+    n = np.array([-e[1], e[0]])
+
+    def glove(big, ss):
+        # a dark wedge along one edge from 10 % to 45 % of the way to the tip, 0 -> 4 px proud
+        s = np.linspace(0.10, 0.45, 30)
+        outer = [uv_tail + si * length * e + (r_px + 4.0 * (si - 0.10) / 0.35) * n for si in s]
+        inner = [uv_tail + si * length * e + (r_px - 3.0) * n for si in s[::-1]]
+        cv2.fillPoly(big, [np.round(np.array(outer + inner) * ss * 8).astype(np.int32)], 45.0, lineType=cv2.LINE_8, shift=3)
+
+    rng = np.random.default_rng(8)
+    frames = [render(cam, tip_W, travel, rng=rng) for _ in range(3)]
+    frames += [render(cam, tip_W, travel, rng=rng, extra=glove) for _ in range(4)]
+    _, obs = _run(cam, frames)
+    for o, (_, truth) in zip(obs[3:], frames[3:], strict=True):
+        assert o.is_good
+        assert abs(_angdiff(o.angle_rad, truth["angle_rad"])) < 0.15  # the whole middle's fit: 0.33°

@@ -71,7 +71,11 @@ threshold first):
    ====  =====================================================  ===========================
 
    *Tip-good* (:attr:`Observation.tip_is_good`) is a good frame with ``tip_sigma_px`` <=
-   ``TIP_GOOD_SIGMA_PX`` (1 px): in practice the first two rows.
+   ``TIP_GOOD_SIGMA_PX`` (1 px): in practice the first two rows.  These σ are *along*
+   the axis, where the tip's place is uncertain; *across* it the tip lies on the fitted
+   midline, known far better whatever the source: ``tip_sigma_across_px`` (the line
+   fit's prediction error at the tip, at least 0.1 px) — the fusion weighs the two
+   directions apart.
 8. Quality (honest, see :mod:`weldsense.vision.observation`): flash (saturated
    fraction of the frame, jump of its mean level), smoke (contrast or V4 edge
    sharpness lost against their usual values, or contrast at the noise), occlusion and
@@ -127,7 +131,8 @@ class TrackerState:
     tail: tuple = (0.0, 0.0)
     angle: float = 0.0  # rad, last good axis angle (tail -> tip)
     polarity: str = ""  # "bright" | "dark" | ""
-    misses: int = 0
+    misses: int = 0  # frames since the torch was last found (good, or flagged yet scoring anchor_score)
+    last_good: bool = False  # the last frame's observation was good (tracked without a break)
     ref_contrast: float = 0.0  # usual |object - background| grey levels
     ref_edge: float = 0.0  # usual boundary gradient
     ref_length: float = 0.0  # usual visible length (px)
@@ -140,6 +145,7 @@ class TrackerState:
     tip_offset: float = 0.0  # learned distance (px) from the silhouette's end to the tip along the axis
     tip_n: int = 0  # rod measurements behind tip_offset
     ref_score: float = 0.0  # usual shape/continuity score of the torch's blob
+    ref_fit_rms: float = 0.0  # px, usual residual of the (used) edge fit
     tip_elec: bool = False  # tip_offset includes a seen electrode
     elec_offset: float = 0.0  # px, tracked distance from the silhouette's end to the seen electrode's end
     elec_var: float = 0.0  # px², EMA of its squared innovations
@@ -337,6 +343,7 @@ class SilhouetteTracker:
             x0, y0, w, h, full = self._roi(wide=True)
             self._to_gray(x0, y0, w, h)
             obs = self._search(t, x0, y0, w, h)
+        st.last_good = obs is not None and obs.is_good
         if obs is None:
             st.misses += 1
             return None
@@ -599,10 +606,12 @@ class SilhouetteTracker:
         # gloves, hoses and the cup, the long edges are not)
         half = 0.5 * c.width + 6.0
         span = e_pos + e_neg
-        fa, fb, fk, frms, fwidth, v_in, v_out = kernels.midline_fit(
-            blur, c.cx, c.cy, ux, uy, -e_neg + 0.15 * span, e_pos - 0.15 * span, 24, half, thr, dark, 4.0,
-            self._fitbuf,
-        )
+        f_lo, f_hi = -e_neg + 0.15 * span, e_pos - 0.15 * span
+        fit_ext = (e_neg, span)  # the fit's frame: from −e_neg (the −axis end) over span
+        fit = kernels.midline_fit(blur, c.cx, c.cy, ux, uy, f_lo, f_hi, 24, half, thr, dark, 4.0, self._fitbuf)
+        if st.last_good:
+            fit, f_lo, f_hi = self._fit_clear_half(blur, c, ux, uy, e_pos, e_neg, half, thr, dark, fit, f_lo, f_hi)
+        fa, fb, fk, frms, fwidth, v_in, v_out = fit
         th_edge = float("nan")
         cx, cy = c.cx, c.cy
         if fk >= 6 and math.isfinite(frms):
@@ -805,6 +814,19 @@ class SilhouetteTracker:
                 span = max(0.0, (self.exp_length or st.ref_length or vis_len) - vis_len) + e_max
             tip_sigma, tip_q = max(s.blur_sigma, e_max, span / math.sqrt(3.0)), 0.1
         tip = (end[0] + tip_off * e[0], end[1] + tip_off * e[1])
+        # across the axis the tip lies on the fitted midline: its lateral std at the tip's
+        # station s_T is the line fit's prediction error from stations spread evenly over
+        # [s₀, s₁] (mean s̄, Σ(s − s̄)² = n (s₁ − s₀)² / 12) with the station scatter rms.
+        # The stations' errors are not independent (the background's texture and the blur
+        # move neighbouring edges alike), so they are not averaged (n = 1), with a floor of
+        # a tenth of a pixel (the edges' sub-pixel interpolation):
+        #     σ_⊥² = rms² (1 + 12 (s_T − s̄)² / (s₁ − s₀)²)
+        s_t = (tip[0] - x0 - c.cx) * ux + (tip[1] - y0 - c.cy) * uy
+        if fk >= 2 and math.isfinite(frms) and f_hi > f_lo:
+            lever = 12.0 * (s_t - 0.5 * (f_lo + f_hi)) ** 2 / (f_hi - f_lo) ** 2
+            tip_sigma_across = math.hypot(frms * math.sqrt(1.0 + lever), 0.1)
+        else:
+            tip_sigma_across = tip_sigma
         # (every second row: means over a long boundary, compared with their own usual values)
         edge, inner, outer = kernels.boundary_gradient(blur, labels, c.lab, c.x0, c.y0, c.w, c.h, 2)
         # contrast against the immediate surround (pixels just outside the boundary sit
@@ -815,6 +837,9 @@ class SilhouetteTracker:
             sweep_angle_rad=_directed(th_sweep, e),
             edges_angle_rad=_directed(th_edge, e),
             edge_fit_rms_px=float(frms),
+            # the edge fit's stations along the axis, as fractions of the visible length from
+            # the tail (0.15-0.85: the middle; one half of it when the other was bent)
+            edge_fit_range=_fit_range(f_lo, f_hi, *fit_ext, sgn),
             sweep_min_count=float(fmin),
             blob_area_px=c.area,
             length_px=float(vis_len),
@@ -839,6 +864,8 @@ class SilhouetteTracker:
             # glare's centre; "offset": the learned distance beyond the silhouette)
             tip_observed=tip_src == "rod",
             tip_sigma_px=float(tip_sigma),
+            # 1 σ (px) across the axis: the fitted midline's (the tip σ above is along it)
+            tip_sigma_across_px=float(min(tip_sigma_across, tip_sigma)),
             # 1: the electrode's end seen (0.8: tracked); 0.5: the body's end only; <= 0.3: the
             # tip is placed, not seen (fusion down-weights the tip by this and by
             # tip_sigma_px, independently of ``quality``); see the module docstring
@@ -868,6 +895,32 @@ class SilhouetteTracker:
             if tip_src == "rod" and elec > 0:
                 st.tip_elec = True
         return obs
+
+    def _fit_clear_half(self, blur, c, ux, uy, e_pos, e_neg, half, thr, dark, fit, lo, hi):
+        """The edge fit over the middle 70 % (``fit``), or over one half of it where the other
+        half's edges are bent (a torch tracked without a break only).
+
+        Something lying on one end of the torch bends its edges there: a glove's fingers over
+        the handle, the arc's halo brightening the body's lower part.  The bend turns the
+        whole fit by a few tenths of a degree, often within the straightness tolerance.  Each
+        half is fit alone; the straighter is used when its residual is at most half the
+        whole's and within the tolerance (the whole is then no line, that half is).  Fewer
+        stations (the angle's noise grows about 2.8x), but the torch's own straight edges; a
+        blob bent as a whole stays rough in both halves, and flagged.  Tried only when the
+        whole's residual is above twice its usual value (learned from the fits used), so a
+        clean torch keeps all its stations.  Returns (fit, its range along the axis).
+        """
+        ref = self.state.ref_fit_rms
+        best = (fit, lo, hi)
+        if not math.isfinite(fit[3]) or not (ref > 0 and fit[3] > 2.0 * ref):
+            return best
+        span = e_pos + e_neg
+        need = min(self.s.max_edge_rms_px, 0.5 * fit[3])
+        for h0, h1 in ((-e_neg + 0.15 * span, -e_neg + 0.55 * span), (e_pos - 0.55 * span, e_pos - 0.15 * span)):
+            refit = kernels.midline_fit(blur, c.cx, c.cy, ux, uy, h0, h1, 24, half, thr, dark, 4.0, self._fitbuf)
+            if refit[2] >= 6 and refit[3] <= need and not refit[3] >= best[0][3]:
+                best = (refit, h0, h1)
+        return best
 
     def _electrode_r_px(self):
         """The electrode's radius in px at the side plane (from settings, metres), >= 0.5 px."""
@@ -963,16 +1016,23 @@ class SilhouetteTracker:
         dis = abs(_wrap(sw - ed)) if math.isfinite(sw) and math.isfinite(ed) else math.pi
         diag["axis_disagreement_rad"] = float(dis)
         # V9 shows as disagreement: the sweep line and the edge fit agree (bent: they do not),
-        # and the edges are straight lines (rough: they are not — a glove, glare)
-        bent = dis > math.radians(s.max_disagreement_deg)
+        # and the edges are straight lines (rough: they are not — a glove, glare).  The arc's
+        # glare eats the silhouette's end unevenly, which turns the whole-blob estimators
+        # (sweep line, moments) by a few degrees while the edge fit over the blob's middle is
+        # untouched: under glare at the tip the sweep line is held to the moments' looser bound
+        tol = s.max_disagreement_deg * (3.0 if diag["glare_at_tip"] else 1.0)
+        bent = dis > math.radians(tol)
         rough = not (math.isfinite(ed) and diag["edge_fit_rms_px"] <= s.max_edge_rms_px)
         straight = not bent and not rough
         # the torch's own outline: two straight edges, its expected width
         outline = bool(straight and exp_w and abs(math.log(max(width, 1e-6) / exp_w)) < math.log1p(s.cut_width_tol))
         # short: seen end-on (the axis is lost, V9) — or cut by a glove or a hand that has slid
         # down the handle, its outline still showing the axis over at least
-        # min_cut_elongation widths (measured, but with less weight)
-        cut = outline and ratio <= 1.0 / s.min_cut_elongation
+        # min_cut_elongation widths (measured, but with less weight).  Only while the torch
+        # was found in the last frame: a short straight piece found after a loss (the handle
+        # between the glove and the IMU box, the hose) has the torch's width and direction,
+        # not its place
+        cut = outline and ratio <= 1.0 / s.min_cut_elongation and st.have and st.misses == 0
         if ratio > 1.0 / s.min_elongation:
             worse(s.cut_quality if cut else 0.1, "occlusion" if cut else "features_lost")
         if st.ref_length > 0:
@@ -1052,6 +1112,8 @@ class SilhouetteTracker:
         st.polarity = pol
         st.thr = float(diag["threshold"])
         st.ref_score = ema(st.ref_score, diag["score"])
+        if math.isfinite(diag["edge_fit_rms_px"]):
+            st.ref_fit_rms = ema(st.ref_fit_rms, diag["edge_fit_rms_px"])
         if self.exp_width is None:
             self._set_open_kernel(st.ref_width)
 
@@ -1088,6 +1150,16 @@ def _hit_y0(c, d) -> np.ndarray | None:
     p = c + lam * d
     p[1] = 0.0
     return p
+
+
+def _fit_range(lo, hi, e_neg, span, sgn):
+    """The fit's stations [lo, hi] (px along the moments axis from the centroid; the blob
+    from −e_neg over span) as fractions of the length from the tail (the tip at +axis
+    when sgn > 0)."""
+    if not span > 0:
+        return (float("nan"), float("nan"))
+    a, b = (lo + e_neg) / span, (hi + e_neg) / span
+    return (float(a), float(b)) if sgn > 0 else (float(1.0 - b), float(1.0 - a))
 
 
 def lv_noise(diag):
