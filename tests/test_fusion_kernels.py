@@ -12,6 +12,7 @@ from weldsense.fusion.kernels import (
     gravity_update,
     predict_angle,
     project,
+    tip_noise_xz,
     tip_propagate,
     zero_rate_update,
 )
@@ -181,3 +182,19 @@ def test_predicted_angle_is_the_projected_axis(coeffs):
     uv = cam.project(np.vstack([tip, tip - 0.2 * a]))
     d = uv[0] - uv[1]
     assert predict_angle(coeffs, *q, *tip) == pytest.approx(np.arctan2(d[1], d[0]), abs=1e-9)
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_tip_noise_shares_along_and_across_by_the_axis_direction(seed):
+    """The silhouette tip's x / z variances equal the diagonal of the side-plane covariance
+    (numpy reference) and reduce to the isotropic case for equal stds."""
+    rng = np.random.default_rng(seed)
+    for _ in range(20):
+        a = rng.standard_normal(3)
+        a /= np.linalg.norm(a)
+        r2, s_al, s_ac = 1e-7 * rng.random(), 1e-3 * rng.random(), 1e-4 * rng.random()
+        np.testing.assert_allclose(tip_noise_xz(r2, s_al, s_ac, a[0], a[2]), ref.tip_noise_xz(r2, s_al, s_ac, a), rtol=1e-12)
+        np.testing.assert_allclose(tip_noise_xz(r2, s_al, s_al, a[0], a[2]), (r2 + s_al**2, r2 + s_al**2), rtol=1e-12)
+    # a torch upright on the side plane: its x is known across the axis, its z along it
+    rx, rz = tip_noise_xz(0.0, 2e-3, 1e-4, 0.0, -1.0)
+    assert rx == pytest.approx(1e-8) and rz == pytest.approx(4e-6)

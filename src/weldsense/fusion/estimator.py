@@ -149,7 +149,7 @@ def observation_row(ob, t_capture: float) -> np.ndarray:
     if ob.tip_W is not None:
         r[L.O_TIP : L.O_TIP + 3] = np.asarray(ob.tip_W, float).reshape(3)
     dg = getattr(ob, "diagnostics", None) or {}
-    for key, col in (("tip_sigma_px", L.O_TSIG), ("tip_quality", L.O_TQ)):
+    for key, col in (("tip_sigma_px", L.O_TSIG), ("tip_quality", L.O_TQ), ("tip_sigma_across_px", L.O_TSIG_AC)):
         v = dg.get(key)
         if v is not None and np.isfinite(float(v)):
             r[col] = float(v)

@@ -74,7 +74,9 @@ travel speed needs (feeding it made the speed RMSE 2–3× worse on every scenar
     Q = σ_a² [[Δt³/3, Δt²/2, 0], [Δt²/2, Δt, 0], [0, 0, 0]] + diag(0, 0, σ_β² Δt)
 
 A vision tip measures p directly (H = [1, 0, 0] per axis), R = σ_pos² + (σ_px Z_C / f_x)²
-with the tracker's tip std σ_px where given; silhouette tips are gated by NIS ≤ χ²₁.
+with the tracker's tip std σ_px where given — for a silhouette tip along and across the
+torch axis apart, shared between x and z by the axis direction (:func:`tip_noise_xz`);
+silhouette tips are gated by NIS ≤ χ²₁.
 
 Sensor health (X1): per sensor a 3-state hidden Markov model (good, degraded, lost),
 forward-filtered: π ← normalise(B[:, o] ⊙ Aᵀ π), with sticky A (stay = health_stay).
@@ -184,6 +186,7 @@ from .layout import (
     O_TIP,
     O_TQ,
     O_TSIG,
+    O_TSIG_AC,
     OMEGA,
     PA,
     POS_INIT,
@@ -1114,6 +1117,29 @@ def vision_step(s, c, o, d):
 
 
 @njit(cache=True)
+def tip_noise_xz(r2, s_al, s_ac, ax, az):
+    r"""Variances of a silhouette tip's x and z on the side plane (m²).
+
+    The tracker places the tip along the torch's image axis with std s_al and across it
+    with s_ac (the fitted midline: far smaller); on the side plane the axis runs along
+    d = (a_x, a_z) / |(a_x, a_z)| (a = R_WT e_z) and across along n = (−d_z, d_x), so
+
+        Σ = r² I + s_al² d dᵀ + s_ac² n nᵀ,   R_x = Σ_xx = r² + s_al² d_x² + s_ac² d_z²,
+                                               R_z = Σ_zz = r² + s_al² d_z² + s_ac² d_x²
+
+    (r² the position floor).  The tip filter updates x and z apart, each with its own
+    marginal variance (the x–z correlation (s_al² − s_ac²) d_x d_z is not used; each
+    axis's update stays consistent on its own).  A torch seen end-on (|(a_x, a_z)| <
+    0.1) gives no direction: both take s_al.
+    """
+    nn = math.hypot(ax, az)
+    if not nn > 0.1:
+        return r2 + s_al * s_al, r2 + s_al * s_al
+    dx, dz = ax / nn, az / nn
+    return r2 + s_al * s_al * dx * dx + s_ac * s_ac * dz * dz, r2 + s_al * s_al * dz * dz + s_ac * s_ac * dx * dx
+
+
+@njit(cache=True)
 def _tip_from_vision(s, c, o, kind, qf, d):
     if kind == 1:
         z0, z1, z2 = o[O_TIP], o[O_TIP + 1], o[O_TIP + 2]
@@ -1137,10 +1163,14 @@ def _tip_from_vision(s, c, o, kind, qf, d):
     r = c[C_VIS_POS] / qf
     if kind == 1:
         # the tracker's own tip std (a tip placed under the arc's glare is a guess,
-        # several px off, while its axis angle stays good): σ_m = σ_px · Z_C / f_x at
-        # the tip's depth Z_C, added in quadrature; the tip quality scales it as the
-        # frame quality does.  Tip updates are then gated per axis (NIS ≤ χ²₁).
+        # several px off along the axis, while its axis angle stays good): σ_m = σ_px ·
+        # Z_C / f_x at the tip's depth Z_C, added in quadrature; the tip quality scales it
+        # as the frame quality does.  Across the axis the tracker's own, smaller std
+        # (tip_noise_xz: x and z each get their share of both).  Tip updates are then
+        # gated per axis (NIS ≤ χ²₁).
         r2 = r * r
+        r2x = r2
+        r2z = r2
         gate = 0.0
         if c[C_TIP_SIG_PX] != 0.0:
             sp = o[O_TSIG]
@@ -1150,20 +1180,24 @@ def _tip_from_vision(s, c, o, kind, qf, d):
                 sm = sp * abs(zc) / c[C_FX]
                 if math.isfinite(tq) and tq > 0.0:
                     sm /= min(1.0, tq)
-                r2 += sm * sm
+                sa = sm
+                if math.isfinite(o[O_TSIG_AC]) and o[O_TSIG_AC] > 0.0:
+                    sa = min(sm, o[O_TSIG_AC] * abs(zc) / c[C_FX])
+                ax, ay, az = rotate_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], 0.0, 0.0, 1.0)
+                r2x, r2z = tip_noise_xz(r2, sm, sa, ax, az)
             gate = c[C_CHI1]
         # silhouette: x and z measured on the side plane; y = 0 as a soft prior (aim unobservable)
-        nx = tip_nis(s, 0, z[0], r2)
-        nz = tip_nis(s, 2, z[2], r2)
+        nx = tip_nis(s, 0, z[0], r2x)
+        nz = tip_nis(s, 2, z[2], r2z)
         if gate > 0.0 and (nx > gate or nz > gate):
             d[D_POS_INNOV] = nx
             d[D_POS_INNOV + 2] = nz
             return
         s[T_TIP] = o[O_T]
-        d[D_POS_INNOV] = tip_update_axis(s, 0, z[0], r2)
-        d[D_POS_INNOV + 2] = tip_update_axis(s, 2, z[2], r2)
+        d[D_POS_INNOV] = tip_update_axis(s, 0, z[0], r2x)
+        d[D_POS_INNOV + 2] = tip_update_axis(s, 2, z[2], r2z)
         d[D_TIP_Z], d[D_TIP_Z + 2] = z[0], z[2]
-        d[D_TIP_R], d[D_TIP_R + 2] = r2, r2
+        d[D_TIP_R], d[D_TIP_R + 2] = r2x, r2z
         d[D_POS_INNOV + 1] = tip_update_axis(s, 1, 0.0, c[C_AIM_PRIOR] ** 2)
     else:
         s[T_TIP] = o[O_T]

@@ -119,7 +119,8 @@ O_SROT = 14  # 3, rotation std (rad) from pose_cov, NaN if none
 O_SPOS = 17  # 3, translation std (m), NaN if none
 O_TSIG = 20  # tracker's tip std, px (NaN: not given)
 O_TQ = 21  # tracker's tip quality [0, 1] (NaN: not given)
-N_OBS = 22
+O_TSIG_AC = 22  # tracker's tip std across the axis, px (NaN: not given, = O_TSIG)
+N_OBS = 23
 
 # ---- per-IMU-sample output rows ---------------------------------------------------------
 R_Q = 0  # 4

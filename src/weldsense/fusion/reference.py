@@ -146,3 +146,16 @@ def tip_propagate(s, c, u, dt):
         P = s[k : k + 9].reshape(3, 3)
         s[k : k + 9] = (F @ P @ F.T + Qn).ravel()
     return s
+
+
+def tip_noise_xz(r2, s_al, s_ac, a):
+    """x and z variances of a silhouette tip: the diagonal of the side-plane covariance
+    Σ = r² I + s_al² d dᵀ + s_ac² n nᵀ built as matrices (d the torch axis on the plane,
+    n its normal; an end-on torch takes s_al both ways)."""
+    d = np.array([a[0], a[2]], float)
+    if np.linalg.norm(d) <= 0.1:
+        return r2 + s_al**2, r2 + s_al**2
+    d /= np.linalg.norm(d)
+    n = np.array([-d[1], d[0]])
+    S = r2 * np.eye(2) + s_al**2 * np.outer(d, d) + s_ac**2 * np.outer(n, n)
+    return S[0, 0], S[1, 1]

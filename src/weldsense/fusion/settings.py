@@ -75,8 +75,10 @@ class FusionSettings:
       the plane y = 0) or a guessed tip corrupts (default 0: measured worse on the
       simulator's side view, where perspective carries useful information).
     * ``tip_sigma_from_tracker`` — 1: add the tracker's per-frame tip std
-      (``Observation.diagnostics["tip_sigma_px"]``, converted to m at the tip's depth)
-      to the tip measurement noise, and gate tip updates by their NIS (default 1).
+      (``Observation.diagnostics["tip_sigma_px"]`` along the torch axis and
+      ``tip_sigma_across_px`` across it, converted to m at the tip's depth and shared
+      between x and z by the axis direction, :func:`kernels.tip_noise_xz`) to the tip
+      measurement noise, and gate tip updates by their NIS (default 1).
 
     Vision update:
 
