@@ -49,7 +49,7 @@ class TimeOffset:
     n_pairs: int
     quality: float  # 1 − residual at the optimum / residual far from it (0 = no information)
     ambiguous: bool = False  # another, separate minimum of the cost is nearly as deep
-    std_s: float = math.inf  # standard error of offset_s (s), from the cost's curvature
+    std_s: float = math.inf  # standard error of offset_s (s): curvature and window jackknife, the larger
 
 
 def _second_minimum(taus, costs, sep_s):

@@ -33,7 +33,9 @@ threshold first):
 6. V7 centroid and three axis estimators: the V8 sweep line
    (:func:`weldsense.vision.sweep.sweep_axis`), the principal axis of the image
    moments, and a line fit on the two long edges (sub-pixel, each edge at the half
-   level between the axis and its own background, outliers refit) — the edge fit is
+   level between the axis and its own background, outliers refit) over the middle 70 %
+   of the blob, or over the half of it that is straight when a glove or the arc's halo
+   bends the other (:meth:`SilhouetteTracker._fit_clear_half`) — the edge fit is
    ``angle_rad`` by default (``settings.angle_estimator``), the others are in the
    diagnostics and checked against it.
 7. The tip: the silhouette's plate-side end (sub-pixel) plus the torch body beyond it
