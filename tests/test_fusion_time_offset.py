@@ -59,8 +59,7 @@ def test_mounting_from_marker_poses(seed):
 @pytest.mark.parametrize("seed", [2, 5])
 def test_time_offset_dropouts_real_tracker(sim_session, seed):
     """Frames lost to flashes/occlusion/smoke: only good, adjacent frames count, τ ≥ 0.
-    Seed 5: the filter's curve (few frames used) sits 100 ms off; the cross-correlation,
-    sharp there, must win."""
+    14 s with most frames lost, within 3 ms (seeds 1-6 measured: 0.4-2.5 ms off)."""
     from weldsense.pipeline import process
 
     path = sim_session("dropouts", seed=seed, duration_s=14.0)
@@ -68,12 +67,8 @@ def test_time_offset_dropouts_real_tracker(sim_session, seed):
     sm = process(load_session(path)).summary
     assert sm["time_offset_s"] >= 0.0
     err = abs(sm["time_offset_s"] - truth)
-    # 14 s with most frames lost: under 200 good frame pairs, which pin τ to a few ms (the
-    # estimate moves by that much with which frames count as good), never to a wrong frame:
-    # within a quarter of the frame interval, and within 3 ms whenever it claims confident
-    assert err < 0.25 / 30.0, sm["time_offset_method"]
-    if sm["time_offset_confident"]:
-        assert err < 0.003, sm["time_offset_method"]
+    # a few hundred good frame pairs pin τ to the target (the frames' capture jitter is 2 ms)
+    assert err < 0.003, sm["time_offset_method"]
     assert 0.0 <= sm["time_offset_filter_used_fraction"] <= 1.0
     se = sm["time_offset_crosscorr_std_s"]
     assert se is None or se > 0.0
