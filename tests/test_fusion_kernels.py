@@ -10,6 +10,7 @@ from weldsense.fusion.kernels import (
     att_propagate,
     att_update,
     gravity_update,
+    marker_tip,
     predict_angle,
     project,
     tip_noise_xz,
@@ -198,3 +199,21 @@ def test_tip_noise_shares_along_and_across_by_the_axis_direction(seed):
     # a torch upright on the side plane: its x is known across the axis, its z along it
     rx, rz = tip_noise_xz(0.0, 2e-3, 1e-4, 0.0, -1.0)
     assert rx == pytest.approx(1e-8) and rz == pytest.approx(4e-6)
+
+
+@pytest.mark.parametrize("seed", [7, 8])
+def test_marker_tip_from_the_origin_and_the_filters_attitude(seed):
+    """z = p_M − R̂ t and its variance σ_M² + diag(M P_θθ Mᵀ) against the numpy reference,
+    whose M is a finite difference of z over the attitude error."""
+    rng = np.random.default_rng(seed)
+    s = _random_state(rng)
+    o = np.full(L.N_OBS, np.nan)
+    o[L.O_PM : L.O_PM + 3] = rng.normal(0.0, 0.1, 3)
+    o[L.O_SPM : L.O_SPM + 3] = 1e-4 * (1.0 + rng.random(3))
+    o[L.O_TM : L.O_TM + 3] = [0.0, -0.016, -0.072] + 0.01 * rng.standard_normal(3)
+    out = marker_tip(s, o)
+    P = s[L.PA : L.PA + L.NE * L.NE].reshape(L.NE, L.NE)[:3, :3]
+    z, var = ref.marker_tip(s[L.Q : L.Q + 4], o[L.O_PM : L.O_PM + 3], o[L.O_SPM : L.O_SPM + 3], o[L.O_TM : L.O_TM + 3], P)
+    np.testing.assert_allclose(out[:3], z, atol=1e-12)
+    np.testing.assert_allclose(out[3:], var, rtol=1e-5)
+    assert (np.asarray(out[3:]) > o[L.O_SPM : L.O_SPM + 3] ** 2).all()  # the attitude's share adds

@@ -211,3 +211,18 @@ def test_imu_only_heading_convention_is_roll_free():
         a = quat.to_matrix(q)[:, 2]
         assert abs(a[1]) < 1e-9 and a[0] >= 0.0
         np.testing.assert_allclose(a[2], R_WT[2, 2], atol=1e-9)  # tilt from gravity kept
+
+
+def test_marker_travel_speed_uses_the_markers_origin(sim_session):
+    """Real marker tracker: the tip is the marker's origin minus the filter's attitude times
+    the lever, not the pose's tip (which carries the pose's rotation noise times the lever).
+    Seeds 1-4 and 7 (20 s): 0.12-0.27 mm/s fused, 0.33-0.90 mm/s vision alone."""
+    from weldsense.vision import track_session
+
+    s = load_session(sim_session("gmaw-marker", seed=9, duration_s=12.0))
+    obs = track_session(s)
+    assert sum(o is not None and "marker_origin_W" in o.diagnostics for o in obs) > 0.5 * len(obs)
+    fused = _truth_errors(s, pipeline.process(s, observations=obs).estimates)
+    vision = _truth_errors(s, pipeline.process(s, sensors=("vision",), observations=obs).estimates)
+    assert fused["speed"] <= 0.3, fused
+    assert fused["speed"] <= 0.5 * vision["speed"], (fused, vision)

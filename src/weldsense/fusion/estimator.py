@@ -165,6 +165,11 @@ def observation_row(ob, t_capture: float) -> np.ndarray:
             crot = R.T @ cov[:3, :3] @ R
             r[L.O_SROT : L.O_SROT + 3] = np.sqrt(np.clip(np.diag(crot), 0, None))
             r[L.O_SPOS : L.O_SPOS + 3] = np.sqrt(np.clip(np.diag(cov[3:, 3:]), 0, None))
+        pm, cm, tm = (dg.get(k) for k in ("marker_origin_W", "marker_origin_cov_W", "marker_origin_T"))
+        if pm is not None and cm is not None and tm is not None:
+            r[L.O_PM : L.O_PM + 3] = np.asarray(pm, float).reshape(3)
+            r[L.O_SPM : L.O_SPM + 3] = np.sqrt(np.clip(np.diag(np.asarray(cm, float)), 0, None))
+            r[L.O_TM : L.O_TM + 3] = np.asarray(tm, float).reshape(3)
     elif np.isfinite(r[L.O_ANGLE]):
         r[L.O_KIND] = 1.0
     return r

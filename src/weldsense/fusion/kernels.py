@@ -76,7 +76,9 @@ travel speed needs (feeding it made the speed RMSE 2–3× worse on every scenar
 A vision tip measures p directly (H = [1, 0, 0] per axis), R = σ_pos² + (σ_px Z_C / f_x)²
 with the tracker's tip std σ_px where given — for a silhouette tip along and across the
 torch axis apart, shared between x and z by the axis direction (:func:`tip_noise_xz`);
-silhouette tips are gated by NIS ≤ χ²₁.
+silhouette tips are gated by NIS ≤ χ²₁.  A marker pose gives the tip as the marker's
+origin minus the filter's own attitude times the lever (:func:`marker_tip`), not the
+pose's tip, whose rotation noise times the lever would dominate.
 
 Sensor health (X1): per sensor a 3-state hidden Markov model (good, degraded, lost),
 forward-filtered: π ← normalise(B[:, o] ⊙ Aᵀ π), with sticky A (stay = health_stay).
@@ -177,13 +179,16 @@ from .layout import (
     NIS_G,
     O_ANGLE,
     O_KIND,
+    O_PM,
     O_PWT,
     O_QUAL,
     O_QWT,
+    O_SPM,
     O_SPOS,
     O_SROT,
     O_T,
     O_TIP,
+    O_TM,
     O_TQ,
     O_TSIG,
     O_TSIG_AC,
@@ -1140,6 +1145,37 @@ def tip_noise_xz(r2, s_al, s_ac, ax, az):
 
 
 @njit(cache=True)
+def marker_tip(s, o):
+    r"""The tip from a marker pose's origin and the filter's attitude: (z, variances), m, m².
+
+    The pose's own tip p_M − R_meas t (t the marker's origin in T) carries the marker's
+    rotation error times the lever |t| — white, per frame, several times the origin's own
+    error.  The filter's attitude R̂ = R(q̂) is far steadier, so
+
+        z = p_M − R̂ t,   δz = R̂ [t]× δθ  (δθ the attitude error in T, q = q̂ ⊗ exp(δθ/2)),
+        var(z_i) = σ_M,i² + (M P_θθ Mᵀ)_ii,   M = R̂ [t]×
+
+    with σ_M the origin's std (per W axis) and P_θθ the filter's attitude covariance.
+    """
+    tx, ty, tz = o[O_TM], o[O_TM + 1], o[O_TM + 2]
+    vx, vy, vz = rotate_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], tx, ty, tz)
+    # M = R̂ [t]×: column j of [t]× is t × e_j
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = matrix_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3])
+    R = np.array([[r00, r01, r02], [r10, r11, r12], [r20, r21, r22]])
+    K = np.array([[0.0, -tz, ty], [tz, 0.0, -tx], [-ty, tx, 0.0]])
+    M = R @ K
+    P = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            P[i, j] = s[PA + NE * i + j]
+    C = M @ P @ M.T
+    var = np.empty(3)
+    for i in range(3):
+        var[i] = o[O_SPM + i] ** 2 + C[i, i]
+    return o[O_PM] - vx, o[O_PM + 1] - vy, o[O_PM + 2] - vz, var[0], var[1], var[2]
+
+
+@njit(cache=True)
 def _tip_from_vision(s, c, o, kind, qf, d):
     if kind == 1:
         z0, z1, z2 = o[O_TIP], o[O_TIP + 1], o[O_TIP + 2]
@@ -1201,6 +1237,17 @@ def _tip_from_vision(s, c, o, kind, qf, d):
         d[D_POS_INNOV + 1] = tip_update_axis(s, 1, 0.0, c[C_AIM_PRIOR] ** 2)
     else:
         s[T_TIP] = o[O_T]
+        if math.isfinite(o[O_PM]) and math.isfinite(o[O_TM]):
+            # the marker's origin with the filter's attitude (see marker_tip)
+            z0, z1, z2, v0, v1, v2 = marker_tip(s, o)
+            for i in range(3):
+                z_i = z0 if i == 0 else (z1 if i == 1 else z2)
+                v_i = v0 if i == 0 else (v1 if i == 1 else v2)
+                rr2 = v_i / (qf * qf) if (math.isfinite(v_i) and v_i > 0.0) else r * r
+                d[D_POS_INNOV + i] = tip_update_axis(s, i, z_i, rr2)
+                d[D_TIP_Z + i] = z_i
+                d[D_TIP_R + i] = rr2
+            return
         for i in range(3):
             sp = o[O_SPOS + i]
             rr = sp / qf if (math.isfinite(sp) and sp > 0.0) else r

@@ -120,7 +120,10 @@ O_SPOS = 17  # 3, translation std (m), NaN if none
 O_TSIG = 20  # tracker's tip std, px (NaN: not given)
 O_TQ = 21  # tracker's tip quality [0, 1] (NaN: not given)
 O_TSIG_AC = 22  # tracker's tip std across the axis, px (NaN: not given, = O_TSIG)
-N_OBS = 23
+O_PM = 23  # 3, marker pose: the marker's origin in W, m (NaN: not given)
+O_SPM = 26  # 3, its std per W axis, m
+O_TM = 29  # 3, the marker's origin in T (the lever from the tip), m
+N_OBS = 32
 
 # ---- per-IMU-sample output rows ---------------------------------------------------------
 R_Q = 0  # 4

@@ -159,3 +159,19 @@ def tip_noise_xz(r2, s_al, s_ac, a):
     n = np.array([-d[1], d[0]])
     S = r2 * np.eye(2) + s_al**2 * np.outer(d, d) + s_ac**2 * np.outer(n, n)
     return S[0, 0], S[1, 1]
+
+
+def marker_tip(q, p_M, s_M, t_TM, P_att):
+    """The tip from a marker's origin p_M (std s_M per W axis) and the attitude q (error
+    covariance P_att in T): z = p_M − R(q) t_TM, var = s_M² + diag(M P Mᵀ), M = R [t]×,
+    the derivative of z by a right-multiplied rotation δθ computed by finite differences."""
+    R = quat.to_matrix(q)
+    z = np.asarray(p_M, float) - R @ np.asarray(t_TM, float)
+    M = np.empty((3, 3))
+    eps = 1e-7
+    for j in range(3):
+        d = np.zeros(3)
+        d[j] = eps
+        Rj = quat.to_matrix(quat.multiply(q, quat.exp(0.5 * d)))
+        M[:, j] = ((np.asarray(p_M, float) - Rj @ t_TM) - z) / eps
+    return z, np.asarray(s_M, float) ** 2 + np.diag(M @ P_att @ M.T)

@@ -19,6 +19,9 @@ Marker frame M (OpenCV's): origin at the marker's centre, x right, y up (as prin
 z out of the marker towards the viewer; corners in ArUco's order: top-left, top-right,
 bottom-right, bottom-left = (−s/2, s/2), (s/2, s/2), (s/2, −s/2), (−s/2, −s/2).
 In marker mode ``tip_W`` is the tip's 3-D position from the pose (not a plane point).
+The diagnostics also carry the marker's origin in W (``marker_origin_W``, the translation
+of T_WC T_CM, covariance R_WC Σ_tt R_WCᵀ in ``marker_origin_cov_W``) and in T
+(``marker_origin_T``, from T_TM): the origin is not moved by the pose's rotation error.
 """
 
 from __future__ import annotations
@@ -181,6 +184,12 @@ class MarkerTracker:
             A[3:, 3:] = R_WC
             cov = A @ cov_cm @ A.T
             tip_W = T_WT[:3, 3].copy()
+            # the marker's origin is measured far better than the tip: the tip adds the
+            # marker's rotation error times the lever from the origin (a few cm); the fusion
+            # can take the origin and its own attitude instead (diagnostics below)
+            diag["marker_origin_W"] = pose.apply(cam.T_WC, T_CM[:3, 3])
+            diag["marker_origin_cov_W"] = R_WC @ cov_cm[3:, 3:] @ R_WC.T
+            diag["marker_origin_T"] = self.T_TM[:3, 3].copy()
         else:
             T_WT, cov, tip_W = None, None, None
         return Observation(
