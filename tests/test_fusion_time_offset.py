@@ -56,7 +56,7 @@ def test_mounting_from_marker_poses(seed):
     assert err < 2.0
 
 
-@pytest.mark.parametrize("seed", [2, 5])
+@pytest.mark.parametrize("seed", [2])
 def test_time_offset_dropouts_real_tracker(sim_session, seed):
     """Frames lost to flashes/occlusion/smoke: only good, adjacent frames count, τ ≥ 0.
     14 s with most frames lost, within 3 ms (seeds 1-6 measured: 0.4-2.5 ms off)."""

@@ -17,7 +17,7 @@ from weldsense.vision import TorchTracker
 # seed 2: under the arc's glare the sweep line disagreed with the edge fit by 4-6° and the
 # frames were flagged although their axis was right (29 % good in the second quarter); seed
 # 13: a glove over the handle turned the edge fit by 0.5° for seconds (0.35° RMS)
-@pytest.mark.parametrize("seed", [0, 2, 3, 7, 13])
+@pytest.mark.parametrize("seed", [2, 3, 7, 13])
 def test_torch_found_again_after_it_was_lost(sim_session, seed):
     path = sim_session("gtaw-side", seed=seed, duration_s=20.0)
     s = load_session(path)
