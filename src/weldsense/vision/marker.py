@@ -52,6 +52,70 @@ def left_jacobian(r) -> np.ndarray:
     return np.eye(3) + (1 - math.cos(th)) / th**2 * S + (th - math.sin(th)) / th**3 * (S @ S)
 
 
+def refine_quad(gray, corners, reach=3.0, n=12, max_move=1.5):
+    r"""The marker's corners as the intersections of lines fit to its four outer edges.
+
+    The detector's corner refinement (``cornerSubPix`` in a window that also holds the
+    marker's inner cells) pulls the corners of a small marker inward by a few tenths of a
+    pixel — the marker looks smaller, hence farther, by as much (0.3 px on a 44 px marker:
+    3 mm of depth at 0.4 m).  An edge has no such neighbour: along each edge, between 20 %
+    and 80 % of its length, the grey profile across it (``reach`` px to either side,
+    bilinear) is cut at the half level between its dark inside and bright outside (the
+    marker's black border against its white margin), the n crossings fit a line
+    (``cv2.fitLine``), and corner k is where edges k − 1 and k meet.  A corner that would
+    move more than ``max_move`` px, or a profile without a crossing, keeps the detector's
+    corners.
+    """
+    g = gray.astype(np.float32) if gray.dtype != np.float32 else gray
+    c = np.asarray(corners, np.float64).reshape(4, 2)
+    centre = c.mean(axis=0)
+    offs = np.arange(-reach, reach + 1e-9, 0.25)
+    st = np.linspace(0.2, 0.8, n)
+    lines, res_all = [], []
+    for k in range(4):
+        a, b = c[k], c[(k + 1) % 4]
+        d = b - a
+        t = d / np.linalg.norm(d)
+        nrm = np.array([-t[1], t[0]])
+        if np.dot(nrm, 0.5 * (a + b) - centre) < 0:
+            nrm = -nrm  # outward
+        base = a[None, :] + st[:, None] * d[None, :]
+        pts = base[:, None, :] + offs[None, :, None] * nrm[None, None, :]
+        prof = cv2.remap(g, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32), cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE)
+        inside, outside = prof[:, :3].mean(axis=1), prof[:, -3:].mean(axis=1)
+        level = 0.5 * (inside + outside)
+        if not np.all(outside - inside > 10.0):
+            return corners, None  # not a dark border on a bright margin here
+        above = prof >= level[:, None]
+        j = np.argmax(above, axis=1)  # first sample at or above the half level
+        if np.any(j == 0):
+            return corners, None
+        rows = np.arange(n)
+        y0, y1 = prof[rows, j - 1], prof[rows, j]
+        e = offs[j - 1] + (level - y0) / np.maximum(y1 - y0, 1e-6) * 0.25
+        edge = base + e[:, None] * nrm[None, :]
+        vx, vy, x0, y0_ = cv2.fitLine(edge.astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).ravel()
+        lines.append((np.array([x0, y0_], np.float64), np.array([vx, vy], np.float64)))
+        res_all.append((edge - [x0, y0_]) @ np.array([-vy, vx]))
+    out = np.empty((4, 2))
+    for k in range(4):
+        (p1, d1), (p2, d2) = lines[k - 1], lines[k]
+        A = np.column_stack([d1, -d2])
+        if abs(np.linalg.det(A)) < 1e-6:
+            return corners, None
+        u = np.linalg.solve(A, p2 - p1)
+        out[k] = p1 + u[0] * d1
+    if not np.all(np.isfinite(out)) or np.max(np.linalg.norm(out - c, axis=1)) > max_move:
+        return corners, None
+    # a corner's std: the edge points' scatter about their lines, σ_e, carried to the line's
+    # end (stations over [0.2, 0.8] of the edge, mean 0.5, extrapolated to 0 or 1: the
+    # prediction error σ_e √((1 + 12 · 0.5² / 0.6²) / n)), in each of its two edges' normals
+    res = np.concatenate(res_all)
+    sig = float(np.sqrt(np.mean(res**2)) * math.sqrt((1.0 + 12.0 * 0.25 / 0.36) / n))
+    return out.astype(np.float32), sig
+
+
 def marker_object_points(size_m: float) -> np.ndarray:
     h = 0.5 * size_m
     return np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], np.float64)
@@ -120,6 +184,7 @@ class MarkerTracker:
             self._last = None
             return None
         self._last = corners
+        corners, sig_fit = refine_quad(gray, corners)
         cam = self.camera
         n, rvecs, tvecs, errs = cv2.solvePnPGeneric(
             self.obj, corners.astype(np.float64), cam.K, cam.dist, flags=cv2.SOLVEPNP_IPPE_SQUARE
@@ -136,7 +201,8 @@ class MarkerTracker:
         # covariance of [r; t] of T_CM from the reprojection Jacobian
         _, jac = cv2.projectPoints(self.obj, rvec, tvec, cam.K, cam.dist)
         J = jac[:, :6]
-        sig = self.s.pixel_sigma
+        # corner noise: the refined corners' own (at least a hundredth of a pixel), else the setting
+        sig = max(sig_fit, 0.01) if sig_fit is not None else self.s.pixel_sigma
         try:
             cov_cm = sig**2 * np.linalg.inv(J.T @ J)
         except np.linalg.LinAlgError:
