@@ -111,3 +111,27 @@ def test_marker_pose_exact_on_a_synthetic_view_and_ambiguity_flag():
     assert d["second_solution_error_px"] < 2.0 * max(d["reprojection_error_px"], 1e-9) or d["second_solution_error_px"] < 0.05
     assert 15.0 < d["marker_side_px"] < 40.0
     assert TorchTracker(cam, mode="marker", rig=rig).update(np.full((480, 640), 90, np.uint8), 0.0) is None
+
+
+def test_refined_corners_are_where_the_edges_meet():
+    """A dark square on a bright margin, anti-aliased, blurred and noisy, with corners at
+    known sub-pixel places: the edge-line corners land on them from corners up to 0.5 px off."""
+    import cv2
+
+    from weldsense.vision.marker import refine_quad
+
+    rng = np.random.default_rng(4)
+    true = np.array([[60.3, 52.7], [121.6, 57.1], [117.2, 118.4], [56.1, 113.9]])  # TL, TR, BR, BL
+    ss = 8
+    big = np.full((200 * ss, 200 * ss), 220.0, np.float32)
+    cv2.fillPoly(big, [np.round((true * ss + 0.5 * (ss - 1)) * 16).astype(np.int32)], 30.0, lineType=cv2.LINE_8, shift=4)
+    img = cv2.GaussianBlur(cv2.resize(big, (200, 200), interpolation=cv2.INTER_AREA), (0, 0), 0.8)
+    img = np.clip(img + rng.normal(0.0, 2.0, img.shape), 0, 255).astype(np.uint8)
+    start = (true + rng.uniform(-0.5, 0.5, true.shape)).astype(np.float32)
+    out, sig = refine_quad(img, start)
+    assert np.abs(out - true).max() < 0.15, out - true  # from up to 0.5 px off (the drawing itself: ~0.06 px)
+    assert sig is not None and 0.0 < sig < 0.1
+    # no bright margin around it: the detector's corners are kept
+    dark = np.full_like(img, 20)
+    kept, none = refine_quad(dark, start)
+    assert none is None and np.array_equal(kept, start)
