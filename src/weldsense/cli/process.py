@@ -46,9 +46,8 @@ def run(args) -> int:
     s = result.summary
     print(f"processed {s['duration_s']:.1f} s, {s['samples']} rows -> {out}")
     if s.get("time_offset_s") is not None:
-        how = s.get("time_offset_method")
-        sure = "" if s.get("time_offset_confident", True) or "uncertain" in (how or "") else ", uncertain"
-        print(f"  camera-IMU time offset {1000 * s['time_offset_s']:.1f} ms (estimated{': ' + how if how else ''}{sure})")
+        how = s.get("time_offset_method")  # says "uncertain" / "ambiguous" where it is not confident
+        print(f"  camera-IMU time offset {1000 * s['time_offset_s']:.1f} ms (estimated{': ' + how if how else ''})")
     if s.get("gyro_bias_deg_s") is not None:
         print("  gyro bias [" + ", ".join(f"{b:+.3f}" for b in s["gyro_bias_deg_s"]) + "] deg/s (final)")
     if s.get("score") is not None:

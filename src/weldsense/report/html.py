@@ -284,9 +284,8 @@ def render(summary: dict, df, diag=(None, None)) -> str:
             w(
                 f"<tr><td>Sensor health: {_esc(k.replace('_', ' '))}</td><td>{num(s, 'sensor_health.' + k, '{:.1f}')}</td></tr>"
             )
-    how = s.get("time_offset_method")
-    sure = s.get("time_offset_confident", True) or "uncertain" in (how or "")
-    how = f" ({_esc(how)}{'' if sure else ', uncertain'})" if how else ""
+    how = s.get("time_offset_method")  # says "uncertain" / "ambiguous" where it is not confident
+    how = f" ({_esc(how)})" if how else ""
     w(
         f"<tr><td>Camera–IMU time offset [ms]</td><td>{num(s, 'time_offset_s', '{:.1f}', 1000.0)}{how}</td></tr>"
     )

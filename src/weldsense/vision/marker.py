@@ -64,10 +64,20 @@ def refine_quad(gray, corners, reach=3.0, n=12, max_move=1.5):
     marker's black border against its white margin), the n crossings fit a line
     (``cv2.fitLine``), and corner k is where edges k − 1 and k meet.  A corner that would
     move more than ``max_move`` px, or a profile without a crossing, keeps the detector's
-    corners.
+    corners.  Returns (corners, their std in px from the edges' scatter, or None where the
+    detector's corners are kept).
     """
-    g = gray.astype(np.float32) if gray.dtype != np.float32 else gray
     c = np.asarray(corners, np.float64).reshape(4, 2)
+    # only the marker's neighbourhood, as float (bilinear profiles keep sub-level precision)
+    m = reach + max_move + 2.0
+    ox = max(0, int(c[:, 0].min() - m))
+    oy = max(0, int(c[:, 1].min() - m))
+    x1 = min(gray.shape[1], int(c[:, 0].max() + m) + 1)
+    y1 = min(gray.shape[0], int(c[:, 1].max() + m) + 1)
+    if x1 - ox < 4 or y1 - oy < 4:
+        return corners, None
+    g = gray[oy:y1, ox:x1].astype(np.float32)
+    c = c - [ox, oy]
     centre = c.mean(axis=0)
     offs = np.arange(-reach, reach + 1e-9, 0.25)
     st = np.linspace(0.2, 0.8, n)
@@ -113,7 +123,7 @@ def refine_quad(gray, corners, reach=3.0, n=12, max_move=1.5):
     # prediction error σ_e √((1 + 12 · 0.5² / 0.6²) / n)), in each of its two edges' normals
     res = np.concatenate(res_all)
     sig = float(np.sqrt(np.mean(res**2)) * math.sqrt((1.0 + 12.0 * 0.25 / 0.36) / n))
-    return out.astype(np.float32), sig
+    return (out + [ox, oy]).astype(np.float32), sig
 
 
 def marker_object_points(size_m: float) -> np.ndarray:

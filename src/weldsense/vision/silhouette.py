@@ -609,11 +609,12 @@ class SilhouetteTracker:
         half = 0.5 * c.width + 6.0
         span = e_pos + e_neg
         f_lo, f_hi = -e_neg + 0.15 * span, e_pos - 0.15 * span
-        fit_ext = (e_neg, span)  # the fit's frame: from −e_neg (the −axis end) over span
         fit = kernels.midline_fit(blur, c.cx, c.cy, ux, uy, f_lo, f_hi, 24, half, thr, dark, 4.0, self._fitbuf)
         if st.last_good:
             fit, f_lo, f_hi = self._fit_clear_half(blur, c, ux, uy, e_pos, e_neg, half, thr, dark, fit, f_lo, f_hi)
         fa, fb, fk, frms, fwidth, v_in, v_out = fit
+        # the fit's stations as fractions of the length from the −axis end
+        fit_frac = ((f_lo + e_neg) / span, (f_hi + e_neg) / span) if span > 0 else (math.nan, math.nan)
         th_edge = float("nan")
         cx, cy = c.cx, c.cy
         if fk >= 6 and math.isfinite(frms):
@@ -841,7 +842,7 @@ class SilhouetteTracker:
             edge_fit_rms_px=float(frms),
             # the edge fit's stations along the axis, as fractions of the visible length from
             # the tail (0.15-0.85: the middle; one half of it when the other was bent)
-            edge_fit_range=_fit_range(f_lo, f_hi, *fit_ext, sgn),
+            edge_fit_range=(float(fit_frac[0]), float(fit_frac[1])) if sgn > 0 else (float(1.0 - fit_frac[1]), float(1.0 - fit_frac[0])),
             sweep_min_count=float(fmin),
             blob_area_px=c.area,
             length_px=float(vis_len),
@@ -1152,16 +1153,6 @@ def _hit_y0(c, d) -> np.ndarray | None:
     p = c + lam * d
     p[1] = 0.0
     return p
-
-
-def _fit_range(lo, hi, e_neg, span, sgn):
-    """The fit's stations [lo, hi] (px along the moments axis from the centroid; the blob
-    from −e_neg over span) as fractions of the length from the tail (the tip at +axis
-    when sgn > 0)."""
-    if not span > 0:
-        return (float("nan"), float("nan"))
-    a, b = (lo + e_neg) / span, (hi + e_neg) / span
-    return (float(a), float(b)) if sgn > 0 else (float(1.0 - b), float(1.0 - a))
 
 
 def lv_noise(diag):
