@@ -206,3 +206,14 @@ def test_serial_source_on_a_pty_goes_down_when_unplugged_and_reconnects(tmp_path
         src.stop()
         if port.master is not None:
             port.unplug()
+
+
+def test_a_sim_source_stopped_mid_pass_removes_its_temporary_recording():
+    src = open_source("sim:gtaw-side?seed=1&duration_s=1.5&speed=0.5")
+    folder = src._tmp
+    assert (folder / "session" / "mav0" / "imu0" / "data.csv").is_file()
+    src.start()
+    _wait(lambda: src.received > 10, timeout=10.0)
+    assert not src.ended
+    src.stop()
+    assert src.stopped and not folder.exists()

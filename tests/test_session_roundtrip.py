@@ -401,3 +401,21 @@ def test_session_without_optional_files(tmp_path, parts):
     assert s.camera is None and s.truth is None and s.imu.mag is None
     assert s.n_frames == 0 and list(s.frames()) == [] and s.frame_t.size == 0
     assert s.imu_sensor.T_BS is None and s.rig.process == "GTAW"
+
+
+def test_frames_from_source_pngs_are_linked_and_a_vanished_source_is_encoded(tmp_path, parts):
+    """A replayed PNG is linked as it is; one whose file is already gone is encoded from the image."""
+    frames = _frames(parts["rng"], gray=True)[:3]
+    first = _write(tmp_path / "first", parts, frames)
+    src = sorted((first / "mav0/cam0/data").glob("*.png"))
+    src[1].unlink()
+    with SessionWriter(tmp_path / "again", rig=parts["rig"], imu_sensor=parts["sensor"],
+                       camera=parts["camera"]) as w:
+        w.add_imu(parts["t_imu"], parts["gyr"], parts["acc"])
+        for (t, img), path in zip(frames, src, strict=True):
+            w.add_frame(t, img, source=path)
+    out = sorted((tmp_path / "again/mav0/cam0/data").glob("*.png"))
+    assert [p.name for p in out] == [p.name for p in src]
+    assert out[0].read_bytes() == src[0].read_bytes()
+    for (_, img), (_, ref) in zip(load_session(tmp_path / "again").frames(), frames, strict=True):
+        assert np.array_equal(img, ref)

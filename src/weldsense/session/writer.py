@@ -272,6 +272,21 @@ def _as_block(x, n: int, k: int, what: str, finite: bool = True) -> np.ndarray:
 # -- the writer -----------------------------------------------------------------------------
 
 
+def _link_or_copy(source, target: Path) -> bool:
+    """Hard-link ``source`` to ``target`` (a copy across file systems); False when it is unreadable."""
+    try:
+        os.link(source, target)
+        return True
+    except OSError:
+        pass
+    try:
+        shutil.copyfile(source, target)
+        return True
+    except OSError:
+        target.unlink(missing_ok=True)
+        return False
+
+
 def _prepare_dir(path: Path, force: bool) -> None:
     if path.exists() and not path.is_dir():
         raise SessionError(f"{path}: exists and is not a folder")
@@ -420,15 +435,10 @@ class SessionWriter:
             name = f"{stamp}.png"
             target = self.path / L.CAM_FRAMES / name
             tmp = target.with_name(f".{name}.tmp.png")
-            if source is not None and str(source).lower().endswith(".png"):
-                try:
-                    os.link(source, tmp)
-                except OSError:
-                    import shutil
-
-                    shutil.copyfile(source, tmp)
-            elif not cv2.imwrite(str(tmp), img):
-                raise SessionError(f"add_frame: could not write {tmp}")
+            if not (source is not None and str(source).lower().endswith(".png") and _link_or_copy(source, tmp)):
+                # no source, or it is gone (a temporary recording already removed): encode it
+                if not cv2.imwrite(str(tmp), img):
+                    raise SessionError(f"add_frame: could not write {tmp}")
             os.replace(tmp, target)  # the row below only ever names a complete file
             self._cam.append(f"{stamp},{name}\n", 1)
         else:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import shutil
 import tempfile
+import weakref
 from pathlib import Path
 
 from .replay import ReplaySource
@@ -41,6 +42,10 @@ class SimSource(ReplaySource):
         exact = str(over.pop("exact", "0")).lower() in ("1", "true", "yes")
         self.overrides = {k: _value(str(v)) for k, v in over.items()}
         self._tmp = Path(tempfile.mkdtemp(prefix="weldsense-sim-"))
+        # the folder goes when the source ends or is stopped (close), else when it is
+        # collected or the process exits; a pass recorded from it re-encodes frames whose
+        # file is gone, so nothing recorded depends on it
+        self._remove = weakref.finalize(self, shutil.rmtree, self._tmp, ignore_errors=True)
         session = self._simulate()
         super().__init__(spec, session, speed=speed, **kw)
         self.exact = exact
@@ -56,5 +61,5 @@ class SimSource(ReplaySource):
         return load_session(out)
 
     def close(self) -> None:
-        if self._done:
-            shutil.rmtree(self._tmp, ignore_errors=True)
+        if self._done or self.stopped:
+            self._remove()
