@@ -226,3 +226,29 @@ def test_marker_travel_speed_uses_the_markers_origin(sim_session):
     vision = _truth_errors(s, pipeline.process(s, sensors=("vision",), observations=obs).estimates)
     assert fused["speed"] <= 0.3, fused
     assert fused["speed"] <= 0.5 * vision["speed"], (fused, vision)
+
+
+def test_the_summary_says_how_the_camera_saw_the_pass(side):
+    s, obs = side
+    vq = pipeline.process(s, observations=obs, sensors=("vision",)).summary["vision_quality"]
+    good = sum(o.is_good for o in obs)
+    assert vq["frames"] == s.n_frames
+    assert vq["good_pct"] == pytest.approx(100.0 * good / s.n_frames)
+    assert vq["good_pct"] + sum(vq["flagged_pct"].values()) == pytest.approx(100.0)
+    assert vq["warning"] is None  # gtaw-side: most frames are good
+    assert vq["width_px_median"] == pytest.approx(vq["expected_width_px"], rel=0.2)
+
+
+def test_a_torch_radius_unlike_the_image_is_named_in_a_warning(side, caplog):
+    from dataclasses import replace
+
+    from weldsense.vision import track_session
+
+    s = load_session(side[0].path)
+    s.rig = replace(s.rig, torch_radius_m=2.5 * s.rig.torch_radius_m)  # weld.yaml typed wrong
+    with caplog.at_level("WARNING", logger="weldsense.pipeline"):
+        res = pipeline.process(s, observations=track_session(s), sensors=("vision",))
+    vq = res.summary["vision_quality"]
+    assert vq["good_pct"] < 10.0
+    assert vq["width_px_median"] < 0.6 * vq["expected_width_px"]
+    assert "torch.radius_m" in vq["warning"] and vq["warning"] in caplog.text

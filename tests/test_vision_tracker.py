@@ -367,3 +367,32 @@ def test_a_glove_over_one_end_does_not_turn_the_axis(cam):
     for o, (_, truth) in zip(obs[3:], frames[3:], strict=True):
         assert o.is_good
         assert abs(_angdiff(o.angle_rad, truth["angle_rad"])) < 0.15  # the whole middle's fit: 0.33°
+
+
+# -- how a session was seen ------------------------------------------------------------------------
+def _obs(quality, reason="", width=28.0):
+    z = np.zeros(2)
+    return Observation(0.0, np.array([0.0, 1.0]), math.pi / 2, z, z, quality=quality, reason=reason,
+                       diagnostics={"width_px": width})
+
+
+def test_frame_quality_counts_each_flag_and_warns_when_vision_barely_follows():
+    from weldsense.vision.offline import frame_quality
+
+    # 40 frames: 30 good, 6 occluded, 2 flashes, 2 not found (given as (stamp, None) pairs)
+    obs = [_obs(0.9)] * 30 + [_obs(0.3, "occlusion")] * 6 + [_obs(0.05, "flash")] * 2
+    q = frame_quality([(k, o) for k, o in enumerate(obs)] + [(38, None), (39, None)], 40, 28.0)
+    assert q["frames"] == 40 and q["good_pct"] == pytest.approx(75.0) and q["found_pct"] == pytest.approx(95.0)
+    assert q["flagged_pct"] == pytest.approx({"occlusion": 15.0, "flash": 5.0, "not_found": 5.0})
+    assert list(q["flagged_pct"])[0] == "occlusion" and q["warning"] is None
+    # 2 good frames of 40, the rest narrower than the expected width: the warning names the
+    # flag, the widths and the setting to check
+    few = [_obs(0.9)] * 2 + [_obs(0.3, "occlusion", width=11.0)] * 38
+    q = frame_quality(few, 40, 28.0)
+    assert q["good_pct"] == pytest.approx(5.0) and q["width_px_median"] == pytest.approx(11.0)
+    assert "occlusion (95 %)" in q["warning"] and "11 px" in q["warning"] and "28 px" in q["warning"]
+    assert "torch.radius_m" in q["warning"]
+    # ... as wide as expected: flagged for something else, no radius hint
+    q = frame_quality([_obs(0.2, "smoke")] * 40, 40, 28.0)
+    assert q["warning"].startswith("vision: 0 % of 40 frames usable; most were smoke") and "radius" not in q["warning"]
+    assert frame_quality([], 10)["warning"].endswith("cam0/sensor.yaml is this camera's")

@@ -148,6 +148,8 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
     marker = use_vision and session.rig.vision_mode == "marker"
     diagnostics: dict = {}
     summary: dict = {"sensors": list(sensors), "method": method}
+    if use_vision:
+        summary["vision_quality"] = _vision_quality(session, observations)
     if calib_info:
         summary["imu_calibration"] = calib_info
 
@@ -347,6 +349,20 @@ def _apply_calibration(calib, gyr, acc):
 
 
 # ---- vision ------------------------------------------------------------------------------------------
+
+
+def _vision_quality(session, observations) -> dict:
+    """The tracker's frames found / good / flagged (``vision.offline.frame_quality``); its
+    warning, when vision barely follows the torch, is logged."""
+    from .vision import TorchTracker
+    from .vision.offline import frame_quality
+
+    mode = getattr(session.rig, "vision_mode", "silhouette") or "silhouette"
+    expected = TorchTracker(session.camera, mode=mode, rig=session.rig).expected_width_px
+    q = frame_quality(observations, session.n_frames, expected)
+    if q["warning"]:
+        log.warning("%s", q["warning"])
+    return q
 
 
 def _track(session, progress):

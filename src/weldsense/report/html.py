@@ -284,6 +284,13 @@ def render(summary: dict, df, diag=(None, None)) -> str:
             w(
                 f"<tr><td>Sensor health: {_esc(k.replace('_', ' '))}</td><td>{num(s, 'sensor_health.' + k, '{:.1f}')}</td></tr>"
             )
+    vq = s.get("vision_quality") or {}
+    if vq.get("frames"):
+        flags = ", ".join(f"{_esc(k.replace('_', ' '))} {v:.0f} %" for k, v in (vq.get("flagged_pct") or {}).items())
+        w(f"<tr><td>Camera frames good [%]</td><td>{num(s, 'vision_quality.good_pct', '{:.0f}')} of {int(vq['frames'])}"
+          f"{' (flagged: ' + flags + ')' if flags else ''}</td></tr>")
+        if vq.get("warning"):
+            w(f"<tr><td>Vision warning</td><td>{_esc(vq['warning'])}</td></tr>")
     how = s.get("time_offset_method")  # says "uncertain" / "ambiguous" where it is not confident
     how = f" ({_esc(how)})" if how else ""
     w(

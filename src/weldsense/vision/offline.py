@@ -7,6 +7,7 @@ import pandas as pd
 
 from ..errors import SessionError
 from .observation import Observation
+from .settings import TrackerSettings
 from .tracker import TorchTracker
 
 
@@ -62,3 +63,52 @@ def observations_to_frame(obs: list[Observation]) -> pd.DataFrame:
              d.get("moments_angle_rad", nan), d.get("sweep_angle_rad", nan), *q, *p)
         )
     return pd.DataFrame(rows, columns=cols)
+
+
+#: below this share of usable frames, :func:`frame_quality` warns that vision is not following the torch
+FEW_GOOD_PCT = 10.0
+
+
+def frame_quality(observations, n_frames: int, expected_width_px: float | None = None,
+                  width_range: tuple = TrackerSettings.width_range) -> dict:
+    """How the tracker saw a session: the share of frames found and good, each flag's share
+    (DESIGN.md's reasons), the torch's median width where it was found, and — when fewer
+    than FEW_GOOD_PCT % of the frames are good — a one-line ``warning`` naming the flag
+    that most often held and what to check.
+
+    ``observations``: Observation list, or (stamp, Observation | None) pairs.
+    """
+    obs = [o[1] if isinstance(o, tuple) else o for o in observations]
+    obs = [o for o in obs if o is not None]
+    n = max(int(n_frames), len(obs))
+    good = sum(1 for o in obs if o.is_good)
+    flagged: dict[str, int] = {}
+    for o in obs:
+        if not o.is_good:
+            why = o.reason or "low_quality"
+            flagged[why] = flagged.get(why, 0) + 1
+    flagged["not_found"] = n - len(obs)
+    pct = (lambda k: 100.0 * k / n) if n else (lambda k: 0.0)
+    widths = [float(o.diagnostics["width_px"]) for o in obs if "width_px" in (o.diagnostics or {})]
+    width = float(np.median(widths)) if widths else None
+    out = {
+        "frames": n,
+        "found_pct": pct(len(obs)),
+        "good_pct": pct(good),
+        "flagged_pct": {k: pct(v) for k, v in sorted(flagged.items(), key=lambda kv: -kv[1]) if v},
+        "width_px_median": width,
+        "expected_width_px": float(expected_width_px) if expected_width_px else None,
+        "warning": None,
+    }
+    if n and out["good_pct"] < FEW_GOOD_PCT:
+        top, share = next(iter(out["flagged_pct"].items()), ("not_found", 100.0))
+        msg = f"vision: {out['good_pct']:.0f} % of {n} frames usable; most were {top} ({share:.0f} %)"
+        if width is not None and expected_width_px and top in ("occlusion", "features_lost") \
+                and not width_range[0] < width / expected_width_px < width_range[1]:
+            msg += (f"; the torch is seen {width:.0f} px wide where weld.yaml's torch.radius_m gives "
+                    f"{expected_width_px:.0f} px at the side plane: check torch.radius_m (the body below "
+                    f"the hand) and the camera's pose")
+        elif top == "not_found":
+            msg += "; check that the torch is in view and cam0/sensor.yaml is this camera's"
+        out["warning"] = msg
+    return out

@@ -34,6 +34,7 @@ class TrackerSettings:
     # -- component selection --------------------------------------------------------------------
     min_area_frac: float = 0.05  # ignore components below this fraction of the expected area
     width_tol: float = 0.45  # log-width tolerance of the shape score (≈ ±55 %)
+    width_range: tuple = (0.55, 1.6)  # measured / expected width outside this: occluded (narrower) or features lost
     min_elongation: float = 2.5  # length/width below which a blob cannot be the torch (unless features lost)
     min_cut_elongation: float = 1.5  # ... unless cut (glove): straight edges of the torch's width this many widths long
     cut_quality: float = 0.55  # quality of such a cut torch (>= 0.5: good, down-weighted by fusion)

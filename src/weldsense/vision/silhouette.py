@@ -1013,7 +1013,7 @@ class SilhouetteTracker:
         width = diag["width_px"]
         ratio = width / max(vis_len, 1e-6)
         exp_w = self.exp_width or st.ref_width
-        if exp_w and not (0.55 * exp_w < width < 1.6 * exp_w):
+        if exp_w and not (s.width_range[0] * exp_w < width < s.width_range[1] * exp_w):
             worse(0.3, "occlusion" if width < exp_w else "features_lost")
         sw, ed, mo = diag["sweep_angle_rad"], diag["edges_angle_rad"], diag["moments_angle_rad"]
         dis = abs(_wrap(sw - ed)) if math.isfinite(sw) and math.isfinite(ed) else math.pi
