@@ -14,8 +14,10 @@ per-sample latency of the live API.  Writes benchmarks/results/fusion.json.
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
 import platform
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -61,6 +63,7 @@ def accuracy(seeds, duration):
 
     out = []
     tmp = Path(tempfile.mkdtemp(prefix="ws-bench-fusion-"))
+    atexit.register(shutil.rmtree, tmp, True)  # the simulated sessions go with the run
     for scn in SCENARIOS:
         for seed in seeds:
             path = simulate(scn, seed=seed, out=tmp / f"{scn}-{seed}", duration_s=duration)

@@ -14,9 +14,11 @@ Prints a table and writes benchmarks/results/vision.json.
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
 import math
 import platform
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -123,6 +125,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     base = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="ws-vision-bench-"))
+    if not args.keep:
+        atexit.register(shutil.rmtree, base, True)  # the simulated sessions go with the run
     sess, tips = {}, {}
     for name, scen, seed, dur in (("silhouette", "gtaw-side", 1, 6.0), ("marker", "gmaw-marker", 1, 5.0)):
         out = base / scen

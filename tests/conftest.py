@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -10,8 +12,11 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 
-# Tests (and the commands they start) never write into the user's own pass history.
-os.environ["WELDSENSE_HISTORY"] = str(Path(tempfile.mkdtemp(prefix="weldsense-test-history-")) / "history.db")
+# Tests (and the commands they start) never write into the user's own pass history; the
+# stand-in goes when the run ends.
+_HISTORY = tempfile.mkdtemp(prefix="weldsense-test-history-")
+atexit.register(shutil.rmtree, _HISTORY, True)
+os.environ["WELDSENSE_HISTORY"] = str(Path(_HISTORY) / "history.db")
 
 
 def shared_data_dir() -> Path:

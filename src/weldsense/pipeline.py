@@ -354,11 +354,11 @@ def _apply_calibration(calib, gyr, acc):
 def _vision_quality(session, observations) -> dict:
     """The tracker's frames found / good / flagged (``vision.offline.frame_quality``); its
     warning, when vision barely follows the torch, is logged."""
-    from .vision import TorchTracker
     from .vision.offline import frame_quality
+    from .vision.silhouette import torch_size_px
 
-    mode = getattr(session.rig, "vision_mode", "silhouette") or "silhouette"
-    expected = TorchTracker(session.camera, mode=mode, rig=session.rig).expected_width_px
+    silhouette = (getattr(session.rig, "vision_mode", "silhouette") or "silhouette") == "silhouette"
+    expected = torch_size_px(session.camera, session.rig)[2] if silhouette else None
     q = frame_quality(observations, session.n_frames, expected)
     if q["warning"]:
         log.warning("%s", q["warning"])

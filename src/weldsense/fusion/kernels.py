@@ -1240,9 +1240,7 @@ def _tip_from_vision(s, c, o, kind, qf, d):
         if math.isfinite(o[O_PM]) and math.isfinite(o[O_TM]):
             # the marker's origin with the filter's attitude (see marker_tip)
             z0, z1, z2, v0, v1, v2 = marker_tip(s, o)
-            for i in range(3):
-                z_i = z0 if i == 0 else (z1 if i == 1 else z2)
-                v_i = v0 if i == 0 else (v1 if i == 1 else v2)
+            for i, (z_i, v_i) in enumerate(((z0, v0), (z1, v1), (z2, v2))):
                 rr2 = v_i / (qf * qf) if (math.isfinite(v_i) and v_i > 0.0) else r * r
                 d[D_POS_INNOV + i] = tip_update_axis(s, i, z_i, rr2)
                 d[D_TIP_Z + i] = z_i

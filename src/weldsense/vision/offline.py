@@ -88,7 +88,10 @@ def frame_quality(observations, n_frames: int, expected_width_px: float | None =
             why = o.reason or "low_quality"
             flagged[why] = flagged.get(why, 0) + 1
     flagged["not_found"] = n - len(obs)
-    pct = (lambda k: 100.0 * k / n) if n else (lambda k: 0.0)
+
+    def pct(k):
+        return 100.0 * k / n if n else 0.0
+
     widths = [float(o.diagnostics["width_px"]) for o in obs if "width_px" in (o.diagnostics or {})]
     width = float(np.median(widths)) if widths else None
     out = {

@@ -196,29 +196,11 @@ class SilhouetteTracker:
 
     # -- what the calibration knows ------------------------------------------------------------
     def _geometry(self):
-        cam = self.camera
-        L = float(getattr(self.rig, "torch_length_m", 0.20) or 0.20)
-        r = float(getattr(self.rig, "torch_radius_m", 0.010) or 0.010)
-        self.px_per_m = None
         self.keep = None  # uint8 mask, 255 where the torch may be (not the work piece)
         self.plate_sign = 0.0
-        if cam.T_WC is not None:
-            # scale on the side plane y = 0: depth of the plane point on the principal ray
-            d, c = cam.ray_world(np.array([[cam.cx, cam.cy]]))
-            d = d[0]
-            if abs(d[1]) > 1e-9:
-                lam = -c[1] / d[1]
-                if lam > 0:
-                    p = c + lam * d
-                    zc = pose.apply(cam.T_CW, p)[2]
-                    self.px_per_m = 0.5 * (cam.fx + cam.fy) / zc
+        self.px_per_m, self.exp_length, self.exp_width = torch_size_px(self.camera, self.rig)
+        if self.camera.T_WC is not None:
             self._plate_mask()
-        if self.px_per_m is not None:
-            self.exp_length = L * self.px_per_m
-            self.exp_width = 2 * r * self.px_per_m
-        else:
-            self.exp_length = None
-            self.exp_width = None
         self._set_open_kernel(self.exp_width)
 
     def _set_open_kernel(self, width_px):
@@ -1135,6 +1117,21 @@ class SilhouetteTracker:
         xy = cv2.undistortPoints(self._uv1, cam.K, cam.dist)[0, 0]
         R, c = self._R_WC, self._c_W
         return _hit_y0(c, R[:, 0] * xy[0] + R[:, 1] * xy[1] + R[:, 2])
+
+
+def torch_size_px(camera: CameraModel, rig=None) -> tuple[float | None, float | None, float | None]:
+    """What the calibration expects of the torch: (px per m, its length, its width in px)
+    on the side plane y = 0 where the principal ray meets it (weld.yaml torch.length_m and
+    2 torch.radius_m; 0.20 and 0.010 m when not given); Nones without the camera's pose."""
+    if camera.T_WC is None:
+        return None, None, None
+    p = ray_plane_y0(camera, [camera.cx, camera.cy])
+    if p is None:
+        return None, None, None
+    px_per_m = 0.5 * (camera.fx + camera.fy) / float(pose.apply(camera.T_CW, p)[2])
+    L = float(getattr(rig, "torch_length_m", 0.20) or 0.20)
+    r = float(getattr(rig, "torch_radius_m", 0.010) or 0.010)
+    return px_per_m, L * px_per_m, 2 * r * px_per_m
 
 
 def ray_plane_y0(camera: CameraModel, uv) -> np.ndarray | None:

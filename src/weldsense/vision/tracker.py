@@ -40,12 +40,6 @@ class TorchTracker:
             self._impl = MarkerTracker(camera, rig=rig, settings=self.settings)
         self.last_reason = ""
 
-    @property
-    def expected_width_px(self) -> float | None:
-        """The torch's width (px) the calibration expects at the side plane (weld.yaml
-        torch.radius_m), None when it cannot say (no camera pose; marker mode)."""
-        return getattr(self._impl, "exp_width", None)
-
     def update(self, image, t: float) -> Observation | None:
         img = np.asarray(image) if image is not None else None
         if img is None or img.size == 0 or img.ndim not in (2, 3):
