@@ -150,3 +150,27 @@ def test_observation_table(silhouette_run):
     assert len(df) == len(obs) and df["t"].is_monotonic_increasing
     assert df.loc[df["good"], ["angle_rad", "tip_u", "tip_v", "tip_x", "tip_z"]].notna().all().all()
     assert (df["tip_y"].dropna().abs() < 1e-9).all()  # on the side plane
+
+
+def test_a_monochrome_camera_sees_the_cup(sim_session):
+    """A grey camera (gtaw-side seed 4, not used while developing this): the lit alumina cup
+    has the background's mean grey — bright on one side, shaded on the other — so it shows
+    only to a profile sampled beside the axis too.  Before the arc the tip is measured (the
+    cup's end, the electrode beyond it), not placed a cup's length short under a σ that
+    claimed a few px."""
+    root = sim_session("gtaw-side", seed=4, duration_s=6.0, color=False)
+    s, obs, m = _joined(root)
+    assert next(s.frames(0, 1))[1].ndim == 2  # the frames really are grey
+    good, err, sig, tg = _tip_table(obs, m)
+    arc = _arc(s.path, m.set_index("t").loc[[o.t for o in good]].reset_index())
+    src = np.array([o.diagnostics["tip_source"] for o in good])
+    g = m[m["good"]]
+    assert len(g) >= 0.5 * len(m) and math.sqrt(np.mean(g["err_deg"] ** 2)) < 0.3
+    before = ~arc & (np.arange(len(good)) < np.argmax(arc))  # the rest before the arc
+    assert before.sum() >= 30
+    # the cup's end (and the electrode) found on most frames before the arc ...
+    assert np.mean(src[before] == "rod") >= 0.5, pd.Series(src[before]).value_counts().to_dict()
+    # ... every tip there close to the truth and within its claimed σ
+    assert math.sqrt(np.mean(err[before] ** 2)) < 3.0, np.sort(err[before])[-5:]
+    assert (err[before] <= 4.0 * sig[before]).all()
+    assert not (err[tg] > 3.0).any()

@@ -66,6 +66,7 @@ class TrackerSettings:
     reference_rate: float = 0.05  # EMA rate of the usual contrast / sharpness / length from good frames
 
     # -- the tip (electrode beyond the torch body) ---------------------------------------------------
+    body_inner_frac: float = 0.25  # grey frames: the body beyond the silhouette (cup, nozzle) also sampled this fraction of the width either side of the axis
     # None: weld.yaml's torch.electrode, else the process's usual electrode (electrode_defaults)
     electrode_radius_m: float | None = None  # m, radius of the electrode / wire stub (side window of its profile)
     electrode_max_m: float | None = None  # m, longest stick-out searched beyond the cup / nozzle

@@ -40,7 +40,9 @@ threshold first):
    diagnostics and checked against it.
 7. The tip: the silhouette's plate-side end (sub-pixel) plus the torch body beyond it
    (cup, nozzle) found on a colour-contrast profile along the axis against the sides
-   (sides taken along the plate line, so lines on the work piece cancel).  Beyond the
+   (sides taken along the plate line, so lines on the work piece cancel); on grey frames
+   the body is sampled on and beside the axis and the rectified differences averaged (a
+   lit cup of the background's mean grey still shows by its bright and shaded sides).  Beyond the
    body's end the thin electrode is followed on its own narrow profile
    (:func:`kernels.electrode_end`, window from the electrode's radius and search length
    its longest stick-out — weld.yaml's ``torch.electrode`` or the process's usual one,
@@ -656,7 +658,10 @@ class SilhouetteTracker:
                 n = kernels.color_contrast_profile(self._img, end[0], end[1], e[0], e[1], nx, ny, s_far, side, self._prof)
                 rod = kernels.profile_end(self._prof, n, 4.0 * sig * math.sqrt(3.0) / self._seg_gain)
             else:
-                rod = kernels.rod_tip(self._blur, end[0], end[1], e[0], e[1], nx, ny, s_far, side, 4.0 * sig, self._prof)
+                # grey: a lit cup or nozzle is bright on one side and shaded on the other, its
+                # middle may match the background's grey: sampled at ±body_inner_frac widths too
+                inner = s.body_inner_frac * (fwidth if fwidth > 0 else c.width)
+                rod = kernels.rod_tip(self._blur, end[0], end[1], e[0], e[1], nx, ny, s_far, side, 4.0 * sig, self._prof, inner)
             # the thin electrode beyond the body (cup, nozzle): its own narrow profile on the
             # blurred grey image, out to the longest stick-out (settings, metres -> px at the
             # side plane's scale) but not beyond the plate line
