@@ -369,6 +369,46 @@ def test_a_glove_over_one_end_does_not_turn_the_axis(cam):
         assert abs(_angdiff(o.angle_rad, truth["angle_rad"])) < 0.15  # the whole middle's fit: 0.33°
 
 
+def test_a_glove_darkening_to_the_torch_is_cut_off_nearer_the_torch_level(cam):
+    """Tracking at a learned threshold, the glove over the handle darkens past it (as under the
+    arc's glow, or a shadow): the torch and the glove merge at that threshold.  When the ROI's
+    histogram offers no cut between them either (emulated: its cuts kept above the glove's
+    level, as when the small torch makes no peak of its own), a cut nearer the torch's own
+    level separates them again — the control without those cuts stays merged (flagged)."""
+    tip_W, travel = (0.03, 0, 0.003), 12.0
+    tip, tail = torch_points(tip_W, travel)
+    uv_tip, uv_tail = cam.project(np.vstack([tip, tail]))
+    c = uv_tail + 0.55 * (uv_tip - uv_tail)
+
+    def glove(level):
+        def draw(big, ss):
+            cv2.ellipse(big, (int(c[0] * ss), int(c[1] * ss)), (40 * ss, 28 * ss), 0, 0, 360, float(level), -1)
+        return draw
+
+    def run(own_level_cuts):
+        rng = np.random.default_rng(4)
+        tr = TorchTracker(cam, mode="silhouette", rig=Rig())
+        impl = tr._impl
+        histogram_cuts = impl._thresholds
+        if not own_level_cuts:
+            impl._own_level_cuts = lambda lv: []
+        out = []
+        for k in range(12):
+            if k == 6:  # the glove darkens past the learned threshold; no histogram cut below it
+                impl._thresholds = lambda lv, pol, *a: [t for t in histogram_cuts(lv, pol, *a) if t > 100.0]
+            img, truth = render(cam, tip_W, travel + 0.2 * k, rng=rng, extra=glove(140 if k < 6 else 68))
+            out.append((tr.update(img, k / 30.0), truth))
+        return out
+
+    fixed, control = run(True), run(False)
+    length = np.median([o.diagnostics["length_px"] for o, _ in fixed[:6]])
+    for o, truth in fixed:
+        assert o.is_good and abs(_angdiff(o.angle_rad, truth["angle_rad"])) < 0.3
+        assert abs(o.diagnostics["length_px"] - length) < 3.0  # the torch below the glove, not both
+    assert all(o.is_good for o, _ in control[:6]) and not any(o.is_good for o, _ in control[6:])
+    assert all(o.diagnostics["length_px"] > 1.2 * length for o, _ in control[6:])  # merged with the glove
+
+
 # -- how a session was seen ------------------------------------------------------------------------
 def _obs(quality, reason="", width=28.0):
     z = np.zeros(2)

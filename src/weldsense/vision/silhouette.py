@@ -16,7 +16,8 @@ threshold first):
    and the torch gets its own cut), each at least k σ_noise from the background, σ_noise
    the sensor noise from the blur residual.  ``threshold="otsu"``: Otsu instead.
    Polarity (dark or bright torch) is whichever gives the better blob; while tracking,
-   last frame's threshold is tried first and the candidates only if the blob degrades.
+   last frame's threshold is tried first; if the blob degrades, cuts nearer the torch's
+   own level (the arc's glow or a glove may have reached the old one), then the candidates.
 3. V6 opening with an ellipse (cuts noise and thin bridges, e.g. to a filler rod),
    closing with a cross (fills pin holes).
 4. Work-piece removal: pixels beyond the plate's image line (the joint line
@@ -400,6 +401,18 @@ class SilhouetteTracker:
                 out.append(t)
         return out
 
+    def _own_level_cuts(self, lv):
+        """Cuts nearer the torch's own level: the learned threshold sat between the torch and
+        what was behind it then; over the whole frame, after the torch has moved in front of a
+        darker floor or a brighter wall, or under the arc's glow, that background (or the glove)
+        may reach it, while a cut half or a quarter of the way from the torch's level still
+        separates them (when the learned threshold lies at least 2 k σ_noise from that level)."""
+        s, st = self.s, self.state
+        obj = st.ref_object
+        if obj < 0 or abs(st.thr - obj) <= 2 * s.noise_k * lv["noise"]:
+            return []
+        return [(st.polarity, obj + f * (st.thr - obj)) for f in (0.5, 0.25)]
+
     def _segment(self, x0, y0, w, h, pol, thr):
         """Binary mask of one polarity and threshold in the ROI, V6 morphology, plate removed."""
         blur = self._seg[y0 : y0 + h, x0 : x0 + w]
@@ -539,17 +552,14 @@ class SilhouetteTracker:
             # lost: the threshold that last cut the torch out comes first — over a whole frame
             # the torch is too small a part of the histogram to make a peak of its own
             trials.append((st.polarity, st.thr))
-            # ... and cuts nearer the torch's own level: the learned threshold sat between the
-            # torch and what was behind it then; over the whole frame (or after the torch has
-            # moved in front of a darker floor or a brighter wall) that background may reach
-            # it, while a cut half or a quarter of the way from the torch's level still
-            # separates them (at least k σ_noise inside the torch's side of the background)
-            obj = st.ref_object
-            if obj >= 0 and abs(st.thr - obj) > 2 * s.noise_k * lv["noise"]:
-                for f in (0.5, 0.25):
-                    trials.append((st.polarity, obj + f * (st.thr - obj)))
+            trials += self._own_level_cuts(lv)
         for pol in pols:
             trials += [(pol, v) for v in self._thresholds(lv, pol, x0, y0, w, h) if (pol, v) != last and (pol, v) not in trials]
+        if tracking and thr0 > 0:
+            # tracking, and neither the last threshold nor the histogram's cuts show the torch as
+            # it looked: the arc's glow or a brighter background behind may have brought the
+            # glove to the torch's side of them (the two merge) — cuts nearer the torch's own level
+            trials += [c for c in self._own_level_cuts(lv) if c not in trials]
         best = None
         last = None
         # good enough to stop: a clear torch, or (tracking) one scoring as it usually does
