@@ -409,6 +409,29 @@ def test_a_glove_darkening_to_the_torch_is_cut_off_nearer_the_torch_level(cam):
     assert all(o.diagnostics["length_px"] > 1.2 * length for o, _ in control[6:])  # merged with the glove
 
 
+def test_the_arc_at_the_end_of_a_long_cup_is_seen(cam):
+    """A cup longer than the body is wide (70 mm beyond a 20 mm wide body) puts the arc
+    farther from the dark silhouette's end than the window searched around it; the glare is
+    also looked for at the tip the learned distance beyond, so the tip is placed on the arc
+    instead of at the learned distance from an end the glow may have moved."""
+    tip_W, travel = (0.03, 0, 0.004), 12.0
+    tip, _ = torch_points(tip_W, travel)
+    uv_tip = cam.project(tip[None])[0]
+
+    def arc(big, ss):
+        cv2.circle(big, (int(uv_tip[0] * ss), int((uv_tip[1] + 2) * ss)), 16 * ss, 400.0, -1)
+
+    rng = np.random.default_rng(5)
+    tr = TorchTracker(cam, mode="silhouette", rig=Rig())
+    for k in range(10):
+        img, truth = render(cam, tip_W, travel, rng=rng, electrode=(0.07, 0.006, 0.0, 150), extra=arc if k >= 5 else None)
+        o = tr.update(img, k / 30.0)
+        if k >= 5:
+            d = o.diagnostics
+            assert d["glare_at_tip"] and d["tip_source"] == "glare", d["tip_source"]
+            assert np.hypot(*(o.tip_uv - truth["tip_uv"])) < 2.5  # the arc's centre is 2 px below the tip
+
+
 # -- how a session was seen ------------------------------------------------------------------------
 def _obs(quality, reason="", width=28.0):
     z = np.zeros(2)

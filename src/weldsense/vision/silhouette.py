@@ -648,6 +648,10 @@ class SilhouetteTracker:
         # is seen (no glare), its end is the tip and the offset from the silhouette's end is
         # learned; under glare the learned offset places the tip
         glare = self._glare_near(end, lv)
+        if not glare and st.tip_offset > 0:
+            # ... or at the tip, a learned distance beyond: a cup or nozzle longer than the
+            # body is wide puts the arc outside the window around the silhouette's end
+            glare = self._glare_near((end[0] + st.tip_offset * e[0], end[1] + st.tip_offset * e[1]), lv)
         rod = -1.0
         elec = -1.0
         e_far = 0.0
