@@ -10,6 +10,8 @@ from weldsense.fusion.kernels import (
     att_propagate,
     att_update,
     gravity_update,
+    imu_step,
+    lever_acceleration,
     marker_tip,
     predict_angle,
     project,
@@ -217,3 +219,63 @@ def test_marker_tip_from_the_origin_and_the_filters_attitude(seed):
     np.testing.assert_allclose(out[:3], z, atol=1e-12)
     np.testing.assert_allclose(out[3:], var, rtol=1e-5)
     assert (np.asarray(out[3:]) > o[L.O_SPM : L.O_SPM + 3] ** 2).all()  # the attitude's share adds
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_lever_acceleration_matches_reference(coeffs, seed):
+    rng = np.random.default_rng(seed)
+    w0, w1, cent = rng.standard_normal(3), rng.standard_normal(3), rng.standard_normal(3)
+    got = lever_acceleration(coeffs, *w0, *w1, 0.02, *cent)
+    np.testing.assert_allclose(got, ref.lever_acceleration(coeffs, w0, w1, 0.02, cent), atol=1e-12)
+
+
+@pytest.mark.parametrize("interval_mean", [True, False])
+def test_gravity_update_sees_gravity_through_a_trembling_lever(interval_mean):
+    """A torch still at its tip, trembling about it at 10 Hz (±0.3°, α up to 12 rad/s²) with
+    the IMU 0.2 m up the handle: the accelerometer shows gravity plus α × r + ω × (ω × r),
+    several degrees off gravity even averaged over a gravity window.  With the lever's
+    accelerations removed (closed-form motion, exact gyro and accelerometer samples), the
+    filter's tilt stays on the truth; without, it wanders by the leftover swing."""
+    rate, f_t, amp = 200.0, 10.0, np.radians(0.3)
+    t = np.arange(0.0, 4.0, 1.0 / rate)
+    axis = np.array([1.0, 0.0, 0.0])  # trembling about X_T through the tip
+    r = np.array([0.0, 0.0, -0.2])
+
+    def angle(tt):
+        return amp * np.sin(2 * np.pi * f_t * tt)
+
+    def rate_at(tt):
+        return amp * 2 * np.pi * f_t * np.cos(2 * np.pi * f_t * tt)
+
+    def acc_at(tt):
+        return -amp * (2 * np.pi * f_t) ** 2 * np.sin(2 * np.pi * f_t * tt)
+
+    up_T = []
+    gyr, acc = [], []
+    dt = 1.0 / rate
+    for k, tk in enumerate(t):
+        q = quat.from_rotvec(angle(tk) * axis)  # q_WT (tilt 0 at rest)
+        if interval_mean and k > 0:  # mean rate over (t_{k-1}, t_k]
+            w = (angle(tk) - angle(tk - dt)) / dt * axis
+        else:
+            w = rate_at(tk) * axis
+        a_W = quat.rotate(q, np.cross(acc_at(tk) * axis, r) + np.cross(rate_at(tk) * axis, np.cross(rate_at(tk) * axis, r)))
+        f_T = quat.rotate_inverse(q, a_W + np.array([0.0, 0.0, 9.81]))
+        gyr.append(w)
+        acc.append(f_T)
+        up_T.append(quat.rotate_inverse(q, np.array([0.0, 0.0, 1.0])))
+    gyr, acc, up_T = np.array(gyr), np.array(acc), np.array(up_T)
+    errs = {}
+    for lever in (1.0, 0.0):
+        st = FusionSettings(gravity_lever_arm=lever, gyro_interval_mean=interval_mean, init_bias_std=1e-6, gyro_bias_walk=1e-9)
+        c = pack_coefficients(st, Geometry(t_TS=r), use_vision=False)
+        s = new_state()
+        row = np.zeros(L.N_ROW)
+        e = []
+        for k in range(len(t)):
+            imu_step(s, c, t[k], *gyr[k], *acc[k], row)
+            h = quat.rotate_inverse(s[L.Q : L.Q + 4], np.array([0.0, 0.0, 1.0]))
+            e.append(np.degrees(np.arccos(np.clip(h @ up_T[k], -1.0, 1.0))))
+        errs[lever] = np.sqrt(np.mean(np.square(e[len(e) // 2 :])))
+    assert errs[1.0] < 0.05, errs  # the tilt held to hundredths of a degree
+    assert errs[0.0] > 5 * errs[1.0], errs

@@ -25,8 +25,9 @@ def test_mounting_estimated_when_sensor_yaml_lacks_it(sim_session, scenario, see
     if scenario == "gmaw-marker":  # poses show the whole rotation
         assert axis_err < 2.0
         assert np.degrees(quat.angle_between(quat.from_matrix(R), quat.from_matrix(R_true))) < 2.0
-    else:  # one image angle per frame: the torch axis in S only, and less sharply
-        assert axis_err < 8.0
+    else:  # one image angle per frame: the torch axis in S only (fitted on the IMU's attitude
+        # with the tremor's lever accelerations removed; 5.6° off when they were left in)
+        assert axis_err < 2.0
     # whatever the mounting error, the fused angles stay close to the truth
     from weldsense.geometry import quantities as Q
 
@@ -36,5 +37,9 @@ def test_mounting_estimated_when_sensor_yaml_lacks_it(sim_session, scenario, see
     m = tt > 3.0
     e = (df.travel_angle_deg.to_numpy() - np.degrees(Q.travel_angle(qt)))[m]
     assert np.sqrt(np.mean(e**2)) < 0.5
+    # ... the work angle too, which the side view barely sees: it rests on the mounting
+    # (12° RMS off with the axis 5.6° off)
+    e = (df.work_angle_deg.to_numpy() - np.degrees(Q.work_angle(qt)))[m]
+    assert np.sqrt(np.mean(e**2)) < 1.0
     lat = truth["camera"]["latency_s"]
     assert abs(res.summary["time_offset_s"] - lat) < 0.006  # the lever arm is assumed on the axis here

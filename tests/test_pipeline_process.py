@@ -71,7 +71,7 @@ def _truth_errors(s, df):
     def rmse(e):
         e = np.asarray(e)[m]
         e = e[np.isfinite(e)]
-        return float(np.sqrt(np.mean(e**2)))
+        return float(np.sqrt(np.mean(e**2))) if len(e) else float("nan")  # IMU only: no tip
 
     return {
         "travel": rmse(df.travel_angle_deg - np.degrees(Q.travel_angle(qt))),

@@ -49,6 +49,7 @@ def pack_coefficients(settings: FusionSettings, geometry: Geometry, use_vision: 
     rate_on = use_vision and (bool(geometry.marker) or not s.bias_rate_pose_only)
     c[L.C_BIAS_RATE_WALK] = s.gyro_bias_rate_walk if rate_on else 0.0
     c[L.C_INIT_BIAS_RATE] = s.init_bias_rate_std
+    c[L.C_LEVER] = 1.0 if s.gravity_lever_arm else 0.0
     c[L.C_INIT_TILT] = s.init_tilt_std
     c[L.C_INIT_HEADING] = s.init_heading_std
     c[L.C_INIT_BIAS] = s.init_bias_std

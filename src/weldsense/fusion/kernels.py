@@ -129,6 +129,7 @@ from .layout import (
     C_INIT_HEADING,
     C_INIT_TILT,
     C_LEN,
+    C_LEVER,
     C_MIN_Q,
     C_R_CW,
     C_R_TS,
@@ -138,6 +139,7 @@ from .layout import (
     C_REST_GYR,
     C_REST_TAU,
     C_T_CW,
+    C_T_TS,
     C_TIP_ACC,
     C_TIP_B0,
     C_TIP_BIAS,
@@ -150,6 +152,7 @@ from .layout import (
     C_VIS_POS,
     C_VIS_ROT,
     C_ZR_NOISE,
+    CENT_SUM,
     D_INNOV,
     D_NIS,
     D_POS_INNOV,
@@ -213,6 +216,8 @@ from .layout import (
     T_TIP,
     T_VIS,
     VS,
+    W_GRAV,
+    WPREV,
     P,
     Q,
     V,
@@ -661,6 +666,21 @@ def _matrix_to_quat(R):
 
 
 @njit(cache=True)
+def lever_acceleration(c, w0x, w0y, w0z, w1x, w1y, w1z, T, cx, cy, cz):
+    """Mean acceleration of the IMU relative to the tip over a gravity window of length T
+    (T frame), for the rigid torch with the IMU at r = t_TS from the tip:
+
+        a_IMU = a_tip + α × r + ω × (ω × r),   ᾱ = (ω(t₁) − ω(t₀)) / T   (exact mean of α),
+
+    the centripetal term's window mean c̄ = Σ ω_k × (ω_k × r) / n given by the caller.
+    Returns (ᾱ × r + c̄) — what the accelerometer shows on top of the tip's own (slow)
+    acceleration and gravity."""
+    rx, ry, rz = c[C_T_TS], c[C_T_TS + 1], c[C_T_TS + 2]
+    ax, ay, az = (w1x - w0x) / T, (w1y - w0y) / T, (w1z - w0z) / T
+    return (ay * rz - az * ry + cx, az * rx - ax * rz + cy, ax * ry - ay * rx + cz)
+
+
+@njit(cache=True)
 def gravity_update(s, c, fx, fy, fz):
     """Tilt from the averaged specific force f̄ (in T); returns NIS (NaN if rejected)."""
     n = math.sqrt(fx * fx + fy * fy + fz * fz)
@@ -813,9 +833,19 @@ def imu_step(s, c, t, gx, gy, gz, ax, ay, az, row):
         dt = 0.0
     s[T_LAST] = t
     nis_g = math.nan
+    # the rate at the sample's instant t_k: an interval mean ω̄_k sits at t_k − Δt/2, so
+    # ω(t_k) ≈ ω̄_k + (ω̄_k − ω̄_{k−1})/2; an instantaneous sample is its own
+    if c[C_GYRO_INTERVAL] != 0.0 and not first:
+        wix, wiy, wiz = 1.5 * wx - 0.5 * s[WPREV], 1.5 * wy - 0.5 * s[WPREV + 1], 1.5 * wz - 0.5 * s[WPREV + 2]
+    else:
+        wix, wiy, wiz = wx, wy, wz
+    s[WPREV], s[WPREV + 1], s[WPREV + 2] = wx, wy, wz
     if s[INIT] == 0.0:
         init_attitude(s, c, fx, fy, fz)
         s[T_GRAV] = t
+        s[W_GRAV], s[W_GRAV + 1], s[W_GRAV + 2] = wix, wiy, wiz
+        for i in range(3):
+            s[CENT_SUM + i] = 0.0
         for i in range(3):
             s[GM + i] = wx if i == 0 else (wy if i == 1 else wz)
             s[AM + i] = fx if i == 0 else (fy if i == 1 else fz)
@@ -883,12 +913,25 @@ def imu_step(s, c, t, gx, gy, gz, ax, ay, az, row):
     s[GYR_SUM + 1] += wy
     s[GYR_SUM + 2] += wz
     s[N_ACC] += 1.0
+    # centripetal ω × (ω × r) of the lever r = t_TS, bias-corrected ω
+    rx, ry, rz = c[C_T_TS], c[C_T_TS + 1], c[C_T_TS + 2]
+    ux, uy, uz = oy * rz - oz * ry, oz * rx - ox * rz, ox * ry - oy * rx
+    s[CENT_SUM] += oy * uz - oz * uy
+    s[CENT_SUM + 1] += oz * ux - ox * uz
+    s[CENT_SUM + 2] += ox * uy - oy * ux
     acc_rej = False
     # due when the interval has elapsed, to within 1 µs: stamps computed in different ways
     # (t_ns/1e9 vs t_ns*1e-9) differ by an ulp and must not move the update to the next sample
     if t - s[T_GRAV] >= c[C_GRAV_DT] - 1e-6:
         n = s[N_ACC]
-        nis = gravity_update(s, c, s[ACC_SUM] / n, s[ACC_SUM + 1] / n, s[ACC_SUM + 2] / n)
+        gfx, gfy, gfz = s[ACC_SUM] / n, s[ACC_SUM + 1] / n, s[ACC_SUM + 2] / n
+        tw = t - s[T_GRAV]
+        if c[C_LEVER] != 0.0 and tw > 0.0 and math.isfinite(tw):
+            # f̄ − (ᾱ × r + c̄): the gravity (and the tip's slow acceleration) alone
+            lx, ly, lz = lever_acceleration(c, s[W_GRAV], s[W_GRAV + 1], s[W_GRAV + 2], wix, wiy, wiz, tw,
+                                            s[CENT_SUM] / n, s[CENT_SUM + 1] / n, s[CENT_SUM + 2] / n)
+            gfx, gfy, gfz = gfx - lx, gfy - ly, gfz - lz
+        nis = gravity_update(s, c, gfx, gfy, gfz)
         symbol = 0
         if nis < 0.0:
             acc_rej = True
@@ -912,8 +955,10 @@ def imu_step(s, c, t, gx, gy, gz, ax, ay, az, row):
         for i in range(3):
             s[ACC_SUM + i] = 0.0
             s[GYR_SUM + i] = 0.0
+            s[CENT_SUM + i] = 0.0
         s[N_ACC] = 0.0
         s[T_GRAV] = t
+        s[W_GRAV], s[W_GRAV + 1], s[W_GRAV + 2] = wix, wiy, wiz
         for i in range(3):
             s[BPREV + i] = s[BG + i]
         s[NIS_G] = nis_g

@@ -39,7 +39,10 @@ T_FRAME = 158  # time of the last frame event (any quality)
 T_TIP = 159  # time of the last vision tip update
 VS = 160  # tip velocity smoothed over ~0.5 s (3), the coasting velocity
 BPREV = 164  # gyro bias at the previous gravity step (3), for the drift-rate health check
-N_STATE = 168
+WPREV = 168  # last raw ω_T sample (3), for the rate at the sample's instant
+W_GRAV = 171  # ω_T at the instant of the last gravity update (3): the window's start
+CENT_SUM = 174  # Σ ω × (ω × r) (bias-corrected ω_T, r the IMU's lever from the tip) since then (3)
+N_STATE = 177
 
 # ---- flags (bit positions follow settings.FLAG_NAMES) --------------------------------
 F_INIT = 1
@@ -105,7 +108,8 @@ C_DECOUPLE_HEADING = 73  # 1: the gravity update never rotates the estimate abou
 C_TIP_MAX_SIG = 74  # tip_sigma_px above which a silhouette tip is not used, px
 C_BIAS_RATE_WALK = 75  # random-walk density of the gyro-bias rate ḃ, rad/s²/√s
 C_INIT_BIAS_RATE = 76  # prior std of ḃ, rad/s²
-N_COEF = 77
+C_LEVER = 77  # 1: the lever arm's accelerations removed from the gravity update's specific force
+N_COEF = 78
 
 # ---- vision observation rows (batch input) ------------------------------------------
 O_T = 0  # capture time on the IMU clock (stamp − time offset), s

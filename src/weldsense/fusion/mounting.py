@@ -15,7 +15,10 @@ the welding quantities), is observable.  With the IMU's own attitude q_WS(t) (gr
 arbitrary heading), the predicted in-image angle is that of the tip p and the tail
 p − L R_z(ψ) R_WS u_S projected through the camera model; (u_S, ψ) minimise the squared
 angle residuals (multi-start least squares).  R_TS is then the smallest rotation taking u_S
-to e_z.
+to e_z.  The IMU's attitude is only as good as its tilt: the hand's tremor swings an IMU on
+the handle by metres per second squared, which gravity alone cannot tell from a tilt, so the
+fit is repeated on the attitude of a filter that removes the lever arm's accelerations
+(``FusionSettings.gravity_lever_arm``) along the axis the previous fit found.
 """
 
 from __future__ import annotations
@@ -26,6 +29,12 @@ import numpy as np
 
 from ..geometry import quaternion as quat
 from .time_offset import gyro_integral
+
+#: fits of the torch axis in S: the first on the IMU's attitude with the tremor's lever
+#: accelerations left in (their direction is not known yet), the others with them removed
+#: along the axis last found (on 4 simulated passes without T_BS the axis error fell from
+#: 2–13° to 0.4–1.7°, the angle residual from 0.6–1.3° to 0.1°)
+SILHOUETTE_PASSES = 3
 
 
 @dataclass
@@ -116,12 +125,10 @@ def mounting_from_silhouette(t, gyr, acc, obs, camera, torch_length_m, settings=
     # IMU only, the gravity update's heading correction kept (decouple_heading=0): with no
     # vision there is no vision-built heading-tilt correlation for a biased gravity to
     # exploit, only the legitimate one with the gyro bias (measured on 4 gtaw-side seeds:
-    # neither choice is better throughout, this one is the established behaviour)
-    est = FusionEstimator(settings or FusionSettings(decouple_heading=0.0), Geometry(R_TS=np.eye(3), camera=camera), use_vision=False)
-    fo = est.run(t, gyr, acc)
+    # neither choice is better throughout, this one is the established behaviour); the
+    # lever arm's accelerations not removed: its direction in S is what is being estimated
     tc = np.array([o[0] for o in obs])
     k = np.clip(np.searchsorted(t, tc), 0, len(t) - 1)
-    q_WS = fo.q_WT[k]
     tips = np.array([np.asarray(o[1].tip_W, float) for o in obs])
     alpha = np.array([o[1].angle_rad for o in obs])
     c = pack_coefficients(FusionSettings(), Geometry(camera=camera, torch_length_m=torch_length_m))
@@ -130,19 +137,31 @@ def mounting_from_silhouette(t, gyr, acc, obs, camera, torch_length_m, settings=
         th, ph = x[0], x[1]
         return np.array([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)])
 
-    def resid(x):
-        e = alpha - _axis_angles(c, q_WS, unit(x), x[2], tips, torch_length_m)
-        return (e + np.pi) % (2 * np.pi) - np.pi
+    def fit(q_WS, starts):
+        def resid(x):
+            e = alpha - _axis_angles(c, q_WS, unit(x), x[2], tips, torch_length_m)
+            return (e + np.pi) % (2 * np.pi) - np.pi
 
-    best = None
-    for th in np.radians([30, 90, 150]):
-        for ph in np.radians([0, 90, 180, 270]):
-            for psi in np.radians([0, 90, 180, 270]):
-                x0 = np.array([th, ph, psi])
-                sol = least_squares(resid, x0, loss="soft_l1", f_scale=0.02, max_nfev=40)
-                cost = float(np.mean(resid(sol.x) ** 2))
-                if best is None or cost < best[0]:
-                    best = (cost, sol.x)
+        best = None
+        for x0 in starts:
+            sol = least_squares(resid, x0, loss="soft_l1", f_scale=0.02, max_nfev=40)
+            cost = float(np.mean(resid(sol.x) ** 2))
+            if best is None or cost < best[0]:
+                best = (cost, sol.x)
+        return best
+
+    grid = [np.array([th, ph, psi]) for th in np.radians([30, 90, 150]) for ph in np.radians([0, 90, 180, 270])
+            for psi in np.radians([0, 90, 180, 270])]
+    est = FusionEstimator(settings or FusionSettings(decouple_heading=0.0, gravity_lever_arm=0.0),
+                          Geometry(R_TS=np.eye(3), camera=camera), use_vision=False)
+    best = fit(est.run(t, gyr, acc).q_WT[k], grid)
+    for _ in range(SILHOUETTE_PASSES - 1):
+        # again with the lever arm's accelerations removed, along the axis just found: the
+        # IMU's own tilt is then held by gravity far more tightly (the tremor no longer tilts it)
+        R1 = _smallest_rotation(unit(best[1]), np.array([0.0, 0.0, 1.0]))
+        est = FusionEstimator(settings or FusionSettings(decouple_heading=0.0), Geometry(R_TS=R1, camera=camera), use_vision=False)
+        q_WS = quat.multiply(est.run(t, gyr, acc).q_WT[k], np.broadcast_to(quat.from_matrix(R1), (len(k), 4)))
+        best = fit(q_WS, [best[1]] + grid)
     u = unit(best[1])
     R_TS = _smallest_rotation(u, np.array([0.0, 0.0, 1.0]))
     return Mounting(R_TS, "torch axis in S from silhouette angles (roll about the axis not observable)", float(np.sqrt(best[0])), len(obs))

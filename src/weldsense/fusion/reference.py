@@ -87,6 +87,12 @@ def gravity_H(h):
     return np.hstack([skew(h), np.zeros((3, NE - 3))])
 
 
+def lever_acceleration(c, w0, w1, T, cent):
+    """ᾱ × r + c̄ with ᾱ = (ω(t₁) − ω(t₀)) / T, r = t_TS (the IMU's lever from the tip, in T)."""
+    r = c[L.C_T_TS : L.C_T_TS + 3]
+    return np.cross((np.asarray(w1) - np.asarray(w0)) / T, r) + np.asarray(cent)
+
+
 def gravity_update(s, c, f):
     """z = f/|f|, h = R_WTᵀ e_z, H = [[h]×, 0, 0], σ² = σ_dir² + (| |f| − g | / g)²; no correction about h."""
     n = np.linalg.norm(f)
