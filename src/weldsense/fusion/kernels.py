@@ -273,6 +273,17 @@ def project(c, X, Y, Z):
 
 
 @njit(cache=True)
+def axis_angles(c, a, tips, length, out):
+    """In-image angle of each torch: the tip tips[k] and the tail tips[k] − length a[k]
+    (W, m) projected through the camera model; out[k] = atan2(v_tip − v_tail, u_tip − u_tail)."""
+    for k in range(a.shape[0]):
+        u1, v1 = project(c, tips[k, 0], tips[k, 1], tips[k, 2])
+        u0, v0 = project(c, tips[k, 0] - length * a[k, 0], tips[k, 1] - length * a[k, 1], tips[k, 2] - length * a[k, 2])
+        out[k] = math.atan2(v1 - v0, u1 - u0)
+    return out
+
+
+@njit(cache=True)
 def predict_angle(c, qw, qx, qy, qz, tx, ty, tz):
     """In-image axis angle atan2(Δv, Δu) from the tail p − L a to the tip p."""
     ax, ay, az = rotate_s(qw, qx, qy, qz, 0.0, 0.0, 1.0)

@@ -98,17 +98,12 @@ def mounting_from_poses(t, gyr, poses, baseline_s=0.2, interval_mean=True) -> Mo
 
 
 def _axis_angles(c, q_WS, u_S, psi, tips, L):
-    from .kernels import project
+    from .kernels import axis_angles
 
     a = quat.rotate(q_WS, np.broadcast_to(u_S, (len(q_WS), 3)))
     cz, sz = np.cos(psi), np.sin(psi)
     a = np.column_stack([cz * a[:, 0] - sz * a[:, 1], sz * a[:, 0] + cz * a[:, 1], a[:, 2]])
-    out = np.empty(len(a))
-    for k in range(len(a)):
-        u1, v1 = project(c, *tips[k])
-        u0, v0 = project(c, *(tips[k] - L * a[k]))
-        out[k] = np.arctan2(v1 - v0, u1 - u0)
-    return out
+    return axis_angles(c, a, np.ascontiguousarray(tips, dtype=float), float(L), np.empty(len(a)))
 
 
 def mounting_from_silhouette(t, gyr, acc, obs, camera, torch_length_m, settings=None) -> Mounting | None:
@@ -161,7 +156,8 @@ def mounting_from_silhouette(t, gyr, acc, obs, camera, torch_length_m, settings=
         R1 = _smallest_rotation(unit(best[1]), np.array([0.0, 0.0, 1.0]))
         est = FusionEstimator(settings or FusionSettings(decouple_heading=0.0), Geometry(R_TS=R1, camera=camera), use_vision=False)
         q_WS = quat.multiply(est.run(t, gyr, acc).q_WT[k], np.broadcast_to(quat.from_matrix(R1), (len(k), 4)))
-        best = fit(q_WS, [best[1]] + grid)
+        # the axis in S carries over; the heading is this run's own (any of four quadrants)
+        best = fit(q_WS, [np.array([best[1][0], best[1][1], psi]) for psi in best[1][2] + np.radians([0, 90, 180, 270])])
     u = unit(best[1])
     R_TS = _smallest_rotation(u, np.array([0.0, 0.0, 1.0]))
     return Mounting(R_TS, "torch axis in S from silhouette angles (roll about the axis not observable)", float(np.sqrt(best[0])), len(obs))
