@@ -48,7 +48,9 @@ Every correction z = h(x) + v, v ~ N(0, R):
 
 Corrections:
 
-* gravity (tilt): z = f̄ / |f̄| (averaged specific force in T), h = R_WTᵀ e_z,
+* gravity (tilt): z = f̄ / |f̄| (averaged specific force in T, less the lever arm's mean
+  acceleration ᾱ × r + mean(ω × (ω × r)), ᾱ = (ω(t₁) − ω(t₀)) / T over the window, r = t_TS,
+  with gravity_lever_arm), h = R_WTᵀ e_z,
   H = [[h]×, 0, 0]; skipped ("acceleration rejected") when | |f̄| − g | > acc_reject,
   σ grows with | |f̄| − g |.  With decouple_heading the gain's attitude rows are
   projected off h, K_θ ← (I − h hᵀ) K_θ: gravity never rotates the estimate about the

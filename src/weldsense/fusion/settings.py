@@ -53,9 +53,9 @@ class FusionSettings:
     * ``gravity_rate_hz`` — rate of gravity updates; the accelerometer is averaged
       over each interval, Hz (50).
     * ``acc_dir_noise`` — std of the unit gravity direction measured by the averaged
-      accelerometer, rad (0.1: the tangential acceleration of the IMU at the tail of a
-      turning torch, α × r, tilts the measured gravity by several mrad, so vision
-      should dominate the tilt while it is there).
+      accelerometer, rad (0.1: with the lever arm's accelerations removed, see
+      ``gravity_lever_arm``, the tip's own tremor and the sampled α still leave 1.4–3.7° RMS
+      on simulated passes; 0.04 and 0.02 measured no better on the fused angles).
     * ``acc_reject`` — reject the gravity update when ||f| − g| exceeds this, m/s² (0.8).
     * ``gravity_lever_arm`` — 1: the accelerations of the IMU's lever r from the tip (the
       translation of T_TS), α × r + ω × (ω × r), are removed from the averaged specific
