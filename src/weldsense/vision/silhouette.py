@@ -16,8 +16,8 @@ threshold first):
    and the torch gets its own cut), each at least k σ_noise from the background, σ_noise
    the sensor noise from the blur residual.  ``threshold="otsu"``: Otsu instead.
    Polarity (dark or bright torch) is whichever gives the better blob; while tracking,
-   last frame's threshold is tried first; if the blob degrades, cuts nearer the torch's
-   own level (the arc's glow or a glove may have reached the old one), then the candidates.
+   last frame's threshold is tried first; if the blob degrades, the candidates, then cuts
+   nearer the torch's own level (the arc's glow may have brought the glove past the old one).
 3. V6 opening with an ellipse (cuts noise and thin bridges, e.g. to a filler rod),
    closing with a cross (fills pin holes).
 4. Work-piece removal: pixels beyond the plate's image line (the joint line
