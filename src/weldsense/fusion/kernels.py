@@ -926,12 +926,13 @@ def imu_step(s, c, t, gx, gy, gz, ax, ay, az, row):
     s[GYR_SUM + 1] += wy
     s[GYR_SUM + 2] += wz
     s[N_ACC] += 1.0
-    # centripetal ω × (ω × r) of the lever r = t_TS, bias-corrected ω
-    rx, ry, rz = c[C_T_TS], c[C_T_TS + 1], c[C_T_TS + 2]
-    ux, uy, uz = oy * rz - oz * ry, oz * rx - ox * rz, ox * ry - oy * rx
-    s[CENT_SUM] += oy * uz - oz * uy
-    s[CENT_SUM + 1] += oz * ux - ox * uz
-    s[CENT_SUM + 2] += ox * uy - oy * ux
+    if c[C_LEVER] != 0.0:
+        # centripetal ω × (ω × r) of the lever r = t_TS, bias-corrected ω
+        rx, ry, rz = c[C_T_TS], c[C_T_TS + 1], c[C_T_TS + 2]
+        ux, uy, uz = oy * rz - oz * ry, oz * rx - ox * rz, ox * ry - oy * rx
+        s[CENT_SUM] += oy * uz - oz * uy
+        s[CENT_SUM + 1] += oz * ux - ox * uz
+        s[CENT_SUM + 2] += ox * uy - oy * ux
     acc_rej = False
     # due when the interval has elapsed, to within 1 µs: stamps computed in different ways
     # (t_ns/1e9 vs t_ns*1e-9) differ by an ulp and must not move the update to the next sample

@@ -32,8 +32,8 @@ from .time_offset import gyro_integral
 
 #: fits of the torch axis in S: the first on the IMU's attitude with the tremor's lever
 #: accelerations left in (their direction is not known yet), the others with them removed
-#: along the axis last found (on 4 simulated passes without T_BS the axis error fell from
-#: 2–13° to 0.4–1.7°, the angle residual from 0.6–1.3° to 0.1°)
+#: along the axis last found (on 8 simulated passes without T_BS the axis error fell from
+#: 1.7–13° to 0.2–2.0°, the angle residual from 0.3–1.3° to about 0.1°)
 SILHOUETTE_PASSES = 3
 
 
@@ -117,11 +117,6 @@ def mounting_from_silhouette(t, gyr, acc, obs, camera, torch_length_m, settings=
     if len(obs) < 30 or camera is None or camera.T_WC is None:
         return None
     obs = obs[:: max(1, len(obs) // 200)]
-    # IMU only, the gravity update's heading correction kept (decouple_heading=0): with no
-    # vision there is no vision-built heading-tilt correlation for a biased gravity to
-    # exploit, only the legitimate one with the gyro bias (measured on 4 gtaw-side seeds:
-    # neither choice is better throughout, this one is the established behaviour); the
-    # lever arm's accelerations not removed: its direction in S is what is being estimated
     tc = np.array([o[0] for o in obs])
     k = np.clip(np.searchsorted(t, tc), 0, len(t) - 1)
     tips = np.array([np.asarray(o[1].tip_W, float) for o in obs])
@@ -147,6 +142,11 @@ def mounting_from_silhouette(t, gyr, acc, obs, camera, torch_length_m, settings=
 
     grid = [np.array([th, ph, psi]) for th in np.radians([30, 90, 150]) for ph in np.radians([0, 90, 180, 270])
             for psi in np.radians([0, 90, 180, 270])]
+    # IMU only, the gravity update's heading correction kept (decouple_heading=0): with no
+    # vision there is no vision-built heading-tilt correlation for a biased gravity to
+    # exploit, only the legitimate one with the gyro bias (measured on 4 gtaw-side seeds:
+    # neither choice is better throughout, this one is the established behaviour); the
+    # lever arm's accelerations not removed: its direction in S is what is being estimated
     est = FusionEstimator(settings or FusionSettings(decouple_heading=0.0, gravity_lever_arm=0.0),
                           Geometry(R_TS=np.eye(3), camera=camera), use_vision=False)
     best = fit(est.run(t, gyr, acc).q_WT[k], grid)

@@ -390,32 +390,19 @@ def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf):
 def rod_tip(gray, ex, ey, ux, uy, nx, ny, s_far, side, thr, prof, inner=0.0):
     """End of the torch's body (cup, nozzle) continuing the axis beyond the silhouette's end.
 
-    The contrast of the axis against its two sides ``side`` px away,
-    con(s) = |c − (l + r)/2| − |l − r|/2 (the second term discounts a background
-    gradient), l and r taken ``side`` px along ±(nx, ny), is sampled every 0.5 px from
-    the silhouette's end (ex, ey) out to ``s_far`` along (ux, uy) into ``prof``; the end
-    is found by :func:`profile_end`.  With ``inner`` > 0 the body is also sampled
-    ``inner`` px to either side of the axis and the three rectified differences are
-    averaged (:func:`_rod_contrast`): a lit body of the background's mean grey — bright on
-    one side, shaded on the other — shows there although its middle matches the
-    background.  Returns s (px from the end), or -1.
+    The contrast of the body against its two sides ``side`` px away (:func:`_rod_contrast`:
+    the mean |level − m| on the axis and ``inner`` px to either side of it, m the mean of
+    the sides l and r, less |l − r|/2, which discounts a background gradient; with
+    ``inner`` = 0 the axis alone, |c − m| − |l − r|/2) is sampled every 0.5 px from the
+    silhouette's end (ex, ey) out to ``s_far`` along (ux, uy) into ``prof``; the end is
+    found by :func:`profile_end`.  Sampled beside the axis too, a lit body of the
+    background's mean grey — bright on one side, shaded on the other — shows although its
+    middle matches the background.  Returns s (px from the end), or -1.
     """
     n = min(int(s_far / 0.5) + 1, len(prof))
     for i in range(n):
-        s = 0.5 * i
-        px = ex + s * ux
-        py = ey + s * uy
-        if inner > 0.0:
-            v = _rod_contrast(gray, px, py, nx, ny, inner, side)
-            prof[i] = 0.0 if math.isnan(v) else v
-            continue
-        c = _bilinear(gray, px, py)
-        l = _bilinear(gray, px + side * nx, py + side * ny)
-        r = _bilinear(gray, px - side * nx, py - side * ny)
-        if c < 0.0 or l < 0.0 or r < 0.0:
-            prof[i] = 0.0
-        else:
-            prof[i] = abs(c - 0.5 * (l + r)) - 0.5 * abs(l - r)
+        v = _rod_contrast(gray, ex + 0.5 * i * ux, ey + 0.5 * i * uy, nx, ny, inner, side)
+        prof[i] = 0.0 if math.isnan(v) else v
     return profile_end(prof, n, thr)
 
 
