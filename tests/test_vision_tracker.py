@@ -329,6 +329,30 @@ def test_tip_sigma_is_honest_with_an_electrode(cam, level):
         assert not o.tip_is_good or err <= 3.0
 
 
+@pytest.mark.parametrize("stick, height", [(0.014, 0.005), (0.010, 0.010)])
+def test_an_unseen_electrode_puts_the_tip_mid_way_along_its_possible_stick_out(cam, stick, height):
+    """A long electrode of the plate's own grey, its end against the plate (unresolved): the tip
+    is not left at the body's end, a whole stick-out short, under the σ of a stick-out uniform
+    over [0, l] — it is placed at that interval's middle, so it lies within the interval's
+    half-width √3 σ of the truth."""
+    rng = np.random.default_rng(21)
+    tr = TorchTracker(cam, rig=Rig())
+    placed = 0
+    for k in range(8):
+        img, truth = render(cam, (0.03 + 0.001 * k, 0, height), 12 + 4 * math.sin(k / 3), rng=rng,
+                            electrode=(stick, 0.0012, 0.0012, 120))
+        o = tr.update(img, k / 30)
+        assert o is not None and o.is_good
+        d = o.diagnostics
+        if d["tip_source"] != "rod" or d["tip_quality"] != 0.5:
+            continue
+        placed += 1
+        along = float((o.tip_uv - truth["tip_uv"]) @ o.axis_uv)
+        assert abs(along) <= math.sqrt(3.0) * d["tip_sigma_px"], (along, d["tip_sigma_px"])
+        assert not o.tip_is_good
+    assert placed >= 6
+
+
 def test_electrode_geometry_from_settings_then_rig_then_process():
     """The tip's electrode: the settings where set, else weld.yaml's torch.electrode, else the
     process's usual (a GMAW wire is thinner than a tungsten and has no ground point)."""

@@ -70,7 +70,7 @@ class TrackerSettings:
     # None: weld.yaml's torch.electrode, else the process's usual electrode (electrode_defaults)
     electrode_radius_m: float | None = None  # m, radius of the electrode / wire stub (side window of its profile)
     electrode_max_m: float | None = None  # m, longest stick-out searched beyond the cup / nozzle
-    glare_tip_sigma_px: float = 3.0  # px, floor of the tip σ when the tip is hidden by the arc's glare
+    glare_tip_sigma_px: float = 3.0  # px, floor of the tip σ when the tip is placed, not measured (arc glare, electrode unseen)
     electrode_point_m: float | None = None  # m, length of the electrode's ground point (cone to the apex; 0 = blunt)
     tip_track_n: int = 3  # electrode ends seen before the rigid-body tip track is trusted
 

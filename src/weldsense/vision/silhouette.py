@@ -69,7 +69,7 @@ threshold first):
    1.0   electrode end seen, rigid-body track established       σ_D̂ ⊕ σ_end ⊕ l_p/√12 (≈0.7)
    0.8   body end seen, electrode tracked (not resolved now)    same
    0.6   electrode end seen, track not yet established          ≥ 2 r_electrode
-   0.5   body end only (electrode unseen)                       ≥ stick-out/√12
+   0.5   body end only (electrode unseen), tip mid-way on l     l/√12 ⊕ σ_b, ≥ ``glare_tip_sigma_px``
    0.3   placed from the glare's centre (``tip_source`` glare)  ≥ ``glare_tip_sigma_px``
    ≤0.3  placed at the learned distance (``offset``)            ≥ ``glare_tip_sigma_px``
    0.1   the silhouette's end                                   ≥ stick-out
@@ -795,14 +795,25 @@ class SilhouetteTracker:
             tip_sigma, tip_q = math.hypot(max(s.blur_sigma, 2.0 * self._electrode_r_px()), math.sqrt(self._tex_var)), 0.6
         elif tip_src == "rod":
             # the body's end seen, the electrode not (none, or too faint against the
-            # background): its stick-out is anywhere in [0, l_e] (l_e the longest one)
-            tip_sigma, tip_q = max(s.blur_sigma, e_max / math.sqrt(12.0)), 0.5
+            # background): its stick-out is anywhere in [0, l], l the longest one l_e or less
+            # where the work surface stops it; the tip is placed at that interval's mean
+            # (the least-squares estimate under the uniform prior, unbiased under it), with the
+            # blurred body end's own error beside it; placed, not measured, so never below the
+            # other placed tips' floor:
+            #     s_T = s_body + l / 2,   σ_T = max(σ_placed, √(l² / 12 + σ_b²)),   l = min(l_e, s_P − s_body)
+            l_el = self._feasible_stickout(end, e, tip_off, e_max)
+            tip_off += 0.5 * l_el
+            tip_sigma, tip_q = max(s.glare_tip_sigma_px, math.hypot(s.blur_sigma, l_el / math.sqrt(12.0))), 0.5
         elif tip_src == "glare":
             tip_sigma, tip_q = max(s.glare_tip_sigma_px, g_sig), 0.3
         elif tip_src == "offset":
             tip_sigma = max(s.glare_tip_sigma_px, 0.1 * tip_off + 2.0 + 0.5 * eaten)
-            if not st.tip_elec:  # the learned distance stops at the body: the electrode is unknown
-                tip_sigma = math.hypot(tip_sigma, e_max / math.sqrt(12.0))
+            if not st.tip_elec:
+                # the learned distance stops at the body: the electrode is unknown, uniform
+                # over its feasible stick-out as above
+                l_el = self._feasible_stickout(end, e, tip_off, e_max)
+                tip_off += 0.5 * l_el
+                tip_sigma = math.hypot(tip_sigma, l_el / math.sqrt(12.0))
             tip_q = 0.3 if st.tip_elec else 0.2
         else:
             # only the silhouette's end: the body beyond it (cup, nozzle) and the electrode are
@@ -931,6 +942,15 @@ class SilhouetteTracker:
         if self.px_per_m:
             return max(0.5, self._el_radius_m * self.px_per_m)
         return max(0.5, 0.12 * 0.5 * (self.state.ref_width or 16.0))
+
+    def _feasible_stickout(self, end, e, s_body, e_max):
+        """The longest stick-out (px) an electrode unseen beyond the body's end at ``s_body``
+        px along e from ``end`` can have: ``e_max``, or less where the work surface (the
+        plate's image line, at s_P along the axis) stops it."""
+        dpl = self._plate_distance(*end)
+        if dpl is not None and abs(e[1]) > 0.2:
+            return min(e_max, max(0.0, dpl / abs(e[1]) - s_body))
+        return e_max
 
     def _point_px(self):
         """Length of the electrode's ground point (settings, metres) in px at the side plane."""
