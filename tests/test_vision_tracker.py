@@ -331,10 +331,11 @@ def test_tip_sigma_is_honest_with_an_electrode(cam, level):
 
 @pytest.mark.parametrize("stick, height", [(0.014, 0.005), (0.010, 0.010)])
 def test_an_unseen_electrode_puts_the_tip_mid_way_along_its_possible_stick_out(cam, stick, height):
-    """A long electrode of the plate's own grey, its end against the plate (unresolved): the tip
-    is not left at the body's end, a whole stick-out short, under the σ of a stick-out uniform
-    over [0, l] — it is placed at that interval's middle, so it lies within the interval's
-    half-width √3 σ of the truth."""
+    """A long electrode of the plate's own grey, its end seen against the plate's top face
+    (unresolved): the tip is not left at the body's end, a whole stick-out short, under the σ of
+    a stick-out uniform over [0, l] — it is placed at that interval's middle, so it lies within
+    the interval's half-width √3 σ of the truth (the old placement, 14 px short under σ 6.5 px,
+    fails the first case)."""
     rng = np.random.default_rng(21)
     tr = TorchTracker(cam, rig=Rig())
     placed = 0
