@@ -354,6 +354,69 @@ def test_an_unseen_electrode_puts_the_tip_mid_way_along_its_possible_stick_out(c
     assert placed >= 6
 
 
+def _rim_scene(stick_px, level, ss=8, sigma=1.5, r_e=1.4):
+    """A lit body (bright half, shaded half, 14 px wide) ending at row 25 and an electrode of
+    ``stick_px`` px and grey ``level`` beyond it on a 120 grey background, blurred like the
+    tracker's image (pixel-index coordinates: pixel i's centre at i)."""
+    H = W = 60
+    yy, xx = (np.mgrid[0 : H * ss, 0 : W * ss] + 0.5) / ss - 0.5
+    big = np.full((H * ss, W * ss), 120.0, np.float32)
+    body = (yy < 25.0) & (np.abs(xx - 30.0) < 7.0)
+    big[body & (xx < 30.0)], big[body & (xx >= 30.0)] = 150.0, 90.0
+    big[(yy >= 25.0) & (yy < 25.0 + stick_px) & (np.abs(xx - 30.0) < r_e)] = level
+    img = cv2.resize(big, (W, H), interpolation=cv2.INTER_AREA)
+    return cv2.GaussianBlur(img, (0, 0), sigma, borderType=cv2.BORDER_REFLECT).astype(np.float32)
+
+
+@pytest.mark.parametrize("short", [0.0, 1.5, 2.5])
+def test_an_electrode_half_hidden_by_the_body_rim_is_still_measured(short):
+    """The body's end found ``short`` px before it is: its blurred rim keeps the side samples on
+    the lit and shaded body (contrast ≤ −thr) over the electrode's first px, so only 2–3 px of a
+    4 px electrode stand above the threshold — less than its diameter.  Counted from where the
+    rim lets go, the electrode is measured (to its end, within half a px); without an electrode
+    nothing is."""
+    sigma, r_e, thr = 1.5, 1.4, 4.0
+    prof = np.zeros(400)
+
+    def end(img):
+        return K.electrode_end(img, 30.0, 25.0 - short, 0.0, 1.0, 1.0, 0.0, 15.0, 0.7 * r_e, r_e + 2 * sigma + 0.5, thr,
+                               2 * sigma, 2 * r_e, prof, 0.0)
+
+    s, strict = end(_rim_scene(4.0, 135.0))
+    assert abs(s - (4.0 + short)) <= 0.5, s
+    assert not strict  # it needed the rim's share: a sighting, not a track point
+    assert end(_rim_scene(0.0, 135.0))[0] == 0.0
+    # a clear electrode stands above the threshold over its diameter on its own
+    s, strict = end(_rim_scene(8.0, 170.0))
+    assert abs(s - (8.0 + short)) <= 0.5 and strict
+
+
+def test_the_learned_tip_distance_follows_the_electrode_once_seen(cam):
+    """The distance from the silhouette's end to the tip is learned from the body's end while no
+    electrode was seen; the first electrode seen replaces it (not blended with the body's
+    values, which would leave it short by most of the stick-out), and body-only ends after
+    that are not mixed in."""
+    from weldsense.vision.silhouette import SilhouetteTracker
+
+    tr = SilhouetteTracker(cam, rig=Rig())
+    diag = dict(contrast=100.0, edge_gradient=20.0, width_px=28.0, frame_mean=120.0, axis_level=45.0,
+                centroid_uv=(300.0, 200.0), threshold=80.0, score=1.0, edge_fit_rms_px=0.2)
+
+    def learn(rod, seen):
+        tr._learn(diag, 1.3, (300.0, 300.0), (300.0, 300.0 + rod), (250.0, 100.0), 200.0, None, 1, rod, seen)
+
+    for _ in range(4):
+        learn(50.0, False)
+    assert tr.state.tip_offset == pytest.approx(50.0) and not tr.state.tip_elec
+    learn(58.0, True)
+    assert tr.state.tip_offset == pytest.approx(58.0) and tr.state.tip_elec
+    learn(50.0, False)
+    assert tr.state.tip_offset == pytest.approx(58.0)
+    learn(59.0, True)  # later electrode ends are averaged in at the tracking rate
+    a4 = 4.0 * tr.s.reference_rate
+    assert tr.state.tip_offset == pytest.approx((1 - a4) * 58.0 + a4 * 59.0)
+
+
 def test_electrode_geometry_from_settings_then_rig_then_process():
     """The tip's electrode: the settings where set, else weld.yaml's torch.electrode, else the
     process's usual (a GMAW wire is thinner than a tungsten and has no ground point)."""

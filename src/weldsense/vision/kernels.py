@@ -537,14 +537,19 @@ def electrode_end(gray, ex, ey, ux, uy, nx, ny, s_far, inner, side, thr, skip, m
     stretch from where the contrast first exceeds ``thr`` (within 3 px of the
     body) to where it stays below ``thr`` for 1 px (4 samples); its level is the median
     over that stretch's plateau (the samples above half its peak; it must exceed ``thr``, and
-    the stretch be ``min_len`` px long, and the level exceed ``clutter``, the background
+    the stretch be ``min_len`` px long — counted from the end of the body's rim where the
+    contrast within ``skip`` before it is at or below −thr, the sides still on the body — and
+    the level exceed ``clutter``, the background
     texture's level, see :func:`contrast_clutter`) and its end the first fall through half that level
-    after the peak, interpolated.  Returns s (px from the body's end), 0 when no electrode shows (level <= thr),
-    or -1 when the profile never falls (the electrode runs into something: not measured).
+    after the peak, interpolated.  Returns (s, strict): s (px from the body's end), 0 when no
+    electrode shows (level <= thr), or -1 when the profile never falls (the electrode runs into
+    something: not measured); strict is True when the stretch above ``thr`` alone is
+    ``min_len`` long (False: it needed the rim's share — a faint electrode whose end is less
+    sure, or one partly hidden by the rim).
     """
     n = min(int(s_far / 0.25) + 1, len(prof))
     if n < 8:
-        return -1.0
+        return -1.0, False
     for i in range(n):
         s = 0.25 * i
         px = ex + s * ux
@@ -559,7 +564,7 @@ def electrode_end(gray, ex, ey, ux, uy, nx, ny, s_far, inner, side, thr, skip, m
             start = i
             break
     if start < 0:
-        return 0.0
+        return 0.0, False
     while start > 0 and prof[start - 1] > thr:
         start -= 1
     # the electrode's stretch: from the start to the first 1 px (4 samples) below thr
@@ -569,7 +574,7 @@ def electrode_end(gray, ex, ey, ux, uy, nx, ny, s_far, inner, side, thr, skip, m
             stop = i
             break
     if stop < 0:
-        return -1.0
+        return -1.0, False
     # its level: the median over the stretch's plateau (the samples above half its peak:
     # neither the body's blurred rim nor the background texture the stretch may run on into
     # beyond the end set it); the end: the first fall through half that level after the
@@ -591,15 +596,25 @@ def electrode_end(gray, ex, ey, ux, uy, nx, ny, s_far, inner, side, thr, skip, m
             plateau[m] = prof[i]
             m += 1
     level = np.median(plateau)
-    if level <= thr or level <= clutter or 0.25 * (stop - start) < min_len:
-        return 0.0  # a noise blip, the rim's tail or the background's texture, not an electrode
+    # the stretch's length counts from where the body's rim lets go of the sides: where the
+    # contrast is at or below −thr within the blur's reach (``skip``) before the start, the
+    # side samples still lie on the body (lit on one side, shaded on the other), so the
+    # electrode, which begins at the body, was hidden there rather than absent
+    first = start
+    i = start - 1
+    while i >= 0 and start - i <= int(skip / 0.25) and prof[i] > -thr:
+        i -= 1
+    if i >= 0 and start - i <= int(skip / 0.25):
+        first = i + 1
+    if level <= thr or level <= clutter or 0.25 * (stop - first) < min_len:
+        return 0.0, False  # a noise blip, the rim's tail or the background's texture, not an electrode
     half = 0.5 * level
     i = pk + 1
     while i < stop and prof[i] >= half:
         i += 1
     a = prof[i - 1] - prof[i]
     f = (prof[i - 1] - half) / a if a > 0 else 0.5
-    return 0.25 * (i - 1) + 0.25 * min(max(f, 0.0), 1.0)
+    return 0.25 * (i - 1) + 0.25 * min(max(f, 0.0), 1.0), 0.25 * (stop - start) >= min_len
 
 
 @njit(cache=True)

@@ -54,7 +54,11 @@ threshold first):
    rod thinner than the blur falls linearly along the cone).  The torch is rigid: the
    distance D from the silhouette's end to the electrode's end is tracked (EMA over the
    frames where it is seen, with its innovation variance) and the tip is end + D̂, which
-   averages the electrode's noisy end over frames.  Under the arc's glare the arc column
+   averages the electrode's noisy end over frames.  An electrode whose first px the body's
+   blurred rim hides (the side samples still on the lit and shaded body) is counted from
+   where the rim lets go; one that needed that share to be a diameter long is a weak
+   sighting: it places its own frame's tip (and the learned distance used when the
+   electrode goes unseen), not the track.  Under the arc's glare the arc column
    runs from the electrode's end to the work surface along the axis and its luminance
    peaks at the electrode: the centre of the saturated glare, projected on the axis and
    capped at the work surface (the plate's image line), places the tip
@@ -69,6 +73,7 @@ threshold first):
    1.0   electrode end seen, rigid-body track established       σ_D̂ ⊕ σ_end ⊕ l_p/√12 (≈0.7)
    0.8   body end seen, electrode tracked (not resolved now)    same
    0.6   electrode end seen, track not yet established          ≥ 2 r_electrode
+   0.6   electrode end seen weakly (not a track point)          ≥ ``glare_tip_sigma_px``
    0.5   body end only (electrode unseen), tip mid-way on l     l/√12 ⊕ σ_b, ≥ ``glare_tip_sigma_px``
    0.3   placed from the glare's centre (``tip_source`` glare)  ≥ ``glare_tip_sigma_px``
    ≤0.3  placed at the learned distance (``offset``)            ≥ ``glare_tip_sigma_px``
@@ -653,7 +658,7 @@ class SilhouetteTracker:
             # body is wide puts the arc outside the window around the silhouette's end
             glare = self._glare_near((end[0] + st.tip_offset * e[0], end[1] + st.tip_offset * e[1]), lv)
         rod = -1.0
-        elec = -1.0
+        elec, weak = -1.0, False
         e_far = 0.0
         if not glare:
             side = 0.5 * (fwidth if fwidth > 0 else c.width) + 3.0
@@ -697,8 +702,11 @@ class SilhouetteTracker:
                 self._blur, bx, by, e[0], e[1], nx, ny, 2.0 * s.blur_sigma, e_far, 0.7 * self._electrode_r_px(), side_e,
                 2.0 * side_e, 0.9)
             thr_e = max(4.0 * sig_con, clutter)
-            elec = kernels.electrode_end(self._blur, bx, by, e[0], e[1], nx, ny, e_far, 0.7 * self._electrode_r_px(), side_e, thr_e,
-                                         2.0 * s.blur_sigma, 2.0 * self._electrode_r_px(), self._prof)
+            # (strict: the end stands above the threshold over a whole diameter on its own; a
+            # faint one that needed the rim's share to count is a sighting, not a track point)
+            elec, strict = kernels.electrode_end(self._blur, bx, by, e[0], e[1], nx, ny, e_far, 0.7 * self._electrode_r_px(),
+                                                 side_e, thr_e, 2.0 * s.blur_sigma, 2.0 * self._electrode_r_px(), self._prof)
+            weak = elec > 0 and not strict
             if elec > 0:
                 # the texture moves the half-level crossing: a contrast error δ shifts it by
                 # δ / slope, the blurred fall's slope at most A / (√(2π) σ_b) (A the electrode's
@@ -722,19 +730,21 @@ class SilhouetteTracker:
             self._tex_var = 0.0
         if seen and st.elec_n >= s.tip_track_n and abs(rod - st.elec_offset) > max(2.0, 4.0 * math.sqrt(st.elec_var)):
             seen, rod = False, -1.0  # an electrode end far off its track: the filler, the bead
+        # a strict sighting joins the rigid-body track; a weak one places this frame's tip only
+        strong = seen and not weak
         eaten = 0.0
         g_sig = 0.0
         tip_src = "silhouette"
         tip_off = 0.0
-        n_e = st.elec_n + (1 if seen else 0)
-        if seen or (rod > 0 and st.elec_n >= s.tip_track_n):
+        n_e = st.elec_n + (1 if strong else 0)
+        if strong or (rod > 0 and st.elec_n >= s.tip_track_n):
             # rigid body: tip = silhouette end + D, D the end-to-tip distance along the axis,
             # tracked by its EMA over the frames whose electrode end was seen (this one
             # included):  D̂ ← (1 − α) D̂ + α D,  α = 4 × reference_rate; the EMA's noise is
             # σ_D̂² = σ_D² α / (2 − α), σ_D² the EMA of the squared innovations
             a4 = 4.0 * s.reference_rate
             if st.elec_n > 0:
-                d_hat = (1.0 - a4) * st.elec_offset + a4 * rod if seen else st.elec_offset
+                d_hat = (1.0 - a4) * st.elec_offset + a4 * rod if strong else st.elec_offset
             else:
                 d_hat = rod
             tip_off, tip_src = d_hat, "rod"
@@ -776,7 +786,7 @@ class SilhouetteTracker:
         # to the longest stick-out beyond); placed from the glare; placed at the learned
         # distance (the silhouette's end itself moves under glare)
         e_max = self._el_max_m * self.px_per_m if self.px_per_m else 0.1 * (st.ref_length or vis_len)
-        if tip_src == "rod" and (seen or st.elec_n >= s.tip_track_n) and n_e >= s.tip_track_n:
+        if tip_src == "rod" and (strong or st.elec_n >= s.tip_track_n) and n_e >= s.tip_track_n:
             # σ² = σ_D̂² + σ_end² + σ_p²: the tracked distance's noise (its scatter, at least the
             # blur's reach over the track length), the silhouette end's own jitter (its share
             # of the scatter, at least a tenth of the blur) and the ground point's length
@@ -785,14 +795,17 @@ class SilhouetteTracker:
             var_d = max(st.elec_var, 0.25 * s.blur_sigma**2)
             # ... and the background texture's share σ_tex² (this frame's where the end is seen,
             # else its usual value: a bias, it does not average out over the track)
-            tex = self._tex_var if seen else st.elec_tex_var
+            tex = self._tex_var if strong else st.elec_tex_var
             tip_sigma = math.sqrt(var_d * a4 / (2.0 - a4) + max(0.25 * var_d, (0.1 * s.blur_sigma) ** 2)
                                   + self._point_px() ** 2 / 12.0 + tex)
-            tip_q = 1.0 if seen else 0.8
+            tip_q = 1.0 if strong else 0.8
         elif tip_src == "rod" and seen:
             # an electrode end seen before its track is established: the ground point fades
-            # over about the electrode's diameter in the blurred image
+            # over about the electrode's diameter in the blurred image; a weak sighting's end
+            # (its plateau shorter than a diameter) is no surer than a placed tip
             tip_sigma, tip_q = math.hypot(max(s.blur_sigma, 2.0 * self._electrode_r_px()), math.sqrt(self._tex_var)), 0.6
+            if weak:
+                tip_sigma = max(tip_sigma, s.glare_tip_sigma_px)
         elif tip_src == "rod":
             # the body's end seen, the electrode not (none, or too faint against the
             # background): its stick-out is anywhere in [0, l], l the longest one l_e or less
@@ -906,9 +919,7 @@ class SilhouetteTracker:
             diagnostics=diag,
         )
         if obs.is_good:
-            self._learn(diag, angle, end, tip, tail, vis_len, c, pol, rod, seen)
-            if tip_src == "rod" and elec > 0:
-                st.tip_elec = True
+            self._learn(diag, angle, end, tip, tail, vis_len, c, pol, rod, strong, sighted=seen)
         return obs
 
     def _fit_clear_half(self, blur, c, ux, uy, e_pos, e_neg, half, thr, dark, fit, lo, hi):
@@ -1100,8 +1111,12 @@ class SilhouetteTracker:
         q = min(q, 0.5 + 0.5 * min(1.0, c.score / 0.3)) if q >= 0.5 else q
         return q, reason if q < 0.5 else ""
 
-    def _learn(self, diag, angle, end, tip, tail, vis_len, c, pol, rod, seen=False):
+    def _learn(self, diag, angle, end, tip, tail, vis_len, c, pol, rod, seen=False, sighted=None):
+        """Learn the torch's usual look from a good frame.  ``seen``: the electrode's end was
+        seen strictly (it joins the rigid-body track); ``sighted`` (default ``seen``): seen at
+        all, weak sightings included (they set the learned tip distance)."""
         st, a = self.state, self.s.reference_rate
+        sighted = seen if sighted is None else sighted
         first = not st.have
 
         def ema(old, new):
@@ -1115,8 +1130,15 @@ class SilhouetteTracker:
         if math.isfinite(diag["axis_level"]):
             st.ref_object = ema(st.ref_object, diag["axis_level"])
         if rod > 0:
-            st.tip_offset = rod if st.tip_offset <= 0 else (1 - 4 * a) * st.tip_offset + 4 * a * rod
+            # the learned distance to the tip: to the electrode's end once one was seen (the
+            # first sighting replaces what the body's end taught; a body-only end later is not
+            # mixed in), to the body's end until then
+            if sighted and not st.tip_elec:
+                st.tip_offset = rod
+            elif sighted or not st.tip_elec:
+                st.tip_offset = rod if st.tip_offset <= 0 else (1 - 4 * a) * st.tip_offset + 4 * a * rod
             st.tip_n += 1
+            st.tip_elec = st.tip_elec or sighted
         if seen:
             # the electrode end's track: D̂ (EMA, rate 4a) and its innovation variance σ_D²
             tv = getattr(self, "_tex_var", 0.0)
