@@ -23,7 +23,7 @@ fit is repeated on the attitude of a filter that removes the lever arm's acceler
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -147,14 +147,14 @@ def mounting_from_silhouette(t, gyr, acc, obs, camera, torch_length_m, settings=
     # exploit, only the legitimate one with the gyro bias (measured on 4 gtaw-side seeds:
     # neither choice is better throughout, this one is the established behaviour); the
     # lever arm's accelerations not removed: its direction in S is what is being estimated
-    est = FusionEstimator(settings or FusionSettings(decouple_heading=0.0, gravity_lever_arm=0.0),
-                          Geometry(R_TS=np.eye(3), camera=camera), use_vision=False)
+    base = settings or FusionSettings(decouple_heading=0.0)
+    est = FusionEstimator(replace(base, gravity_lever_arm=0.0), Geometry(R_TS=np.eye(3), camera=camera), use_vision=False)
     best = fit(est.run(t, gyr, acc).q_WT[k], grid)
     for _ in range(SILHOUETTE_PASSES - 1):
         # again with the lever arm's accelerations removed, along the axis just found: the
         # IMU's own tilt is then held by gravity far more tightly (the tremor no longer tilts it)
         R1 = _smallest_rotation(unit(best[1]), np.array([0.0, 0.0, 1.0]))
-        est = FusionEstimator(settings or FusionSettings(decouple_heading=0.0), Geometry(R_TS=R1, camera=camera), use_vision=False)
+        est = FusionEstimator(base, Geometry(R_TS=R1, camera=camera), use_vision=False)
         q_WS = quat.multiply(est.run(t, gyr, acc).q_WT[k], np.broadcast_to(quat.from_matrix(R1), (len(k), 4)))
         # the axis in S carries over; the heading is this run's own (any of four quadrants)
         best = fit(q_WS, [np.array([best[1][0], best[1][1], psi]) for psi in best[1][2] + np.radians([0, 90, 180, 270])])

@@ -601,11 +601,10 @@ def electrode_end(gray, ex, ey, ux, uy, nx, ny, s_far, inner, side, thr, skip, m
     # side samples still lie on the body (lit on one side, shaded on the other), so the
     # electrode, which begins at the body, was hidden there rather than absent
     first = start
-    i = start - 1
-    while i >= 0 and start - i <= int(skip / 0.25) and prof[i] > -thr:
-        i -= 1
-    if i >= 0 and start - i <= int(skip / 0.25):
-        first = i + 1
+    for i in range(start - 1, max(start - 1 - int(skip / 0.25), -1), -1):
+        if prof[i] <= -thr:
+            first = i + 1
+            break
     if level <= thr or level <= clutter or 0.25 * (stop - first) < min_len:
         return 0.0, False  # a noise blip, the rim's tail or the background's texture, not an electrode
     half = 0.5 * level

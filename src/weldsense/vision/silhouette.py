@@ -663,9 +663,9 @@ class SilhouetteTracker:
         if not glare:
             side = 0.5 * (fwidth if fwidth > 0 else c.width) + 3.0
             s_far = 0.5 * (self.exp_length or 2 * vis_len)
-            dpl = self._plate_distance(*end)
-            if dpl is not None and abs(e[1]) > 0.2:
-                s_far = min(s_far, max(4.0, (dpl + 4.0) / abs(e[1])))
+            s_pl = self._plate_along(end, e, 4.0)
+            if s_pl is not None:
+                s_far = min(s_far, max(4.0, s_pl))
             sig = lv["noise"]
             # sideways along the plate line's direction: lines on the work piece (joint,
             # ground strips, bead) run along X_W and cancel in the contrast
@@ -687,9 +687,9 @@ class SilhouetteTracker:
             body = max(rod, 0.0)
             bx, by = end[0] + body * e[0], end[1] + body * e[1]
             e_far = self._el_max_m * self.px_per_m if self.px_per_m else 0.1 * (st.ref_length or vis_len)
-            dpl_b = self._plate_distance(bx, by)
-            if dpl_b is not None and abs(e[1]) > 0.2:
-                e_far = min(e_far, max(2.0, (dpl_b + 2.0) / abs(e[1])))
+            s_pl = self._plate_along((bx, by), e, 2.0)
+            if s_pl is not None:
+                e_far = min(e_far, max(2.0, s_pl))
             side_e = self._electrode_r_px() + 2.0 * s.blur_sigma + 0.5
             # noise of the contrast on the blurred image: σ_con = σ √(Σ g²) √(3/2) (g the 2-D blur
             # weights; three inner samples against the mean of two sides); the electrode must stand 4 σ_con out
@@ -763,10 +763,10 @@ class SilhouetteTracker:
             if g is not None:
                 s_c, r_sat = g
                 tip_off, tip_src = max(s_c, 0.0), "glare"
-                dpl = self._plate_distance(*end)
+                s_pl = self._plate_along(end, e)
                 s_p = tip_off
-                if dpl is not None and abs(e[1]) > 0.2:
-                    s_p = max(0.0, dpl / abs(e[1]))
+                if s_pl is not None:
+                    s_p = max(0.0, s_pl)
                     tip_off = min(tip_off, s_p)
                 g_sig = math.hypot(0.1 * r_sat, (s_p - tip_off) / math.sqrt(12.0))
         if tip_src == "silhouette" and st.tip_offset > 0:
@@ -777,9 +777,9 @@ class SilhouetteTracker:
             eaten = max(0.0, st.ref_length - vis_len) if glare else 0.0
             base = st.elec_offset if st.elec_n >= s.tip_track_n else st.tip_offset
             tip_off, tip_src = base + eaten, "offset"
-            dpl = self._plate_distance(*end)
-            if dpl is not None and abs(e[1]) > 0.2:
-                tip_off = min(tip_off, max(0.0, dpl / abs(e[1])))
+            s_pl = self._plate_along(end, e)
+            if s_pl is not None:
+                tip_off = min(tip_off, max(0.0, s_pl))
         tip = (end[0] + tip_off * e[0], end[1] + tip_off * e[1])
         # the tip's honesty (σ in px, quality): tracked rigid-body tip with the electrode's
         # end seen often enough; the body's end seen only (the electrode, if any, unseen: up
@@ -835,9 +835,9 @@ class SilhouetteTracker:
             # line, within the torch's unseen length plus the longest stick-out.  The tip stays
             # at the end (on a bare torch it is the tip); for a tip uniform over [0, s_P] the
             # RMS error of that is s_P / √3
-            dpl = self._plate_distance(*end)
-            if dpl is not None and abs(e[1]) > 0.2:
-                span = max(0.0, dpl / abs(e[1]))
+            s_pl = self._plate_along(end, e)
+            if s_pl is not None:
+                span = max(0.0, s_pl)
             else:
                 span = max(0.0, (self.exp_length or st.ref_length or vis_len) - vis_len) + e_max
             tip_sigma, tip_q = max(s.blur_sigma, e_max, span / math.sqrt(3.0)), 0.1
@@ -958,10 +958,17 @@ class SilhouetteTracker:
         """The longest stick-out (px) an electrode unseen beyond the body's end at ``s_body``
         px along e from ``end`` can have: ``e_max``, or less where the work surface (the
         plate's image line, at s_P along the axis) stops it."""
-        dpl = self._plate_distance(*end)
-        if dpl is not None and abs(e[1]) > 0.2:
-            return min(e_max, max(0.0, dpl / abs(e[1]) - s_body))
-        return e_max
+        s_pl = self._plate_along(end, e)
+        return e_max if s_pl is None else min(e_max, max(0.0, s_pl - s_body))
+
+    def _plate_along(self, p, e, margin=0.0):
+        """Distance (px) along the image axis e from p to ``margin`` px past the work surface
+        (the plate's image line), (d_P + margin) / |e_v|, d_P the vertical distance to the line;
+        None without the plate's line or for an axis within ~12° of it."""
+        dpl = self._plate_distance(*p)
+        if dpl is None or not abs(e[1]) > 0.2:
+            return None
+        return (dpl + margin) / abs(e[1])
 
     def _point_px(self):
         """Length of the electrode's ground point (settings, metres) in px at the side plane."""
