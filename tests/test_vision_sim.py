@@ -105,6 +105,42 @@ def test_tip_good_frames_are_within_a_pixel(silhouette_run, sim_session):
         assert math.sqrt(np.mean((e / sig[arc & glare]) ** 2)) < 1.5
 
 
+def test_the_body_end_is_where_the_cup_starts_whatever_the_glare(silhouette_run):
+    """The body's end found by its grey step (for the fusion's rigid-torch tip) lies at the
+    simulated head-to-cup junction, to well under a pixel along the axis, before and during
+    the arc alike; the silhouette's threshold end is eaten by the arc's glow (>= 5 px)."""
+    from weldsense.geometry import quaternion as quat
+    from weldsense.sim.render import torch_sections
+
+    name, s, obs, m = silhouette_run
+    z_cup = torch_sections("GTAW", s.rig.torch_length_m, s.rig.torch_radius_m, 0.003)[3].z0
+    tr, t0 = s.truth, s.t0_ns
+    by_t = m.set_index("t")
+    arc = _arc(s.path, by_t.loc[[o.t for o in obs]].reset_index())
+    step, thr = {True: [], False: []}, {True: [], False: []}
+    for o, burning in zip(obs, arc, strict=True):
+        d = o.diagnostics
+        if not o.is_good or d.get("body_end_uv") is None:
+            continue
+        tc = (by_t.loc[o.t, "t_capture_ns"] - t0) * 1e-9
+        k = int(np.clip(np.searchsorted(tr.t, tc), 1, len(tr.t) - 1))
+        w = (tc - tr.t[k - 1]) / (tr.t[k] - tr.t[k - 1])
+        q = quat.normalize((1 - w) * tr.q[k - 1] + w * tr.q[k])
+        p = (1 - w) * tr.p[k - 1] + w * tr.p[k]
+        junction = s.camera.project((p + z_cup * quat.rotate(q, [0.0, 0.0, 1.0]))[None])[0]
+        glare = bool(d["glare_at_tip"]) and burning
+        step[glare].append(float(np.dot(np.asarray(d["body_end_uv"]) - junction, o.axis_uv)))
+        thr[glare].append(float(np.dot(o.tip_uv - d["tip_offset_px"] * o.axis_uv - junction, o.axis_uv)))
+    n_good = sum(o.is_good for o in obs)
+    assert len(step[False]) + len(step[True]) >= 0.9 * n_good
+    for glare in (False, True):
+        e = np.array(step[glare])
+        if len(e) >= 10:
+            assert np.sqrt(np.mean(e**2)) < 0.8 and e.std() < 0.3, (glare, e.mean(), e.std())
+    if len(thr[True]) >= 10:
+        assert np.mean(thr[True]) < -5.0  # what the step end is for
+
+
 def test_some_tips_are_tip_good(sim_session):
     """The tip-good test is not vacuous: on a clean session the electrode's end is tracked.
     (Seed 2 at its full length: its rest phase shows the electrode against a background plain

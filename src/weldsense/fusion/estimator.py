@@ -71,6 +71,9 @@ def pack_coefficients(settings: FusionSettings, geometry: Geometry, use_vision: 
     c[L.C_TIP_V0] = s.tip_init_vel_std
     c[L.C_TIP_B0] = s.tip_init_bias_std
     c[L.C_AIM_PRIOR] = s.aim_prior_noise
+    c[L.C_RIGID] = 1.0 if s.rigid_tip else 0.0
+    c[L.C_RIGID_TAU] = max(s.rigid_tip_memory_s, 1e-3)
+    c[L.C_RIGID_MIN_N] = s.rigid_tip_min_frames
     c[L.C_TIP_HOLD] = s.tip_hold_s
     c[L.C_HEADING_SCAN] = 1.0 if s.heading_scan else 0.0
     c[L.C_RAY_ONLY] = 1.0 if s.angle_ray_only else 0.0
@@ -97,6 +100,7 @@ def pack_coefficients(settings: FusionSettings, geometry: Geometry, use_vision: 
         T_CW = cam.T_CW
         c[L.C_R_CW : L.C_R_CW + 9] = T_CW[:3, :3].reshape(9)
         c[L.C_T_CW : L.C_T_CW + 3] = T_CW[:3, 3]
+        c[L.C_CAM_C : L.C_CAM_C + 3] = np.asarray(cam.T_WC, float)[:3, 3]
     c[L.C_MARKER] = 1.0 if geometry.marker else 0.0
     c[L.C_USE_VIS] = 1.0 if use_vision else 0.0
     return c
@@ -150,10 +154,14 @@ def observation_row(ob, t_capture: float) -> np.ndarray:
     if ob.tip_W is not None:
         r[L.O_TIP : L.O_TIP + 3] = np.asarray(ob.tip_W, float).reshape(3)
     dg = getattr(ob, "diagnostics", None) or {}
-    for key, col in (("tip_sigma_px", L.O_TSIG), ("tip_quality", L.O_TQ), ("tip_sigma_across_px", L.O_TSIG_AC)):
+    for key, col in (("tip_sigma_px", L.O_TSIG), ("tip_quality", L.O_TQ), ("tip_sigma_across_px", L.O_TSIG_AC),
+                     ("body_end_sigma_px", L.O_END_SIG)):
         v = dg.get(key)
         if v is not None and np.isfinite(float(v)):
             r[col] = float(v)
+    ray = dg.get("body_end_ray_W")
+    if ray is not None:
+        r[L.O_END : L.O_END + 3] = np.asarray(ray, float).reshape(3)
     if ob.pose_WT is not None:
         T = np.asarray(ob.pose_WT, float)
         r[L.O_KIND] = 2.0

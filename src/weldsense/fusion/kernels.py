@@ -108,6 +108,7 @@ from .layout import (
     C_AIM_PRIOR,
     C_BIAS_RATE_WALK,
     C_BIAS_WALK,
+    C_CAM_C,
     C_CHI1,
     C_CHI2,
     C_CHI3,
@@ -140,6 +141,9 @@ from .layout import (
     C_REST_ACC,
     C_REST_GYR,
     C_REST_TAU,
+    C_RIGID,
+    C_RIGID_MIN_N,
+    C_RIGID_TAU,
     C_T_CW,
     C_T_TS,
     C_TIP_ACC,
@@ -183,6 +187,8 @@ from .layout import (
     NE,
     NIS_G,
     O_ANGLE,
+    O_END,
+    O_END_SIG,
     O_KIND,
     O_PM,
     O_PWT,
@@ -212,6 +218,11 @@ from .layout import (
     R_Q,
     R_TIP,
     R_VTIP,
+    RD_N,
+    RD_SUM,
+    RD_T,
+    RD_VAR,
+    RD_W,
     T_FRAME,
     T_GRAV,
     T_LAST,
@@ -1204,6 +1215,111 @@ def tip_noise_xz(r2, s_al, s_ac, ax, az):
 
 
 @njit(cache=True)
+def rigid_distance(b0, b1, b2, a0, a1, a2, r0, r1, r2):
+    r"""The rigid torch's distance D from its body end to the tip, from one frame.
+
+    The tip T (measured: the electrode's end seen) lies on the side plane, the body's end E
+    = T − D a on the ray C + l r through its pixel (a = R_WT e_z the torch axis, r the
+    unit ray, C the camera centre).  Least squares over (D, l) of |T − D a − C − l r|²,
+    with b = T − C and k = a·r (a, r unit):
+
+        D = (a·b − k r·b) / (1 − k²)
+
+    NaN when the axis lies along the ray (|k| > 0.999: seen end-on).
+    """
+    k = a0 * r0 + a1 * r1 + a2 * r2
+    if abs(k) > 0.999:
+        return math.nan
+    ab = a0 * b0 + a1 * b1 + a2 * b2
+    rb = r0 * b0 + r1 * b1 + r2 * b2
+    return (ab - k * rb) / (1.0 - k * k)
+
+
+@njit(cache=True)
+def rigid_place(cw0, cw1, cw2, r0, r1, r2, a0, a1, a2, D):
+    r"""The tip of the rigid torch from its body end's ray and the learned distance D.
+
+    The body's end E = C + λ r on its ray, the tip T = E + D a on the side plane y = 0:
+
+        λ = −(C_y + D a_y) / r_y,   T = C + λ r + D a
+
+    Returns (T_x, T_y, T_z), NaN when the ray runs along the plane (|r_y| < 1e-6) or the
+    end would lie behind the camera (λ ≤ 0).
+    """
+    if abs(r1) < 1e-6:
+        return math.nan, math.nan, math.nan
+    lam = -(cw1 + D * a1) / r1
+    if lam <= 0.0:
+        return math.nan, math.nan, math.nan
+    return cw0 + lam * r0 + D * a0, 0.0, cw2 + lam * r2 + D * a2
+
+
+@njit(cache=True)
+def _rigid_tip(s, c, o, z0, z1, z2, zc):
+    r"""Learn the rigid torch's distance from a measured tip, or place a tip from it.
+
+    A silhouette frame with the body's end (O_END, its ray; O_END_SIG its σ_e in px) and
+    a tip the tracker measured (tip quality ≥ 0.6: the electrode's end seen) adds
+    D_j = :func:`rigid_distance` with weight w_j = 1 / σ_j², σ_j² = (σ_tip² + σ_e²)
+    (Z_C / f_x)² (px -> m at the tip's depth), to sums forgotten with time constant τ:
+
+        S ← S e^{−Δt/τ} for S in (n, Σw, Σw D, Σw σ²),   then n += 1, Σw += w_j, ...
+        D̂ = Σw D / Σw,   σ̂² = Σw σ² / Σw
+
+    (σ̂ is a typical measured tip's σ, not divided by n: their errors share the
+    electrode end's bias).  A frame whose tip the tracker only placed (the arc's glare
+    hides the electrode; tip quality < 0.6) gets T = :func:`rigid_place` with
+
+        σ_T² = σ̂² + (σ_e Z_C / f_x)² + D̂² σ_θ²
+
+    (σ_θ² the larger attitude variance about the axes across the torch: a tilt δθ moves
+    the tip by D̂ δθ) — if at least C_RIGID_MIN_N frames are behind D̂ and T lies within
+    3 σ of the placed tip along the axis (else the body's end is not what it was).
+    Returns (T_x, T_y, T_z, σ_T in px at the depth) or NaNs (nothing placed).
+    """
+    nan = math.nan
+    if c[C_RIGID] == 0.0 or not math.isfinite(o[O_END]) or s[INIT] < 2.0:
+        return nan, nan, nan, nan
+    r0, r1, r2 = o[O_END], o[O_END + 1], o[O_END + 2]
+    a0, a1, a2 = rotate_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], 0.0, 0.0, 1.0)
+    cw0, cw1, cw2 = c[C_CAM_C], c[C_CAM_C + 1], c[C_CAM_C + 2]
+    scale = abs(zc) / c[C_FX]  # m per px at the tip's depth
+    se = o[O_END_SIG] if math.isfinite(o[O_END_SIG]) else 0.0
+    tq = o[O_TQ]
+    sp = o[O_TSIG]
+    if not (math.isfinite(sp) and sp > 0.0):
+        return nan, nan, nan, nan
+    if math.isfinite(tq) and tq >= 0.6:
+        D = rigid_distance(z0 - cw0, z1 - cw1, z2 - cw2, a0, a1, a2, r0, r1, r2)
+        if not math.isfinite(D) or D <= 0.0:
+            return nan, nan, nan, nan
+        var = (sp * sp + se * se) * scale * scale
+        f = 1.0
+        if s[RD_N] > 0.0:
+            f = math.exp(-max(0.0, o[O_T] - s[RD_T]) / c[C_RIGID_TAU])
+        w = 1.0 / var
+        s[RD_N] = f * s[RD_N] + 1.0
+        s[RD_W] = f * s[RD_W] + w
+        s[RD_SUM] = f * s[RD_SUM] + w * D
+        s[RD_VAR] = f * s[RD_VAR] + w * var
+        s[RD_T] = o[O_T]
+        return nan, nan, nan, nan
+    if s[RD_N] < c[C_RIGID_MIN_N] or not s[RD_W] > 0.0:
+        return nan, nan, nan, nan
+    D = s[RD_SUM] / s[RD_W]
+    t0, t1, t2 = rigid_place(cw0, cw1, cw2, r0, r1, r2, a0, a1, a2, D)
+    if not math.isfinite(t0):
+        return nan, nan, nan, nan
+    # the two placements must agree within 3 σ of the tracker's along the axis
+    along = (t0 - z0) * a0 + (t1 - z1) * a1 + (t2 - z2) * a2
+    if abs(along) > 3.0 * sp * scale:
+        return nan, nan, nan, nan
+    p_th = max(s[PA], s[PA + NE + 1])
+    var = s[RD_VAR] / s[RD_W] + (se * scale) ** 2 + D * D * p_th
+    return t0, t1, t2, math.sqrt(var) / scale
+
+
+@njit(cache=True)
 def marker_tip(s, o):
     r"""The tip from a marker pose's origin and the filter's attitude: (z, variances), m, m².
 
@@ -1242,10 +1358,19 @@ def _tip_from_vision(s, c, o, kind, qf, d):
         z0, z1, z2 = o[O_PWT], o[O_PWT + 1], o[O_PWT + 2]
     if not math.isfinite(z0):
         return
+    sp = o[O_TSIG]
+    tq = o[O_TQ]
+    if kind == 1 and c[C_HAS_CAM] != 0.0:
+        # the rigid torch: a tip the tracker only placed (the arc's glare) replaced by the
+        # body's end plus the distance learned from measured tips (_rigid_tip)
+        zc = c[C_R_CW + 6] * z0 + c[C_R_CW + 7] * z1 + c[C_R_CW + 8] * z2 + c[C_T_CW + 2]
+        t0, t1, t2, sr = _rigid_tip(s, c, o, z0, z1, z2, zc)
+        if math.isfinite(t0):
+            z0, z1, z2, sp, tq = t0, t1, t2, sr, 1.0
     # a silhouette tip the tracker could only place within tip_max_sigma_px or worse (the
     # electrode not seen, the arc's glare hiding it) says less about the tip height than
     # the procedure's CTWD band: it neither seeds nor corrects the tip
-    if kind == 1 and c[C_TIP_SIG_PX] != 0.0 and math.isfinite(o[O_TSIG]) and o[O_TSIG] > c[C_TIP_MAX_SIG]:
+    if kind == 1 and c[C_TIP_SIG_PX] != 0.0 and math.isfinite(sp) and sp > c[C_TIP_MAX_SIG]:
         return
     if s[POS_INIT] != 1.0:
         tip_seed(s, c, z0, z1 if kind == 2 else 0.0, z2)
@@ -1268,8 +1393,6 @@ def _tip_from_vision(s, c, o, kind, qf, d):
         r2z = r2
         gate = 0.0
         if c[C_TIP_SIG_PX] != 0.0:
-            sp = o[O_TSIG]
-            tq = o[O_TQ]
             if math.isfinite(sp) and sp > 0.0:
                 zc = c[C_R_CW + 6] * z0 + c[C_R_CW + 7] * z1 + c[C_R_CW + 8] * z2 + c[C_T_CW + 2]
                 sm = sp * abs(zc) / c[C_FX]

@@ -42,7 +42,12 @@ BPREV = 164  # gyro bias at the previous gravity step (3), for the drift-rate he
 WPREV = 168  # last raw ω_T sample (3), for the rate at the sample's instant
 W_GRAV = 171  # ω_T at the instant of the last gravity update (3): the window's start
 CENT_SUM = 174  # Σ ω × (ω × r) (bias-corrected ω_T, r the IMU's lever from the tip) since then (3)
-N_STATE = 177
+RD_N = 177  # rigid tip: frames behind the learned body-end-to-tip distance (forgotten with time)
+RD_W = 178  # Σ w_j of those frames (w_j = 1 / σ_j², forgotten alike)
+RD_SUM = 179  # Σ w_j D_j, m
+RD_VAR = 180  # Σ w_j σ_j², m²
+RD_T = 181  # time of the last frame added, s
+N_STATE = 182
 
 # ---- flags (bit positions follow settings.FLAG_NAMES) --------------------------------
 F_INIT = 1
@@ -109,7 +114,11 @@ C_TIP_MAX_SIG = 74  # tip_sigma_px above which a silhouette tip is not used, px
 C_BIAS_RATE_WALK = 75  # random-walk density of the gyro-bias rate ḃ, rad/s²/√s
 C_INIT_BIAS_RATE = 76  # prior std of ḃ, rad/s²
 C_LEVER = 77  # 1: the lever arm's accelerations removed from the gravity update's specific force
-N_COEF = 78
+C_RIGID = 78  # 1: a placed silhouette tip is replaced by the rigid torch's (body end + learned distance)
+C_RIGID_TAU = 79  # s, memory of the learned distance
+C_RIGID_MIN_N = 80  # frames behind the learned distance before it places tips
+C_CAM_C = 81  # 3: camera centre in W, m
+N_COEF = 84
 
 # ---- vision observation rows (batch input) ------------------------------------------
 O_T = 0  # capture time on the IMU clock (stamp − time offset), s
@@ -127,7 +136,9 @@ O_TSIG_AC = 22  # tracker's tip std across the axis, px (NaN: not given, = O_TSI
 O_PM = 23  # 3, marker pose: the marker's origin in W, m (NaN: not given)
 O_SPM = 26  # 3, its std per W axis, m
 O_TM = 29  # 3, the marker's origin in T (the lever from the tip), m
-N_OBS = 32
+O_END = 32  # 3, unit ray in W through the body's end (silhouette; NaN: not found)
+O_END_SIG = 35  # its std along the image axis, px
+N_OBS = 36
 
 # ---- per-IMU-sample output rows ---------------------------------------------------------
 R_Q = 0  # 4

@@ -121,6 +121,17 @@ class FusionSettings:
     * ``aim_prior_noise`` — std of the "tip on the side plane" pseudo-measurement of
       p_y in silhouette mode, m (0.002).
 
+    Rigid torch (silhouette mode): the tracker reports the body's end where its grey steps
+    (``diagnostics["body_end_ray_W"]``), which the arc's glow does not move; frames whose
+    electrode end is seen teach the distance D from there to the tip along the filter's
+    torch axis, and under the arc's glare (the tip only placed) the tip is put D beyond
+    the body's end in 3-D instead (see ``kernels._rigid_tip``):
+
+    * ``rigid_tip`` — 1: use the rigid torch's tip, 0: the tracker's placed tip (1).
+    * ``rigid_tip_memory_s`` — time constant over which learned frames are forgotten, s
+      (60: a pass; a tungsten reground or a new wire stick-out is learned again).
+    * ``rigid_tip_min_frames`` — frames behind D before it places tips (5).
+
     Offline tip smoother (``process`` only; live shows the causal filter):
 
     * ``tip_smooth`` — 1: the batch output's tip, travel speed and CTWD come from a
@@ -129,6 +140,10 @@ class FusionSettings:
     * ``tip_smooth_acc_noise`` — the smoother's white-acceleration density of a hand-held
       torch tip, m/s²/√Hz (0.005; the travel-speed error has a broad minimum over
       0.005–0.01 on every simulated scenario, and grows slowly outside it).
+    * ``tip_smooth_acc_noise_z`` — the same for the tip's height, m/s²/√Hz (0.05: the
+      torch is lowered onto the work before the arc and lifted off after it, ~13 mm in
+      half a second, far faster than it travels; with the travel's 0.005 the smoothed
+      height lags that lift by a second and more, CTWD 0.3–0.5 mm worse on the simulated passes).
     * ``tip_smooth_max_gap_s`` — vision gaps longer than this are not bridged by the
       smoother; the causal filter's coasting estimate is kept there, s (3.0).
 
@@ -191,9 +206,13 @@ class FusionSettings:
     tip_init_bias_std: float = 0.1
     tip_hold_s: float = 0.3
     aim_prior_noise: float = 0.002
+    rigid_tip: float = 1.0
+    rigid_tip_memory_s: float = 60.0
+    rigid_tip_min_frames: float = 5.0
     tip_max_sigma_px: float = 8.0
     tip_smooth: float = 1.0
     tip_smooth_acc_noise: float = 0.005
+    tip_smooth_acc_noise_z: float = 0.05
     tip_smooth_max_gap_s: float = 3.0
     health_stay: float = 0.98
     health_ok: float = 0.5

@@ -407,6 +407,69 @@ def rod_tip(gray, ex, ey, ux, uy, nx, ny, s_far, side, thr, prof, inner=0.0):
 
 
 @njit(cache=True)
+def end_step(gray, ex, ey, ux, uy, nx, ny, back, reach, inner, plateau, dark, prof):
+    """The body's end along the axis as the step in grey where it ends, not a threshold.
+
+    The arc's glow multiplies everything near it: the body's last pixels brighten past the
+    silhouette's threshold (its end is "eaten", by up to a body width), while the step
+    between the body and what follows it (a lit cup, the background) keeps its place and
+    its ratio.  The profile along the axis (the mean of the axis and ``inner`` px to
+    either side of it, every 0.25 px over [−back, reach] from (ex, ey)) is searched for
+    its steepest change toward the background (a rise when ``dark``); the end is where
+    the profile crosses the half level between the two plateaus either side of that
+    step (their means over ``plateau`` px, from 1 px beside it):
+
+        s* = argmax_s ± (I(s + ½) − I(s − ½)),   lo = Ī[s* − 1 − l, s* − 1],  hi = Ī[s* + 1, s* + 1 + l]
+        s_end: I(s_end) = (lo + hi) / 2 on [s* − 1, s* + 1]
+
+    ``prof`` is scratch (>= (back + reach) / 0.25 + 1).  Returns (s_end, step): s_end in
+    px from (ex, ey) along (ux, uy), step = ±(hi − lo) (> 0 toward the background); NaN
+    when the profile leaves the image.
+    """
+    n = int((back + reach) / 0.25) + 1
+    if n > len(prof) or n < 9:
+        return math.nan, 0.0
+    sg = 1.0 if dark else -1.0
+    for i in range(n):
+        s = -back + 0.25 * i
+        px = ex + s * ux
+        py = ey + s * uy
+        v = _bilinear(gray, px, py)
+        a = _bilinear(gray, px + inner * nx, py + inner * ny)
+        b = _bilinear(gray, px - inner * nx, py - inner * ny)
+        if v < 0.0 or a < 0.0 or b < 0.0:
+            return math.nan, 0.0
+        prof[i] = (v + a + b) / 3.0
+    # steepest change toward the background: differences over 1 px (4 samples)
+    best, ib = -1e30, -1
+    for i in range(2, n - 2):
+        d = sg * (prof[i + 2] - prof[i - 2])
+        if d > best:
+            best, ib = d, i
+    if ib < 0:
+        return math.nan, 0.0
+    k = int(plateau / 0.25)
+    lo_s, lo_n, hi_s, hi_n = 0.0, 0, 0.0, 0
+    for i in range(max(0, ib - 4 - k), max(0, ib - 4) + 1):
+        lo_s += prof[i]
+        lo_n += 1
+    for i in range(min(n - 1, ib + 4), min(n - 1, ib + 4 + k) + 1):
+        hi_s += prof[i]
+        hi_n += 1
+    lo = lo_s / lo_n
+    hi = hi_s / hi_n
+    half = 0.5 * (lo + hi)
+    s_end = -back + 0.25 * ib
+    for i in range(max(1, ib - 4), min(n - 1, ib + 4) + 1):
+        # the last crossing of the half level from the body's side within the step
+        if sg * (prof[i - 1] - half) <= 0.0 < sg * (prof[i] - half):
+            dv = prof[i] - prof[i - 1]
+            a = (half - prof[i - 1]) / dv if dv != 0.0 else 0.5
+            s_end = -back + 0.25 * (i - 1 + a)
+    return s_end, sg * (hi - lo)
+
+
+@njit(cache=True)
 def noise_sigma(gray, blur, x0, y0, w, h, step):
     """Sensor noise σ (grey levels) from the residual of the 3x3 blur: I − G*I has
     σ_r = σ √(1 − 2 g₀ + Σ g²) = 0.904 σ for σ_G = 1.5; σ_r from the median absolute

@@ -20,6 +20,12 @@ TIP_GOOD_SIGMA_PX`` (1 px): the tip was measured, not placed — in the silhouet
 tracker only where the electrode's end is seen and tracked on the rigid torch.  A
 tip-good tip is within about 1 px RMS of the truth and never more than 3 px
 (3 σ) off; a tip placed under the arc's glare (σ >= 3 px) never is tip-good.
+
+The silhouette tracker also reports where the torch's body ends by its grey step
+(``diagnostics["body_end_uv"]``, its σ along the axis ``body_end_sigma_px`` and the
+undistorted ray through it in W, ``body_end_ray_W``): unlike the silhouette's threshold
+end it does not move under the arc's glow, so the fusion can carry a tip measured before
+the arc through it on the rigid torch.
 """
 
 from __future__ import annotations

@@ -649,6 +649,27 @@ class SilhouetteTracker:
         e = np.array([sgn * ux, sgn * uy])  # tail -> tip
         angle = math.atan2(e[1], e[0])
         vis_len = e_pos + e_neg
+        # the body's end where its grey steps to what follows it (kernels.end_step), for the
+        # fusion's rigid-torch tip under the arc's glare: the glow brightens the body's last
+        # pixels past the threshold (the silhouette's end is eaten, by up to a body width),
+        # not the step.  Taken when the step is at least half the body's contrast with its
+        # surround and lies before the work surface.  Its σ along the axis: the profile's
+        # noise over the step's slope (a blurred step of height A falls at most A / (√(2π) σ_b)
+        # per px), at least a tenth of the blur:
+        #     σ_end = max(0.1 σ_b, √(2π) σ_b σ_prof / A),   σ_prof = σ_noise √(Σ g²) / √3
+        body_end, body_sig = None, math.nan
+        wb = fwidth if fwidth > 0 else c.width
+        reach = wb
+        s_pl = self._plate_along(end, e)
+        if s_pl is not None:
+            reach = min(reach, max(0.0, s_pl))
+        if reach > 2.0 and math.isfinite(v_in) and math.isfinite(v_out):
+            s_st, step = kernels.end_step(self._blur, end[0], end[1], e[0], e[1], -e[1], e[0], 3.0, reach,
+                                          0.25 * wb, 3.0, dark, self._prof)
+            if math.isfinite(s_st) and step >= 0.5 * abs(float(v_out) - float(v_in)):
+                body_end = (end[0] + s_st * e[0], end[1] + s_st * e[1])
+                sig_prof = lv["noise"] / self._seg_gain * self._blur_gain / math.sqrt(3.0)
+                body_sig = max(0.1 * s.blur_sigma, math.sqrt(2.0 * math.pi) * s.blur_sigma * sig_prof / step)
         # the tip: a thin electrode/wire may continue the axis beyond the silhouette; where it
         # is seen (no glare), its end is the tip and the offset from the silhouette's end is
         # learned; under glare the learned offset places the tip
@@ -900,6 +921,11 @@ class SilhouetteTracker:
             tip_quality=float(tip_q),
             electrode_px=float(elec),
             tip_offset_px=float(tip_off),
+            # the body's end by its step (px), its σ along the axis (px) and the undistorted
+            # ray through it in W (unit; None without the camera's pose or the step)
+            body_end_uv=body_end,
+            body_end_sigma_px=float(body_sig),
+            body_end_ray_W=self._ray_world(body_end) if body_end is not None else None,
             sensor_noise=float(lv["noise"]),
             candidates=int(ncand),
             score=float(c.score),
@@ -1170,10 +1196,9 @@ class SilhouetteTracker:
         if self.exp_width is None:
             self._set_open_kernel(st.ref_width)
 
-    def _tip_world(self, tip):
-        """The tip on the side plane y = 0 of W: the undistorted ray d = R_WC [x, y, 1] from the
-        camera centre c meets y = 0 at λ = −c_y / d_y (:func:`ray_plane_y0`, without its
-        per-call allocations)."""
+    def _ray(self, uv):
+        """The undistorted ray d = R_WC [x, y, 1] through the distorted pixel uv, and the camera
+        centre c, both in W (no per-call allocations); None without the camera's pose."""
         cam = self.camera
         if cam.T_WC is None:
             return None
@@ -1181,10 +1206,23 @@ class SilhouetteTracker:
             self._uv1 = np.zeros((1, 1, 2))
             self._R_WC = np.ascontiguousarray(cam.T_WC[:3, :3])
             self._c_W = cam.T_WC[:3, 3].copy()
-        self._uv1[0, 0, 0], self._uv1[0, 0, 1] = tip
+        self._uv1[0, 0, 0], self._uv1[0, 0, 1] = uv
         xy = cv2.undistortPoints(self._uv1, cam.K, cam.dist)[0, 0]
-        R, c = self._R_WC, self._c_W
-        return _hit_y0(c, R[:, 0] * xy[0] + R[:, 1] * xy[1] + R[:, 2])
+        R = self._R_WC
+        return R[:, 0] * xy[0] + R[:, 1] * xy[1] + R[:, 2], self._c_W
+
+    def _ray_world(self, uv):
+        """Unit direction in W of the undistorted ray through pixel uv (None without the pose)."""
+        r = self._ray(uv)
+        if r is None:
+            return None
+        return r[0] / math.sqrt(float(r[0] @ r[0]))
+
+    def _tip_world(self, tip):
+        """The tip on the side plane y = 0 of W: the undistorted ray d from the camera centre c
+        meets y = 0 at λ = −c_y / d_y (:func:`ray_plane_y0`, without its per-call allocations)."""
+        r = self._ray(tip)
+        return None if r is None else _hit_y0(r[1], r[0])
 
 
 def torch_size_px(camera: CameraModel, rig=None) -> tuple[float | None, float | None, float | None]:

@@ -1,0 +1,149 @@
+"""The rigid-torch tip: under the arc's glare the tip is the body's end plus a learned distance.
+
+The tracker can only place the tip while the glare hides the electrode (its placement is
+biased along the axis), but the step where the torch's body ends stays visible.  Frames
+whose electrode is seen teach the distance D from that end to the tip along the filter's
+torch axis; placed tips are then replaced by end + D a in 3-D.
+"""
+
+import numpy as np
+import pytest
+
+from weldsense import pipeline
+from weldsense.fusion import FusionEstimator, FusionSettings, Geometry, observations_to_rows
+from weldsense.fusion import layout as L
+from weldsense.fusion.kernels import rigid_distance, rigid_place
+from weldsense.fusion.synthetic import make_run, to_session
+from weldsense.geometry import quantities as Q
+from weldsense.geometry import quaternion as quat
+
+D_TRUE = 0.04  # m, body end -> tip
+GLARE = (4.0, 9.0)  # s of capture time: the electrode hidden, the tip only placed
+BIAS_PX = -6.0  # the placed tip's error along the image axis (toward the torch)
+
+
+def test_distance_and_placement_against_least_squares_and_construction():
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        C = rng.normal(0.0, 0.2, 3) + np.array([0.0, -0.45, 0.1])
+        a = rng.normal(0.0, 1.0, 3) + np.array([0.0, 0.0, -2.0])
+        a /= np.linalg.norm(a)
+        T = np.array([rng.uniform(-0.05, 0.05), 0.0, rng.uniform(0.0, 0.01)])
+        D = rng.uniform(0.01, 0.08)
+        E = T - D * a
+        r = (E - C) / np.linalg.norm(E - C)
+        # D from the tip and the end's ray: least squares of T − D a = C + l r over (D, l)
+        sol = np.linalg.lstsq(np.column_stack([a, r]), T - C, rcond=None)[0]
+        assert rigid_distance(*(T - C), *a, *r) == pytest.approx(sol[0], abs=1e-12)
+        assert sol[0] == pytest.approx(D, abs=1e-12)
+        # ... and back: the point D beyond the ray's end that lies on y = 0 is the tip
+        np.testing.assert_allclose(rigid_place(*C, *r, *a, D), T, atol=1e-12)
+    # a ray along the plane, or an axis along the ray, cannot place / measure anything
+    assert np.isnan(rigid_place(0.0, -0.4, 0.1, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.04)[0])
+    assert np.isnan(rigid_distance(0.0, 0.4, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0))
+
+
+def _with_body_end(run, rng):
+    """The synthetic run's observations as a tracker with a body end would give them: the
+    end's pixel (truth + 0.3 px noise) and ray; inside GLARE the tip placed BIAS_PX along
+    the axis (quality 0.3, σ 3 px), elsewhere measured (quality 1, σ 0.5 px)."""
+    cam = run.camera
+    out = []
+    for stamp, ob in run.observations:
+        if ob is None:
+            out.append((stamp, ob))
+            continue
+        tc = stamp - run.latency_s
+        k = int(np.clip(np.searchsorted(run.t, tc), 1, len(run.t) - 1))
+        w = (tc - run.t[k - 1]) / (run.t[k] - run.t[k - 1])
+        q = quat.normalize((1 - w) * run.q_WT[k - 1] + w * run.q_WT[k])
+        p = (1 - w) * run.p_tip[k - 1] + w * run.p_tip[k]
+        a = quat.rotate(q, [0.0, 0.0, 1.0])
+        end_uv = cam.project((p - D_TRUE * a)[None])[0] + 0.3 * rng.standard_normal(2)
+        ray, _ = cam.ray_world(end_uv[None])
+        glare = GLARE[0] <= tc < GLARE[1]
+        tip_uv = ob.tip_uv + (BIAS_PX * ob.axis_uv if glare else 0.0)
+        r_tip, c0 = cam.ray_world(tip_uv[None])
+        ob.tip_uv = tip_uv
+        ob.tip_W = c0 + (-c0[1] / r_tip[0, 1]) * r_tip[0]
+        ob.diagnostics = dict(tip_sigma_px=3.0 if glare else 0.5, tip_quality=0.3 if glare else 1.0,
+                              tip_sigma_across_px=0.3, body_end_uv=tuple(end_uv), body_end_sigma_px=0.3,
+                              body_end_ray_W=ray[0] / np.linalg.norm(ray[0]))
+        out.append((stamp, ob))
+    return out
+
+
+@pytest.fixture(scope="module")
+def glare_run():
+    run = make_run(duration_s=12.0, seed=21)
+    run.observations = _with_body_end(run, np.random.default_rng(21))
+    return run
+
+
+def _ctwd_error_mm(run, est, window):
+    tt = (est.t_ns.to_numpy() - est.t_ns.to_numpy()[0]) * 1e-9
+    m = (tt >= window[0] + 0.5) & (tt < window[1])
+    k = np.clip(np.searchsorted(run.t, tt[m]), 0, len(run.t) - 1)
+    err = est.ctwd_mm.to_numpy()[m] - 1000.0 * Q.ctwd(run.q_WT[k], run.p_tip[k])
+    return float(np.sqrt(np.nanmean(err**2)))
+
+
+def test_the_rigid_torch_removes_the_placed_tips_bias(glare_run):
+    run = glare_run
+    s = to_session(run)
+    est = pipeline.process(s, observations=run.observations).estimates
+    off = pipeline.process(s, observations=run.observations, settings=FusionSettings(rigid_tip=0.0)).estimates
+    e_rigid, e_placed = _ctwd_error_mm(run, est, GLARE), _ctwd_error_mm(run, off, GLARE)
+    # the placed tips are 6 px ≈ 3.4 mm off along the axis: without the rigid torch the fused
+    # CTWD follows them (their σ is large, but nothing else measures the height)
+    assert e_placed > 1.5, e_placed
+    assert e_rigid < 0.3, (e_rigid, e_placed)
+    # outside the glare both see the same measured tips
+    clear = (1.5, GLARE[0])
+    assert _ctwd_error_mm(run, est, clear) == pytest.approx(_ctwd_error_mm(run, off, clear), abs=0.05)
+
+
+def test_the_learned_distance_is_the_true_one_and_survives_a_state_restore(glare_run):
+    run = glare_run
+    geo = Geometry(R_TS=run.R_TS, t_TS=run.t_TS, torch_length_m=run.torch_length_m, camera=run.camera)
+    rows = observations_to_rows(run.observations, run.latency_s)
+    whole = FusionEstimator(FusionSettings(), geo)
+    out = whole.run(run.t, run.gyr, run.acc, rows)
+    st = whole.get_state()
+    assert st[L.RD_N] > 20
+    assert st[L.RD_SUM] / st[L.RD_W] == pytest.approx(D_TRUE, abs=3e-4)
+    # split at 6 s (inside the glare): the second half goes on from the saved state
+    k = int(np.searchsorted(run.t, 6.0))
+    j = int(np.searchsorted(rows[:, L.O_T], run.t[k]))
+    first = FusionEstimator(FusionSettings(), geo)
+    first.run(run.t[:k], run.gyr[:k], run.acc[:k], rows[:j])
+    second = FusionEstimator(FusionSettings(), geo)
+    second.set_state(first.get_state())
+    tail = second.run(run.t[k:], run.gyr[k:], run.acc[k:], rows[j:])
+    np.testing.assert_allclose(tail.tip_W, out.tip_W[k:], atol=1e-12)
+    # the glare frames were placed by the rigid torch: their tip measurement is the truth's
+    d = out.frame_diag
+    in_glare = (rows[:, L.O_T] >= GLARE[0] + 0.5) & (rows[:, L.O_T] < GLARE[1]) & np.isfinite(d[:, L.D_TIP_Z + 2])
+    assert in_glare.sum() > 100
+    tc = rows[in_glare, L.O_T]
+    z_true = np.interp(tc, run.t, run.p_tip[:, 2])
+    assert np.sqrt(np.mean((d[in_glare, L.D_TIP_Z + 2] - z_true) ** 2)) < 2e-4
+
+
+def test_a_body_end_far_from_the_placed_tip_is_not_trusted(glare_run):
+    """An end found somewhere else (the step of a glove, the saturated glare's rim) puts the
+    rigid tip more than 3 σ from the tracker's own placement: the tracker's tip is kept."""
+    run = glare_run
+    moved = []
+    for stamp, ob in run.observations:
+        if ob is not None and GLARE[0] <= stamp - run.latency_s < GLARE[1]:
+            d = dict(ob.diagnostics)
+            uv = np.asarray(d["body_end_uv"]) - 40.0 * ob.axis_uv  # 40 px up the handle
+            ray, _ = run.camera.ray_world(uv[None])
+            d["body_end_ray_W"] = ray[0] / np.linalg.norm(ray[0])
+            ob = type(ob)(**{**ob.__dict__, "diagnostics": d})
+        moved.append((stamp, ob))
+    s = to_session(run)
+    est = pipeline.process(s, observations=moved).estimates
+    off = pipeline.process(s, observations=moved, settings=FusionSettings(rigid_tip=0.0)).estimates
+    np.testing.assert_allclose(est.ctwd_mm.to_numpy(), off.ctwd_mm.to_numpy(), atol=1e-9, equal_nan=True)
