@@ -43,10 +43,13 @@ def test_distance_and_placement_against_least_squares_and_construction():
     assert np.isnan(rigid_distance(0.0, 0.4, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0))
 
 
-def _with_body_end(run, rng):
+def _with_body_end(run, rng, clear=(0.0, 0.5, 1.0), body_only_after=np.inf, jitter_px=0.0):
     """The synthetic run's observations as a tracker with a body end would give them: the
     end's pixel (truth + 0.3 px noise) and ray; inside GLARE the tip placed BIAS_PX along
-    the axis (quality 0.3, σ 3 px), elsewhere measured (quality 1, σ 0.5 px)."""
+    the axis (± jitter_px; quality 0.3, σ 3 px), elsewhere as ``clear`` says (its error
+    along the axis in px, σ px, quality: by default measured, quality 1, σ 0.5 px) —
+    from capture time ``body_only_after`` on, on the body's end only (+3 px, σ 4 px,
+    quality 0.5)."""
     cam = run.camera
     out = []
     for stamp, ob in run.observations:
@@ -62,11 +65,14 @@ def _with_body_end(run, rng):
         end_uv = cam.project((p - D_TRUE * a)[None])[0] + 0.3 * rng.standard_normal(2)
         ray, _ = cam.ray_world(end_uv[None])
         glare = GLARE[0] <= tc < GLARE[1]
-        tip_uv = ob.tip_uv + (BIAS_PX * ob.axis_uv if glare else 0.0)
+        off, sig, tq = clear if tc < body_only_after else (3.0, 4.0, 0.5)
+        if glare:
+            off, sig, tq = BIAS_PX + jitter_px * rng.standard_normal(), 3.0, 0.3
+        tip_uv = ob.tip_uv + off * ob.axis_uv
         r_tip, c0 = cam.ray_world(tip_uv[None])
         ob.tip_uv = tip_uv
         ob.tip_W = c0 + (-c0[1] / r_tip[0, 1]) * r_tip[0]
-        ob.diagnostics = dict(tip_sigma_px=3.0 if glare else 0.5, tip_quality=0.3 if glare else 1.0,
+        ob.diagnostics = dict(tip_sigma_px=sig, tip_quality=tq,
                               tip_sigma_across_px=0.3, body_end_uv=tuple(end_uv), body_end_sigma_px=0.3,
                               body_end_ray_W=ray[0] / np.linalg.norm(ray[0]))
         out.append((stamp, ob))
@@ -110,8 +116,9 @@ def test_the_learned_distance_is_the_true_one_and_survives_a_state_restore(glare
     whole = FusionEstimator(FusionSettings(), geo)
     out = whole.run(run.t, run.gyr, run.acc, rows)
     st = whole.get_state()
-    assert st[L.RD_N] > 20
-    assert st[L.RD_SUM] / st[L.RD_W] == pytest.approx(D_TRUE, abs=3e-4)
+    b = L.RIG  # tier 0: the electrode's end seen
+    assert st[b + L.RD_N] > 20 and st[L.RIG + L.RIG_LEN + L.RD_N] == 0.0
+    assert st[b + L.RD_SUM] / st[b + L.RD_W] == pytest.approx(D_TRUE, abs=3e-4)
     # split at 6 s (inside the glare): the second half goes on from the saved state
     k = int(np.searchsorted(run.t, 6.0))
     j = int(np.searchsorted(rows[:, L.O_T], run.t[k]))
@@ -147,3 +154,42 @@ def test_a_body_end_far_from_the_placed_tip_is_not_trusted(glare_run):
     est = pipeline.process(s, observations=moved).estimates
     off = pipeline.process(s, observations=moved, settings=FusionSettings(rigid_tip=0.0)).estimates
     np.testing.assert_allclose(est.ctwd_mm.to_numpy(), off.ctwd_mm.to_numpy(), atol=1e-9, equal_nan=True)
+
+
+def _tip_error_mm(run, est, window, axis):
+    """Mean and RMS of the fused tip's error along one world axis over a window."""
+    tt = (est.t_ns.to_numpy() - est.t_ns.to_numpy()[0]) * 1e-9
+    m = (tt >= window[0] + 0.5) & (tt < window[1])
+    col = ("tip_x_mm", "tip_y_mm", "tip_z_mm")[axis]
+    err = est[col].to_numpy()[m] - 1000.0 * np.interp(tt[m], run.t, run.p_tip[:, axis])
+    return float(np.nanmean(err)), float(np.sqrt(np.nanmean(err**2)))
+
+
+def test_without_a_seen_electrode_the_body_ends_placement_is_carried_through_the_glare():
+    """No frame shows the electrode: the clear frames' tips sit on the body's end (quality
+    0.5) with a steady error (the stick-out placed mid-way: +3 px), the glare's placements
+    wander (−6 ± 2 px).  The rigid torch repeats the clear frames' placement under the glare:
+    the tip height keeps the clear frames' error instead of jumping to the glare's, and the
+    tip's travel is as steady as it was before the arc."""
+    run = make_run(duration_s=12.0, seed=23)
+    run.observations = _with_body_end(run, np.random.default_rng(23), clear=(3.0, 4.0, 0.5), jitter_px=2.0)
+    s = to_session(run)
+    est = pipeline.process(s, observations=run.observations).estimates
+    off = pipeline.process(s, observations=run.observations, settings=FusionSettings(rigid_tip=0.0)).estimates
+    z_clear, _ = _tip_error_mm(run, est, (1.5, GLARE[0]), 2)
+    z_glare, _ = _tip_error_mm(run, est, GLARE, 2)
+    z_glare_off, _ = _tip_error_mm(run, off, GLARE, 2)
+    assert abs(z_glare - z_clear) < 0.3, (z_clear, z_glare)
+    assert abs(z_glare_off - z_clear) > 2.0, (z_clear, z_glare_off)
+    _, x_rms = _tip_error_mm(run, est, GLARE, 0)
+    _, x_rms_off = _tip_error_mm(run, off, GLARE, 0)
+    assert x_rms < 0.6 * x_rms_off, (x_rms, x_rms_off)
+
+
+def test_a_seen_electrode_outranks_the_body_end():
+    """Electrode-seen frames (exact) first, body-end frames (+3 px) after the glare's start:
+    the glare is placed from the electrode's distance, not the later body-end frames'."""
+    run = make_run(duration_s=12.0, seed=24)
+    run.observations = _with_body_end(run, np.random.default_rng(24), body_only_after=2.5)
+    est = pipeline.process(to_session(run), observations=run.observations).estimates
+    assert _ctwd_error_mm(run, est, GLARE) < 0.3

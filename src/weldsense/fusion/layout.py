@@ -42,12 +42,13 @@ BPREV = 164  # gyro bias at the previous gravity step (3), for the drift-rate he
 WPREV = 168  # last raw ω_T sample (3), for the rate at the sample's instant
 W_GRAV = 171  # ω_T at the instant of the last gravity update (3): the window's start
 CENT_SUM = 174  # Σ ω × (ω × r) (bias-corrected ω_T, r the IMU's lever from the tip) since then (3)
-RD_N = 177  # rigid tip: frames behind the learned body-end-to-tip distance (forgotten with time)
-RD_W = 178  # Σ w_j of those frames (w_j = 1 / σ_j², forgotten alike)
-RD_SUM = 179  # Σ w_j D_j, m
-RD_VAR = 180  # Σ w_j σ_j², m²
-RD_T = 181  # time of the last frame added, s
-N_STATE = 182
+RIG = 177  # rigid tip: 2 tiers x RIG_LEN sums behind the learned body-end-to-tip distance D,
+#   tier 0 from tips whose electrode end was seen, tier 1 from tips on the body's end only
+#   (each: frames n, Σ w_j, Σ w_j D_j (m), Σ w_j σ_j² (m²), time of the last frame (s);
+#   forgotten with time)
+RIG_LEN = 5
+RD_N, RD_W, RD_SUM, RD_VAR, RD_T = 0, 1, 2, 3, 4  # offsets within a tier
+N_STATE = 187
 
 # ---- flags (bit positions follow settings.FLAG_NAMES) --------------------------------
 F_INIT = 1

@@ -140,10 +140,13 @@ class FusionSettings:
     * ``tip_smooth_acc_noise`` — the smoother's white-acceleration density of a hand-held
       torch tip, m/s²/√Hz (0.005; the travel-speed error has a broad minimum over
       0.005–0.01 on every simulated scenario, and grows slowly outside it).
-    * ``tip_smooth_acc_noise_z`` — the same for the tip's height, m/s²/√Hz (0.05: the
+    * ``tip_smooth_acc_noise_z`` — the same for the tip's height, m/s²/√Hz (0.02: the
       torch is lowered onto the work before the arc and lifted off after it, ~13 mm in
       half a second, far faster than it travels; with the travel's 0.005 the smoothed
-      height lags that lift by a second and more, CTWD 0.3–0.5 mm worse on the simulated passes).
+      height lags that lift by a second.  On 17 simulated 20 s passes with the real
+      tracker CTWD is 0.0–0.3 mm better at 0.02 than at 0.005, and 0.0–0.1 mm better
+      again at 0.05, where a 2 s vision gap is bridged worse: an ideal tracker's CTWD on
+      dropouts seeds 1 / 2 is 0.64 / 0.20 mm at 0.005, 0.76 / 0.30 at 0.02, 1.02 / 0.62 at 0.05).
     * ``tip_smooth_max_gap_s`` — vision gaps longer than this are not bridged by the
       smoother; the causal filter's coasting estimate is kept there, s (3.0).
 
@@ -212,7 +215,7 @@ class FusionSettings:
     tip_max_sigma_px: float = 8.0
     tip_smooth: float = 1.0
     tip_smooth_acc_noise: float = 0.005
-    tip_smooth_acc_noise_z: float = 0.05
+    tip_smooth_acc_noise_z: float = 0.02
     tip_smooth_max_gap_s: float = 3.0
     health_stay: float = 0.98
     health_ok: float = 0.5
