@@ -53,3 +53,26 @@ def sim_session(tmp_path_factory):
         return cache[key]
 
     return make
+
+
+@pytest.fixture(scope="session")
+def tracked(sim_session):
+    """Factory: ``tracked("gtaw-side", seed=2, **overrides)`` -> (session folder, observations):
+    every frame of the simulated session through one silhouette TorchTracker, in frame
+    order (None where nothing was found) — once per test run, for the tests that judge
+    the tracker and those that fuse its output."""
+    cache: dict = {}
+
+    def make(scenario: str, seed: int = 0, **overrides):
+        key = (scenario, seed, tuple(sorted(overrides.items())))
+        if key not in cache:
+            from weldsense.session.reader import load_session
+            from weldsense.vision import TorchTracker
+
+            path = sim_session(scenario, seed=seed, **overrides)
+            s = load_session(path)
+            tr = TorchTracker(s.camera, mode="silhouette", rig=s.rig)
+            cache[key] = (path, [tr.update(img, float(t)) for t, img in s.frames()])
+        return cache[key]
+
+    return make

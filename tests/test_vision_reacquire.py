@@ -10,22 +10,17 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from weldsense.session.reader import load_session
-from weldsense.vision import TorchTracker
-
 
 # seed 2: under the arc's glare the sweep line disagreed with the edge fit by 4-6° and the
 # frames were flagged although their axis was right (29 % good in the second quarter); seed
 # 13: a glove over the handle turned the edge fit by 0.5° for seconds (0.35° RMS)
 @pytest.mark.parametrize("seed", [2, 3, 7, 13])
-def test_torch_found_again_after_it_was_lost(sim_session, seed):
-    path = sim_session("gtaw-side", seed=seed, duration_s=20.0)
-    s = load_session(path)
+def test_torch_found_again_after_it_was_lost(tracked, seed):
+    path, obs = tracked("gtaw-side", seed=seed, duration_s=20.0)
     truth = pd.read_csv(path / "mav0" / "cam0" / "truth.csv")
-    tr = TorchTracker(s.camera, mode="silhouette", rig=s.rig)
+    assert len(obs) == len(truth)
     good, err = [], []
-    for i, (t, img) in enumerate(s.frames()):
-        ob = tr.update(img, float(t))
+    for i, ob in enumerate(obs):
         ok = ob is not None and ob.is_good
         good.append(ok)
         if ok:
@@ -41,18 +36,16 @@ def test_torch_found_again_after_it_was_lost(sim_session, seed):
 
 
 @pytest.mark.parametrize("seed", [2, 12])
-def test_a_torch_turned_toward_the_camera_while_lost_is_not_learned(sim_session, seed):
+def test_a_torch_turned_toward_the_camera_while_lost_is_not_learned(tracked, seed):
     """dropouts: the torch turns toward the camera (features lost) after it was lost to smoke;
     its nearly straight outline is then off the axis by 12-15 deg.  The length the tracker
     expects is learned only from a torch tracked without a break (seed 2), and a weak candidate
     found after a loss must be clearly straight (seed 12), so none of those frames is good."""
-    path = sim_session("dropouts", seed=seed, duration_s=20.0)
-    s = load_session(path)
+    path, obs = tracked("dropouts", seed=seed, duration_s=20.0)
     truth = pd.read_csv(path / "mav0" / "cam0" / "truth.csv")
-    tr = TorchTracker(s.camera, mode="silhouette", rig=s.rig)
+    assert len(obs) == len(truth)
     err, n = [], 0
-    for i, (t, img) in enumerate(s.frames()):
-        ob = tr.update(img, float(t))
+    for i, ob in enumerate(obs):
         n += 1
         if ob is not None and ob.is_good:
             err.append(np.degrees((ob.angle_rad - truth.axis_angle_rad[i] + np.pi) % (2 * np.pi) - np.pi))
