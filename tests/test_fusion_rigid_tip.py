@@ -116,8 +116,8 @@ def test_the_learned_distance_is_the_true_one_and_survives_a_state_restore(glare
     whole = FusionEstimator(FusionSettings(), geo)
     out = whole.run(run.t, run.gyr, run.acc, rows)
     st = whole.get_state()
-    b = L.RIG  # tier 0: the electrode's end seen
-    assert st[b + L.RD_N] > 20 and st[L.RIG + L.RIG_LEN + L.RD_N] == 0.0
+    b = L.RIG
+    assert st[b + L.RD_N] > 20
     assert st[b + L.RD_SUM] / st[b + L.RD_W] == pytest.approx(D_TRUE, abs=3e-4)
     # split at 6 s (inside the glare): the second half goes on from the saved state
     k = int(np.searchsorted(run.t, 6.0))
@@ -156,40 +156,26 @@ def test_a_body_end_far_from_the_placed_tip_is_not_trusted(glare_run):
     np.testing.assert_allclose(est.ctwd_mm.to_numpy(), off.ctwd_mm.to_numpy(), atol=1e-9, equal_nan=True)
 
 
-def _tip_error_mm(run, est, window, axis):
-    """Mean and RMS of the fused tip's error along one world axis over a window."""
-    tt = (est.t_ns.to_numpy() - est.t_ns.to_numpy()[0]) * 1e-9
-    m = (tt >= window[0] + 0.5) & (tt < window[1])
-    col = ("tip_x_mm", "tip_y_mm", "tip_z_mm")[axis]
-    err = est[col].to_numpy()[m] - 1000.0 * np.interp(tt[m], run.t, run.p_tip[:, axis])
-    return float(np.nanmean(err)), float(np.sqrt(np.nanmean(err**2)))
 
 
-def test_without_a_seen_electrode_the_body_ends_placement_is_carried_through_the_glare():
+def test_a_placement_teaches_nothing():
     """No frame shows the electrode: the clear frames' tips sit on the body's end (quality
-    0.5) with a steady error (the stick-out placed mid-way: +3 px), the glare's placements
-    wander (−6 ± 2 px).  The rigid torch repeats the clear frames' placement under the glare:
-    the tip height keeps the clear frames' error instead of jumping to the glare's, and the
-    tip's travel is as steady as it was before the arc."""
+    0.5, the stick-out placed mid-way: +3 px off), the glare's wander (−6 ± 2 px).  Carrying
+    a placement through the glare would only repeat its error: the rigid torch learns
+    nothing from it and leaves every tip as the tracker placed it."""
     run = make_run(duration_s=12.0, seed=23)
     run.observations = _with_body_end(run, np.random.default_rng(23), clear=(3.0, 4.0, 0.5), jitter_px=2.0)
     s = to_session(run)
     est = pipeline.process(s, observations=run.observations).estimates
     off = pipeline.process(s, observations=run.observations, settings=FusionSettings(rigid_tip=0.0)).estimates
-    z_clear, _ = _tip_error_mm(run, est, (1.5, GLARE[0]), 2)
-    z_glare, _ = _tip_error_mm(run, est, GLARE, 2)
-    z_glare_off, _ = _tip_error_mm(run, off, GLARE, 2)
-    assert abs(z_glare - z_clear) < 0.3, (z_clear, z_glare)
-    assert abs(z_glare_off - z_clear) > 2.0, (z_clear, z_glare_off)
-    _, x_rms = _tip_error_mm(run, est, GLARE, 0)
-    _, x_rms_off = _tip_error_mm(run, off, GLARE, 0)
-    assert x_rms < 0.6 * x_rms_off, (x_rms, x_rms_off)
+    np.testing.assert_allclose(est.ctwd_mm.to_numpy(), off.ctwd_mm.to_numpy(), atol=1e-9, equal_nan=True)
 
 
-def test_a_seen_electrode_outranks_the_body_end():
-    """Electrode-seen frames (exact) first, body-end frames (+3 px) after the glare's start:
-    the glare is placed from the electrode's distance, not the later body-end frames'."""
+def test_the_seen_electrodes_distance_also_places_later_body_end_tips():
+    """Electrode-seen frames (exact) first, body-end frames (+3 px) from 2.5 s on: the
+    glare and the later body-end frames are placed from the electrode's distance."""
     run = make_run(duration_s=12.0, seed=24)
     run.observations = _with_body_end(run, np.random.default_rng(24), body_only_after=2.5)
     est = pipeline.process(to_session(run), observations=run.observations).estimates
     assert _ctwd_error_mm(run, est, GLARE) < 0.3
+    assert _ctwd_error_mm(run, est, (GLARE[1], 11.5)) < 0.3

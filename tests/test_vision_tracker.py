@@ -12,6 +12,7 @@ from vision_scene import render, side_camera, torch_points
 from weldsense.session.model import Rig
 from weldsense.vision import GOOD_QUALITY, CameraModel, Observation, TorchTracker, TrackerSettings
 from weldsense.vision import kernels as K
+from weldsense.vision.silhouette import torch_size_px
 from weldsense.vision.sweep import moments_axis, sweep_axis, sweep_axis_py
 
 
@@ -151,6 +152,38 @@ def test_clutter_glove_rod_and_glare_do_not_steal_the_track(cam):
         assert o is not None
         err = abs(_angdiff(o.angle_rad, truth["angle_rad"]))
         assert err < 0.3 or not o.is_good
+
+
+def test_a_torch_split_by_a_highlight_is_not_half_a_torch(cam):
+    """A glossy body's highlight, as bright as the background, runs along one side of it:
+    the dark part left is a straight bar of 65 % of the width, off the axis by a sixth of it
+    — still within the calibration's width range.  While the torch is tracked at its full
+    width that bar is flagged; once it has been lost that long (max_misses frames) the bar
+    is judged as a torch found again, and its width becomes the usual one."""
+    tip_W, travel = (0.03, 0.0, 0.003), 15.0
+
+    def highlight(big, ss):
+        tip, tail = torch_points(tip_W, travel)
+        a = (tip - tail) / np.linalg.norm(tip - tail)
+        n = np.array([-a[2], 0.0, a[0]])
+        quad = np.vstack([tail + 0.011 * n, tip + 0.011 * n, tip + 0.003 * n, tail + 0.003 * n])
+        uv = cam.project(quad) * ss + 0.5 * (ss - 1)
+        cv2.fillPoly(big, [np.round(uv * 8).astype(np.int32)], 190.0, lineType=cv2.LINE_8, shift=3)
+
+    rng = np.random.default_rng(4)
+    k = TrackerSettings.max_misses
+    whole = [render(cam, tip_W, travel, rng=rng) for _ in range(6)]
+    split = [render(cam, tip_W, travel, rng=rng, extra=highlight) for _ in range(k + 6)]
+    tr, obs = _run(cam, whole + split)
+    assert all(o.is_good for o in obs[:6])
+    w_exp = torch_size_px(cam, Rig())[2]
+    for o in obs[6:]:
+        assert o is not None and 0.55 * w_exp < o.diagnostics["width_px"] < 0.7 * obs[5].diagnostics["width_px"]
+    half = obs[6 : 6 + k]
+    assert not any(o.is_good for o in half), [o.reason for o in half]
+    assert all(o.reason == "occlusion" for o in half)
+    # found again after the loss: good, and its width the usual one from then on
+    assert all(o.is_good for o in obs[6 + k :]), [o.reason for o in obs[6 + k :]]
 
 
 def test_flash_smoke_and_occlusion_are_flagged(cam):

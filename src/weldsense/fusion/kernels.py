@@ -224,7 +224,6 @@ from .layout import (
     RD_VAR,
     RD_W,
     RIG,
-    RIG_LEN,
     T_FRAME,
     T_GRAV,
     T_LAST,
@@ -1257,45 +1256,44 @@ def rigid_place(cw0, cw1, cw2, r0, r1, r2, a0, a1, a2, D):
 
 
 @njit(cache=True)
-def _rigid_learn(s, k, t, D, var, tau):
-    """Add one frame's D (var, m²) to tier k's sums, after forgetting them by e^{−Δt/τ}."""
-    b = RIG + RIG_LEN * k
+def _rigid_learn(s, t, D, var, tau):
+    """Add one frame's D (var, m²) to the sums at RIG, after forgetting them by e^{−Δt/τ}."""
     f = 1.0
-    if s[b + RD_N] > 0.0:
-        f = math.exp(-max(0.0, t - s[b + RD_T]) / tau)
+    if s[RIG + RD_N] > 0.0:
+        f = math.exp(-max(0.0, t - s[RIG + RD_T]) / tau)
     w = 1.0 / var
-    s[b + RD_N] = f * s[b + RD_N] + 1.0
-    s[b + RD_W] = f * s[b + RD_W] + w
-    s[b + RD_SUM] = f * s[b + RD_SUM] + w * D
-    s[b + RD_VAR] = f * s[b + RD_VAR] + w * var
-    s[b + RD_T] = t
+    s[RIG + RD_N] = f * s[RIG + RD_N] + 1.0
+    s[RIG + RD_W] = f * s[RIG + RD_W] + w
+    s[RIG + RD_SUM] = f * s[RIG + RD_SUM] + w * D
+    s[RIG + RD_VAR] = f * s[RIG + RD_VAR] + w * var
+    s[RIG + RD_T] = t
 
 
 @njit(cache=True)
 def _rigid_tip(s, c, o, z0, z1, z2, zc):
     r"""Learn the rigid torch's distance from a measured tip, or place a tip from it.
 
-    A silhouette frame with the body's end (O_END, its ray; O_END_SIG its σ_e in px)
-    whose tip the tracker measured adds D_j = :func:`rigid_distance` with weight
-    w_j = 1 / σ_j², σ_j² = (σ_tip² + σ_e²) (Z_C / f_x)² (px -> m at the tip's depth), to
-    sums forgotten with time constant τ (:func:`_rigid_learn`):
+    A silhouette frame with the body's end (O_END, its ray; O_END_SIG its σ_e in px) and
+    a tip the tracker measured (tip quality ≥ 0.6: the electrode's end seen) adds
+    D_j = :func:`rigid_distance` with weight w_j = 1 / σ_j², σ_j² = (σ_tip² + σ_e²)
+    (Z_C / f_x)² (px -> m at the tip's depth), to sums forgotten with time constant τ
+    (:func:`_rigid_learn`):
 
         S ← S e^{−Δt/τ} for S in (n, Σw, Σw D, Σw σ²),   then n += 1, Σw += w_j, ...
         D̂ = Σw D / Σw,   σ̂² = Σw σ² / Σw
 
     (σ̂ is a typical measured tip's σ, not divided by n: their errors share the electrode
-    end's bias).  Two tiers: tips whose electrode end was seen (tip quality ≥ 0.6), and
-    tips on the body's end only (quality 0.5: the cup's end seen, the electrode placed
-    mid-way along its possible stick-out — a distance the torch keeps, so a placement it
-    repeats instead of the glare's wandering one).  A frame whose tip is no better than
-    the tier in use — the electrode seen, at least C_RIGID_MIN_N frames behind it, else
-    the body's end — gets T = :func:`rigid_place` with
+    end's bias).  A frame whose tip the tracker only placed (quality < 0.6: the arc's glare
+    hides the electrode, or only the cup's end is seen) gets T = :func:`rigid_place` with
 
         σ_T² = σ̂² + (σ_e Z_C / f_x)² + D̂² σ_θ²
 
     (σ_θ² the larger attitude variance about the axes across the torch: a tilt δθ moves
-    the tip by D̂ δθ), provided T and the tracker's own placement agree along the axis
-    within 3 σ of their difference (else the body's end is not what it was).  Returns
+    the tip by D̂ δθ) — if at least C_RIGID_MIN_N frames are behind D̂, σ_T is below the
+    placed tip's own (σ_px / quality, as the filter would weigh it), and the two agree
+    along the axis within 3 σ of their difference (else the body's end is not what it
+    was).  Tips placed on the body's end alone (the stick-out placed mid-way) teach
+    nothing: carrying a placement through the glare repeats its error.  Returns
     (T_x, T_y, T_z, σ_T in px at the depth) or NaNs (nothing placed).
     """
     nan = math.nan
@@ -1303,34 +1301,29 @@ def _rigid_tip(s, c, o, z0, z1, z2, zc):
         return nan, nan, nan, nan
     tq = o[O_TQ]
     sp = o[O_TSIG]
-    if not (math.isfinite(sp) and sp > 0.0 and math.isfinite(tq)):
+    if not (math.isfinite(sp) and sp > 0.0 and math.isfinite(tq) and tq > 0.0):
         return nan, nan, nan, nan
     r0, r1, r2 = o[O_END], o[O_END + 1], o[O_END + 2]
     a0, a1, a2 = rotate_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], 0.0, 0.0, 1.0)
     cw0, cw1, cw2 = c[C_CAM_C], c[C_CAM_C + 1], c[C_CAM_C + 2]
     scale = abs(zc) / c[C_FX]  # m per px at the tip's depth
     se = o[O_END_SIG] if math.isfinite(o[O_END_SIG]) else 0.0
-    tier = 0 if tq >= 0.6 else (1 if tq >= 0.5 else 2)
-    if tier < 2:
+    if tq >= 0.6:
         D = rigid_distance(z0 - cw0, z1 - cw1, z2 - cw2, a0, a1, a2, r0, r1, r2)
         if math.isfinite(D) and D > 0.0:
-            _rigid_learn(s, tier, o[O_T], D, (sp * sp + se * se) * scale * scale, c[C_RIGID_TAU])
-    # the tier that places: the electrode's when it has enough frames, else the body's
-    use = -1
-    for k in range(2):
-        b = RIG + RIG_LEN * k
-        if s[b + RD_N] >= c[C_RIGID_MIN_N] and s[b + RD_W] > 0.0:
-            use = k
-            break
-    if use < 0 or tier <= use:
+            _rigid_learn(s, o[O_T], D, (sp * sp + se * se) * scale * scale, c[C_RIGID_TAU])
         return nan, nan, nan, nan
-    b = RIG + RIG_LEN * use
-    D = s[b + RD_SUM] / s[b + RD_W]
+    if s[RIG + RD_N] < c[C_RIGID_MIN_N] or not s[RIG + RD_W] > 0.0:
+        return nan, nan, nan, nan
+    D = s[RIG + RD_SUM] / s[RIG + RD_W]
     t0, t1, t2 = rigid_place(cw0, cw1, cw2, r0, r1, r2, a0, a1, a2, D)
     if not math.isfinite(t0):
         return nan, nan, nan, nan
     p_th = max(s[PA], s[PA + NE + 1])
-    var = s[b + RD_VAR] / s[b + RD_W] + (se * scale) ** 2 + D * D * p_th
+    var = s[RIG + RD_VAR] / s[RIG + RD_W] + (se * scale) ** 2 + D * D * p_th
+    placed = (sp / min(1.0, tq)) * scale
+    if var >= placed * placed:
+        return nan, nan, nan, nan
     # the two placements must agree along the axis within 3 σ of their difference
     along = (t0 - z0) * a0 + (t1 - z1) * a1 + (t2 - z2) * a2
     if along * along > 9.0 * (var + (sp * scale) ** 2):

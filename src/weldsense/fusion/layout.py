@@ -42,13 +42,10 @@ BPREV = 164  # gyro bias at the previous gravity step (3), for the drift-rate he
 WPREV = 168  # last raw ω_T sample (3), for the rate at the sample's instant
 W_GRAV = 171  # ω_T at the instant of the last gravity update (3): the window's start
 CENT_SUM = 174  # Σ ω × (ω × r) (bias-corrected ω_T, r the IMU's lever from the tip) since then (3)
-RIG = 177  # rigid tip: 2 tiers x RIG_LEN sums behind the learned body-end-to-tip distance D,
-#   tier 0 from tips whose electrode end was seen, tier 1 from tips on the body's end only
-#   (each: frames n, Σ w_j, Σ w_j D_j (m), Σ w_j σ_j² (m²), time of the last frame (s);
-#   forgotten with time)
-RIG_LEN = 5
-RD_N, RD_W, RD_SUM, RD_VAR, RD_T = 0, 1, 2, 3, 4  # offsets within a tier
-N_STATE = 187
+RIG = 177  # rigid tip: the sums behind the learned body-end-to-tip distance D, from tips
+#   whose electrode end was seen (forgotten with time), at these offsets:
+RD_N, RD_W, RD_SUM, RD_VAR, RD_T = 0, 1, 2, 3, 4  # frames n, Σ w_j, Σ w_j D_j (m), Σ w_j σ_j² (m²), last frame's time (s)
+N_STATE = 182
 
 # ---- flags (bit positions follow settings.FLAG_NAMES) --------------------------------
 F_INIT = 1

@@ -64,6 +64,11 @@ class TrackerSettings:
     max_jump_deg: float = 12.0  # angle change from the last good frame above this (per frame): not trusted
     reacquire_tol_frac: float = 0.5  # found again after a loss scoring < anchor_score: straightness tolerances x this
     reference_rate: float = 0.05  # EMA rate of the usual contrast / sharpness / length from good frames
+    # a cylinder's image width does not change with its tilt, only with its distance (slowly)
+    # and with what hides or joins it: while tracked (lost for fewer than max_misses frames),
+    # a width this far (factor 1 ± tol) from the usual one is part of the torch (a highlight
+    # splitting it) or the torch merged with something
+    ref_width_tol: float = 0.3
 
     # -- the tip (electrode beyond the torch body) ---------------------------------------------------
     body_inner_frac: float = 0.25  # grey frames: the body beyond the silhouette (cup, nozzle) also sampled this fraction of the width either side of the axis

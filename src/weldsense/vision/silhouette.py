@@ -945,7 +945,10 @@ class SilhouetteTracker:
             diagnostics=diag,
         )
         if obs.is_good:
+            found_again = st.have and st.misses >= s.max_misses
             self._learn(diag, angle, end, tip, tail, vis_len, c, pol, rod, strong, sighted=seen)
+            if found_again:
+                st.ref_width = diag["width_px"]  # lost that long: its width is what it is now
         return obs
 
     def _fit_clear_half(self, blur, c, ux, uy, e_pos, e_neg, half, thr, dark, fit, lo, hi):
@@ -1080,6 +1083,12 @@ class SilhouetteTracker:
         exp_w = self.exp_width or st.ref_width
         if exp_w and not (s.width_range[0] * exp_w < width < s.width_range[1] * exp_w):
             worse(0.3, "occlusion" if width < exp_w else "features_lost")
+        if st.ref_width > 0 and st.have and st.misses < s.max_misses:
+            # while tracked: the usual width (once lost, the calibration's range judges it, and
+            # the first good frame sets the usual width anew, see _measure)
+            rw = width / st.ref_width
+            if rw < 1.0 / (1.0 + s.ref_width_tol) or rw > 1.0 + s.ref_width_tol:
+                worse(0.3, "occlusion" if rw < 1.0 else "features_lost")
         sw, ed, mo = diag["sweep_angle_rad"], diag["edges_angle_rad"], diag["moments_angle_rad"]
         dis = abs(_wrap(sw - ed)) if math.isfinite(sw) and math.isfinite(ed) else math.pi
         diag["axis_disagreement_rad"] = float(dis)
