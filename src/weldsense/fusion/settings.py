@@ -116,8 +116,12 @@ class FusionSettings:
     * ``tip_hold_s`` — after this long without a vision tip the tip coasts at constant
       velocity instead of integrating the accelerometer, s (0.3).
     * ``tip_max_sigma_px`` — silhouette tips whose ``tip_sigma_px`` exceeds this are not
-      used for the tip (their axis angle still is), px (8; 0 = use every tip).  At the
-      side camera's ~0.5 mm/px, 8 px is 4 mm: wider than any CTWD tolerance band.
+      used for the tip (their axis angle still is), px (12; 0 = use every tip).  A tip the
+      tracker places the learned distance beyond the silhouette with the electrode unknown
+      claims up to ~9 px; those keep the tip followed once the torch is lifted off the work
+      (with 8 they were dropped, and the tip coasted at the height it had mid-lift:
+      gtaw-side seed 12 CTWD 4.2 -> 2.1 mm, speed 0.60 -> 0.40 mm/s).  The silhouette's
+      end alone (σ >= 20 px) says less about the tip height than the procedure's CTWD band.
     * ``aim_prior_noise`` — std of the "tip on the side plane" pseudo-measurement of
       p_y in silhouette mode, m (0.002).
 
@@ -212,7 +216,7 @@ class FusionSettings:
     rigid_tip: float = 1.0
     rigid_tip_memory_s: float = 60.0
     rigid_tip_min_frames: float = 5.0
-    tip_max_sigma_px: float = 8.0
+    tip_max_sigma_px: float = 12.0
     tip_smooth: float = 1.0
     tip_smooth_acc_noise: float = 0.005
     tip_smooth_acc_noise_z: float = 0.02
