@@ -667,7 +667,7 @@ class SilhouetteTracker:
             s_st, step = kernels.end_step(self._blur, end[0], end[1], e[0], e[1], -e[1], e[0], 3.0, reach,
                                           0.25 * wb, 3.0, dark, self._prof)
             if math.isfinite(s_st) and step >= 0.5 * abs(float(v_out) - float(v_in)):
-                body_end = (end[0] + s_st * e[0], end[1] + s_st * e[1])
+                body_end = (float(end[0] + s_st * e[0]), float(end[1] + s_st * e[1]))
                 sig_prof = lv["noise"] / self._seg_gain * self._blur_gain / math.sqrt(3.0)
                 body_sig = max(0.1 * s.blur_sigma, math.sqrt(2.0 * math.pi) * s.blur_sigma * sig_prof / step)
         # the tip: a thin electrode/wire may continue the axis beyond the silhouette; where it
