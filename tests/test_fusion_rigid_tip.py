@@ -97,9 +97,16 @@ def _ctwd_error_mm(run, est, window):
 def test_the_rigid_torch_removes_the_placed_tips_bias(glare_run):
     run = glare_run
     s = to_session(run)
-    est = pipeline.process(s, observations=run.observations).estimates
-    off = pipeline.process(s, observations=run.observations, settings=FusionSettings(rigid_tip=0.0)).estimates
+    res = pipeline.process(s, observations=run.observations)
+    res_off = pipeline.process(s, observations=run.observations, settings=FusionSettings(rigid_tip=0.0))
+    est, off = res.estimates, res_off.estimates
     e_rigid, e_placed = _ctwd_error_mm(run, est, GLARE), _ctwd_error_mm(run, off, GLARE)
+    # the summary says what the rigid torch did: its distance, the glare's frames it placed
+    rt = res.summary["rigid_tip"]
+    assert rt["distance_mm"] == pytest.approx(1000.0 * D_TRUE, abs=0.3)
+    n_glare = sum(1 for st, o in run.observations if o is not None and GLARE[0] <= st - run.latency_s < GLARE[1])
+    assert 0.9 * n_glare <= rt["frames_placed"] <= n_glare
+    assert res_off.summary["rigid_tip"]["frames_placed"] == 0
     # the placed tips are 6 px ≈ 3.4 mm off along the axis: without the rigid torch the fused
     # CTWD follows them (their σ is large, but nothing else measures the height)
     assert e_placed > 1.5, e_placed

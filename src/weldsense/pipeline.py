@@ -247,7 +247,19 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
             frame_used=fo.frame_diag[:, L.D_USED],
             frame_health_symbol=fo.frame_diag[:, L.D_SYMBOL],
             frame_tip_nis=fo.frame_diag[:, L.D_POS_INNOV : L.D_POS_INNOV + 3],
+            frame_rigid_tip=fo.frame_diag[:, L.D_RIGID],
         )
+        if use_vision and not marker:
+            st = est.get_state()
+            placed = fo.frame_diag[:, L.D_RIGID] == 1.0
+            used = np.isfinite(fo.frame_diag[:, L.D_TIP_Z])
+            summary["rigid_tip"] = {
+                # the distance from the body's end to the tip learned from frames whose electrode
+                # was seen (None: never seen), and how many tip measurements it placed
+                "distance_mm": float(1000.0 * st[L.RIG + L.RD_SUM] / st[L.RIG + L.RD_W]) if st[L.RIG + L.RD_W] > 0 else None,
+                "frames_placed": int(placed.sum()),
+                "placed_fraction_of_tip_updates": float((placed & used).sum() / max(1, used.sum())),
+            }
         summary["gyro_bias_rad_s"] = fo.gyro_bias_S[-1].tolist()
         summary["gyro_bias_deg_s"] = np.degrees(fo.gyro_bias_S[-1]).tolist()
         summary["vision_frames_used"] = fo.n_vision_used

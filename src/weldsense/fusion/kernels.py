@@ -162,6 +162,7 @@ from .layout import (
     D_INNOV,
     D_NIS,
     D_POS_INNOV,
+    D_RIGID,
     D_SYMBOL,
     D_TIP_R,
     D_TIP_Z,
@@ -1377,8 +1378,10 @@ def _tip_from_vision(s, c, o, kind, qf, d):
         # body's end plus the distance learned from measured tips (_rigid_tip)
         zc = c[C_R_CW + 6] * z0 + c[C_R_CW + 7] * z1 + c[C_R_CW + 8] * z2 + c[C_T_CW + 2]
         t0, t1, t2, sr = _rigid_tip(s, c, o, z0, z1, z2, zc)
+        d[D_RIGID] = 0.0
         if math.isfinite(t0):
             z0, z1, z2, sp, tq = t0, t1, t2, sr, 1.0
+            d[D_RIGID] = 1.0
     # a silhouette tip the tracker could only place within tip_max_sigma_px or worse (the
     # electrode not seen, the arc's glare hiding it) says less about the tip height than
     # the procedure's CTWD band: it neither seeds nor corrects the tip

@@ -160,4 +160,5 @@ D_SYMBOL = 5  # health symbol fed to the HMM (0 good, 1 degraded, 2 lost)
 D_POS_INNOV = 6  # 3 tip NIS per world axis (y² / S)
 D_TIP_Z = 9  # 3 tip position used as a measurement per world axis, m (NaN: axis not updated)
 D_TIP_R = 12  # 3 its variance, m² (what the fixed-interval smoother re-uses)
-N_DIAG = 15
+D_RIGID = 15  # 1: the tip measurement was the rigid torch's (body end + learned distance), 0: the tracker's
+N_DIAG = 16
