@@ -43,7 +43,7 @@ def test_distance_and_placement_against_least_squares_and_construction():
     assert np.isnan(rigid_distance(0.0, 0.4, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0))
 
 
-def _with_body_end(run, rng, clear=(0.0, 0.5, 1.0), body_only_after=np.inf, jitter_px=0.0):
+def _with_body_end(run, rng, clear=(0.0, 0.5, 1.0), body_only_after=np.inf, jitter_px=0.0, before=None):
     """The synthetic run's observations as a tracker with a body end would give them: the
     end's pixel (truth + 0.3 px noise) and ray; inside GLARE the tip placed BIAS_PX along
     the axis (± jitter_px; quality 0.3, σ 3 px), elsewhere as ``clear`` says (its error
@@ -66,6 +66,8 @@ def _with_body_end(run, rng, clear=(0.0, 0.5, 1.0), body_only_after=np.inf, jitt
         ray, _ = cam.ray_world(end_uv[None])
         glare = GLARE[0] <= tc < GLARE[1]
         off, sig, tq = clear if tc < body_only_after else (3.0, 4.0, 0.5)
+        if before is not None and tc < GLARE[0]:
+            off, sig, tq = before
         if glare:
             off, sig, tq = BIAS_PX + jitter_px * rng.standard_normal(), 3.0, 0.3
         tip_uv = ob.tip_uv + off * ob.axis_uv
@@ -186,3 +188,21 @@ def test_the_seen_electrodes_distance_also_places_later_body_end_tips():
     est = pipeline.process(to_session(run), observations=run.observations).estimates
     assert _ctwd_error_mm(run, est, GLARE) < 0.3
     assert _ctwd_error_mm(run, est, (GLARE[1], 11.5)) < 0.3
+
+
+def test_offline_the_whole_pass_teaches_the_distance():
+    """Before the arc the electrode is only glimpsed (sightings 3 px short, σ 3 px, quality
+    0.6); after it, it is measured (exact, σ 0.5 px).  Live, the glare is placed from the
+    short sightings; ``process`` places it again with the distance learned over the whole
+    pass, before the smoother reads the tips — the causal rows (what live shows) unchanged."""
+    run = make_run(duration_s=12.0, seed=25)
+    run.observations = _with_body_end(run, np.random.default_rng(25), before=(-3.0, 3.0, 0.6))
+    s = to_session(run)
+    res = pipeline.process(s, observations=run.observations)
+    causal = pipeline.process(s, observations=run.observations, settings=FusionSettings(tip_smooth=0.0))
+    assert res.summary["rigid_tip_replaced"] > 100
+    assert _ctwd_error_mm(run, causal.estimates, GLARE) > 1.0
+    assert _ctwd_error_mm(run, res.estimates, GLARE) < 0.3
+    # the live filter's own rows are the causal ones: the last row (no frame after it to
+    # smooth with) is the same either way
+    assert res.estimates.tip_z_mm.iloc[-1] == pytest.approx(causal.estimates.tip_z_mm.iloc[-1], abs=1e-9)

@@ -224,6 +224,8 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
         tip = fo.tip_W if use_vision else np.full_like(fo.tip_W, np.nan)
         vel = fo.vel_W if use_vision else None
         if use_vision and settings.tip_smooth:
+            if not marker and rows is not None and len(rows):
+                summary["rigid_tip_replaced"] = _rigid_tips_with_the_whole_pass(est, fo, rows)
             tip, vel, n_smoothed = _smoothed_tip(fo, settings)
             summary["tip_smoothed_fraction"] = n_smoothed
         vision_ok = fo.flag("vision_ok") if use_vision else np.zeros(len(fo.t), bool)
@@ -432,6 +434,22 @@ def _vision_only(session, observations):
 
 
 # ---- the estimates table --------------------------------------------------------------------------
+
+
+def _rigid_tips_with_the_whole_pass(est, fo, rows) -> int:
+    """Offline only: the placed tips the filter accepted, placed again on the rigid torch with
+    the distance learned over the whole pass (:func:`weldsense.fusion.kernels.rigid_replace_batch`),
+    before the smoother reads them (``fo.frame_diag`` is updated in place; the causal rows,
+    which live shows, are not).  Returns the number of frames placed."""
+    from .fusion.kernels import rigid_replace_batch
+
+    if len(fo.t) == 0:
+        return 0
+    # the attitude and its tilt variance at each frame's capture time (nearest output row)
+    k = np.clip(np.searchsorted(fo.t, rows[:, L.O_T]), 0, len(fo.t) - 1)
+    q = np.ascontiguousarray(fo.q_WT[k])
+    p_th = np.ascontiguousarray(np.maximum(fo.p_diag[k, 0], fo.p_diag[k, 1]))
+    return int(rigid_replace_batch(est.get_state(), est.c, np.ascontiguousarray(rows), q, p_th, fo.frame_diag))
 
 
 def _smoothed_tip(fo, settings):

@@ -159,6 +159,8 @@ def observation_row(ob, t_capture: float) -> np.ndarray:
         v = dg.get(key)
         if v is not None and np.isfinite(float(v)):
             r[col] = float(v)
+    if "tip_measured" in dg:
+        r[L.O_TMEAS] = 1.0 if dg["tip_measured"] else 0.0
     ray = dg.get("body_end_ray_W")
     if ray is not None:
         r[L.O_END : L.O_END + 3] = np.asarray(ray, float).reshape(3)

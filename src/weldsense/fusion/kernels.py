@@ -201,6 +201,7 @@ from .layout import (
     O_T,
     O_TIP,
     O_TM,
+    O_TMEAS,
     O_TQ,
     O_TSIG,
     O_TSIG_AC,
@@ -1271,11 +1272,21 @@ def _rigid_learn(s, t, D, var, tau):
 
 
 @njit(cache=True)
+def _tip_measured(o):
+    """The frame's tip is its own measured electrode end (the tracker's O_TMEAS; without it,
+    tip quality >= 0.6)."""
+    if math.isfinite(o[O_TMEAS]):
+        return o[O_TMEAS] == 1.0
+    return math.isfinite(o[O_TQ]) and o[O_TQ] >= 0.6
+
+
+@njit(cache=True)
 def _rigid_tip(s, c, o, z0, z1, z2, zc):
     r"""Learn the rigid torch's distance from a measured tip, or place a tip from it.
 
     A silhouette frame with the body's end (O_END, its ray; O_END_SIG its σ_e in px) and
-    a tip the tracker measured (tip quality ≥ 0.6: the electrode's end seen) adds
+    a tip the tracker measured (O_TMEAS: this frame's electrode end seen; without the flag,
+    tip quality ≥ 0.6) adds
     D_j = :func:`rigid_distance` with weight w_j = 1 / σ_j², σ_j² = (σ_tip² + σ_e²)
     (Z_C / f_x)² (px -> m at the tip's depth), to sums forgotten with time constant τ
     (:func:`_rigid_learn`):
@@ -1284,8 +1295,9 @@ def _rigid_tip(s, c, o, z0, z1, z2, zc):
         D̂ = Σw D / Σw,   σ̂² = Σw σ² / Σw
 
     (σ̂ is a typical measured tip's σ, not divided by n: their errors share the electrode
-    end's bias).  A frame whose tip the tracker only placed (quality < 0.6: the arc's glare
-    hides the electrode, or only the cup's end is seen) gets T = :func:`rigid_place` with
+    end's bias).  A frame whose tip the tracker only placed (the arc's glare hides the
+    electrode, only the cup's end is seen, or its own track's distance placed it) gets
+    T = :func:`rigid_place` with
 
         σ_T² = σ̂² + (σ_e Z_C / f_x)² + D̂² σ_θ²
 
@@ -1309,19 +1321,31 @@ def _rigid_tip(s, c, o, z0, z1, z2, zc):
     cw0, cw1, cw2 = c[C_CAM_C], c[C_CAM_C + 1], c[C_CAM_C + 2]
     scale = abs(zc) / c[C_FX]  # m per px at the tip's depth
     se = o[O_END_SIG] if math.isfinite(o[O_END_SIG]) else 0.0
-    if tq >= 0.6:
+    if _tip_measured(o):
         D = rigid_distance(z0 - cw0, z1 - cw1, z2 - cw2, a0, a1, a2, r0, r1, r2)
         if math.isfinite(D) and D > 0.0:
             _rigid_learn(s, o[O_T], D, (sp * sp + se * se) * scale * scale, c[C_RIGID_TAU])
         return nan, nan, nan, nan
     if s[RIG + RD_N] < c[C_RIGID_MIN_N] or not s[RIG + RD_W] > 0.0:
         return nan, nan, nan, nan
-    D = s[RIG + RD_SUM] / s[RIG + RD_W]
-    t0, t1, t2 = rigid_place(cw0, cw1, cw2, r0, r1, r2, a0, a1, a2, D)
+    return _rigid_placement(c, o, z0, z1, z2, zc, a0, a1, a2, s[RIG + RD_SUM] / s[RIG + RD_W],
+                            s[RIG + RD_VAR] / s[RIG + RD_W], max(s[PA], s[PA + NE + 1]))
+
+
+@njit(cache=True)
+def _rigid_placement(c, o, z0, z1, z2, zc, a0, a1, a2, D, var_D, p_th):
+    """The placement of :func:`_rigid_tip` with a given distance D (variance var_D, m²), axis
+    a and tilt variance p_th: (T_x, T_y, T_z, σ_T px) or NaNs where a guard refuses it."""
+    nan = math.nan
+    tq = o[O_TQ]
+    sp = o[O_TSIG]
+    scale = abs(zc) / c[C_FX]
+    se = o[O_END_SIG] if math.isfinite(o[O_END_SIG]) else 0.0
+    t0, t1, t2 = rigid_place(c[C_CAM_C], c[C_CAM_C + 1], c[C_CAM_C + 2], o[O_END], o[O_END + 1], o[O_END + 2],
+                             a0, a1, a2, D)
     if not math.isfinite(t0):
         return nan, nan, nan, nan
-    p_th = max(s[PA], s[PA + NE + 1])
-    var = s[RIG + RD_VAR] / s[RIG + RD_W] + (se * scale) ** 2 + D * D * p_th
+    var = var_D + (se * scale) ** 2 + D * D * p_th
     placed = (sp / min(1.0, tq)) * scale
     if var >= placed * placed:
         return nan, nan, nan, nan
@@ -1330,6 +1354,51 @@ def _rigid_tip(s, c, o, z0, z1, z2, zc):
     if along * along > 9.0 * (var + (sp * scale) ** 2):
         return nan, nan, nan, nan
     return t0, t1, t2, math.sqrt(var) / scale
+
+
+@njit(cache=True)
+def rigid_replace_batch(s_end, c, obs, q, p_th, diag):
+    r"""Offline: the placed tips the causal filter used, placed again with the distance
+    learned over the whole pass (the final state's D̂, σ̂) — frames before D̂ was ready, or
+    while it rested on a few early sightings, get the pass's best distance, as the
+    fixed-interval smoother uses the frames after each instant.  ``q`` (M, 4) and ``p_th``
+    (M,) are the filter's attitude and tilt variance at each frame; ``diag`` (M, N_DIAG)
+    is updated in place: D_TIP_Z / D_TIP_R of x and z (what the smoother reads) and
+    D_RIGID.  Only frames whose tip the filter accepted (D_TIP_Z finite) are touched.
+    Returns the number of frames placed.
+    """
+    if c[C_RIGID] == 0.0 or s_end[RIG + RD_N] < c[C_RIGID_MIN_N] or not s_end[RIG + RD_W] > 0.0:
+        return 0
+    D = s_end[RIG + RD_SUM] / s_end[RIG + RD_W]
+    var_D = s_end[RIG + RD_VAR] / s_end[RIG + RD_W]
+    n = 0
+    for j in range(obs.shape[0]):
+        o = obs[j]
+        if o[O_KIND] != 1.0 or not math.isfinite(o[O_END]) or not math.isfinite(diag[j, D_TIP_Z]):
+            continue
+        tq = o[O_TQ]
+        sp = o[O_TSIG]
+        if not (math.isfinite(sp) and sp > 0.0 and math.isfinite(tq) and tq > 0.0) or _tip_measured(o):
+            continue
+        z0, z1, z2 = o[O_TIP], o[O_TIP + 1], o[O_TIP + 2]
+        zc = c[C_R_CW + 6] * z0 + c[C_R_CW + 7] * z1 + c[C_R_CW + 8] * z2 + c[C_T_CW + 2]
+        a0, a1, a2 = rotate_s(q[j, 0], q[j, 1], q[j, 2], q[j, 3], 0.0, 0.0, 1.0)
+        t0, t1, t2, sr = _rigid_placement(c, o, z0, z1, z2, zc, a0, a1, a2, D, var_D, p_th[j])
+        if not math.isfinite(t0):
+            continue
+        # the measurement noise as _tip_from_vision gives a rigid tip (tip quality 1)
+        r = c[C_VIS_POS] / max(o[O_QUAL], 0.05)
+        scale = abs(zc) / c[C_FX]
+        sm = sr * scale
+        sa = sm
+        if math.isfinite(o[O_TSIG_AC]) and o[O_TSIG_AC] > 0.0:
+            sa = min(sm, o[O_TSIG_AC] * scale)
+        r2x, r2z = tip_noise_xz(r * r, sm, sa, a0, a2)
+        diag[j, D_TIP_Z], diag[j, D_TIP_Z + 2] = t0, t2
+        diag[j, D_TIP_R], diag[j, D_TIP_R + 2] = r2x, r2z
+        diag[j, D_RIGID] = 1.0
+        n += 1
+    return n
 
 
 @njit(cache=True)

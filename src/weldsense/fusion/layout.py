@@ -136,7 +136,8 @@ O_SPM = 26  # 3, its std per W axis, m
 O_TM = 29  # 3, the marker's origin in T (the lever from the tip), m
 O_END = 32  # 3, unit ray in W through the body's end (silhouette; NaN: not found)
 O_END_SIG = 35  # its std along the image axis, px
-N_OBS = 36
+O_TMEAS = 36  # 1: the tip is this frame's measured electrode end, 0: placed (NaN: not said; tip quality >= 0.6 then counts)
+N_OBS = 37
 
 # ---- per-IMU-sample output rows ---------------------------------------------------------
 R_Q = 0  # 4

@@ -757,6 +757,7 @@ class SilhouetteTracker:
         g_sig = 0.0
         tip_src = "silhouette"
         tip_off = 0.0
+        measured = False  # the tip is this frame's electrode end (not placed from a track or a guess)
         n_e = st.elec_n + (1 if strong else 0)
         if strong or (rod > 0 and st.elec_n >= s.tip_track_n):
             # rigid body: tip = silhouette end + D, D the end-to-tip distance along the axis,
@@ -820,11 +821,13 @@ class SilhouetteTracker:
             tip_sigma = math.sqrt(var_d * a4 / (2.0 - a4) + max(0.25 * var_d, (0.1 * s.blur_sigma) ** 2)
                                   + self._point_px() ** 2 / 12.0 + tex)
             tip_q = 1.0 if strong else 0.8
+            measured = strong  # 0.8: the track's distance placed the tip, no end seen in this frame
         elif tip_src == "rod" and seen:
             # an electrode end seen before its track is established: the ground point fades
             # over about the electrode's diameter in the blurred image; a weak sighting's end
             # (its plateau shorter than a diameter) is no surer than a placed tip
             tip_sigma, tip_q = math.hypot(max(s.blur_sigma, 2.0 * self._electrode_r_px()), math.sqrt(self._tex_var)), 0.6
+            measured = True
             if weak:
                 tip_sigma = max(tip_sigma, s.glare_tip_sigma_px)
         elif tip_src == "rod":
@@ -912,6 +915,9 @@ class SilhouetteTracker:
             # the tip is seen ("rod": the body's or the electrode's end) or placed ("glare": the
             # glare's centre; "offset": the learned distance beyond the silhouette)
             tip_observed=tip_src == "rod",
+            # the tip is this frame's own electrode end (strictly seen and tracked, or a sighting
+            # before the track): what the fusion's rigid torch learns its distance from
+            tip_measured=bool(measured),
             tip_sigma_px=float(tip_sigma),
             # 1 σ (px) across the axis: the fitted midline's (the tip σ above is along it)
             tip_sigma_across_px=float(min(tip_sigma_across, tip_sigma)),
