@@ -104,8 +104,8 @@ def test_fused_accuracy_with_the_real_tracker(tracked, scenario, seed, ctwd_mm):
     """The product as a user runs it: the silhouette tracker's own observations of a 20 s
     pass (approach, arc, lift-off).  Under the arc's glare the tip comes from the rigid
     torch (fusion.kernels._rigid_tip); vision alone has only the glare's placement.
-    Reached: gtaw-side seed 2 speed 0.20 mm/s, CTWD 0.38 mm; dropouts seed 2 (a 2 s
-    occlusion, flash, smoke) 0.26 mm/s, 0.47 mm — the Done-when's CTWD 0.5 mm with little
+    Reached: gtaw-side seed 2 speed 0.17 mm/s, CTWD 0.39 mm; dropouts seed 2 (a 2 s
+    occlusion, flash, smoke) 0.23 mm/s, 0.47 mm — the Done-when's CTWD 0.5 mm with little
     margin there, so that case asserts 0.55 mm."""
     path, obs = tracked(scenario, seed=seed, duration_s=20.0)
     s = load_session(path)
