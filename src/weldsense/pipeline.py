@@ -445,7 +445,7 @@ def _rigid_tips_with_the_whole_pass(est, fo, rows) -> int:
 
     if len(fo.t) == 0:
         return 0
-    # the attitude and its tilt variance at each frame's capture time (nearest output row)
+    # the attitude and its tilt variance at each frame's capture time (the first output row at or after it)
     k = np.clip(np.searchsorted(fo.t, rows[:, L.O_T]), 0, len(fo.t) - 1)
     q = np.ascontiguousarray(fo.q_WT[k])
     p_th = np.ascontiguousarray(np.maximum(fo.p_diag[k, 0], fo.p_diag[k, 1]))

@@ -1116,11 +1116,8 @@ def vision_step(s, c, o, d):
             # the in-image angle measures the rotation about the viewing ray d; the
             # other two directions only through perspective, which an unmodelled aim
             # (tip off the plane y = 0) or a guessed tip corrupts: keep H's part along d
-            #     H ← (H d) dᵀ,  d = R_WTᵀ (p − C_W) / |p − C_W|,  C_W = −R_CWᵀ t_CW
-            cx_ = -(c[C_R_CW] * c[C_T_CW] + c[C_R_CW + 3] * c[C_T_CW + 1] + c[C_R_CW + 6] * c[C_T_CW + 2])
-            cy_ = -(c[C_R_CW + 1] * c[C_T_CW] + c[C_R_CW + 4] * c[C_T_CW + 1] + c[C_R_CW + 7] * c[C_T_CW + 2])
-            cz_ = -(c[C_R_CW + 2] * c[C_T_CW] + c[C_R_CW + 5] * c[C_T_CW + 1] + c[C_R_CW + 8] * c[C_T_CW + 2])
-            dx_, dy_, dz_ = rotate_s(qw, -qx, -qy, -qz, tx - cx_, ty - cy_, tz - cz_)
+            #     H ← (H d) dᵀ,  d = R_WTᵀ (p − C_W) / |p − C_W|,  C_W = −R_CWᵀ t_CW (C_CAM_C)
+            dx_, dy_, dz_ = rotate_s(qw, -qx, -qy, -qz, tx - c[C_CAM_C], ty - c[C_CAM_C + 1], tz - c[C_CAM_C + 2])
             dn = math.sqrt(dx_ * dx_ + dy_ * dy_ + dz_ * dz_)
             if dn > 0.0:
                 dx_, dy_, dz_ = dx_ / dn, dy_ / dn, dz_ / dn
@@ -1215,6 +1212,30 @@ def tip_noise_xz(r2, s_al, s_ac, ax, az):
         return r2 + s_al * s_al, r2 + s_al * s_al
     dx, dz = ax / nn, az / nn
     return r2 + s_al * s_al * dx * dx + s_ac * s_ac * dz * dz, r2 + s_al * s_al * dz * dz + s_ac * s_ac * dx * dx
+
+
+@njit(cache=True)
+def _depth(c, x, y, z):
+    """Z_C of a point in W: its depth in front of the camera, m (row 3 of R_CW, t_CW)."""
+    return c[C_R_CW + 6] * x + c[C_R_CW + 7] * y + c[C_R_CW + 8] * z + c[C_T_CW + 2]
+
+
+@njit(cache=True)
+def silhouette_tip_noise(c, o, r2, sp, tq, zc, ax, az):
+    r"""x and z variances (m²) of a silhouette tip: the tracker's σ along the axis sp (px)
+    and across it (O_TSIG_AC), as metres at the tip's depth Z_C, the along one scaled by the
+    tip quality tq as the frame quality scales the floor r², split by :func:`tip_noise_xz`:
+
+        σ_al = sp Z_C / (f_x min(1, tq)),   σ_ac = min(σ_al, σ_ac,px Z_C / f_x)
+    """
+    scale = abs(zc) / c[C_FX]
+    sm = sp * scale
+    if math.isfinite(tq) and tq > 0.0:
+        sm /= min(1.0, tq)
+    sa = sm
+    if math.isfinite(o[O_TSIG_AC]) and o[O_TSIG_AC] > 0.0:
+        sa = min(sm, o[O_TSIG_AC] * scale)
+    return tip_noise_xz(r2, sm, sa, ax, az)
 
 
 @njit(cache=True)
@@ -1381,19 +1402,13 @@ def rigid_replace_batch(s_end, c, obs, q, p_th, diag):
         if not (math.isfinite(sp) and sp > 0.0 and math.isfinite(tq) and tq > 0.0) or _tip_measured(o):
             continue
         z0, z1, z2 = o[O_TIP], o[O_TIP + 1], o[O_TIP + 2]
-        zc = c[C_R_CW + 6] * z0 + c[C_R_CW + 7] * z1 + c[C_R_CW + 8] * z2 + c[C_T_CW + 2]
         a0, a1, a2 = rotate_s(q[j, 0], q[j, 1], q[j, 2], q[j, 3], 0.0, 0.0, 1.0)
-        t0, t1, t2, sr = _rigid_placement(c, o, z0, z1, z2, zc, a0, a1, a2, D, var_D, p_th[j])
+        t0, t1, t2, sr = _rigid_placement(c, o, z0, z1, z2, _depth(c, z0, z1, z2), a0, a1, a2, D, var_D, p_th[j])
         if not math.isfinite(t0):
             continue
-        # the measurement noise as _tip_from_vision gives a rigid tip (tip quality 1)
+        # the measurement noise _tip_from_vision gives a rigid tip (tip quality 1)
         r = c[C_VIS_POS] / max(o[O_QUAL], 0.05)
-        scale = abs(zc) / c[C_FX]
-        sm = sr * scale
-        sa = sm
-        if math.isfinite(o[O_TSIG_AC]) and o[O_TSIG_AC] > 0.0:
-            sa = min(sm, o[O_TSIG_AC] * scale)
-        r2x, r2z = tip_noise_xz(r * r, sm, sa, a0, a2)
+        r2x, r2z = silhouette_tip_noise(c, o, r * r, sr, 1.0, _depth(c, t0, t1, t2), a0, a2)
         diag[j, D_TIP_Z], diag[j, D_TIP_Z + 2] = t0, t2
         diag[j, D_TIP_R], diag[j, D_TIP_R + 2] = r2x, r2z
         diag[j, D_RIGID] = 1.0
@@ -1445,8 +1460,7 @@ def _tip_from_vision(s, c, o, kind, qf, d):
     if kind == 1 and c[C_HAS_CAM] != 0.0:
         # the rigid torch: a tip the tracker only placed (the arc's glare) replaced by the
         # body's end plus the distance learned from measured tips (_rigid_tip)
-        zc = c[C_R_CW + 6] * z0 + c[C_R_CW + 7] * z1 + c[C_R_CW + 8] * z2 + c[C_T_CW + 2]
-        t0, t1, t2, sr = _rigid_tip(s, c, o, z0, z1, z2, zc)
+        t0, t1, t2, sr = _rigid_tip(s, c, o, z0, z1, z2, _depth(c, z0, z1, z2))
         d[D_RIGID] = 0.0
         if math.isfinite(t0):
             z0, z1, z2, sp, tq = t0, t1, t2, sr, 1.0
@@ -1478,15 +1492,8 @@ def _tip_from_vision(s, c, o, kind, qf, d):
         gate = 0.0
         if c[C_TIP_SIG_PX] != 0.0:
             if math.isfinite(sp) and sp > 0.0:
-                zc = c[C_R_CW + 6] * z0 + c[C_R_CW + 7] * z1 + c[C_R_CW + 8] * z2 + c[C_T_CW + 2]
-                sm = sp * abs(zc) / c[C_FX]
-                if math.isfinite(tq) and tq > 0.0:
-                    sm /= min(1.0, tq)
-                sa = sm
-                if math.isfinite(o[O_TSIG_AC]) and o[O_TSIG_AC] > 0.0:
-                    sa = min(sm, o[O_TSIG_AC] * abs(zc) / c[C_FX])
                 ax, ay, az = rotate_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], 0.0, 0.0, 1.0)
-                r2x, r2z = tip_noise_xz(r2, sm, sa, ax, az)
+                r2x, r2z = silhouette_tip_noise(c, o, r2, sp, tq, _depth(c, z0, z1, z2), ax, az)
             gate = c[C_CHI1]
         # silhouette: x and z measured on the side plane; y = 0 as a soft prior (aim unobservable)
         nx = tip_nis(s, 0, z[0], r2x)
