@@ -6,9 +6,12 @@ For each scenario (gtaw-side, gmaw-marker, dropouts) and seed: RMSE (after the f
 of travel angle, work angle, travel speed (truth: DESIGN §3's causal 0.5 s slope of the
 true tip x) and CTWD, for the modes imu, vision, imu+vision, thesis — with the real vision
 tracker — and imu+vision with an ideal tracker (the simulator's pixels + 0.3 px noise),
-plus the estimated time offset against the simulator's latency and the final gyro-bias
-error.  Then the batch throughput (IMU samples/s with vision updates at 30 Hz) and the
-per-sample latency of the live API.  Writes benchmarks/results/fusion.json.
+plus the estimated time offset against the simulator's latency and the gyro-bias error
+(max over the S axes) at 10 s, over 10 s to the last quarter second (the offline
+smoother's), and at the last sample (the causal filter's).  Then the batch throughput
+(IMU samples/s with vision updates at 30 Hz) of the causal filter and of the offline
+forward + backward pair, and the per-sample latency of the live API.  Writes
+benchmarks/results/fusion.json.
 """
 
 from __future__ import annotations
@@ -80,8 +83,7 @@ def accuracy(seeds, duration):
                 e["process_s"] = time.perf_counter() - t0
                 if name == "imu+vision":
                     row["time_offset_s"] = res.summary["time_offset_s"]
-                    b = np.array(res.summary["gyro_bias_rad_s"]) - np.array([np.interp(s.imu.t[-1], s.truth.t, s.truth.b_w[:, i]) for i in range(3)])
-                    row["gyro_bias_err_deg_s"] = float(np.degrees(np.abs(b)).max())
+                    row.update(bias_errors(s, res))
                 row["modes"][name] = e
             ideal = observations_from_sim_truth(s, seed=seed)
             res = pipeline.process(s, observations=ideal)
@@ -92,10 +94,23 @@ def accuracy(seeds, duration):
     return out
 
 
+def bias_errors(s, res):
+    tt = (res.estimates.t_ns.to_numpy() - s.t0_ns) * 1e-9
+    b = np.asarray(res.diagnostics["gyro_bias_S"])
+    bt = np.column_stack([np.interp(tt, s.truth.t, s.truth.b_w[:, i]) for i in range(3)])
+    err = np.degrees(np.abs(b - bt)).max(axis=1)
+    after = (tt >= 10.0) & (tt <= tt[-1] - 0.25)
+    return {"gyro_bias_err_10s_deg_s": float(err[min(int(np.searchsorted(tt, 10.0)), len(tt) - 1)]),
+            "gyro_bias_err_max_after_10s_deg_s": float(err[after].max()) if after.any() else None,
+            "gyro_bias_err_deg_s": float(err[-1])}
+
+
 def print_row(row):
+    f3 = lambda v: f"{v:.3f}" if v is not None else "-"  # noqa: E731
     print(f"\n{row['scenario']} seed {row['seed']}: latency {1000 * row['latency_s']:.1f} ms, "
           f"estimated {1000 * row['time_offset_s']:.1f} ms (ideal tracker {1000 * row['time_offset_ideal_s']:.1f} ms), "
-          f"final gyro bias error {row['gyro_bias_err_deg_s']:.3f} deg/s")
+          f"gyro bias error at 10 s {f3(row['gyro_bias_err_10s_deg_s'])}, max after {f3(row['gyro_bias_err_max_after_10s_deg_s'])}, "
+          f"final {f3(row['gyro_bias_err_deg_s'])} deg/s")
     print(f"  {'mode':<28}{'travel°':>9}{'work°':>9}{'speed mm/s':>12}{'CTWD mm':>10}")
     for name, e in row["modes"].items():
         f = lambda v: f"{v:.3f}" if v is not None else "-"  # noqa: E731
@@ -139,16 +154,29 @@ def throughput(n_target=2_000_000):
     for k in range(n_live):
         live.update_imu(t[k], gyr[k], acc[k])
     per = (time.process_time() - c0) / n_live
+    # offline: the forward run, the backward run and their combination (fusion.two_filter)
+    from weldsense.fusion.two_filter import smooth_orientation
+
+    pair = []
+    for _ in range(2):
+        est = FusionEstimator(FusionSettings(), g)
+        c0 = time.process_time()
+        fo = est.run(t, gyr, acc, rows)
+        smooth_orientation(lambda: FusionEstimator(FusionSettings(), g), t, gyr, acc, rows, fo.rows, est.get_state())
+        pair.append(time.process_time() - c0)
+        del fo
     res = {"batch_samples": int(len(t)), "batch_vision_rows": int(len(rows)), "batch_cpu_s": cpu, "batch_wall_s": wall,
            "batch_samples_per_s": len(t) / cpu, "batch_samples_per_wall_s": len(t) / wall,
            "batch_cold_cpu_s": cold_cpu, "batch_cold_samples_per_s": len(t) / cold_cpu,
            "first_touch_of_output_memory_s": first_touch, "live_update_imu_us": per * 1e6,
-           "one_hour_1kHz_s": 3.6e6 / (len(t) / cpu), "load_average": list(__import__("os").getloadavg())}
+           "one_hour_1kHz_s": 3.6e6 / (len(t) / cpu), "load_average": list(__import__("os").getloadavg()),
+           "offline_smoothed_cpu_s": min(pair), "offline_smoothed_samples_per_s": len(t) / min(pair)}
     print(f"\nthroughput: {res['batch_samples_per_s'] / 1e6:.2f} M IMU samples per CPU-second in batch "
           f"({res['batch_samples_per_wall_s'] / 1e6:.2f} M per wall-second at load {res['load_average'][0]:.1f}) "
           f"({len(rows)} vision updates in {len(t)} samples); cold first run {res['batch_cold_samples_per_s'] / 1e6:.2f} M/s "
           f"(first touch of that much memory alone: {first_touch:.2f} s); live update_imu {res['live_update_imu_us']:.1f} µs/sample, "
-          f"one hour at 1 kHz in {res['one_hour_1kHz_s']:.1f} s")
+          f"one hour at 1 kHz in {res['one_hour_1kHz_s']:.1f} s; offline with the orientation smoother "
+          f"(forward + backward + combination) {res['offline_smoothed_samples_per_s'] / 1e6:.2f} M samples per CPU-second")
     return res
 
 

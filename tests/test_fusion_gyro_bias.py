@@ -1,15 +1,21 @@
 """The estimated gyro bias against the simulator's true, temperature-drifting bias b_w(t).
 
-Target 0.05 °/s after 10 s.  Reached (ideal tracker, max |error| over the three S
-axes at t = 10 s), with the default settings: gtaw-side seeds 6 / 9: 0.062 / 0.045 °/s
-(silhouette: no bias-rate state, see ``FusionSettings.bias_rate_pose_only``);
-gmaw-marker seeds 7 / 9: 0.044 / 0.056 °/s (bias-rate state on; 0.049 / 0.058 without
-it, and 0.026 / 0.007 instead of 0.030 / 0.018 at the end of the 12 s run) — the
-0.05 °/s target is NOT reached on every seed; this test asserts the level reached,
-with a margin, so a regression shows.  The remaining error is mostly the thermal drift
-of the bias near the arc (without it the same runs reach 0.015–0.04 °/s): with a
-silhouette the bias about the vertical is barely observable, and even marker poses
-carry little bias information against the filter's large gyro noise density.
+Target 0.05 °/s after 10 s.  ``weldsense process`` reports the two-filter smoother's
+bias (fusion.two_filter: the pass is also filtered backwards), which reaches it on
+these 12 s passes at every sample from 10 s to the last quarter second (ideal tracker,
+max |error| over the three S axes): gtaw-side seeds 6 / 9 0.019 / 0.015 °/s,
+gmaw-marker seeds 7 / 9 0.028 / 0.017 °/s.  At 10 s of a 12 s pass the backward run
+has only 2 s: on gtaw-side seeds 1 and 8 (no rest at the end, where zero-rate updates
+would pin it) it stays 0.06–0.07 °/s, as the causal filter.  The last samples are
+the causal filter's alone.
+
+The causal filter (what live shows) lags: at 10 s gtaw-side 0.064 / 0.042 °/s
+(silhouette: no bias-rate state, see ``FusionSettings.bias_rate_pose_only``),
+gmaw-marker 0.043 / 0.056 °/s (bias-rate state on).  The remaining error is mostly the
+thermal drift of the bias near the arc (without it the same runs reach 0.015–0.04 °/s):
+with a silhouette the bias about the vertical is barely observable, and even marker
+poses carry little bias information against the filter's large gyro noise density.
+That level is asserted too, with a margin, so a regression shows.
 
 The closed-form test below shows what the bias-rate state is for: a random-walk bias
 model lags a linear bias ramp r by r σ_z / σ_bw (σ_z the zero-rate measurement noise
@@ -24,21 +30,27 @@ from weldsense.fusion import FusionEstimator, FusionSettings, Geometry
 from weldsense.fusion.synthetic import observations_from_sim_truth
 from weldsense.session.reader import load_session
 
-REACHED_DEG_S = {"gtaw-side": 0.07, "gmaw-marker": 0.062}
+REACHED_CAUSAL_DEG_S = {"gtaw-side": 0.07, "gmaw-marker": 0.062}
 
 
 @pytest.mark.parametrize("scenario,seed", [("gtaw-side", 6), ("gtaw-side", 9), ("gmaw-marker", 7), ("gmaw-marker", 9)])
 def test_gyro_bias_after_10_s(sim_session, scenario, seed):
     s = load_session(sim_session(scenario, seed=seed, duration_s=12.0))
-    res = pipeline.process(s, observations=observations_from_sim_truth(s, seed=seed))
-    tt = (res.estimates.t_ns.to_numpy() - s.t0_ns) * 1e-9
-    k = int(np.searchsorted(tt, 10.0))
-    b = np.asarray(res.diagnostics["gyro_bias_S"])[k]
-    b_true = np.array([np.interp(tt[k], s.truth.t, s.truth.b_w[:, i]) for i in range(3)])
-    err = np.degrees(np.abs(b - b_true))
-    # the bias is really estimated: far closer to the truth than the zero it starts from
-    assert err.max() < 0.5 * np.degrees(np.abs(b_true)).max(), (err, np.degrees(b_true))
-    assert err.max() < REACHED_DEG_S[scenario], err
+    obs = observations_from_sim_truth(s, seed=seed)
+    for smooth in (1, 0):
+        res = pipeline.process(s, observations=obs, settings=FusionSettings(smooth_orientation=smooth))
+        tt = (res.estimates.t_ns.to_numpy() - s.t0_ns) * 1e-9
+        b = np.asarray(res.diagnostics["gyro_bias_S"])
+        b_true = np.column_stack([np.interp(tt, s.truth.t, s.truth.b_w[:, i]) for i in range(3)])
+        err = np.degrees(np.abs(b - b_true)).max(axis=1)
+        k = int(np.searchsorted(tt, 10.0))
+        # the bias is really estimated: far closer to the truth than the zero it starts from
+        assert err[k] < 0.5 * np.degrees(np.abs(b_true[k])).max(), (err[k], np.degrees(b_true[k]))
+        if smooth:
+            after = (tt >= 10.0) & (tt <= tt[-1] - 0.25)
+            assert err[after].max() < 0.05, (smooth, err[after].max())
+        else:
+            assert err[k] < REACHED_CAUSAL_DEG_S[scenario], (smooth, err[k])
 
 
 def test_the_bias_rate_state_follows_a_bias_ramp_that_a_random_walk_lags():

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from weldsense import pipeline
+from weldsense.fusion import FusionSettings
 from weldsense.fusion.synthetic import make_run, to_session
 
 
@@ -48,6 +49,11 @@ def _col(rows, c):
     return np.array([r[c] for r in rows], float)
 
 
+# offline, process also smooths the orientation with the pass played backwards, which live
+# cannot: the live rows are compared with the batch's causal filter
+CAUSAL = FusionSettings(smooth_orientation=0)
+
+
 @pytest.fixture(scope="module")
 def run():
     r = make_run(duration_s=8.0, seed=3)
@@ -56,7 +62,7 @@ def run():
 
 def test_settled_rows_equal_the_batch_with_the_same_time_offset(run):
     r, s = run
-    res = pipeline.process(s, observations=r.observations)
+    res = pipeline.process(s, observations=r.observations, settings=CAUSAL)
     tau = res.summary["time_offset_s"]
     lp = pipeline.LiveProcessor(s.camera, s.rig, s.imu_sensor, time_offset_s=tau, t0_ns=s.t0_ns)
     rows, _ = _feed(lp, s, r.observations)
@@ -122,7 +128,7 @@ def test_estimated_time_offset_gives_rows_near_the_batch(tracked, seed):
     # (seed 4: no usable frame from 3 to 10 s, so live keeps the 3 s estimate while the
     # batch also has the last 2 s).  The 60 s benchmark pass: median 0.002 deg.
     s, obs = tracked(seed)
-    res = pipeline.process(s, observations=obs)
+    res = pipeline.process(s, observations=obs, settings=CAUSAL)
     lp = pipeline.LiveProcessor(s.camera, s.rig, s.imu_sensor, t0_ns=s.t0_ns)
     rows, lp = _feed(lp, s, obs)
     assert abs(lp.time_offset_s - res.summary["time_offset_s"]) < 0.012
@@ -137,7 +143,7 @@ def test_shown_rows_lack_only_the_frames_in_flight(run):
     # the newest row at each sample has every frame captured before (stamp − τ) that had
     # arrived; it differs from the settled row only while a frame is in flight
     r, s = run
-    res = pipeline.process(s, observations=r.observations)
+    res = pipeline.process(s, observations=r.observations, settings=CAUSAL)
     tau = res.summary["time_offset_s"]
     lp = pipeline.LiveProcessor(s.camera, s.rig, s.imu_sensor, time_offset_s=tau, t0_ns=s.t0_ns)
     shown, j = [], 0

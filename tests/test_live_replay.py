@@ -7,6 +7,7 @@ import pandas as pd
 import pytest
 
 from weldsense.cli import main
+from weldsense.fusion import FusionSettings
 from weldsense.live.offline import reprocess
 from weldsense.pipeline import process
 from weldsense.session.reader import load_session
@@ -71,8 +72,9 @@ def test_replay_with_vision_equals_the_per_sample_path_and_is_near_batch(sim_ses
     np.testing.assert_array_equal(live["t_ns"].to_numpy(), original.imu.t_ns)
     for col in ("travel_angle_deg", "work_angle_deg", "tip_x_mm"):
         np.testing.assert_allclose(live[col].to_numpy(), offline[col].to_numpy(), atol=1e-9, rtol=0, err_msg=col)
-    # and near the batch: the difference is the causal time offset (see test_live_processor)
-    batch = process(original).estimates
+    # and near the causal batch: the difference is the causal time offset (see
+    # test_live_processor; the batch's orientation smoother is off, live cannot look ahead)
+    batch = process(original, settings=FusionSettings(smooth_orientation=0)).estimates
     late = (live["t_ns"] - live["t_ns"].iloc[0]).to_numpy() > 5e9
     for col in ("travel_angle_deg", "work_angle_deg"):
         d = np.abs(_wrap_deg(live[col].to_numpy() - batch[col].to_numpy()))

@@ -221,11 +221,14 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
         if rate_hz:
             stride = max(1, int(round(imu.rate_hz / float(rate_hz))))
         fo = est.run(t, gyr, acc, rows, stride=stride)
+        q_out, bias_S = fo.q_WT, fo.gyro_bias_S
+        if use_vision and settings.smooth_orientation and rows is not None and len(rows):
+            q_out, bias_S = _smoothed_orientation(est, t, gyr, acc, rows, fo, stride, summary, diagnostics)
         tip = fo.tip_W if use_vision else np.full_like(fo.tip_W, np.nan)
         vel = fo.vel_W if use_vision else None
         if use_vision and settings.tip_smooth:
             if not marker and rows is not None and len(rows):
-                summary["rigid_tip_replaced"] = _rigid_tips_with_the_whole_pass(est, fo, rows)
+                summary["rigid_tip_replaced"] = _rigid_tips_with_the_whole_pass(est, fo, rows, q_out)
             tip, vel, n_smoothed = _smoothed_tip(fo, settings)
             summary["tip_smoothed_fraction"] = n_smoothed
         vision_ok = fo.flag("vision_ok") if use_vision else np.zeros(len(fo.t), bool)
@@ -233,11 +236,11 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
         extra["p_vision_good"] = fo.p_vision_good
         extra["p_imu_good"] = fo.p_imu_good
         for i, ax in enumerate("xyz"):
-            extra[f"gyro_bias_{ax}_rad_s"] = fo.gyro_bias_S[:, i]
-        df = _table(session, fo.t, fo.q_WT, tip, vision_ok, fo.flag("imu_ok"), settings, extra, vel=vel)
+            extra[f"gyro_bias_{ax}_rad_s"] = bias_S[:, i]
+        df = _table(session, fo.t, q_out, tip, vision_ok, fo.flag("imu_ok"), settings, extra, vel=vel)
         diagnostics.update(
             t=fo.t,
-            gyro_bias_S=fo.gyro_bias_S,
+            gyro_bias_S=bias_S,
             gyro_bias_rate_S=fo.gyro_bias_rate_S,
             p_diag=fo.p_diag,
             pos_var=fo.pos_var,
@@ -262,8 +265,8 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
                 "frames_placed": int(placed.sum()),
                 "placed_fraction_of_tip_updates": float((placed & used).sum() / max(1, used.sum())),
             }
-        summary["gyro_bias_rad_s"] = fo.gyro_bias_S[-1].tolist()
-        summary["gyro_bias_deg_s"] = np.degrees(fo.gyro_bias_S[-1]).tolist()
+        summary["gyro_bias_rad_s"] = bias_S[-1].tolist()
+        summary["gyro_bias_deg_s"] = np.degrees(bias_S[-1]).tolist()
         summary["vision_frames_used"] = fo.n_vision_used
         summary["vision_frames"] = int(session.n_frames) if use_vision else 0
     summary["time_offset_s"] = time_offset if use_vision else None
@@ -436,18 +439,31 @@ def _vision_only(session, observations):
 # ---- the estimates table --------------------------------------------------------------------------
 
 
-def _rigid_tips_with_the_whole_pass(est, fo, rows) -> int:
+def _smoothed_orientation(est, t, gyr, acc, rows, fo, stride, summary, diagnostics):
+    """Offline only: the two-filter smoother's orientation and gyro bias (in S) at every output
+    row (:mod:`weldsense.fusion.two_filter`); the causal filter's bias stays in the diagnostics."""
+    from .fusion.two_filter import smooth_orientation
+
+    sm = smooth_orientation(lambda: FusionEstimator(est.settings, est.geometry, use_vision=True), t, gyr, acc, rows,
+                            fo.rows, est.get_state(), stride, bool(est.settings.gyro_interval_mean))
+    summary["orientation_smoothed_fraction"] = float(np.mean(sm.source == 2)) if len(sm.source) else 0.0
+    diagnostics["gyro_bias_S_causal"] = fo.gyro_bias_S
+    return sm.q_WT, sm.gyro_bias_T @ est.R_ST.T
+
+
+def _rigid_tips_with_the_whole_pass(est, fo, rows, q_WT) -> int:
     """Offline only: the placed tips the filter accepted, placed again on the rigid torch with
-    the distance learned over the whole pass (:func:`weldsense.fusion.kernels.rigid_replace_batch`),
-    before the smoother reads them (``fo.frame_diag`` is updated in place; the causal rows,
-    which live shows, are not).  Returns the number of frames placed."""
+    the distance learned over the whole pass (:func:`weldsense.fusion.kernels.rigid_replace_batch`)
+    along the axis of ``q_WT`` (the output rows' orientation), before the smoother reads them
+    (``fo.frame_diag`` is updated in place; the causal rows, which live shows, are not).
+    Returns the number of frames placed."""
     from .fusion.kernels import rigid_replace_batch
 
     if len(fo.t) == 0:
         return 0
     # the attitude and its tilt variance at each frame's capture time (the first output row at or after it)
     k = np.clip(np.searchsorted(fo.t, rows[:, L.O_T]), 0, len(fo.t) - 1)
-    q = np.ascontiguousarray(fo.q_WT[k])
+    q = np.ascontiguousarray(q_WT[k])
     p_th = np.ascontiguousarray(np.maximum(fo.p_diag[k, 0], fo.p_diag[k, 1]))
     return int(rigid_replace_batch(est.get_state(), est.c, np.ascontiguousarray(rows), q, p_th, fo.frame_diag))
 

@@ -205,6 +205,7 @@ class FusionOutput:
     frame_diag: np.ndarray  # (M, N_DIAG)
     n_vision_used: int = 0
     gyro_bias_rate_S: np.ndarray | None = None  # (N,3) rad/s², estimated ḃ (0 without the rate state)
+    rows: np.ndarray | None = None  # (N, N_ROW) the output rows every field above is read from (layout R_*)
 
     def flag(self, name: str) -> np.ndarray:
         return (self.flags >> FLAG_NAMES.index(name) & 1).astype(bool)
@@ -298,6 +299,7 @@ class FusionEstimator:
             frame_diag=diag,
             n_vision_used=int(used),
             gyro_bias_rate_S=out[:, L.R_BD : L.R_BD + 3] @ self.R_ST.T,
+            rows=out,
         )
 
     @staticmethod

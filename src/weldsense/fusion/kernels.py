@@ -214,8 +214,10 @@ from .layout import (
     R_FLAGS,
     R_HI,
     R_HV,
+    R_INIT,
     R_NISG,
     R_PDIAG,
+    R_POFF,
     R_PPDIAG,
     R_Q,
     R_TIP,
@@ -1031,6 +1033,12 @@ def _write_row(s, c, row, flags, nis_g):
         row[R_BD + i] = s[BD + i]
     for i in range(NE):
         row[R_PDIAG + i] = s[PA + (NE + 1) * i]
+    for blk in range(2):
+        o = 3 * blk
+        row[R_POFF + 3 * blk] = s[PA + NE * o + o + 1]
+        row[R_POFF + 3 * blk + 1] = s[PA + NE * o + o + 2]
+        row[R_POFF + 3 * blk + 2] = s[PA + NE * (o + 1) + o + 2]
+    row[R_INIT] = s[INIT]
     row[R_FLAGS] = flags
     row[R_NISG] = nis_g
     row[R_HV] = s[HV]

@@ -151,7 +151,9 @@ R_NISG = 26  # gravity NIS at this sample (NaN if no gravity update)
 R_HV = 27  # P(vision good)
 R_HI = 28  # P(IMU good)
 R_BD = 29  # 3 gyro-bias rate in T, rad/s²
-N_ROW = 32
+R_POFF = 32  # 6 off-diagonals of the attitude covariance's δθ and δb blocks: θθ 01, 02, 12, bb 01, 02, 12
+R_INIT = 38  # the filter's INIT level (0 nothing, 1 tilt, 2 heading fixed by vision)
+N_ROW = 39
 
 # ---- per-frame diagnostics ------------------------------------------------------------------
 D_INNOV = 0  # 3 innovation (angle: [rad, NaN, NaN]; marker: rotvec)

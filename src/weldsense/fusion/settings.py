@@ -154,6 +154,19 @@ class FusionSettings:
     * ``tip_smooth_max_gap_s`` — vision gaps longer than this are not bridged by the
       smoother; the causal filter's coasting estimate is kept there, s (3.0).
 
+    Offline orientation smoother (``process`` only):
+
+    * ``smooth_orientation`` — 1: the batch output's orientation (travel and work angle,
+      the axis behind CTWD) and gyro bias are the two-filter smoother's
+      (:mod:`weldsense.fusion.two_filter`: the same filter run once more over the pass
+      played backwards, the two combined by their covariances), 0: the causal filter's
+      (1).  The causal filter needs seconds of vision to learn the heading, which a side
+      view sees only weakly, and its bias lags the torch's warming; the backward run
+      brings what the whole pass knows to its start.  Real tracker, 7 simulated 20 s
+      passes: work angle 0.09–0.94° → 0.06–0.68° RMS (worse by 0.05–0.1° on two), gyro
+      bias error at 10 s 0.056–0.094 → 0.009–0.020 °/s.  Without vision there is no
+      heading to combine and the causal filter's output is kept.
+
     Sensor health (X1, hidden Markov model):
 
     * ``health_stay`` — probability of staying in the same health state per step (0.98).
@@ -218,6 +231,7 @@ class FusionSettings:
     rigid_tip_min_frames: float = 5.0
     tip_max_sigma_px: float = 12.0
     tip_smooth: float = 1.0
+    smooth_orientation: float = 1.0
     tip_smooth_acc_noise: float = 0.005
     tip_smooth_acc_noise_z: float = 0.02
     tip_smooth_max_gap_s: float = 3.0

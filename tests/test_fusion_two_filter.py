@@ -1,0 +1,183 @@
+"""The offline two-filter smoother of the orientation and gyro bias (fusion.two_filter).
+
+Against closed forms: the reversed pass integrates back to the start exactly (scipy
+``Rotation`` as the reference), and the combination of two estimates is their
+information-weighted mean; on simulated passes against truth: the smoothed work angle
+before the causal filter has learned the heading, and the bias at 10 s.
+"""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from weldsense import pipeline
+from weldsense.fusion import FusionSettings
+from weldsense.fusion import layout as L
+from weldsense.fusion.synthetic import observations_from_sim_truth
+from weldsense.fusion.two_filter import combine, combine_reference, reverse_imu, reverse_rows
+from weldsense.geometry import quantities as Q
+from weldsense.geometry import quaternion as quat
+from weldsense.session.reader import load_session
+
+
+def _integrate(q0, t, gyr, interval_mean):
+    """q_k = q_{k−1} ⊗ exp(ω Δt/2) with ω the interval's mean (sample k) or the trapezoid."""
+    q = [np.asarray(q0, float)]
+    for k in range(1, len(t)):
+        w = gyr[k] if interval_mean else 0.5 * (gyr[k - 1] + gyr[k])
+        q.append(quat.normalize(quat.multiply(q[-1], quat.exp(0.5 * w * (t[k] - t[k - 1])))))
+    return np.array(q)
+
+
+@pytest.mark.parametrize("interval_mean", [True, False])
+def test_the_reversed_pass_integrates_back_to_the_start(interval_mean):
+    rng = np.random.default_rng(11)
+    n = 400
+    t = np.cumsum(np.r_[0.0, rng.uniform(0.004, 0.006, n - 1)])  # uneven sampling
+    gyr = np.cumsum(rng.normal(0.0, 0.05, (n, 3)), axis=0)  # rad/s, a wandering rate
+    # forward truth with scipy: R_k = R_{k−1} · exp(ω Δt)
+    R = [Rotation.from_euler("xyz", [0.3, -0.2, 1.1])]
+    for k in range(1, n):
+        w = gyr[k] if interval_mean else 0.5 * (gyr[k - 1] + gyr[k])
+        R.append(R[-1] * Rotation.from_rotvec(w * (t[k] - t[k - 1])))
+    q_end = np.roll(R[-1].as_quat(), 1)  # scipy's [x, y, z, w] -> [w, x, y, z]
+    tau, g, a = reverse_imu(t, gyr, np.zeros((n, 3)), interval_mean)
+    assert np.all(np.diff(tau) > 0) and tau[0] == -t[-1] and tau[-1] == -t[0]
+    back = _integrate(q_end, tau, g, interval_mean)  # back[j] is the instant t_{N−1−j}
+    for j in (1, n // 2, n - 1):
+        ref = np.roll(R[n - 1 - j].as_quat(), 1)
+        assert np.degrees(quat.angle_between(back[j], ref)) < 1e-9
+
+
+def test_a_gyro_bias_is_minus_the_bias_played_backwards():
+    t = np.arange(0.0, 1.0, 0.005)
+    b = np.array([0.01, -0.02, 0.005])
+    _, g, _ = reverse_imu(t, np.tile(b, (len(t), 1)), np.zeros((len(t), 3)))
+    np.testing.assert_array_equal(g, np.tile(-b, (len(t), 1)))
+
+
+def test_the_reversed_frames_keep_their_content_at_minus_their_time():
+    rows = np.arange(3 * L.N_OBS, dtype=float).reshape(3, L.N_OBS)
+    r = reverse_rows(rows)
+    np.testing.assert_array_equal(r[:, L.O_T], -rows[::-1, L.O_T])
+    np.testing.assert_array_equal(r[:, L.O_ANGLE], rows[::-1, L.O_ANGLE])
+
+
+def _spd(rng, scale):
+    A = rng.normal(size=(3, 3))
+    return scale * (A @ A.T + 0.5 * np.eye(3))
+
+
+def _row(q, b, P, C, init=2.0):
+    r = np.full(L.N_ROW, np.nan)
+    r[L.R_Q : L.R_Q + 4] = q
+    r[L.R_BG : L.R_BG + 3] = b
+    r[L.R_PDIAG : L.R_PDIAG + 3] = np.diag(P)
+    r[L.R_PDIAG + 3 : L.R_PDIAG + 6] = np.diag(C)
+    r[L.R_POFF : L.R_POFF + 3] = P[0, 1], P[0, 2], P[1, 2]
+    r[L.R_POFF + 3 : L.R_POFF + 6] = C[0, 1], C[0, 2], C[1, 2]
+    r[L.R_INIT] = init
+    return r
+
+
+@pytest.mark.parametrize("combine", [combine, combine_reference])
+def test_two_estimates_combine_to_their_information_weighted_mean(combine):
+    rng = np.random.default_rng(5)
+    fwd, bwd, want_d, want_b, qf_all = [], [], [], [], []
+    for _ in range(20):
+        qf = quat.normalize(rng.normal(size=4))
+        d = rng.normal(0.0, 0.01, 3)  # the backward estimate, δ away from the forward's (in T)
+        qb = quat.multiply(qf, quat.exp(0.5 * d))
+        Pf, Pb = _spd(rng, 1e-4), _spd(rng, 1e-4)
+        Cf, Cb = _spd(rng, 1e-6), _spd(rng, 1e-6)
+        bf, bb = rng.normal(0.0, 0.01, 3), rng.normal(0.0, 0.01, 3)
+        fwd.append(_row(qf, bf, Pf, Cf))
+        bwd.append(_row(qb, -bb, Pb, Cb))  # the backward filter carries −b
+        Wf, Wb = np.linalg.inv(Pf), np.linalg.inv(Pb)
+        want_d.append(np.linalg.inv(Wf + Wb) @ (Wb @ d))
+        Vf, Vb = np.linalg.inv(Cf), np.linalg.inv(Cb)
+        want_b.append(np.linalg.inv(Vf + Vb) @ (Vf @ bf + Vb @ bb))
+        qf_all.append(qf)
+    sm = combine(np.array(fwd), np.array(bwd))
+    assert (sm.source == 2).all()
+    got_d = quat.to_rotvec(quat.multiply(quat.conjugate(np.array(qf_all)), sm.q_WT))
+    np.testing.assert_allclose(got_d, np.array(want_d), atol=1e-12)
+    np.testing.assert_allclose(sm.gyro_bias_T, np.array(want_b), atol=1e-15)
+
+
+@pytest.mark.parametrize("combine", [combine, combine_reference])
+def test_equal_certainty_meets_half_way_and_a_filter_without_heading_is_not_used(combine):
+    rng = np.random.default_rng(8)
+    qf = quat.normalize(rng.normal(size=4))
+    qb = quat.normalize(quat.multiply(qf, quat.exp(0.5 * np.array([0.02, -0.01, 0.03]))))
+    P = 1e-4 * np.eye(3)
+    C = 1e-6 * np.eye(3)
+    b = np.array([0.001, 0.002, 0.003])
+    rows_f = np.array([_row(qf, b, P, C, 2.0), _row(qf, b, P, C, 1.0), _row(qf, b, P, C, 1.0)])
+    rows_b = np.array([_row(qb, -3 * b, P, C, 2.0), _row(qb, -3 * b, P, C, 2.0), _row(qb, -3 * b, P, C, 0.0)])
+    sm = combine(rows_f, rows_b)
+    assert sm.source.tolist() == [2, 1, 0]
+    assert np.degrees(quat.angle_between(sm.q_WT[0], quat.slerp(qf, qb, 0.5))) < 1e-9
+    np.testing.assert_allclose(sm.gyro_bias_T[0], 2 * b, atol=1e-15)
+    # forward without heading: the backward filter alone; neither: the forward filter's
+    np.testing.assert_allclose(sm.q_WT[1], qb, atol=1e-15)
+    np.testing.assert_allclose(sm.gyro_bias_T[1], 3 * b, atol=1e-15)
+    np.testing.assert_allclose(sm.q_WT[2], qf, atol=1e-15)
+
+
+def _work_err(s, df, t_lo, t_hi):
+    tt = (df.t_ns.to_numpy() - s.t0_ns) * 1e-9
+    qt = quat.normalize(np.column_stack([np.interp(tt, s.truth.t, s.truth.q[:, i]) for i in range(4)]))
+    m = (tt > t_lo) & (tt < t_hi)
+    e = df.work_angle_deg.to_numpy() - np.degrees(Q.work_angle(qt))
+    return float(np.sqrt(np.mean(e[m] ** 2)))
+
+
+def test_the_compiled_combination_equals_the_numpy_reference():
+    rng = np.random.default_rng(21)
+    rows = []
+    for _ in range(2):
+        side = []
+        for _ in range(300):
+            q = quat.normalize(rng.normal(size=4))
+            side.append(_row(q, rng.normal(0.0, 0.01, 3), _spd(rng, 1e-3), _spd(rng, 1e-6), float(rng.integers(0, 3))))
+        rows.append(np.array(side))
+    a, b = combine(*rows), combine_reference(*rows)
+    assert set(a.source.tolist()) == {0, 1, 2}
+    np.testing.assert_array_equal(a.source, b.source)
+    np.testing.assert_allclose(a.q_WT, b.q_WT, atol=1e-12)
+    np.testing.assert_allclose(a.gyro_bias_T, b.gyro_bias_T, atol=1e-14)
+
+
+# an accelerometer without bias, scale or misalignment errors: the work angle's information
+# is then unbiased, and what remains is how fast each estimate gets it
+CALIBRATED_ACC = dict(acc_bias_m_s2=(0.0, 0.0), acc_scale_frac=(0.0, 0.0), acc_misalign_rad=(0.0, 0.0))
+
+
+def test_the_smoothed_work_angle_needs_no_seconds_to_learn_the_heading(sim_session):
+    """A side view sees the heading, hence the work angle, only through perspective and the
+    gravity tilt; the causal filter takes seconds to learn it, the backward run brings the
+    whole pass's evidence to its start.  Measured (ideal tracker, 12 s, scored after 3 s),
+    seeds 1 / 4 / 6: causal 0.146 / 0.521 / 0.336°, smoothed 0.180 / 0.186 / 0.134°
+    (seeds 1–8: causal 0.11–0.70°, smoothed 0.10–0.36°).  With the simulator's usual
+    accelerometer errors both filters converge to the tilt those errors imply (0.6–0.8°
+    of work angle on seeds 6 and 7), which no smoother removes."""
+    e_s, e_c = [], []
+    for seed in (1, 4, 6):
+        s = load_session(sim_session("gtaw-side", seed=seed, duration_s=12.0, **CALIBRATED_ACC))
+        obs = observations_from_sim_truth(s, seed=seed)
+        smooth = pipeline.process(s, observations=obs)
+        causal = pipeline.process(s, observations=obs, settings=FusionSettings(smooth_orientation=0))
+        assert smooth.summary["orientation_smoothed_fraction"] > 0.95
+        e_s.append(_work_err(s, smooth.estimates, 3.0, 12.0))
+        e_c.append(_work_err(s, causal.estimates, 3.0, 12.0))
+    e_s, e_c = np.array(e_s), np.array(e_c)
+    assert (e_s <= 0.4).all() and (e_s <= e_c + 0.05).all(), (e_s, e_c)
+    assert e_s.mean() < 0.7 * e_c.mean(), (e_s, e_c)
+
+
+def test_without_vision_the_causal_filter_is_kept(sim_session):
+    s = load_session(sim_session("gtaw-side", seed=4, duration_s=12.0))
+    a = pipeline.process(s, sensors=("imu",)).estimates
+    b = pipeline.process(s, sensors=("imu",), settings=FusionSettings(smooth_orientation=0)).estimates
+    np.testing.assert_array_equal(a.q_w.to_numpy(), b.q_w.to_numpy())
