@@ -77,6 +77,7 @@ def pack_coefficients(settings: FusionSettings, geometry: Geometry, use_vision: 
     c[L.C_TIP_HOLD] = s.tip_hold_s
     c[L.C_HEADING_SCAN] = 1.0 if s.heading_scan else 0.0
     c[L.C_RAY_ONLY] = 1.0 if s.angle_ray_only else 0.0
+    c[L.C_AXIS_PLANE] = 1.0 if s.vision_axis_plane else 0.0
     c[L.C_TIP_SIG_PX] = 1.0 if s.tip_sigma_from_tracker else 0.0
     c[L.C_TIP_MAX_SIG] = s.tip_max_sigma_px if s.tip_max_sigma_px > 0 else np.inf
     c[L.C_GYRO_INTERVAL] = 1.0 if s.gyro_interval_mean else 0.0
@@ -164,6 +165,9 @@ def observation_row(ob, t_capture: float) -> np.ndarray:
     ray = dg.get("body_end_ray_W")
     if ray is not None:
         r[L.O_END : L.O_END + 3] = np.asarray(ray, float).reshape(3)
+    plane = dg.get("axis_plane_W")
+    if plane is not None:
+        r[L.O_PLANE : L.O_PLANE + 3] = np.asarray(plane, float).reshape(3)
     if ob.pose_WT is not None:
         T = np.asarray(ob.pose_WT, float)
         r[L.O_KIND] = 2.0

@@ -106,6 +106,7 @@ from .layout import (
     C_ACC_RANGE,
     C_ACC_REJ,
     C_AIM_PRIOR,
+    C_AXIS_PLANE,
     C_BIAS_RATE_WALK,
     C_BIAS_WALK,
     C_CAM_C,
@@ -191,6 +192,7 @@ from .layout import (
     O_END,
     O_END_SIG,
     O_KIND,
+    O_PLANE,
     O_PM,
     O_PWT,
     O_QUAL,
@@ -309,6 +311,35 @@ def predict_angle(c, qw, qx, qy, qz, tx, ty, tz):
     u1, v1 = project(c, tx, ty, tz)
     u0, v0 = project(c, tx - L * ax, ty - L * ay, tz - L * az)
     return math.atan2(v1 - v0, u1 - u0)
+
+
+@njit(cache=True)
+def predict_plane(c, qw, qx, qy, qz, nx, ny, nz, tx, ty, tz):
+    r"""How far the measured axis plane is from holding the estimated axis, as an angle (rad).
+
+    The plane through the camera centre C with unit normal n holds the torch's axis a =
+    R_WT e_z when n·a = 0.  The plane that holds a, turned by δ about the ray
+    r̂ = (p − C)/|p − C| to the tip p, has the normal n cos δ + (r̂ × n) sin δ, for which
+
+        h = (n·a) / ((r̂ × n)·a) = tan δ
+
+    — to first order the image angle's error where the lens does not distort (the same
+    noise, the same gate); NaN when the axis points along the ray (seen end-on).
+    """
+    ax, ay, az = rotate_s(qw, qx, qy, qz, 0.0, 0.0, 1.0)
+    rx, ry, rz = tx - c[C_CAM_C], ty - c[C_CAM_C + 1], tz - c[C_CAM_C + 2]
+    rn = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if not rn > 0.0:
+        return math.nan
+    rx, ry, rz = rx / rn, ry / rn, rz / rn
+    # m = r̂ × n
+    mx = ry * nz - rz * ny
+    my = rz * nx - rx * nz
+    mz = rx * ny - ry * nx
+    den = mx * ax + my * ay + mz * az
+    if abs(den) < 0.1:
+        return math.nan
+    return (nx * ax + ny * ay + nz * az) / den
 
 
 # ---- the attitude update ---------------------------------------------------------------
@@ -1110,7 +1141,15 @@ def vision_step(s, c, o, d):
         if s[INIT] == 1.0 and c[C_HEADING_SCAN] != 0.0:
             _heading_scan(s, c, alpha, tx, ty, tz)
             qw, qx, qy, qz = mul_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], e[0], e[1], e[2], e[3])
-        h0 = predict_angle(c, qw, qx, qy, qz, tx, ty, tz)
+        # the axis: by its plane through the camera centre (the measurement is h = 0), else by
+        # the in-image angle α of the chord tail -> tip (the measurement is α)
+        nx, ny, nz = o[O_PLANE], o[O_PLANE + 1], o[O_PLANE + 2]
+        plane = c[C_AXIS_PLANE] != 0.0 and math.isfinite(nx)
+        if plane:
+            h0 = predict_plane(c, qw, qx, qy, qz, nx, ny, nz, tx, ty, tz)
+            plane = math.isfinite(h0)
+        if not plane:
+            h0 = predict_angle(c, qw, qx, qy, qz, tx, ty, tz)
         H = np.zeros((1, NE))
         eps = 1e-6
         for j in range(3):
@@ -1119,7 +1158,10 @@ def vision_step(s, c, o, d):
             v2 = 0.5 * eps if j == 2 else 0.0
             de = exp_s(v0, v1, v2)
             w2, x2, y2, z2 = mul_s(qw, qx, qy, qz, de[0], de[1], de[2], de[3])
-            H[0, j] = _wrap(predict_angle(c, w2, x2, y2, z2, tx, ty, tz) - h0) / eps
+            if plane:
+                H[0, j] = (predict_plane(c, w2, x2, y2, z2, nx, ny, nz, tx, ty, tz) - h0) / eps
+            else:
+                H[0, j] = _wrap(predict_angle(c, w2, x2, y2, z2, tx, ty, tz) - h0) / eps
         if c[C_RAY_ONLY] != 0.0:
             # the in-image angle measures the rotation about the viewing ray d; the
             # other two directions only through perspective, which an unmodelled aim
@@ -1131,7 +1173,7 @@ def vision_step(s, c, o, d):
                 dx_, dy_, dz_ = dx_ / dn, dy_ / dn, dz_ / dn
                 hd = H[0, 0] * dx_ + H[0, 1] * dy_ + H[0, 2] * dz_
                 H[0, 0], H[0, 1], H[0, 2] = hd * dx_, hd * dy_, hd * dz_
-        y = np.array([_wrap(alpha - h0)])
+        y = np.array([-h0 if plane else _wrap(alpha - h0)])
         sig = c[C_VIS_ANGLE] / qf
         if s[HV + 1] > 0.5:  # degraded: trust it less
             sig *= 2.0

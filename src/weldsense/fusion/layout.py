@@ -116,7 +116,8 @@ C_RIGID = 78  # 1: a placed silhouette tip is replaced by the rigid torch's (bod
 C_RIGID_TAU = 79  # s, memory of the learned distance
 C_RIGID_MIN_N = 80  # frames behind the learned distance before it places tips
 C_CAM_C = 81  # 3: camera centre in W, m
-N_COEF = 84
+C_AXIS_PLANE = 84  # 1: a silhouette's axis is measured by its plane through the camera centre (O_PLANE), 0: by the angle
+N_COEF = 85
 
 # ---- vision observation rows (batch input) ------------------------------------------
 O_T = 0  # capture time on the IMU clock (stamp − time offset), s
@@ -137,7 +138,8 @@ O_TM = 29  # 3, the marker's origin in T (the lever from the tip), m
 O_END = 32  # 3, unit ray in W through the body's end (silhouette; NaN: not found)
 O_END_SIG = 35  # its std along the image axis, px
 O_TMEAS = 36  # 1: the tip is this frame's measured electrode end, 0: placed (NaN: not said; tip quality >= 0.6 then counts)
-N_OBS = 37
+O_PLANE = 37  # 3, unit normal in W of the plane through the camera centre holding the axis (silhouette; NaN: not given)
+N_OBS = 40
 
 # ---- per-IMU-sample output rows ---------------------------------------------------------
 R_Q = 0  # 4

@@ -81,6 +81,16 @@ class FusionSettings:
       two directions it sees only through perspective, which an unmodelled aim (tip off
       the plane y = 0) or a guessed tip corrupts (default 0: measured worse on the
       simulator's side view, where perspective carries useful information).
+    * ``vision_axis_plane`` — 1: a silhouette's axis is measured as the plane through the
+      camera centre that holds it (``Observation.diagnostics["axis_plane_W"]``: the tracker's
+      fitted line, undistorted), 0: as the in-image angle of the chord from tail to tip
+      (default 1).  The two agree without lens distortion.  Through a distorting lens the
+      straight axis images to a curve; the tracker fits it locally, which is not the chord
+      the angle means: on simulated passes (k1 ≈ −0.2) the fitted angle drifted 0.1–0.3° from
+      the chord's as the torch moved along the seam.  The plane is exact for any lens and
+      needs no guess of where the tail is; the update is the plane's rotation about the ray
+      to the tip that would make it hold the estimated axis (:func:`kernels.predict_plane`),
+      with the angle's noise ``vision_angle_noise``.
     * ``tip_sigma_from_tracker`` — 1: add the tracker's per-frame tip std
       (``Observation.diagnostics["tip_sigma_px"]`` along the torch axis and
       ``tip_sigma_across_px`` across it, converted to m at the tip's depth and shared
@@ -203,6 +213,7 @@ class FusionSettings:
     init_bias_std: float = 0.02
     heading_scan: float = 1.0
     angle_ray_only: float = 0.0
+    vision_axis_plane: float = 1.0
     tip_sigma_from_tracker: float = 1.0
     gravity: float = 9.81
     gravity_rate_hz: float = 50.0

@@ -802,3 +802,48 @@ def frame_photometry(img, step, channel, sat_level):
     if n == 0:
         return 0.0, 0.0
     return acc / n, nsat / n
+
+
+# ---- the lens (radial-tangential, OpenCV's k1 k2 p1 p2 k3) ------------------------------------
+
+
+@njit(cache=True)
+def distort_px(u, v, fx, fy, cx, cy, k1, k2, p1, p2, k3):
+    """Undistorted pixel (u, v) -> distorted pixel, OpenCV's radial-tangential model:
+
+    x = (u − cx)/fx,  y = (v − cy)/fy,  r² = x² + y²,  ρ = 1 + k1 r² + k2 r⁴ + k3 r⁶
+    x_d = x ρ + 2 p1 x y + p2 (r² + 2x²),   y_d = y ρ + p1 (r² + 2y²) + 2 p2 x y
+    """
+    x = (u - cx) / fx
+    y = (v - cy) / fy
+    r2 = x * x + y * y
+    rho = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * rho + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * rho + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    return fx * xd + cx, fy * yd + cy
+
+
+@njit(cache=True)
+def undistort_px(u, v, fx, fy, cx, cy, k1, k2, p1, p2, k3):
+    """Distorted pixel -> undistorted pixel: the fixed point of OpenCV's iteration
+
+    x ← (x_d − Δx(x, y)) / ρ(x, y),  y ← (y_d − Δy(x, y)) / ρ(x, y)
+
+    (Δ the tangential terms of :func:`distort_px`), iterated to 1e-12 or 50 times.
+    """
+    xd = (u - cx) / fx
+    yd = (v - cy) / fy
+    x, y = xd, yd
+    for _ in range(50):
+        r2 = x * x + y * y
+        rho = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        xn = (xd - dx) / rho
+        yn = (yd - dy) / rho
+        done = abs(xn - x) < 1e-12 and abs(yn - y) < 1e-12
+        x, y = xn, yn
+        if done:
+            break
+    return fx * x + cx, fy * y + cy
+

@@ -207,6 +207,15 @@ class SilhouetteTracker:
         self.keep = None  # uint8 mask, 255 where the torch may be (not the work piece)
         self.plate_sign = 0.0
         self.px_per_m, self.exp_length, self.exp_width = torch_size_px(self.camera, self.rig)
+        # the lens for the compiled undistortion (kernels.undistort_px): OpenCV's k1 k2 p1 p2 k3;
+        # None without distortion or with a model beyond those five (cv2.undistortPoints then)
+        cam = self.camera
+        d = np.zeros(5) if cam.dist is None else np.asarray(cam.dist, float).ravel()
+        self._lens = None
+        if np.any(d != 0.0) and not np.any(d[5:] != 0.0):
+            d5 = np.zeros(5)
+            d5[: min(5, len(d))] = d[:5]
+            self._lens = (float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy), *map(float, d5))
         if self.camera.T_WC is not None:
             self._plate_mask()
         self._set_open_kernel(self.exp_width)
@@ -939,6 +948,10 @@ class SilhouetteTracker:
             centroid_uv=(float(cx + x0), float(cy + y0)),
         )
         quality, reason = self._quality(diag, angle, vis_len, c)
+        # the plane through the camera centre that holds the axis: the fitted line's two ends,
+        # undistorted, are rays of it (exact for a straight axis through any lens, where the
+        # in-image angle is the lens-bent curve's local direction); the fusion's axis measurement
+        diag["axis_plane_W"] = self._axis_plane(cx + x0, cy + y0, e, 0.35 * vis_len)
         obs = Observation(
             t=float(t),
             axis_uv=e.copy(),
@@ -1225,6 +1238,29 @@ class SilhouetteTracker:
         xy = cv2.undistortPoints(self._uv1, cam.K, cam.dist)[0, 0]
         R = self._R_WC
         return R[:, 0] * xy[0] + R[:, 1] * xy[1] + R[:, 2], self._c_W
+
+    def _axis_plane(self, cu, cv, e, half):
+        """Unit normal in W of the plane through the camera centre and the axis: the cross
+        product of the undistorted rays through the fitted line's points c ± half·e (None
+        without the camera's pose)."""
+        cam = self.camera
+        if cam.T_WC is None or not half > 0.0:
+            return None
+        ends = ((cu - half * e[0], cv - half * e[1]), (cu + half * e[0], cv + half * e[1]))
+        if self._lens is not None:
+            fx, fy, ccx, ccy = self._lens[:4]
+            rays = []
+            for u, v in ends:
+                uu, vv = kernels.undistort_px(u, v, *self._lens)
+                rays.append(np.array([(uu - ccx) / fx, (vv - ccy) / fy, 1.0]))
+            n_C = np.cross(rays[0], rays[1])
+        else:
+            xy = cam.undistort_points(np.array(ends))
+            n_C = np.cross(np.r_[xy[0], 1.0], np.r_[xy[1], 1.0])
+        nn = float(np.linalg.norm(n_C))
+        if not nn > 0.0:
+            return None
+        return cam.T_WC[:3, :3] @ (n_C / nn)
 
     def _ray_world(self, uv):
         """Unit direction in W of the undistorted ray through pixel uv (None without the pose)."""
