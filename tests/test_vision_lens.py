@@ -29,3 +29,19 @@ def test_undistortion_inverts_the_distortion_and_matches_opencv():
     ref = cv2.undistortPoints(uv.reshape(-1, 1, 2), K, DIST, None, None, K, crit).reshape(-1, 2)
     np.testing.assert_allclose(und, ref, atol=1e-6)
 
+
+
+def test_the_compiled_axis_plane_equals_opencvs_undistortion():
+    rng = np.random.default_rng(6)
+    R = cv2.Rodrigues(np.array([0.3, -1.2, 0.4]))[0]
+    for _ in range(20):
+        c = rng.uniform([100.0, 80.0], [540.0, 400.0])
+        th = rng.uniform(0.0, np.pi)
+        e = np.array([np.cos(th), np.sin(th)])
+        ends = np.array([c - 60.0 * e, c + 60.0 * e])
+        xy = cv2.undistortPoints(ends.reshape(-1, 1, 2), K, DIST, None, None, None,
+                                 (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)).reshape(-1, 2)
+        n = np.cross(np.r_[xy[0], 1.0], np.r_[xy[1], 1.0])
+        ref = R @ (n / np.linalg.norm(n))
+        got = np.array(kernels.axis_plane(c[0], c[1], e[0], e[1], 60.0, np.ascontiguousarray(R), *LENS))
+        np.testing.assert_allclose(got, ref, atol=1e-9)

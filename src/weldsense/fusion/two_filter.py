@@ -50,6 +50,7 @@ from numba import njit
 
 from ..geometry import quaternion as quat
 from ..geometry.quaternion_nb import exp_s, mul_s, normalize_s
+from ..geometry.sym3_nb import inv_sym3_s, mul_sym3_s
 from . import layout as L
 
 
@@ -129,25 +130,6 @@ def combine_reference(fwd: np.ndarray, bwd: np.ndarray) -> Smoothed:
 
 
 @njit(cache=True)
-def _solve3_s(a, b, c, d, e, f, v0, v1, v2):
-    """x = S⁻¹ v for the symmetric S = [[a, b, c], [b, d, e], [c, e, f]] (adjugate / det)."""
-    A = d * f - e * e
-    B = c * e - b * f
-    C = b * e - c * d
-    D = a * f - c * c
-    E = b * c - a * e
-    F = a * d - b * b
-    det = a * A + b * B + c * C
-    return (A * v0 + B * v1 + C * v2) / det, (B * v0 + D * v1 + E * v2) / det, (C * v0 + E * v1 + F * v2) / det
-
-
-@njit(cache=True)
-def _sym_mul_s(a, b, c, d, e, f, x0, x1, x2):
-    """S x for the symmetric S = [[a, b, c], [b, d, e], [c, e, f]]."""
-    return a * x0 + b * x1 + c * x2, b * x0 + d * x1 + e * x2, c * x0 + e * x1 + f * x2
-
-
-@njit(cache=True)
 def _combine_rows(fwd, bwd, q_out, b_out, src_out):
     """Row by row, the equations of the module docstring (see :func:`combine_reference`)."""
     for k in range(fwd.shape[0]):
@@ -181,9 +163,10 @@ def _combine_rows(fwd, bwd, q_out, b_out, src_out):
         # δ_s = P_f (P_f + P_b)⁻¹ δ
         pf = (f[L.R_PDIAG], f[L.R_POFF], f[L.R_POFF + 1], f[L.R_PDIAG + 1], f[L.R_POFF + 2], f[L.R_PDIAG + 2])
         pb = (r[L.R_PDIAG], r[L.R_POFF], r[L.R_POFF + 1], r[L.R_PDIAG + 1], r[L.R_POFF + 2], r[L.R_PDIAG + 2])
-        x0, x1, x2 = _solve3_s(pf[0] + pb[0], pf[1] + pb[1], pf[2] + pb[2], pf[3] + pb[3], pf[4] + pb[4], pf[5] + pb[5],
-                               d0, d1, d2)
-        s0, s1, s2 = _sym_mul_s(pf[0], pf[1], pf[2], pf[3], pf[4], pf[5], x0, x1, x2)
+        i0, i1, i2, i3, i4, i5 = inv_sym3_s(pf[0] + pb[0], pf[1] + pb[1], pf[2] + pb[2], pf[3] + pb[3], pf[4] + pb[4],
+                                            pf[5] + pb[5])
+        x0, x1, x2 = mul_sym3_s(i0, i1, i2, i3, i4, i5, d0, d1, d2)
+        s0, s1, s2 = mul_sym3_s(pf[0], pf[1], pf[2], pf[3], pf[4], pf[5], x0, x1, x2)
         # q_s = q_f ⊗ exp(δ_s/2)
         e = exp_s(0.5 * s0, 0.5 * s1, 0.5 * s2)
         w, x, y, z = mul_s(fw, fx, fy, fz, e[0], e[1], e[2], e[3])
@@ -197,9 +180,10 @@ def _combine_rows(fwd, bwd, q_out, b_out, src_out):
         v0 = -r[L.R_BG] - f[L.R_BG]
         v1 = -r[L.R_BG + 1] - f[L.R_BG + 1]
         v2 = -r[L.R_BG + 2] - f[L.R_BG + 2]
-        x0, x1, x2 = _solve3_s(cf[0] + cb[0], cf[1] + cb[1], cf[2] + cb[2], cf[3] + cb[3], cf[4] + cb[4], cf[5] + cb[5],
-                               v0, v1, v2)
-        s0, s1, s2 = _sym_mul_s(cf[0], cf[1], cf[2], cf[3], cf[4], cf[5], x0, x1, x2)
+        i0, i1, i2, i3, i4, i5 = inv_sym3_s(cf[0] + cb[0], cf[1] + cb[1], cf[2] + cb[2], cf[3] + cb[3], cf[4] + cb[4],
+                                            cf[5] + cb[5])
+        x0, x1, x2 = mul_sym3_s(i0, i1, i2, i3, i4, i5, v0, v1, v2)
+        s0, s1, s2 = mul_sym3_s(cf[0], cf[1], cf[2], cf[3], cf[4], cf[5], x0, x1, x2)
         b_out[k, 0] = f[L.R_BG] + s0
         b_out[k, 1] = f[L.R_BG + 1] + s1
         b_out[k, 2] = f[L.R_BG + 2] + s2

@@ -77,6 +77,7 @@ from numba import njit
 
 from ..errors import ConfigError
 from ..geometry.quaternion_nb import exp_s, matrix_s, mul_s, normalize_s, rotate_s
+from ..geometry.sym3_nb import inv_sym3_s
 
 # --- flags --------------------------------------------------------------------------
 ACC_REJECTED = 1  # the accelerometer sample was not used for the tilt
@@ -310,14 +311,7 @@ def _bias_update_rest(s, z0, z1, z2, var):
     )
     # S = P + R (symmetric 3x3) and its inverse by cofactors
     axx, axy, axz, ayy, ayz, azz = pxx + var, pxy, pxz, pyy + var, pyz, pzz + var
-    cxx = ayy * azz - ayz * ayz
-    cxy = axz * ayz - axy * azz
-    cxz = axy * ayz - axz * ayy
-    cyy = axx * azz - axz * axz
-    cyz = axy * axz - axx * ayz
-    czz = axx * ayy - axy * axy
-    det = axx * cxx + axy * cxy + axz * cxz
-    ixx, ixy, ixz, iyy, iyz, izz = cxx / det, cxy / det, cxz / det, cyy / det, cyz / det, czz / det
+    ixx, ixy, ixz, iyy, iyz, izz = inv_sym3_s(axx, axy, axz, ayy, ayz, azz)
     # K = P S⁻¹
     kxx = pxx * ixx + pxy * ixy + pxz * ixz
     kxy = pxx * ixy + pxy * iyy + pxz * iyz

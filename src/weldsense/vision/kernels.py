@@ -847,3 +847,24 @@ def undistort_px(u, v, fx, fy, cx, cy, k1, k2, p1, p2, k3):
             break
     return fx * x + cx, fy * y + cy
 
+
+
+@njit(cache=True)
+def axis_plane(cu, cv, eu, ev, half, R, fx, fy, cx, cy, k1, k2, p1, p2, k3):
+    """Unit normal in W of the plane through the camera centre and the fitted line's points
+    c ± half·e (distorted px): n = R_WC (r₋ × r₊) / |r₋ × r₊|, r± = [x±, y±, 1] the
+    undistorted normalised rays (:func:`undistort_px`).  (0, 0, 0) if the points coincide."""
+    au, av = undistort_px(cu - half * eu, cv - half * ev, fx, fy, cx, cy, k1, k2, p1, p2, k3)
+    bu, bv = undistort_px(cu + half * eu, cv + half * ev, fx, fy, cx, cy, k1, k2, p1, p2, k3)
+    ax, ay = (au - cx) / fx, (av - cy) / fy
+    bx, by = (bu - cx) / fx, (bv - cy) / fy
+    # (ax, ay, 1) × (bx, by, 1)
+    nx = ay - by
+    ny = bx - ax
+    nz = ax * by - ay * bx
+    n = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if not n > 0.0:
+        return 0.0, 0.0, 0.0
+    nx, ny, nz = nx / n, ny / n, nz / n
+    return (R[0, 0] * nx + R[0, 1] * ny + R[0, 2] * nz, R[1, 0] * nx + R[1, 1] * ny + R[1, 2] * nz,
+            R[2, 0] * nx + R[2, 1] * ny + R[2, 2] * nz)

@@ -188,6 +188,7 @@ class SilhouetteTracker:
         self._labels = np.zeros((H, W), np.int32)
         self._labels_best = np.zeros((H, W), np.int32)
         self._uv1 = None  # (1, 1, 2) pixel buffer of _tip_world
+        self._R_WC = None  # the camera's rotation R_WC, contiguous, once its pose is known
         self._stats = np.zeros((256, 5), np.int64)  # per-label (x, y, w, h, area), grown on demand
         self._hist = np.zeros((256, 1), np.float32)
         self._peaks = np.zeros(4)
@@ -1242,25 +1243,22 @@ class SilhouetteTracker:
     def _axis_plane(self, cu, cv, e, half):
         """Unit normal in W of the plane through the camera centre and the axis: the cross
         product of the undistorted rays through the fitted line's points c ± half·e (None
-        without the camera's pose)."""
+        without the camera's pose); :func:`kernels.axis_plane` for OpenCV's five-coefficient
+        lens, cv2.undistortPoints for any other."""
         cam = self.camera
         if cam.T_WC is None or not half > 0.0:
             return None
-        ends = ((cu - half * e[0], cv - half * e[1]), (cu + half * e[0], cv + half * e[1]))
-        if self._lens is not None:
-            fx, fy, ccx, ccy = self._lens[:4]
-            rays = []
-            for u, v in ends:
-                uu, vv = kernels.undistort_px(u, v, *self._lens)
-                rays.append(np.array([(uu - ccx) / fx, (vv - ccy) / fy, 1.0]))
-            n_C = np.cross(rays[0], rays[1])
-        else:
-            xy = cam.undistort_points(np.array(ends))
-            n_C = np.cross(np.r_[xy[0], 1.0], np.r_[xy[1], 1.0])
+        if self._R_WC is None:
+            self._R_WC = np.ascontiguousarray(cam.T_WC[:3, :3])
+        if self._lens is not None or cam.dist is None or not np.any(np.asarray(cam.dist) != 0.0):
+            lens = self._lens or (float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy), 0.0, 0.0, 0.0, 0.0, 0.0)
+            n = kernels.axis_plane(cu, cv, float(e[0]), float(e[1]), half, self._R_WC, *lens)
+            return np.array(n) if n != (0.0, 0.0, 0.0) else None
+        ends = np.array([[cu - half * e[0], cv - half * e[1]], [cu + half * e[0], cv + half * e[1]]])
+        xy = cam.undistort_points(ends)
+        n_C = np.cross(np.r_[xy[0], 1.0], np.r_[xy[1], 1.0])
         nn = float(np.linalg.norm(n_C))
-        if not nn > 0.0:
-            return None
-        return cam.T_WC[:3, :3] @ (n_C / nn)
+        return self._R_WC @ (n_C / nn) if nn > 0.0 else None
 
     def _ray_world(self, uv):
         """Unit direction in W of the undistorted ray through pixel uv (None without the pose)."""
