@@ -99,14 +99,14 @@ def test_fused_accuracy_with_an_ideal_tracker(sim_session, scenario, seed):
     assert e["travel"] < 0.5 * imu["travel"], (e, imu)
 
 
-@pytest.mark.parametrize("scenario,seed,ctwd_mm", [("gtaw-side", 2, 0.5), ("dropouts", 2, 0.55)])
-def test_fused_accuracy_with_the_real_tracker(tracked, scenario, seed, ctwd_mm):
+@pytest.mark.parametrize("scenario,seed", [("gtaw-side", 2), ("dropouts", 2)])
+def test_fused_accuracy_with_the_real_tracker(tracked, scenario, seed):
     """The product as a user runs it: the silhouette tracker's own observations of a 20 s
     pass (approach, arc, lift-off).  Under the arc's glare the tip comes from the rigid
     torch (fusion.kernels._rigid_tip); vision alone has only the glare's placement.
-    Reached: gtaw-side seed 2 speed 0.17 mm/s, CTWD 0.39 mm; dropouts seed 2 (a 2 s
-    occlusion, flash, smoke) 0.23 mm/s, 0.47 mm — the Done-when's CTWD 0.5 mm with little
-    margin there, so that case asserts 0.55 mm."""
+    Reached: gtaw-side seed 2 travel / work 0.13 / 0.18°, speed 0.15 mm/s, CTWD 0.30 mm;
+    dropouts seed 2 (a 2 s occlusion, flash, smoke) 0.18 / 0.04°, 0.20 mm/s, 0.39 mm."""
+    ctwd_mm = 0.5
     path, obs = tracked(scenario, seed=seed, duration_s=20.0)
     s = load_session(path)
     obs = [o for o in obs if o is not None]
