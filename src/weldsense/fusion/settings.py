@@ -173,9 +173,9 @@ class FusionSettings:
       (1).  The causal filter needs seconds of vision to learn the heading, which a side
       view sees only weakly, and its bias lags the torch's warming; the backward run
       brings what the whole pass knows to its start.  Real tracker, 7 simulated 20 s
-      passes: work angle 0.09–0.94° → 0.06–0.68° RMS (worse by 0.05–0.1° on two), gyro
-      bias error at 10 s 0.056–0.094 → 0.009–0.020 °/s.  Without vision there is no
-      heading to combine and the causal filter's output is kept.
+      passes (the axis by its angle): work angle 0.09–0.94° → 0.05–0.61° RMS (worse by
+      0.03–0.06° on two), gyro bias error at 10 s 0.056–0.094 → 0.009–0.020 °/s.  Without
+      vision there is no heading to combine and the causal filter's output is kept.
 
     Sensor health (X1, hidden Markov model):
 

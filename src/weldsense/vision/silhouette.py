@@ -208,12 +208,12 @@ class SilhouetteTracker:
         self.keep = None  # uint8 mask, 255 where the torch may be (not the work piece)
         self.plate_sign = 0.0
         self.px_per_m, self.exp_length, self.exp_width = torch_size_px(self.camera, self.rig)
-        # the lens for the compiled undistortion (kernels.undistort_px): OpenCV's k1 k2 p1 p2 k3;
-        # None without distortion or with a model beyond those five (cv2.undistortPoints then)
+        # the lens for the compiled undistortion (kernels.undistort_px): fx, fy, cx, cy and
+        # OpenCV's k1 k2 p1 p2 k3; None for a model beyond those five (cv2.undistortPoints then)
         cam = self.camera
         d = np.zeros(5) if cam.dist is None else np.asarray(cam.dist, float).ravel()
         self._lens = None
-        if np.any(d != 0.0) and not np.any(d[5:] != 0.0):
+        if not np.any(d[5:] != 0.0):
             d5 = np.zeros(5)
             d5[: min(5, len(d))] = d[:5]
             self._lens = (float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy), *map(float, d5))
@@ -1250,9 +1250,8 @@ class SilhouetteTracker:
             return None
         if self._R_WC is None:
             self._R_WC = np.ascontiguousarray(cam.T_WC[:3, :3])
-        if self._lens is not None or cam.dist is None or not np.any(np.asarray(cam.dist) != 0.0):
-            lens = self._lens or (float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy), 0.0, 0.0, 0.0, 0.0, 0.0)
-            n = kernels.axis_plane(cu, cv, float(e[0]), float(e[1]), half, self._R_WC, *lens)
+        if self._lens is not None:
+            n = kernels.axis_plane(cu, cv, float(e[0]), float(e[1]), half, self._R_WC, *self._lens)
             return np.array(n) if n != (0.0, 0.0, 0.0) else None
         ends = np.array([[cu - half * e[0], cv - half * e[1]], [cu + half * e[0], cv + half * e[1]]])
         xy = cam.undistort_points(ends)
