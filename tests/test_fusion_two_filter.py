@@ -181,3 +181,18 @@ def test_without_vision_the_causal_filter_is_kept(sim_session):
     a = pipeline.process(s, sensors=("imu",)).estimates
     b = pipeline.process(s, sensors=("imu",), settings=FusionSettings(smooth_orientation=0)).estimates
     np.testing.assert_array_equal(a.q_w.to_numpy(), b.q_w.to_numpy())
+
+
+def test_a_decimated_output_has_the_full_rate_rows_smoothed(sim_session):
+    """``process(rate_hz=...)`` keeps every stride-th row; the backward run is aligned to them,
+    so they are exactly the full-rate output's rows at the same instants."""
+    s = load_session(sim_session("gtaw-side", seed=4, duration_s=12.0))
+    obs = observations_from_sim_truth(s, seed=4)
+    full = pipeline.process(s, observations=obs).estimates
+    dec = pipeline.process(s, observations=obs, rate_hz=50).estimates
+    stride = int(round(s.imu_sensor.rate_hz / 50))
+    assert stride > 1 and len(dec) == len(full.iloc[::stride])
+    ref = full.iloc[::stride]
+    np.testing.assert_array_equal(dec.t_ns.to_numpy(), ref.t_ns.to_numpy())
+    for col in ("q_w", "q_x", "q_y", "q_z", "gyro_bias_x_rad_s"):
+        np.testing.assert_allclose(dec[col].to_numpy(), ref[col].to_numpy(), atol=1e-12, rtol=0, err_msg=col)
