@@ -19,29 +19,36 @@ def test_distortion_equals_opencv():
     np.testing.assert_allclose(got, ref.reshape(-1, 2), atol=1e-9)
 
 
-def test_undistortion_inverts_the_distortion_and_matches_opencv():
+def test_undistortion_is_opencvs_and_nearly_inverts_the_distortion():
     rng = np.random.default_rng(3)
     uv = rng.uniform([20.0, 20.0], [620.0, 460.0], (200, 2))
     und = np.array([kernels.undistort_px(u, v, *LENS) for u, v in uv])
+    ref = cv2.undistortPoints(uv.reshape(-1, 1, 2), K, DIST, None, None, K).reshape(-1, 2)
+    np.testing.assert_allclose(und, ref, atol=1e-9)  # OpenCV's own five iterations
     back = np.array([kernels.distort_px(u, v, *LENS) for u, v in und])
-    np.testing.assert_allclose(back, uv, atol=1e-8)
-    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
-    ref = cv2.undistortPoints(uv.reshape(-1, 1, 2), K, DIST, None, None, K, crit).reshape(-1, 2)
-    np.testing.assert_allclose(und, ref, atol=1e-6)
+    np.testing.assert_allclose(back, uv, atol=0.003)
 
 
+def test_the_trackers_rays_and_axis_plane_equal_opencvs_undistortion():
+    """The tracker's rays (compiled lens) and the plane through two of them against the
+    camera model's rays (cv2.undistortPoints), for a camera with a pose."""
+    from weldsense.geometry.camera import CameraModel
+    from weldsense.vision.silhouette import SilhouetteTracker
 
-def test_the_compiled_axis_plane_equals_opencvs_undistortion():
     rng = np.random.default_rng(6)
-    R = cv2.Rodrigues(np.array([0.3, -1.2, 0.4]))[0]
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(np.array([0.3, -1.2, 0.4]))[0]
+    T[:3, 3] = [0.05, -0.4, 0.1]
+    cam = CameraModel.from_intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], DIST, 640, 480, T_WC=T)
+    tr = SilhouetteTracker(cam)
     for _ in range(20):
         c = rng.uniform([100.0, 80.0], [540.0, 400.0])
         th = rng.uniform(0.0, np.pi)
         e = np.array([np.cos(th), np.sin(th)])
         ends = np.array([c - 60.0 * e, c + 60.0 * e])
-        xy = cv2.undistortPoints(ends.reshape(-1, 1, 2), K, DIST, None, None, None,
-                                 (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)).reshape(-1, 2)
-        n = np.cross(np.r_[xy[0], 1.0], np.r_[xy[1], 1.0])
-        ref = R @ (n / np.linalg.norm(n))
-        got = np.array(kernels.axis_plane(c[0], c[1], e[0], e[1], 60.0, np.ascontiguousarray(R), *LENS))
-        np.testing.assert_allclose(got, ref, atol=1e-9)
+        rays = np.column_stack([cam.undistort_points(ends), np.ones(2)]) @ T[:3, :3].T
+        got, centre = tr._ray(ends[0])
+        np.testing.assert_allclose(got, rays[0], atol=1e-9)
+        np.testing.assert_allclose(centre, T[:3, 3])
+        n = np.cross(rays[0], rays[1])
+        np.testing.assert_allclose(tr._axis_plane(c[0], c[1], e, 60.0), n / np.linalg.norm(n), atol=1e-9)

@@ -825,46 +825,22 @@ def distort_px(u, v, fx, fy, cx, cy, k1, k2, p1, p2, k3):
 
 @njit(cache=True)
 def undistort_px(u, v, fx, fy, cx, cy, k1, k2, p1, p2, k3):
-    """Distorted pixel -> undistorted pixel: the fixed point of OpenCV's iteration
+    """Distorted pixel -> undistorted pixel by OpenCV's fixed-point iteration, with its
+    default count of five (so the tracker's rays are the camera model's, which calls
+    cv2.undistortPoints; five leave < 0.003 px at the corners of a k1 = −0.2 lens):
 
     x ← (x_d − Δx(x, y)) / ρ(x, y),  y ← (y_d − Δy(x, y)) / ρ(x, y)
 
-    (Δ the tangential terms of :func:`distort_px`), iterated to 1e-12 or 50 times.
+    (ρ and the tangential terms Δ as in :func:`distort_px`).
     """
     xd = (u - cx) / fx
     yd = (v - cy) / fy
     x, y = xd, yd
-    for _ in range(50):
+    for _ in range(5):
         r2 = x * x + y * y
         rho = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
         dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
         dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-        xn = (xd - dx) / rho
-        yn = (yd - dy) / rho
-        done = abs(xn - x) < 1e-12 and abs(yn - y) < 1e-12
-        x, y = xn, yn
-        if done:
-            break
+        x = (xd - dx) / rho
+        y = (yd - dy) / rho
     return fx * x + cx, fy * y + cy
-
-
-
-@njit(cache=True)
-def axis_plane(cu, cv, eu, ev, half, R, fx, fy, cx, cy, k1, k2, p1, p2, k3):
-    """Unit normal in W of the plane through the camera centre and the fitted line's points
-    c ± half·e (distorted px): n = R_WC (r₋ × r₊) / |r₋ × r₊|, r± = [x±, y±, 1] the
-    undistorted normalised rays (:func:`undistort_px`).  (0, 0, 0) if the points coincide."""
-    au, av = undistort_px(cu - half * eu, cv - half * ev, fx, fy, cx, cy, k1, k2, p1, p2, k3)
-    bu, bv = undistort_px(cu + half * eu, cv + half * ev, fx, fy, cx, cy, k1, k2, p1, p2, k3)
-    ax, ay = (au - cx) / fx, (av - cy) / fy
-    bx, by = (bu - cx) / fx, (bv - cy) / fy
-    # (ax, ay, 1) × (bx, by, 1)
-    nx = ay - by
-    ny = bx - ax
-    nz = ax * by - ay * bx
-    n = math.sqrt(nx * nx + ny * ny + nz * nz)
-    if not n > 0.0:
-        return 0.0, 0.0, 0.0
-    nx, ny, nz = nx / n, ny / n, nz / n
-    return (R[0, 0] * nx + R[0, 1] * ny + R[0, 2] * nz, R[1, 0] * nx + R[1, 1] * ny + R[1, 2] * nz,
-            R[2, 0] * nx + R[2, 1] * ny + R[2, 2] * nz)

@@ -187,8 +187,7 @@ class SilhouetteTracker:
         self._tmp = np.zeros((H, W), np.uint8)
         self._labels = np.zeros((H, W), np.int32)
         self._labels_best = np.zeros((H, W), np.int32)
-        self._uv1 = None  # (1, 1, 2) pixel buffer of _tip_world
-        self._R_WC = None  # the camera's rotation R_WC, contiguous, once its pose is known
+        self._uv1 = None  # (1, 1, 2) pixel buffer of _ray (cv2 path)
         self._stats = np.zeros((256, 5), np.int64)  # per-label (x, y, w, h, area), grown on demand
         self._hist = np.zeros((256, 1), np.float32)
         self._peaks = np.zeros(4)
@@ -208,8 +207,8 @@ class SilhouetteTracker:
         self.keep = None  # uint8 mask, 255 where the torch may be (not the work piece)
         self.plate_sign = 0.0
         self.px_per_m, self.exp_length, self.exp_width = torch_size_px(self.camera, self.rig)
-        # the lens for the compiled undistortion (kernels.undistort_px): fx, fy, cx, cy and
-        # OpenCV's k1 k2 p1 p2 k3; None for a model beyond those five (cv2.undistortPoints then)
+        # the lens for the compiled undistortion of _ray (kernels.undistort_px): fx, fy, cx, cy
+        # and OpenCV's k1 k2 p1 p2 k3; None for a model beyond those five (cv2.undistortPoints)
         cam = self.camera
         d = np.zeros(5) if cam.dist is None else np.asarray(cam.dist, float).ravel()
         self._lens = None
@@ -1235,29 +1234,28 @@ class SilhouetteTracker:
             self._uv1 = np.zeros((1, 1, 2))
             self._R_WC = np.ascontiguousarray(cam.T_WC[:3, :3])
             self._c_W = cam.T_WC[:3, 3].copy()
-        self._uv1[0, 0, 0], self._uv1[0, 0, 1] = uv
-        xy = cv2.undistortPoints(self._uv1, cam.K, cam.dist)[0, 0]
+        if self._lens is not None:  # compiled, converged: OpenCV's five-coefficient model
+            fx, fy, ccx, ccy = self._lens[:4]
+            uu, vv = kernels.undistort_px(float(uv[0]), float(uv[1]), *self._lens)
+            x, y = (uu - ccx) / fx, (vv - ccy) / fy
+        else:
+            self._uv1[0, 0, 0], self._uv1[0, 0, 1] = uv
+            x, y = cv2.undistortPoints(self._uv1, cam.K, cam.dist)[0, 0]
         R = self._R_WC
-        return R[:, 0] * xy[0] + R[:, 1] * xy[1] + R[:, 2], self._c_W
+        return R[:, 0] * x + R[:, 1] * y + R[:, 2], self._c_W
 
     def _axis_plane(self, cu, cv, e, half):
         """Unit normal in W of the plane through the camera centre and the axis: the cross
-        product of the undistorted rays through the fitted line's points c ± half·e (None
-        without the camera's pose); :func:`kernels.axis_plane` for OpenCV's five-coefficient
-        lens, cv2.undistortPoints for any other."""
-        cam = self.camera
-        if cam.T_WC is None or not half > 0.0:
+        product of the undistorted rays (:meth:`_ray`) through the fitted line's points
+        c ± half·e (None without the camera's pose)."""
+        ra = self._ray((cu - half * e[0], cv - half * e[1]))
+        if ra is None or not half > 0.0:
             return None
-        if self._R_WC is None:
-            self._R_WC = np.ascontiguousarray(cam.T_WC[:3, :3])
-        if self._lens is not None:
-            n = kernels.axis_plane(cu, cv, float(e[0]), float(e[1]), half, self._R_WC, *self._lens)
-            return np.array(n) if n != (0.0, 0.0, 0.0) else None
-        ends = np.array([[cu - half * e[0], cv - half * e[1]], [cu + half * e[0], cv + half * e[1]]])
-        xy = cam.undistort_points(ends)
-        n_C = np.cross(np.r_[xy[0], 1.0], np.r_[xy[1], 1.0])
-        nn = float(np.linalg.norm(n_C))
-        return self._R_WC @ (n_C / nn) if nn > 0.0 else None
+        a = ra[0]
+        b = self._ray((cu + half * e[0], cv + half * e[1]))[0]
+        n = np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+        nn = math.sqrt(float(n @ n))
+        return n / nn if nn > 0.0 else None
 
     def _ray_world(self, uv):
         """Unit direction in W of the undistorted ray through pixel uv (None without the pose)."""
