@@ -75,7 +75,7 @@ def _plane_and_angle_errors(path, obs):
 def test_the_trackers_plane_holds_the_true_axis_closer_than_its_angle_matches(tracked):
     """The fitted line is local; through the simulator's barrel lens (k1 ≈ −0.2) its angle
     drifts from the chord's as the torch moves, the plane through it does not.  Measured
-    (gtaw-side seed 2, 20 s, good frames): angle 0.154° RMS, plane 0.125°."""
+    (gtaw-side seed 2, 20 s, good frames): angle 0.114° RMS, plane 0.074°."""
     path, obs = tracked("gtaw-side", seed=2, duration_s=20.0)
     ep, ea = _plane_and_angle_errors(path, obs)
     assert len(ep) > 400
@@ -85,7 +85,7 @@ def test_the_trackers_plane_holds_the_true_axis_closer_than_its_angle_matches(tr
 
 def test_the_fused_travel_angle_and_ctwd_gain_from_the_plane(tracked):
     """Same real-tracker pass, the axis measured by the plane or by the angle.  Measured:
-    travel 0.149 → 0.132°, CTWD 0.366 → 0.295 mm."""
+    travel 0.095 → 0.067°, CTWD 0.400 → 0.330 mm."""
     from weldsense.geometry import quantities as Q
 
     path, obs = tracked("gtaw-side", seed=2, duration_s=20.0)

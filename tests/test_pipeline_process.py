@@ -104,17 +104,23 @@ def test_fused_accuracy_with_the_real_tracker(tracked, scenario, seed):
     """The product as a user runs it: the silhouette tracker's own observations of a 20 s
     pass (approach, arc, lift-off).  Under the arc's glare the tip comes from the rigid
     torch (fusion.kernels._rigid_tip); vision alone has only the glare's placement.
-    Reached: gtaw-side seed 2 travel / work 0.13 / 0.18°, speed 0.15 mm/s, CTWD 0.30 mm;
-    dropouts seed 2 (a 2 s occlusion, flash, smoke) 0.18 / 0.04°, 0.20 mm/s, 0.39 mm."""
+    Reached: gtaw-side seed 2 travel / work 0.067 / 0.097°, speed 0.14 mm/s, CTWD 0.33 mm;
+    dropouts seed 2 (a 2 s occlusion, flash, smoke) 0.096 / 0.095°, 0.15 mm/s, 0.36 mm.  The
+    IMU alone (its heading assumed along the seam at the start) holds 0.166 / 0.291° and 0.231 / 0.328°
+    on these passes, the camera alone 0.19 / 2.4° and 0.21 / 3.2°."""
     ctwd_mm = 0.5
     path, obs = tracked(scenario, seed=seed, duration_s=20.0)
     s = load_session(path)
     obs = [o for o in obs if o is not None]
     e = _truth_errors(s, pipeline.process(s, observations=obs).estimates)
     v = _truth_errors(s, pipeline.process(s, sensors=("vision",), observations=obs).estimates)
+    i = _truth_errors(s, pipeline.process(s, sensors=("imu",), observations=obs).estimates)
     assert e["travel"] <= 0.5 and e["work"] <= 1.0, e
     assert e["speed"] <= 0.3 and e["ctwd"] <= ctwd_mm, e
-    # at least twice as good as the camera alone where only the camera measures the tip
+    # at least twice as good as the best single sensor: the angles against both, the tip's
+    # speed and CTWD against the camera (the only one that measures the tip)
+    for k in ("travel", "work"):
+        assert e[k] <= 0.5 * min(v[k], i[k]), (k, e, v, i)
     assert e["speed"] <= 0.5 * v["speed"] and e["ctwd"] <= 0.5 * v["ctwd"], (e, v)
 
 

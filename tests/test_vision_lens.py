@@ -47,8 +47,18 @@ def test_the_trackers_rays_and_axis_plane_equal_opencvs_undistortion():
         e = np.array([np.cos(th), np.sin(th)])
         ends = np.array([c - 60.0 * e, c + 60.0 * e])
         rays = np.column_stack([cam.undistort_points(ends), np.ones(2)]) @ T[:3, :3].T
-        got, centre = tr._ray(ends[0])
-        np.testing.assert_allclose(got, rays[0], atol=1e-9)
-        np.testing.assert_allclose(centre, T[:3, 3])
+        np.testing.assert_allclose(tr._ray(ends[0]), rays[0], atol=1e-9)
+        d = rays[0]
+        np.testing.assert_allclose(tr._ray_world(ends[0]), d / np.linalg.norm(d), atol=1e-12)
+        if d[1] * T[1, 3] >= 0:
+            assert tr._tip_world(ends[0]) is None  # the side plane y = 0 is behind the camera on this ray
         n = np.cross(rays[0], rays[1])
         np.testing.assert_allclose(tr._axis_plane(c[0], c[1], e, 60.0), n / np.linalg.norm(n), atol=1e-9)
+    # a camera beside the side plane looking at it (z_C along +Y_W, slightly turned): every
+    # ray meets y = 0 at the camera centre plus the ray scaled to it
+    T[:3, :3] = cv2.Rodrigues(np.array([0.05, -0.1, 0.08]))[0] @ np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])
+    cam = CameraModel.from_intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], DIST, 640, 480, T_WC=T)
+    tr = SilhouetteTracker(cam)
+    for uv in rng.uniform([20.0, 20.0], [620.0, 460.0], (20, 2)):
+        d = np.r_[cam.undistort_points(uv[None])[0], 1.0] @ T[:3, :3].T
+        np.testing.assert_allclose(tr._tip_world(uv), T[:3, 3] - T[1, 3] / d[1] * d, atol=1e-12)

@@ -269,21 +269,69 @@ def _bilinear(gray, x, y):
 
 
 @njit(cache=True)
-def _edge_at(gray, px, py, nx, ny, v0, sg, half, thr, dark):
-    # signed distance along ±(nx, ny) where the profile crosses thr (nan when not found)
+def _edge_walk(gray, px, py, nx, ny, v0, sg, half, thr, dark, prof, m):
+    """Signed distance along ±(nx, ny) (sg) where the profile from the axis crosses thr:
+    walked every 0.5 px out to ``half``, linear interpolation between the samples; nan
+    when not found or off the image.  The samples are cached in ``prof`` (v at t =
+    0.5 (i + 1), −1 off the image; ``m`` of them filled), so a second walk on the same
+    side at another level samples on only past them.  Returns (crossing, samples filled)."""
     prev = v0
+    i = 0
     t = 0.5
     while t <= half:
-        v = _bilinear(gray, px + sg * t * nx, py + sg * t * ny)
+        if i < m:
+            v = prof[i]
+        else:
+            v = _bilinear(gray, px + sg * t * nx, py + sg * t * ny)
+            prof[i] = v
+            m += 1
         if v < 0.0:
-            return math.nan
+            return math.nan, m
         if (v >= thr) if dark else (v <= thr):
             dv = v - prev
             a = (thr - prev) / dv if dv != 0.0 else 0.5
-            return sg * (t - 0.5 + 0.5 * a)
+            return sg * (t - 0.5 + 0.5 * a), m
         prev = v
+        i += 1
         t += 0.5
-    return math.nan
+    return math.nan, m
+
+
+@njit(cache=True)
+def _steepest(gray, px, py, nx, ny, e, sg, dark, v):
+    """The steepest point of the profile along ±(nx, ny) within 1.5 px of its crossing e.
+
+    The profile is sampled every 0.5 px over e ± 2.5 px into ``v`` (scratch, >= 11):
+    v_j = v(e + (j − 5)/2), j = 0..10.  The outward difference over 2 px at t_k = e + (k − 3)/2,
+    g_k = v(t_k + 1) − v(t_k − 1) = v_{k+4} − v_k, k = 0..6 (of the edge's sign: rising out of
+    a dark torch), has its peak k refined by the parabola through its neighbours,
+    t* = t_k + ½·(g_{k−1} − g_{k+1}) / (g_{k−1} − 2 g_k + g_{k+1}) (in 0.5 px steps).  A blurred step's steepest point is where the step is, whatever levels lie on
+    either side of it; a level crossing moves with them.  nan when the peak is at the
+    window's end or more than 1 px from e.
+    """
+    for j in range(11):
+        t = e + sg * 0.5 * (j - 5)
+        x = _bilinear(gray, px + t * nx, py + t * ny)
+        if x < 0.0:
+            return math.nan
+        v[j] = x
+    best = 0.0
+    kb = -1
+    for k in range(7):
+        g = (v[k + 4] - v[k]) if dark else (v[k] - v[k + 4])
+        if g > best:
+            best = g
+            kb = k
+    if kb <= 0 or kb >= 6:
+        return math.nan
+    sgn = 1.0 if dark else -1.0
+    g_m = sgn * (v[kb + 3] - v[kb - 1])
+    g_p = sgn * (v[kb + 5] - v[kb + 1])
+    den = g_m - 2.0 * best + g_p
+    shift = 0.5 * (kb - 3 + (0.5 * (g_m - g_p) / den if den < 0.0 else 0.0))
+    if abs(shift) > 1.0:
+        return math.nan
+    return e + sg * shift
 
 
 @njit(cache=True)
@@ -314,26 +362,44 @@ def _line_fit(ss, mm, use, n):
 
 
 @njit(cache=True)
-def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf):
+def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf, steep=True):
     """Line fit on the silhouette's two long edges (the second axis estimator).
 
     At n stations s in [s0, s1] along the axis (ux, uy) through (cx, cy), the grey
     profile across the axis (normal (-uy, ux)) is walked outward from the axis up to
     ``half`` px on each side; the edges are where it crosses ``thr`` (linear
-    interpolation, sub-pixel).  The midpoints m(s) = (e_left + e_right) / 2 are fit by
-    least squares m(s) = a + b s, then refit without the stations whose residual is
-    above 2.5x the rms (a rib, a glove's edge).  ``buf`` is scratch, shape (3, >= n).
-    Returns (a, b, k, rms, mean_width, inside, outside): offset (px) and slope of the
-    true axis relative to the given one, the stations used, the fit residual (px), the
-    mean edge-to-edge width (px), and the mean grey levels on the axis and ``out`` px
-    beyond the edges (the local surround).
+    interpolation, sub-pixel), refined at the half level between the axis and the side's
+    own background.  The midpoints m(s) = (e_left + e_right) / 2 are fit by least squares
+    m(s) = a + b s, then refit without the stations whose residual is above 2.5x the rms
+    (a rib, a glove's edge).
+
+    With ``steep`` the line itself is fit, over the stations kept, to the midpoints of the
+    edges' steepest points (:func:`_steepest`) instead, with the same rejection.  A body
+    shaded across its width (lit on one side, a darker limb on the other; the arc's glow
+    and halo over it) has inner levels at its edges that are not the axis's: each half
+    level then lies off its edge's middle by a different amount, and where the shading
+    changes along the body (sections, ribs, the glow's fall-off) the midline turns —
+    measured 0.05–0.15° on a 90 px torch.  The steepest points do not depend on the levels;
+    they scatter more (their residual is about twice the crossings'), so the crossings'
+    residual still judges straightness (the quality flags) and the steepest points'
+    residual is returned apart, for the line's own uncertainty.
+
+    ``buf`` is scratch, shape (5, >= max(n, 11)).  Returns (a, b, k, rms, mean_width, inside,
+    outside, rms_line): offset (px) and slope of the true axis relative to the given one,
+    the stations used, the crossings' fit residual (px), the mean edge-to-edge width (px),
+    the mean grey levels on the axis and ``out`` px beyond the edges (the local surround),
+    and the residual of the line returned (px; = rms without ``steep``).
     """
     nx = -uy
     ny = ux
     ss = buf[0]
     mm = buf[1]
     ww = buf[2]
+    gg = buf[3]
     use = np.zeros(n, np.bool_)
+    n_prof = int(2.0 * (half + out)) + 2
+    prof0 = np.empty(n_prof)
+    prof1 = np.empty(n_prof)
     Sin = 0.0
     Sout = 0.0
     nin = 0
@@ -345,8 +411,9 @@ def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf):
         v0 = _bilinear(gray, px, py)
         if v0 < 0.0 or ((v0 >= thr) if dark else (v0 <= thr)):
             continue
-        e0 = _edge_at(gray, px, py, nx, ny, v0, 1.0, half, thr, dark)
-        e1 = _edge_at(gray, px, py, nx, ny, v0, -1.0, half, thr, dark)
+        # (each side's profile is sampled once: the refining walk reads the first's samples)
+        e0, m0 = _edge_walk(gray, px, py, nx, ny, v0, 1.0, half, thr, dark, prof0, 0)
+        e1, m1 = _edge_walk(gray, px, py, nx, ny, v0, -1.0, half, thr, dark, prof1, 0)
         if not (math.isfinite(e0) and math.isfinite(e1)):
             continue
         # refine each edge at the local half level between the axis and the side's own
@@ -354,13 +421,19 @@ def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf):
         vo0 = _bilinear(gray, px + (e0 + out) * nx, py + (e0 + out) * ny)
         vo1 = _bilinear(gray, px + (e1 - out) * nx, py + (e1 - out) * ny)
         if vo0 >= 0.0 and vo1 >= 0.0:
-            r0 = _edge_at(gray, px, py, nx, ny, v0, 1.0, half + out, 0.5 * (v0 + vo0), dark)
-            r1 = _edge_at(gray, px, py, nx, ny, v0, -1.0, half + out, 0.5 * (v0 + vo1), dark)
+            r0, m0 = _edge_walk(gray, px, py, nx, ny, v0, 1.0, half + out, 0.5 * (v0 + vo0), dark, prof0, m0)
+            r1, m1 = _edge_walk(gray, px, py, nx, ny, v0, -1.0, half + out, 0.5 * (v0 + vo1), dark, prof1, m1)
             if math.isfinite(r0) and math.isfinite(r1):
                 e0, e1 = r0, r1
         ss[i] = s
         mm[i] = 0.5 * (e0 + e1)
         ww[i] = e0 - e1
+        gg[i] = math.nan
+        if steep:
+            g0 = _steepest(gray, px, py, nx, ny, e0, 1.0, dark, buf[4])
+            g1 = _steepest(gray, px, py, nx, ny, e1, -1.0, dark, buf[4])
+            if math.isfinite(g0) and math.isfinite(g1):
+                gg[i] = 0.5 * (g0 + g1)
         use[i] = True
         Sin += v0
         nin += 1
@@ -383,7 +456,26 @@ def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf):
         if use[i]:
             wsum += ww[i]
     width = wsum / k if k > 0 else 0.0
-    return a, b, k, rms, width, vin, vout
+    rms_line = rms
+    if steep and k >= 6:
+        # the line through the steepest points of the stations kept (all of them found)
+        sel = np.zeros(n, np.bool_)
+        m = 0
+        for i in range(n):
+            if use[i] and math.isfinite(gg[i]):
+                sel[i] = True
+                m += 1
+        if m >= 6:
+            ga, gb, gk, grms = _line_fit(ss, gg, sel, n)
+            if gk >= 6 and grms > 0.0:
+                lim = 2.5 * max(grms, 0.05)
+                for i in range(n):
+                    if sel[i] and abs(gg[i] - ga - gb * ss[i]) > lim:
+                        sel[i] = False
+                ga, gb, gk, grms = _line_fit(ss, gg, sel, n)
+            if gk >= 6 and math.isfinite(grms):
+                a, b, rms_line = ga, gb, grms
+    return a, b, k, rms, width, vin, vout, rms_line
 
 
 @njit(cache=True)
@@ -760,20 +852,28 @@ def label_stats(labels, n, out):
         out[k, 2] = -1
         out[k, 3] = -1
         out[k, 4] = 0
+    # run by run along each row: a component's pixels come in runs, so the box and the
+    # area change only at a run's two ends
     for y in range(h):
-        for x in range(w):
+        x = 0
+        while x < w:
             k = labels[y, x]
             if k <= 0:
+                x += 1
                 continue
-            if x < out[k, 0]:
-                out[k, 0] = x
-            if x > out[k, 2]:
-                out[k, 2] = x
+            x0 = x
+            x += 1
+            while x < w and labels[y, x] == k:
+                x += 1
+            if x0 < out[k, 0]:
+                out[k, 0] = x0
+            if x - 1 > out[k, 2]:
+                out[k, 2] = x - 1
             if y < out[k, 1]:
                 out[k, 1] = y
             if y > out[k, 3]:
                 out[k, 3] = y
-            out[k, 4] += 1
+            out[k, 4] += x - x0
     for k in range(n):
         if out[k, 4] > 0:
             out[k, 2] = out[k, 2] - out[k, 0] + 1

@@ -80,6 +80,10 @@ class TrackerSettings:
     tip_track_n: int = 3  # electrode ends seen before the rigid-body tip track is trusted
 
     # -- estimators ------------------------------------------------------------------------------------
+    # the edge fit's line: through the edges' "steepest" points (a step's place whatever the
+    # levels beside it: a body shaded across its width or under the arc's glow) or their half
+    # "level" crossings; the crossings judge straightness either way
+    edge_locator: str = "steepest"
     angle_estimator: str = "edges"  # in angle_rad: "combined" (mean of sweep and edges) | "edges" | "sweep" (V8) | "moments"
     sweep_rays: int = 60  # rays over 360° in the coarse sweep (6°; it only brackets the level crossings, which bisection refines)
 

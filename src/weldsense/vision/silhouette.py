@@ -34,7 +34,9 @@ threshold first):
 6. V7 centroid and three axis estimators: the V8 sweep line
    (:func:`weldsense.vision.sweep.sweep_axis`), the principal axis of the image
    moments, and a line fit on the two long edges (sub-pixel, each edge at the half
-   level between the axis and its own background, outliers refit) over the middle 70 %
+   level between the axis and its own background, outliers refit; the line through the
+   edges' steepest points, which the body's shading does not move, the crossings'
+   residual judging straightness: ``settings.edge_locator``) over the middle 70 %
    of the blob, or over the half of it that is straight when a glove or the arc's halo
    bends the other (:meth:`SilhouetteTracker._fit_clear_half`) — the edge fit is
    ``angle_rad`` by default (``settings.angle_estimator``), the others are in the
@@ -192,7 +194,10 @@ class SilhouetteTracker:
         self._hist = np.zeros((256, 1), np.float32)
         self._peaks = np.zeros(4)
         self._prof = np.zeros(4 * (W + H))
-        self._fitbuf = np.zeros((3, 64))
+        self._fitbuf = np.zeros((5, 64))
+        if self.s.edge_locator not in ("steepest", "level"):
+            raise ValueError(f"edge_locator is {self.s.edge_locator!r}, expected 'steepest' or 'level'")
+        self._steep = self.s.edge_locator == "steepest"
         self._noise = None
         self._noise_age = 0
         self._tex_var = 0.0
@@ -617,19 +622,17 @@ class SilhouetteTracker:
         half = 0.5 * c.width + 6.0
         span = e_pos + e_neg
         f_lo, f_hi = -e_neg + 0.15 * span, e_pos - 0.15 * span
-        fit = kernels.midline_fit(blur, c.cx, c.cy, ux, uy, f_lo, f_hi, 24, half, thr, dark, 4.0, self._fitbuf)
+        fit = kernels.midline_fit(blur, c.cx, c.cy, ux, uy, f_lo, f_hi, 24, half, thr, dark, 4.0, self._fitbuf, self._steep)
         if st.last_good:
             fit, f_lo, f_hi = self._fit_clear_half(blur, c, ux, uy, e_pos, e_neg, half, thr, dark, fit, f_lo, f_hi)
-        fa, fb, fk, frms, fwidth, v_in, v_out = fit
+        fa, fb, fk, frms, fwidth, v_in, v_out, frms_line = fit
         # the fit's stations as fractions of the length from the −axis end
         fit_frac = ((f_lo + e_neg) / span, (f_hi + e_neg) / span) if span > 0 else (math.nan, math.nan)
         th_edge = float("nan")
         cx, cy = c.cx, c.cy
         if fk >= 6 and math.isfinite(frms):
             nx, ny = -uy, ux
-            d = np.array([ux + fb * nx, uy + fb * ny])
-            d /= np.hypot(*d)
-            th_edge = math.atan2(d[1], d[0])
+            th_edge = math.atan2(uy + fb * ny, ux + fb * nx)
             cx, cy = c.cx + fa * nx, c.cy + fa * ny
         # the combined estimate: the mean of the sweep line (V8) and the edge fit, which agree
         # when the silhouette is clean (their disagreement is checked in _quality)
@@ -655,7 +658,7 @@ class SilhouetteTracker:
             end, tail, sgn = p_pos, p_neg, 1.0
         else:
             end, tail, sgn = p_neg, p_pos, -1.0
-        e = np.array([sgn * ux, sgn * uy])  # tail -> tip
+        e = (sgn * ux, sgn * uy)  # tail -> tip
         angle = math.atan2(e[1], e[0])
         vis_len = e_pos + e_neg
         # the body's end where its grey steps to what follows it (kernels.end_step), for the
@@ -883,9 +886,9 @@ class SilhouetteTracker:
         # a tenth of a pixel (the edges' sub-pixel interpolation):
         #     σ_⊥² = rms² (1 + 12 (s_T − s̄)² / (s₁ − s₀)²)
         s_t = (tip[0] - x0 - c.cx) * ux + (tip[1] - y0 - c.cy) * uy
-        if fk >= 2 and math.isfinite(frms) and f_hi > f_lo:
+        if fk >= 2 and math.isfinite(frms_line) and f_hi > f_lo:
             lever = 12.0 * (s_t - 0.5 * (f_lo + f_hi)) ** 2 / (f_hi - f_lo) ** 2
-            tip_sigma_across = math.hypot(frms * math.sqrt(1.0 + lever), 0.1)
+            tip_sigma_across = math.hypot(frms_line * math.sqrt(1.0 + lever), 0.1)
         else:
             tip_sigma_across = tip_sigma
         # (every second row: means over a long boundary, compared with their own usual values)
@@ -898,6 +901,7 @@ class SilhouetteTracker:
             sweep_angle_rad=_directed(th_sweep, e),
             edges_angle_rad=_directed(th_edge, e),
             edge_fit_rms_px=float(frms),
+            edge_line_rms_px=float(frms_line),
             # the edge fit's stations along the axis, as fractions of the visible length from
             # the tail (0.15-0.85: the middle; one half of it when the other was bent)
             edge_fit_range=(float(fit_frac[0]), float(fit_frac[1])) if sgn > 0 else (float(1.0 - fit_frac[1]), float(1.0 - fit_frac[0])),
@@ -954,7 +958,7 @@ class SilhouetteTracker:
         diag["axis_plane_W"] = self._axis_plane(cx + x0, cy + y0, e, 0.35 * vis_len)
         obs = Observation(
             t=float(t),
-            axis_uv=e.copy(),
+            axis_uv=np.array(e),
             angle_rad=float(angle),
             tip_uv=np.array(tip, float),
             tail_uv=np.array(tail, float),
@@ -991,7 +995,7 @@ class SilhouetteTracker:
         span = e_pos + e_neg
         need = min(self.s.max_edge_rms_px, 0.5 * fit[3])
         for h0, h1 in ((-e_neg + 0.15 * span, -e_neg + 0.55 * span), (e_pos - 0.55 * span, e_pos - 0.15 * span)):
-            refit = kernels.midline_fit(blur, c.cx, c.cy, ux, uy, h0, h1, 24, half, thr, dark, 4.0, self._fitbuf)
+            refit = kernels.midline_fit(blur, c.cx, c.cy, ux, uy, h0, h1, 24, half, thr, dark, 4.0, self._fitbuf, self._steep)
             if refit[2] >= 6 and refit[3] <= need and not refit[3] >= best[0][3]:
                 best = (refit, h0, h1)
         return best
@@ -1225,50 +1229,54 @@ class SilhouetteTracker:
             self._set_open_kernel(st.ref_width)
 
     def _ray(self, uv):
-        """The undistorted ray d = R_WC [x, y, 1] through the distorted pixel uv, and the camera
-        centre c, both in W (no per-call allocations); None without the camera's pose."""
+        """The undistorted ray d = R_WC [x, y, 1] through the distorted pixel uv in W, as three
+        floats (no per-call arrays), or None without the camera's pose."""
         cam = self.camera
         if cam.T_WC is None:
             return None
         if self._uv1 is None:
             self._uv1 = np.zeros((1, 1, 2))
-            self._R_WC = np.ascontiguousarray(cam.T_WC[:3, :3])
-            self._c_W = cam.T_WC[:3, 3].copy()
+            self._R_WC = tuple(tuple(float(v) for v in row) for row in cam.T_WC[:3, :3])
+            self._c_W = tuple(float(v) for v in cam.T_WC[:3, 3])
         if self._lens is not None:  # compiled, converged: OpenCV's five-coefficient model
             fx, fy, ccx, ccy = self._lens[:4]
             uu, vv = kernels.undistort_px(float(uv[0]), float(uv[1]), *self._lens)
             x, y = (uu - ccx) / fx, (vv - ccy) / fy
         else:
             self._uv1[0, 0, 0], self._uv1[0, 0, 1] = uv
-            x, y = cv2.undistortPoints(self._uv1, cam.K, cam.dist)[0, 0]
-        R = self._R_WC
-        return R[:, 0] * x + R[:, 1] * y + R[:, 2], self._c_W
+            x, y = (float(v) for v in cv2.undistortPoints(self._uv1, cam.K, cam.dist)[0, 0])
+        r0, r1, r2 = self._R_WC
+        return r0[0] * x + r0[1] * y + r0[2], r1[0] * x + r1[1] * y + r1[2], r2[0] * x + r2[1] * y + r2[2]
 
     def _axis_plane(self, cu, cv, e, half):
         """Unit normal in W of the plane through the camera centre and the axis: the cross
         product of the undistorted rays (:meth:`_ray`) through the fitted line's points
         c ± half·e (None without the camera's pose)."""
-        ra = self._ray((cu - half * e[0], cv - half * e[1]))
-        if ra is None or not half > 0.0:
+        a = self._ray((cu - half * e[0], cv - half * e[1]))
+        if a is None or not half > 0.0:
             return None
-        a = ra[0]
-        b = self._ray((cu + half * e[0], cv + half * e[1]))[0]
-        n = np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-        nn = math.sqrt(float(n @ n))
-        return n / nn if nn > 0.0 else None
+        b = self._ray((cu + half * e[0], cv + half * e[1]))
+        n0, n1, n2 = a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
+        nn = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        return np.array([n0 / nn, n1 / nn, n2 / nn]) if nn > 0.0 else None
 
     def _ray_world(self, uv):
         """Unit direction in W of the undistorted ray through pixel uv (None without the pose)."""
         r = self._ray(uv)
         if r is None:
             return None
-        return r[0] / math.sqrt(float(r[0] @ r[0]))
+        n = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+        return np.array([r[0] / n, r[1] / n, r[2] / n])
 
     def _tip_world(self, tip):
         """The tip on the side plane y = 0 of W: the undistorted ray d from the camera centre c
         meets y = 0 at λ = −c_y / d_y (:func:`ray_plane_y0`, without its per-call allocations)."""
-        r = self._ray(tip)
-        return None if r is None else _hit_y0(r[1], r[0])
+        d = self._ray(tip)
+        if d is None or abs(d[1]) < 1e-12:
+            return None
+        c = self._c_W
+        lam = -c[1] / d[1]
+        return np.array([c[0] + lam * d[0], 0.0, c[2] + lam * d[2]]) if lam > 0 else None
 
 
 def torch_size_px(camera: CameraModel, rig=None) -> tuple[float | None, float | None, float | None]:
