@@ -196,3 +196,52 @@ def test_a_decimated_output_has_the_full_rate_rows_smoothed(sim_session):
     np.testing.assert_array_equal(dec.t_ns.to_numpy(), ref.t_ns.to_numpy())
     for col in ("q_w", "q_x", "q_y", "q_z", "gyro_bias_x_rad_s"):
         np.testing.assert_allclose(dec[col].to_numpy(), ref[col].to_numpy(), atol=1e-12, rtol=0, err_msg=col)
+
+
+@pytest.mark.parametrize("interval_mean", [True, False])
+def test_the_reversed_pass_a_span_at_a_time_is_the_whole_reversal(interval_mean):
+    from weldsense.fusion.two_filter import _reversed_span
+
+    rng = np.random.default_rng(5)
+    n = 101
+    t = np.cumsum(rng.uniform(0.004, 0.006, n))
+    gyr, acc = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    tau, g, a = reverse_imu(t, gyr, acc, interval_mean)
+    bt, bg, ba = np.empty(40), np.empty((40, 3)), np.empty((40, 3))
+    for lo, hi in ((0, 1), (0, 37), (1, 38), (38, 77), (77, 101), (100, 101)):
+        _reversed_span(t, gyr, acc, lo, hi, interval_mean, bt, bg, ba)
+        np.testing.assert_array_equal(bt[: hi - lo], tau[lo:hi])
+        np.testing.assert_array_equal(bg[: hi - lo], g[lo:hi])
+        np.testing.assert_array_equal(ba[: hi - lo], a[lo:hi])
+
+
+def test_the_smoother_in_chunks_and_in_place_gives_the_same_rows():
+    from weldsense.fusion import Geometry
+    from weldsense.fusion.estimator import FusionEstimator
+    from weldsense.fusion.synthetic import make_run
+    from weldsense.fusion.two_filter import smooth_orientation
+    from weldsense.pipeline import observations_to_rows
+
+    r = make_run(duration_s=6.0, rate_hz=200.0, seed=3)
+    rows = observations_to_rows(r.observations, r.latency_s)
+    g = Geometry(R_TS=r.R_TS, t_TS=r.t_TS, torch_length_m=r.torch_length_m, camera=r.camera)
+    est = FusionEstimator(FusionSettings(), g)
+    fo = est.run(r.t, r.gyr, r.acc, rows)
+    final = est.get_state()
+
+    def factory():
+        return FusionEstimator(FusionSettings(), g)
+
+    whole = smooth_orientation(factory, r.t, r.gyr, r.acc, rows, fo.rows, final)
+    assert np.mean(whole.source == 2) > 0.9
+    chunked = smooth_orientation(factory, r.t, r.gyr, r.acc, rows, fo.rows, final, chunk=97)
+    np.testing.assert_array_equal(chunked.q_WT, whole.q_WT)
+    np.testing.assert_array_equal(chunked.gyro_bias_T, whole.gyro_bias_T)
+    fwd = fo.rows.copy()
+    inplace = smooth_orientation(factory, r.t, r.gyr, r.acc, rows, fwd, final, chunk=97, in_place=True)
+    np.testing.assert_array_equal(fwd[:, L.R_Q : L.R_Q + 4], whole.q_WT)
+    np.testing.assert_array_equal(inplace.gyro_bias_T, whole.gyro_bias_T)
+    others = np.setdiff1d(np.arange(L.N_ROW), np.r_[L.R_Q : L.R_Q + 4, L.R_BG : L.R_BG + 3])
+    np.testing.assert_array_equal(fwd[:, others], fo.rows[:, others])  # only q and b are written
+    with pytest.raises(ValueError, match="C-contiguous"):
+        smooth_orientation(factory, r.t, r.gyr, r.acc, rows, fo.rows[::2], final, in_place=True)

@@ -67,6 +67,27 @@ def reverse_imu(t, gyr, acc, interval_mean: bool = True):
     return tau, np.ascontiguousarray(-gyr[idx]), np.ascontiguousarray(acc[idx])
 
 
+def _reversed_span(t, gyr, acc, lo, hi, interval_mean, tau, g, a):
+    """Samples lo..hi−1 of :func:`reverse_imu`'s pass written into ``tau``, ``g``, ``a``
+    (buffers of at least hi − lo rows): the same numbers without the whole reversed copy."""
+    n = len(t)
+    m = hi - lo
+    np.negative(t[n - hi : n - lo][::-1], out=tau[:m])
+    if interval_mean and n > 1:
+        # ω'_j = −ω̄_{N−j} (j >= 1), ω'_0 = −ω̄_{N−1}
+        j0 = lo
+        if lo == 0:
+            g[0] = -gyr[n - 1]
+            a[0] = acc[n - 1]
+            j0 = 1
+        if hi > j0:
+            np.negative(gyr[n - hi + 1 : n - j0 + 1][::-1], out=g[j0 - lo : m])
+            a[j0 - lo : m] = acc[n - hi + 1 : n - j0 + 1][::-1]
+    else:
+        np.negative(gyr[n - hi : n - lo][::-1], out=g[:m])
+        a[:m] = acc[n - hi : n - lo][::-1]
+
+
 def reverse_rows(rows):
     """Observation rows (layout O_*) of the reversed pass: τ = −t_capture, in τ order."""
     rows = np.asarray(rows, float)
@@ -130,64 +151,80 @@ def combine_reference(fwd: np.ndarray, bwd: np.ndarray) -> Smoothed:
 
 
 @njit(cache=True)
+def _combine_one(f, r, q_out, b_out, k):
+    """Row k of the smoothed output from the forward row f and the backward row r (the
+    equations of the module docstring); returns the row's source (0, 1, 2)."""
+    has_f = f[L.R_INIT] >= 2.0
+    has_b = r[L.R_INIT] >= 2.0
+    if has_b and not has_f:
+        for i in range(4):
+            q_out[k, i] = r[L.R_Q + i]
+        for i in range(3):
+            b_out[k, i] = -r[L.R_BG + i]
+        return 1
+    if not (has_f and has_b):
+        for i in range(4):
+            q_out[k, i] = f[L.R_Q + i]
+        for i in range(3):
+            b_out[k, i] = f[L.R_BG + i]
+        return 0
+    # δ = 2 log(q_f* ⊗ q_b), on the w >= 0 hemisphere
+    fw, fx, fy, fz = f[L.R_Q], f[L.R_Q + 1], f[L.R_Q + 2], f[L.R_Q + 3]
+    dw, dx, dy, dz = mul_s(fw, -fx, -fy, -fz, r[L.R_Q], r[L.R_Q + 1], r[L.R_Q + 2], r[L.R_Q + 3])
+    dw, dx, dy, dz = normalize_s(dw, dx, dy, dz)
+    if dw < 0.0:
+        dw, dx, dy, dz = -dw, -dx, -dy, -dz
+    sn = math.sqrt(dx * dx + dy * dy + dz * dz)
+    g = 2.0 * math.atan2(sn, dw) / sn if sn > 1e-12 else 2.0
+    d0, d1, d2 = g * dx, g * dy, g * dz
+    # δ_s = P_f (P_f + P_b)⁻¹ δ
+    pf = (f[L.R_PDIAG], f[L.R_POFF], f[L.R_POFF + 1], f[L.R_PDIAG + 1], f[L.R_POFF + 2], f[L.R_PDIAG + 2])
+    pb = (r[L.R_PDIAG], r[L.R_POFF], r[L.R_POFF + 1], r[L.R_PDIAG + 1], r[L.R_POFF + 2], r[L.R_PDIAG + 2])
+    i0, i1, i2, i3, i4, i5 = inv_sym3_s(pf[0] + pb[0], pf[1] + pb[1], pf[2] + pb[2], pf[3] + pb[3], pf[4] + pb[4],
+                                        pf[5] + pb[5])
+    x0, x1, x2 = mul_sym3_s(i0, i1, i2, i3, i4, i5, d0, d1, d2)
+    s0, s1, s2 = mul_sym3_s(pf[0], pf[1], pf[2], pf[3], pf[4], pf[5], x0, x1, x2)
+    # q_s = q_f ⊗ exp(δ_s/2)
+    e = exp_s(0.5 * s0, 0.5 * s1, 0.5 * s2)
+    w, x, y, z = mul_s(fw, fx, fy, fz, e[0], e[1], e[2], e[3])
+    w, x, y, z = normalize_s(w, x, y, z)
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    q_out[k, 0], q_out[k, 1], q_out[k, 2], q_out[k, 3] = w, x, y, z
+    # b_s = b_f + C_f (C_f + C_b)⁻¹ (b_b − b_f)
+    cf = (f[L.R_PDIAG + 3], f[L.R_POFF + 3], f[L.R_POFF + 4], f[L.R_PDIAG + 4], f[L.R_POFF + 5], f[L.R_PDIAG + 5])
+    cb = (r[L.R_PDIAG + 3], r[L.R_POFF + 3], r[L.R_POFF + 4], r[L.R_PDIAG + 4], r[L.R_POFF + 5], r[L.R_PDIAG + 5])
+    v0 = -r[L.R_BG] - f[L.R_BG]
+    v1 = -r[L.R_BG + 1] - f[L.R_BG + 1]
+    v2 = -r[L.R_BG + 2] - f[L.R_BG + 2]
+    i0, i1, i2, i3, i4, i5 = inv_sym3_s(cf[0] + cb[0], cf[1] + cb[1], cf[2] + cb[2], cf[3] + cb[3], cf[4] + cb[4],
+                                        cf[5] + cb[5])
+    x0, x1, x2 = mul_sym3_s(i0, i1, i2, i3, i4, i5, v0, v1, v2)
+    s0, s1, s2 = mul_sym3_s(cf[0], cf[1], cf[2], cf[3], cf[4], cf[5], x0, x1, x2)
+    b_out[k, 0] = f[L.R_BG] + s0
+    b_out[k, 1] = f[L.R_BG + 1] + s1
+    b_out[k, 2] = f[L.R_BG + 2] + s2
+    return 2
+
+
+@njit(cache=True)
 def _combine_rows(fwd, bwd, q_out, b_out, src_out):
     """Row by row, the equations of the module docstring (see :func:`combine_reference`)."""
     for k in range(fwd.shape[0]):
-        f = fwd[k]
-        r = bwd[k]
-        has_f = f[L.R_INIT] >= 2.0
-        has_b = r[L.R_INIT] >= 2.0
-        if has_b and not has_f:
-            for i in range(4):
-                q_out[k, i] = r[L.R_Q + i]
-            for i in range(3):
-                b_out[k, i] = -r[L.R_BG + i]
-            src_out[k] = 1
+        src_out[k] = _combine_one(fwd[k], bwd[k], q_out, b_out, k)
+
+
+@njit(cache=True)
+def _combine_chunk(fwd_rows, buf, lo, hi, n, stride, q_out, b_out, src_out):
+    """The backward samples lo..hi−1 (their rows in ``buf``) combined in place with the
+    forward output rows at the same instants: backward sample j is the instant of IMU
+    sample m = n − 1 − j, forward output row m / stride where stride divides m."""
+    for j in range(lo, hi):
+        m = n - 1 - j
+        if m % stride != 0:
             continue
-        if not (has_f and has_b):
-            for i in range(4):
-                q_out[k, i] = f[L.R_Q + i]
-            for i in range(3):
-                b_out[k, i] = f[L.R_BG + i]
-            src_out[k] = 0
-            continue
-        # δ = 2 log(q_f* ⊗ q_b), on the w >= 0 hemisphere
-        fw, fx, fy, fz = f[L.R_Q], f[L.R_Q + 1], f[L.R_Q + 2], f[L.R_Q + 3]
-        dw, dx, dy, dz = mul_s(fw, -fx, -fy, -fz, r[L.R_Q], r[L.R_Q + 1], r[L.R_Q + 2], r[L.R_Q + 3])
-        dw, dx, dy, dz = normalize_s(dw, dx, dy, dz)
-        if dw < 0.0:
-            dw, dx, dy, dz = -dw, -dx, -dy, -dz
-        sn = math.sqrt(dx * dx + dy * dy + dz * dz)
-        g = 2.0 * math.atan2(sn, dw) / sn if sn > 1e-12 else 2.0
-        d0, d1, d2 = g * dx, g * dy, g * dz
-        # δ_s = P_f (P_f + P_b)⁻¹ δ
-        pf = (f[L.R_PDIAG], f[L.R_POFF], f[L.R_POFF + 1], f[L.R_PDIAG + 1], f[L.R_POFF + 2], f[L.R_PDIAG + 2])
-        pb = (r[L.R_PDIAG], r[L.R_POFF], r[L.R_POFF + 1], r[L.R_PDIAG + 1], r[L.R_POFF + 2], r[L.R_PDIAG + 2])
-        i0, i1, i2, i3, i4, i5 = inv_sym3_s(pf[0] + pb[0], pf[1] + pb[1], pf[2] + pb[2], pf[3] + pb[3], pf[4] + pb[4],
-                                            pf[5] + pb[5])
-        x0, x1, x2 = mul_sym3_s(i0, i1, i2, i3, i4, i5, d0, d1, d2)
-        s0, s1, s2 = mul_sym3_s(pf[0], pf[1], pf[2], pf[3], pf[4], pf[5], x0, x1, x2)
-        # q_s = q_f ⊗ exp(δ_s/2)
-        e = exp_s(0.5 * s0, 0.5 * s1, 0.5 * s2)
-        w, x, y, z = mul_s(fw, fx, fy, fz, e[0], e[1], e[2], e[3])
-        w, x, y, z = normalize_s(w, x, y, z)
-        if w < 0.0:
-            w, x, y, z = -w, -x, -y, -z
-        q_out[k, 0], q_out[k, 1], q_out[k, 2], q_out[k, 3] = w, x, y, z
-        # b_s = b_f + C_f (C_f + C_b)⁻¹ (b_b − b_f)
-        cf = (f[L.R_PDIAG + 3], f[L.R_POFF + 3], f[L.R_POFF + 4], f[L.R_PDIAG + 4], f[L.R_POFF + 5], f[L.R_PDIAG + 5])
-        cb = (r[L.R_PDIAG + 3], r[L.R_POFF + 3], r[L.R_POFF + 4], r[L.R_PDIAG + 4], r[L.R_POFF + 5], r[L.R_PDIAG + 5])
-        v0 = -r[L.R_BG] - f[L.R_BG]
-        v1 = -r[L.R_BG + 1] - f[L.R_BG + 1]
-        v2 = -r[L.R_BG + 2] - f[L.R_BG + 2]
-        i0, i1, i2, i3, i4, i5 = inv_sym3_s(cf[0] + cb[0], cf[1] + cb[1], cf[2] + cb[2], cf[3] + cb[3], cf[4] + cb[4],
-                                            cf[5] + cb[5])
-        x0, x1, x2 = mul_sym3_s(i0, i1, i2, i3, i4, i5, v0, v1, v2)
-        s0, s1, s2 = mul_sym3_s(cf[0], cf[1], cf[2], cf[3], cf[4], cf[5], x0, x1, x2)
-        b_out[k, 0] = f[L.R_BG] + s0
-        b_out[k, 1] = f[L.R_BG + 1] + s1
-        b_out[k, 2] = f[L.R_BG + 2] + s2
-        src_out[k] = 2
+        k = m // stride
+        src_out[k] = _combine_one(fwd_rows[k], buf[j - lo], q_out, b_out, k)
 
 
 def combine(fwd: np.ndarray, bwd: np.ndarray) -> Smoothed:
@@ -206,7 +243,7 @@ def combine(fwd: np.ndarray, bwd: np.ndarray) -> Smoothed:
 
 
 def smooth_orientation(estimator_factory, t, gyr, acc, obs_rows, fwd_rows, fwd_final_state, stride: int = 1,
-                       interval_mean: bool = True, chunk: int = 65536) -> Smoothed:
+                       interval_mean: bool = True, chunk: int = 65536, in_place: bool = False) -> Smoothed:
     """Run a fresh estimator (``estimator_factory()``, the forward filter's settings and
     geometry) over the reversed pass and combine it with the forward output rows
     ``fwd_rows`` (those of IMU samples 0, stride, 2·stride, …).
@@ -221,22 +258,36 @@ def smooth_orientation(estimator_factory, t, gyr, acc, obs_rows, fwd_rows, fwd_f
     combination 0.8° off).
 
     The backward run goes ``chunk`` samples at a time, each combined as it is done, so
-    memory stays that of the forward output however long the recording.
+    memory stays that of the forward output however long the recording.  With
+    ``in_place`` the smoothed orientation and bias overwrite the forward rows' own
+    (``fwd_rows`` must then be a C-contiguous float array, and the result's arrays are views
+    of it): no second copy of them (an hour at 1 kHz is 200 MB of them, and a fresh
+    allocation pays for touching every page).
     """
     from .kernels import run_batch
 
-    fwd_rows = np.asarray(fwd_rows)
+    if in_place:
+        if not (isinstance(fwd_rows, np.ndarray) and fwd_rows.dtype == np.float64 and fwd_rows.flags.c_contiguous):
+            raise ValueError("in_place needs the forward rows as one C-contiguous float64 array")
+        out_q, out_b = fwd_rows[:, L.R_Q : L.R_Q + 4], fwd_rows[:, L.R_BG : L.R_BG + 3]
+    else:
+        fwd_rows = np.ascontiguousarray(fwd_rows, dtype=float)
+        out_q, out_b = fwd_rows[:, L.R_Q : L.R_Q + 4].copy(), fwd_rows[:, L.R_BG : L.R_BG + 3].copy()
     stride = max(1, int(stride))
-    out_q = fwd_rows[:, L.R_Q : L.R_Q + 4].copy()
-    out_b = fwd_rows[:, L.R_BG : L.R_BG + 3].copy()
     source = np.zeros(len(fwd_rows), np.int8)
-    tau, g, a = reverse_imu(t, gyr, acc, interval_mean)
-    n = len(tau)
+    t = np.asarray(t, float)
+    gyr = np.asarray(gyr, float)
+    acc = np.asarray(acc, float)
+    n = len(t)
     if n < 2:
         return Smoothed(q_WT=out_q, gyro_bias_T=out_b, source=source)
     est = estimator_factory()
     obs = reverse_rows(obs_rows) if obs_rows is not None and len(obs_rows) else np.zeros((0, L.N_OBS))
     diag = np.full((len(obs), L.N_DIAG), np.nan)
+    # the reversed pass a chunk at a time (reused buffers: no reversed copy of the whole pass)
+    m = min(chunk, n - 1) + 1
+    tau, g, a = np.empty(m), np.empty((m, 3)), np.empty((m, 3))
+    _reversed_span(t, gyr, acc, 0, 1, interval_mean, tau, g, a)
     est.update_imu(tau[0], g[0], a[0])  # tilt from gravity, the rest detector started
     f = np.asarray(fwd_final_state, float)
     st = est.s
@@ -246,18 +297,15 @@ def smooth_orientation(estimator_factory, t, gyr, acc, obs_rows, fwd_rows, fwd_f
     # backward sample j is the instant t_{N−1−j}: forward output row k (sample k·stride) is
     # backward sample N−1−k·stride; sample 0 (the last instant) stays the forward filter's.
     # Frames captured before backward sample 1 are processed after it (one IMU period late).
-    k_of = (n - 1 - np.arange(n)) // stride  # forward row of backward sample j, where aligned
-    aligned = (n - 1 - np.arange(n)) % stride == 0
-    buf = np.empty((min(chunk, n - 1), L.N_ROW))
+    buf = np.empty((m - 1, L.N_ROW))
     j0 = 0
     for lo in range(1, n, chunk):
         hi = min(n, lo + chunk)
-        t_next = tau[hi] if hi < n else np.inf
+        # this chunk's samples and the next one's first instant (which frames go with it)
+        _reversed_span(t, gyr, acc, lo, min(n, hi + 1), interval_mean, tau, g, a)
+        t_next = tau[hi - lo] if hi < n else np.inf
         j1 = int(np.searchsorted(obs[:, L.O_T], t_next, side="left"))
-        run_batch(st, est.c, tau[lo:hi], g[lo:hi], a[lo:hi], obs[j0:j1], 1, buf[: hi - lo], diag[j0:j1])
+        run_batch(st, est.c, tau[: hi - lo], g[: hi - lo], a[: hi - lo], obs[j0:j1], 1, buf[: hi - lo], diag[j0:j1])
         j0 = j1
-        sel = np.nonzero(aligned[lo:hi])[0]
-        k = k_of[lo:hi][sel]
-        sm = combine(fwd_rows[k], buf[sel])
-        out_q[k], out_b[k], source[k] = sm.q_WT, sm.gyro_bias_T, sm.source
+        _combine_chunk(fwd_rows, buf, lo, hi, n, stride, out_q, out_b, source)
     return Smoothed(q_WT=out_q, gyro_bias_T=out_b, source=source)
