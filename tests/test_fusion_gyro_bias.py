@@ -2,14 +2,16 @@
 
 Target 0.05 °/s after 10 s.  ``weldsense process`` reports the two-filter smoother's
 bias (fusion.two_filter: the pass is also filtered backwards), which reaches it on
-these 12 s passes at every sample from 10 s to the last quarter second (ideal tracker,
-max |error| over the three S axes): gtaw-side seeds 6 / 9 0.019 / 0.015 °/s,
-gmaw-marker seeds 7 / 9 0.028 / 0.017 °/s.  At 10 s of a 12 s pass the backward run
-has only 2 s: on gtaw-side seeds 1 and 8 (no rest at the end, where zero-rate updates
-would pin it) it stays 0.06–0.07 °/s, as the causal filter.  The last samples are
-the causal filter's alone.
+these 12 s passes at every sample from 10 s to the end (ideal tracker, max |error| over
+the three S axes): gtaw-side seeds 6 / 9 0.023 / 0.021 °/s, gmaw-marker seeds 7 / 9
+0.031 / 0.023 °/s.  The last samples are the causal filter's alone; the torch rests after
+the pass and the zero-rate updates pin the bias there (0.010–0.017 °/s at the last
+sample): the rest detector's window lets go of the lift-off's swing half a second after
+it stops.  At 10 s of a 12 s pass the backward run has only 2 s: on gtaw-side seed 1 and
+dropouts seed 8 it stays 0.06–0.07 °/s, as the causal filter, and the short rest after
+their lift-off (the torch still settling) leaves 0.06 °/s at the end.
 
-The causal filter (what live shows) lags: at 10 s gtaw-side 0.064 / 0.042 °/s
+The causal filter (what live shows) lags: at 10 s gtaw-side 0.063 / 0.042 °/s
 (silhouette: no bias-rate state, see ``FusionSettings.bias_rate_pose_only``),
 gmaw-marker 0.043 / 0.056 °/s (bias-rate state on).  The remaining error is mostly the
 thermal drift of the bias near the arc (without it the same runs reach 0.015–0.04 °/s):
@@ -47,10 +49,12 @@ def test_gyro_bias_after_10_s(sim_session, scenario, seed):
         # the bias is really estimated: far closer to the truth than the zero it starts from
         assert err[k] < 0.5 * np.degrees(np.abs(b_true[k])).max(), (err[k], np.degrees(b_true[k]))
         if smooth:
-            after = (tt >= 10.0) & (tt <= tt[-1] - 0.25)
-            assert err[after].max() < 0.05, (smooth, err[after].max())
+            assert err[tt >= 10.0].max() < 0.05, (smooth, err[tt >= 10.0].max())
         else:
             assert err[k] < REACHED_CAUSAL_DEG_S[scenario], (smooth, err[k])
+        # the torch at rest after the pass: the zero-rate updates pin the last samples' bias
+        assert res.estimates.at_rest.to_numpy()[-20:].all()
+        assert err[-1] < 0.05, (smooth, err[-1])
 
 
 def test_the_bias_rate_state_follows_a_bias_ramp_that_a_random_walk_lags():
@@ -80,3 +84,28 @@ def test_the_bias_rate_state_follows_a_bias_ramp_that_a_random_walk_lags():
     assert (e_both < 0.1 * lag).all(), (e_both, lag)
     np.testing.assert_allclose(both.gyro_bias_rate_S[-1], r, atol=0.25 * np.abs(r).max())
     assert np.all(walk.gyro_bias_rate_S == 0.0)
+
+
+def test_the_rest_detector_sees_a_still_torch_within_its_window_of_the_motion_stopping():
+    """A 5 °/s swing for 2 s, then the IMU still (noise only, 200 Hz), then a steady 2 °/s turn.
+    The statistics over the last W/2 … W (W = rest_window_s) let go of the swing at most W
+    after it stops; the exponential average the detector had before kept its square above
+    the threshold for over a second.  Never at rest during the swing (near its peaks the
+    rate hardly varies over a window) nor during the steady turn (no variance at all: the
+    mean rate against the bias estimate tells it), nor before the first half window."""
+    rng = np.random.default_rng(21)
+    fs, W = 200.0, FusionSettings().rest_window_s
+    t = np.arange(0.0, 5.0, 1.0 / fs)
+    swing = (t >= 0.5) & (t < 2.5)
+    turn = t >= 4.0
+    gyr = rng.normal(0.0, 0.001, (len(t), 3))
+    gyr[swing, 0] += np.radians(5.0) * np.sin(2 * np.pi * 1.5 * t[swing])
+    gyr[turn, 2] += np.radians(2.0)
+    acc = np.tile([0.0, 0.0, 9.81], (len(t), 1)) + rng.normal(0.0, 0.02, (len(t), 3))
+    est = FusionEstimator(FusionSettings(), Geometry(), use_vision=False)
+    rest = est.run(t, gyr, acc).flag("at_rest")
+    assert not rest[t < 0.5 * W - 1.0 / fs].any()
+    assert rest[(t > W) & (t < 0.5)].all()  # still before the swing
+    assert not rest[(t > 0.5 + 0.1) & (t < 2.5)].any()
+    assert rest[(t >= 2.5 + W + 1.0 / fs) & (t < 4.0)].all()
+    assert not rest[t >= 4.0 + 0.5 * W].any()

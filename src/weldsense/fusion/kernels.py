@@ -96,8 +96,6 @@ from numba import njit
 from ..geometry.quaternion_nb import exp_s, matrix_s, mul_s, normalize_s, rotate_s
 from .layout import (
     ACC_SUM,
-    AM,
-    ASQ,
     BA,
     BD,
     BG,
@@ -177,8 +175,6 @@ from .layout import (
     F_VIS_REJ,
     F_VIS_USED,
     FLAGS,
-    GM,
-    GSQ,
     GYR_SUM,
     HI,
     HV,
@@ -230,6 +226,10 @@ from .layout import (
     RD_VAR,
     RD_W,
     RIG,
+    RS_CUR,
+    RS_N,
+    RS_PREV,
+    RS_T0,
     T_FRAME,
     T_GRAV,
     T_LAST,
@@ -906,11 +906,12 @@ def imu_step(s, c, t, gx, gy, gz, ax, ay, az, row):
         s[W_GRAV], s[W_GRAV + 1], s[W_GRAV + 2] = wix, wiy, wiz
         for i in range(3):
             s[CENT_SUM + i] = 0.0
-        for i in range(3):
-            s[GM + i] = wx if i == 0 else (wy if i == 1 else wz)
-            s[AM + i] = fx if i == 0 else (fy if i == 1 else fz)
-        s[GSQ] = wx * wx + wy * wy + wz * wz
-        s[ASQ] = fx * fx + fy * fy + fz * fz
+        for i in range(8):
+            s[RS_CUR + i] = 0.0
+        for i in range(9):
+            s[RS_PREV + i] = 0.0
+        s[RS_N] = 0.0
+        s[RS_T0] = t
     # bias-corrected rate
     ox, oy, oz = wx - s[BG], wy - s[BG + 1], wz - s[BG + 2]
     if dt > 0.0:
@@ -945,24 +946,47 @@ def imu_step(s, c, t, gx, gy, gz, ax, ay, az, row):
                     s[V + 2] = 0.0
                 tip_propagate(s, c, s[BA], s[BA + 1], s[BA + 2], dt)
     s[OMEGA], s[OMEGA + 1], s[OMEGA + 2] = ox, oy, oz
-    # rest detector: EMA of mean and mean square over rest_window_s
-    al = min(1.0, dt / c[C_REST_TAU]) if dt > 0.0 else 0.0
-    s[GM] += al * (wx - s[GM])
-    s[GM + 1] += al * (wy - s[GM + 1])
-    s[GM + 2] += al * (wz - s[GM + 2])
-    s[GSQ] += al * (wx * wx + wy * wy + wz * wz - s[GSQ])
-    s[AM] += al * (fx - s[AM])
-    s[AM + 1] += al * (fy - s[AM + 1])
-    s[AM + 2] += al * (fz - s[AM + 2])
-    s[ASQ] += al * (fx * fx + fy * fy + fz * fz - s[ASQ])
-    var_g = s[GSQ] - (s[GM] ** 2 + s[GM + 1] ** 2 + s[GM + 2] ** 2)
-    var_a = s[ASQ] - (s[AM] ** 2 + s[AM + 1] ** 2 + s[AM + 2] ** 2)
-    amn = math.sqrt(s[AM] ** 2 + s[AM + 1] ** 2 + s[AM + 2] ** 2)
-    rest = (
-        var_g < c[C_REST_GYR] ** 2
-        and var_a < c[C_REST_ACC] ** 2
-        and abs(amn - c[C_G]) < c[C_ACC_REJ]
-    )
+    # rest detector: the mean and variance of ω and f over the block of rest_window_s / 2
+    # being summed and the complete one before it (so over the last W/2 … W):
+    #     x̄ = Σx / n,   var = Σ|x|² / n − |x̄|²,   rest: var_ω < σ_ω², var_f < σ_f², | |f̄| − g | < acc_reject
+    # A motion leaves this window W after it stops (an exponential average of the squares kept
+    # a 5 °/s swing above a 0.6 °/s threshold for over a second: the still torch after the pass
+    # went unseen).  No rest before the first block is complete.
+    if t - s[RS_T0] >= 0.5 * c[C_REST_TAU]:
+        for i in range(8):
+            s[RS_PREV + i] = s[RS_CUR + i]
+            s[RS_CUR + i] = 0.0
+        s[RS_PREV + 8] = s[RS_N]
+        s[RS_N] = 0.0
+        s[RS_T0] = t
+    s[RS_CUR] += wx
+    s[RS_CUR + 1] += wy
+    s[RS_CUR + 2] += wz
+    s[RS_CUR + 3] += wx * wx + wy * wy + wz * wz
+    s[RS_CUR + 4] += fx
+    s[RS_CUR + 5] += fy
+    s[RS_CUR + 6] += fz
+    s[RS_CUR + 7] += fx * fx + fy * fy + fz * fz
+    s[RS_N] += 1.0
+    rest = False
+    n_w = s[RS_N] + s[RS_PREV + 8]
+    if s[RS_PREV + 8] > 0.0:
+        mgx = (s[RS_CUR] + s[RS_PREV]) / n_w
+        mgy = (s[RS_CUR + 1] + s[RS_PREV + 1]) / n_w
+        mgz = (s[RS_CUR + 2] + s[RS_PREV + 2]) / n_w
+        mfx = (s[RS_CUR + 4] + s[RS_PREV + 4]) / n_w
+        mfy = (s[RS_CUR + 5] + s[RS_PREV + 5]) / n_w
+        mfz = (s[RS_CUR + 6] + s[RS_PREV + 6]) / n_w
+        var_g = (s[RS_CUR + 3] + s[RS_PREV + 3]) / n_w - (mgx * mgx + mgy * mgy + mgz * mgz)
+        var_a = (s[RS_CUR + 7] + s[RS_PREV + 7]) / n_w - (mfx * mfx + mfy * mfy + mfz * mfz)
+        amn = math.sqrt(mfx * mfx + mfy * mfy + mfz * mfz)
+        # ... and the mean rate that of a still torch given the bias estimate: a smooth turn's
+        # rate hardly varies over a quarter second (5 °/s near a swing's peak: std 0.3 °/s)
+        #     |ω̄ − b̂|² < σ_ω² + 9 tr(P_bb)
+        dgx, dgy, dgz = mgx - s[BG], mgy - s[BG + 1], mgz - s[BG + 2]
+        p_bb = s[PA + NE * 3 + 3] + s[PA + NE * 4 + 4] + s[PA + NE * 5 + 5]
+        still = dgx * dgx + dgy * dgy + dgz * dgz < c[C_REST_GYR] ** 2 + 9.0 * p_bb
+        rest = still and var_g < c[C_REST_GYR] ** 2 and var_a < c[C_REST_ACC] ** 2 and abs(amn - c[C_G]) < c[C_ACC_REJ]
     if rest:
         flags |= F_REST
     # accumulate for the decimated gravity / zero-rate updates

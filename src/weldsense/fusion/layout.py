@@ -22,10 +22,7 @@ T_LAST = 127  # time of the last IMU sample, s (NaN before the first)
 ACC_SUM = 128  # Σ f_T since the last gravity update (3)
 N_ACC = 131  # number of samples in ACC_SUM
 GYR_SUM = 132  # Σ ω_T (raw, bias not removed) since the last gravity update (3)
-GM = 135  # rest detector: EMA of ω_T raw (3)
-GSQ = 138  # EMA of |ω_T|²
-AM = 139  # EMA of f_T (3)
-ASQ = 142  # EMA of |f_T|²
+RS_CUR = 135  # rest detector, the block being summed: Σ ω_T raw (3), Σ |ω_T|², Σ f_T (3), Σ |f_T|² (8)
 OMEGA = 143  # last bias-corrected ω_T (3), for extrapolating to a frame's time
 HV = 146  # vision health probabilities [good, degraded, lost]
 HI = 149  # IMU health probabilities [good, degraded, lost]
@@ -45,7 +42,10 @@ CENT_SUM = 174  # Σ ω × (ω × r) (bias-corrected ω_T, r the IMU's lever fro
 RIG = 177  # rigid tip: the sums behind the learned body-end-to-tip distance D, from tips
 #   whose electrode end was seen (forgotten with time), at these offsets:
 RD_N, RD_W, RD_SUM, RD_VAR, RD_T = 0, 1, 2, 3, 4  # frames n, Σ w_j, Σ w_j D_j (m), Σ w_j σ_j² (m²), last frame's time (s)
-N_STATE = 182
+RS_N = 182  # rest detector: samples in the block being summed
+RS_PREV = 183  # the block before it: its 8 sums (as RS_CUR) and its count (9)
+RS_T0 = 192  # start time of the block being summed, s
+N_STATE = 193
 
 # ---- flags (bit positions follow settings.FLAG_NAMES) --------------------------------
 F_INIT = 1

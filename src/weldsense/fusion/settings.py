@@ -113,7 +113,8 @@ class FusionSettings:
 
     * ``rest_gyr_std`` — gyro std over the window below which the torch is at rest, rad/s (0.01).
     * ``rest_acc_std`` — accelerometer std over the window for rest, m/s² (0.15).
-    * ``rest_window_s`` — time constant of the rest detector, s (0.25).
+    * ``rest_window_s`` — the rest detector's window: the statistics of the last
+      rest_window_s / 2 … rest_window_s (two blocks of half of it), s (0.25).
     * ``zero_rate_noise`` — std of the zero-rate measurement, rad/s (0.002).
 
     Tip filter (per world axis: position, velocity, accelerometer bias in W):
