@@ -362,6 +362,20 @@ def _line_fit(ss, mm, use, n):
 
 
 @njit(cache=True)
+def _refit_line(ss, mm, use, n, min_k):
+    """:func:`_line_fit`, then (with at least ``min_k`` points) again without the points whose
+    residual is above 2.5x the rms (at least 0.05 px); ``use`` is updated in place."""
+    a, b, k, rms = _line_fit(ss, mm, use, n)
+    if k >= min_k and rms > 0.0:
+        lim = 2.5 * max(rms, 0.05)
+        for i in range(n):
+            if use[i] and abs(mm[i] - a - b * ss[i]) > lim:
+                use[i] = False
+        a, b, k, rms = _line_fit(ss, mm, use, n)
+    return a, b, k, rms
+
+
+@njit(cache=True)
 def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf, steep=True):
     """Line fit on the silhouette's two long edges (the second axis estimator).
 
@@ -444,13 +458,7 @@ def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf, stee
                 nout += 1
     vin = Sin / nin if nin > 0 else math.nan
     vout = Sout / nout if nout > 0 else math.nan
-    a, b, k, rms = _line_fit(ss, mm, use, n)
-    if k >= 5 and rms > 0.0:
-        lim = 2.5 * max(rms, 0.05)
-        for i in range(n):
-            if use[i] and abs(mm[i] - a - b * ss[i]) > lim:
-                use[i] = False
-        a, b, k, rms = _line_fit(ss, mm, use, n)
+    a, b, k, rms = _refit_line(ss, mm, use, n, 5)
     wsum = 0.0
     for i in range(n):
         if use[i]:
@@ -466,13 +474,7 @@ def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf, stee
                 sel[i] = True
                 m += 1
         if m >= 6:
-            ga, gb, gk, grms = _line_fit(ss, gg, sel, n)
-            if gk >= 6 and grms > 0.0:
-                lim = 2.5 * max(grms, 0.05)
-                for i in range(n):
-                    if sel[i] and abs(gg[i] - ga - gb * ss[i]) > lim:
-                        sel[i] = False
-                ga, gb, gk, grms = _line_fit(ss, gg, sel, n)
+            ga, gb, gk, grms = _refit_line(ss, gg, sel, n, 6)
             if gk >= 6 and math.isfinite(grms):
                 a, b, rms_line = ga, gb, grms
     return a, b, k, rms, width, vin, vout, rms_line
