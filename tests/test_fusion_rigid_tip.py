@@ -206,3 +206,33 @@ def test_offline_the_whole_pass_teaches_the_distance():
     # the live filter's own rows are the causal ones: the last row (no frame after it to
     # smooth with) is the same either way
     assert res.estimates.tip_z_mm.iloc[-1] == pytest.approx(causal.estimates.tip_z_mm.iloc[-1], abs=1e-9)
+
+
+def test_a_placed_tip_carries_its_own_error_not_the_shared_distances():
+    """σ_w² = (σ_e Z_C / f_x)² + D̂² σ_θ²: the learned distance's own variance is the same
+    offset in every placed frame, so it is left out of each frame's noise — but it still
+    refuses a placement that would be no surer than the tracker's own."""
+    from weldsense.fusion.estimator import pack_coefficients
+    from weldsense.fusion.kernels import _rigid_placement
+
+    c = pack_coefficients(FusionSettings(), Geometry())
+    C = np.array([0.0, -0.4, 0.1])
+    c[L.C_CAM_C : L.C_CAM_C + 3] = C
+    c[L.C_FX] = fx = 600.0
+    a = np.array([0.2, 0.0, -1.0])
+    a /= np.linalg.norm(a)
+    T = np.array([0.01, 0.0, 0.012])
+    D = 0.04
+    r = (T - D * a - C) / np.linalg.norm(T - D * a - C)
+    o = np.full(L.N_OBS, np.nan)
+    o[L.O_END : L.O_END + 3] = r
+    o[L.O_END_SIG], o[L.O_TSIG], o[L.O_TQ] = 0.3, 3.0, 0.3
+    zc, p_th = 0.4, 1e-6
+    scale = zc / fx
+    want = np.hypot(0.3 * scale, D * np.sqrt(p_th)) / scale
+    for var_d in (0.0, (0.3e-3) ** 2, (0.8e-3) ** 2):
+        t0, t1, t2, sig = _rigid_placement(c, o, *T, zc, *a, D, var_d, p_th)
+        np.testing.assert_allclose([t0, t1, t2], T, atol=1e-12)
+        assert sig == pytest.approx(want, rel=1e-12)
+    # a distance known no better than the tracker's own placement (3 px / 0.3) places nothing
+    assert np.isnan(_rigid_placement(c, o, *T, zc, *a, D, (10.0 * scale) ** 2, p_th)[0])

@@ -1402,7 +1402,16 @@ def _rigid_tip(s, c, o, z0, z1, z2, zc):
     along the axis within 3 σ of their difference (else the body's end is not what it
     was).  Tips placed on the body's end alone (the stick-out placed mid-way) teach
     nothing: carrying a placement through the glare repeats its error.  Returns
-    (T_x, T_y, T_z, σ_T in px at the depth) or NaNs (nothing placed).
+    (T_x, T_y, T_z, σ_w in px at the depth) or NaNs (nothing placed), with the frame's own
+    part of the error as the measurement's:
+
+        σ_w² = σ_T² − σ̂² = (σ_e Z_C / f_x)² + D̂² σ_θ²
+
+    σ̂² is the error of the one distance every placed frame uses: the same offset along the
+    axis in all of them, which no averaging over frames removes.  Counted as each frame's
+    own, it made the tip's smoother discount placed tips that follow the torch to 0.05–0.1 mm
+    (their scatter about the truth) as if each were ±1 mm off: the travel speed lagged
+    (17 passes: 0.26 → 0.23 mm/s mean with it left out, CTWD 1.10 → 1.09 mm).
     """
     nan = math.nan
     if c[C_RIGID] == 0.0 or not math.isfinite(o[O_END]) or s[INIT] < 2.0:
@@ -1448,7 +1457,7 @@ def _rigid_placement(c, o, z0, z1, z2, zc, a0, a1, a2, D, var_D, p_th):
     along = (t0 - z0) * a0 + (t1 - z1) * a1 + (t2 - z2) * a2
     if along * along > 9.0 * (var + (sp * scale) ** 2):
         return nan, nan, nan, nan
-    return t0, t1, t2, math.sqrt(var) / scale
+    return t0, t1, t2, math.sqrt(var - var_D) / scale
 
 
 @njit(cache=True)
@@ -1546,6 +1555,13 @@ def _tip_from_vision(s, c, o, kind, qf, d):
         return
     if s[POS_INIT] != 1.0:
         tip_seed(s, c, z0, z1 if kind == 2 else 0.0, z2)
+        if kind == 1 and c[C_TIP_SIG_PX] != 0.0 and math.isfinite(sp) and sp > 0.0:
+            # a silhouette seed is only as sure as its own tip (a placed one is px off)
+            r0 = c[C_VIS_POS] / qf
+            ax, ay, az = rotate_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], 0.0, 0.0, 1.0)
+            r2x, r2z = silhouette_tip_noise(c, o, r0 * r0, sp, tq, _depth(c, z0, z1, z2), ax, az)
+            s[PP] = max(s[PP], r2x)
+            s[PP + 18] = max(s[PP + 18], r2z)
         for i in range(3):
             if kind == 2 or i != 1:
                 d[D_TIP_Z + i] = o[O_PWT + i] if kind == 2 else o[O_TIP + i]
