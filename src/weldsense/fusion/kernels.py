@@ -1411,7 +1411,7 @@ def _rigid_tip(s, c, o, z0, z1, z2, zc):
     axis in all of them, which no averaging over frames removes.  Counted as each frame's
     own, it made the tip's smoother discount placed tips that follow the torch to 0.05–0.1 mm
     (their scatter about the truth) as if each were ±1 mm off: the travel speed lagged
-    (17 passes: 0.26 → 0.23 mm/s mean with it left out, CTWD 1.10 → 1.09 mm).
+    (17 passes: 0.26 → 0.245 mm/s mean with it left out, CTWD 1.10 → 1.09 mm).
     """
     nan = math.nan
     if c[C_RIGID] == 0.0 or not math.isfinite(o[O_END]) or s[INIT] < 2.0:
@@ -1449,7 +1449,8 @@ def _rigid_placement(c, o, z0, z1, z2, zc, a0, a1, a2, D, var_D, p_th):
                              a0, a1, a2, D)
     if not math.isfinite(t0):
         return nan, nan, nan, nan
-    var = var_D + (se * scale) ** 2 + D * D * p_th
+    own = (se * scale) ** 2 + D * D * p_th  # this frame's own part (σ_w²)
+    var = var_D + own
     placed = (sp / min(1.0, tq)) * scale
     if var >= placed * placed:
         return nan, nan, nan, nan
@@ -1457,7 +1458,7 @@ def _rigid_placement(c, o, z0, z1, z2, zc, a0, a1, a2, D, var_D, p_th):
     along = (t0 - z0) * a0 + (t1 - z1) * a1 + (t2 - z2) * a2
     if along * along > 9.0 * (var + (sp * scale) ** 2):
         return nan, nan, nan, nan
-    return t0, t1, t2, math.sqrt(var - var_D) / scale
+    return t0, t1, t2, math.sqrt(own) / scale
 
 
 @njit(cache=True)
