@@ -40,7 +40,7 @@ def _bar(theta_deg, strip_from, strip_to, half_width=15.0, strip=2.0, supersampl
 def _fit_angle_deg(img, u, steep):
     """The fitted line's angle against the true axis (deg), and the fit's tuple."""
     c = img.shape[1] / 2  # x = 0 of _bar at pixel centre size / 2
-    fit = kernels.midline_fit(img, c, c, u[0], u[1], -45.0, 45.0, 24, 21.0, 70.0, True, 4.0, np.zeros((5, 64)), steep)
+    fit = kernels.midline_fit(img, c, c, u[0], u[1], -45.0, 45.0, 24, 21.0, 70.0, True, 4.0, np.zeros((7, 64)), steep)
     return math.degrees(math.atan(fit[1])), fit
 
 

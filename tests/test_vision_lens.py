@@ -1,4 +1,4 @@
-"""The tracker's compiled lens (distortion and its inverse) against OpenCV."""
+"""The tracker's compiled undistortion against OpenCV's."""
 
 import cv2
 import numpy as np
@@ -10,23 +10,16 @@ DIST = np.array([-0.207, 0.032, -0.00048, 0.00034, 0.0173])  # strong barrel, as
 LENS = (K[0, 0], K[1, 1], K[0, 2], K[1, 2], *DIST)
 
 
-def test_distortion_equals_opencv():
-    rng = np.random.default_rng(2)
-    uv = rng.uniform([0.0, 0.0], [640.0, 480.0], (200, 2))
-    x = np.linalg.solve(K, np.column_stack([uv, np.ones(len(uv))]).T).T
-    ref, _ = cv2.projectPoints(x, np.zeros(3), np.zeros(3), K, DIST)
-    got = np.array([kernels.distort_px(u, v, *LENS) for u, v in uv])
-    np.testing.assert_allclose(got, ref.reshape(-1, 2), atol=1e-9)
-
-
 def test_undistortion_is_opencvs_and_nearly_inverts_the_distortion():
     rng = np.random.default_rng(3)
     uv = rng.uniform([20.0, 20.0], [620.0, 460.0], (200, 2))
     und = np.array([kernels.undistort_px(u, v, *LENS) for u, v in uv])
     ref = cv2.undistortPoints(uv.reshape(-1, 1, 2), K, DIST, None, None, K).reshape(-1, 2)
     np.testing.assert_allclose(und, ref, atol=1e-9)  # OpenCV's own five iterations
-    back = np.array([kernels.distort_px(u, v, *LENS) for u, v in und])
-    np.testing.assert_allclose(back, uv, atol=0.003)
+    # distorted again by OpenCV's model: back within 0.003 px of where it came from
+    x = np.linalg.solve(K, np.column_stack([und, np.ones(len(und))]).T).T
+    back, _ = cv2.projectPoints(x, np.zeros(3), np.zeros(3), K, DIST)
+    np.testing.assert_allclose(back.reshape(-1, 2), uv, atol=0.003)
 
 
 def test_the_trackers_rays_and_axis_plane_equal_opencvs_undistortion():

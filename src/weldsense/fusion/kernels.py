@@ -1556,13 +1556,6 @@ def _tip_from_vision(s, c, o, kind, qf, d):
         return
     if s[POS_INIT] != 1.0:
         tip_seed(s, c, z0, z1 if kind == 2 else 0.0, z2)
-        if kind == 1 and c[C_TIP_SIG_PX] != 0.0 and math.isfinite(sp) and sp > 0.0:
-            # a silhouette seed is only as sure as its own tip (a placed one is px off)
-            r0 = c[C_VIS_POS] / qf
-            ax, ay, az = rotate_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], 0.0, 0.0, 1.0)
-            r2x, r2z = silhouette_tip_noise(c, o, r0 * r0, sp, tq, _depth(c, z0, z1, z2), ax, az)
-            s[PP] = max(s[PP], r2x)
-            s[PP + 18] = max(s[PP + 18], r2z)
         for i in range(3):
             if kind == 2 or i != 1:
                 d[D_TIP_Z + i] = o[O_PWT + i] if kind == 2 else o[O_TIP + i]

@@ -305,8 +305,9 @@ def _steepest(gray, px, py, nx, ny, e, sg, dark, v):
     v_j = v(e + (j − 5)/2), j = 0..10.  The outward difference over 2 px at t_k = e + (k − 3)/2,
     g_k = v(t_k + 1) − v(t_k − 1) = v_{k+4} − v_k, k = 0..6 (of the edge's sign: rising out of
     a dark torch), has its peak k refined by the parabola through its neighbours,
-    t* = t_k + ½·(g_{k−1} − g_{k+1}) / (g_{k−1} − 2 g_k + g_{k+1}) (in 0.5 px steps).  A blurred step's steepest point is where the step is, whatever levels lie on
-    either side of it; a level crossing moves with them.  nan when the peak is at the
+    t* = t_k + ½·(g_{k−1} − g_{k+1}) / (g_{k−1} − 2 g_k + g_{k+1}) (in 0.5 px steps).
+    A blurred step's steepest point is where the step is, whatever levels lie on either
+    side of it; a level crossing moves with them.  nan when the peak is at the
     window's end or more than 1 px from e.
     """
     for j in range(11):
@@ -398,7 +399,8 @@ def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf, stee
     residual still judges straightness (the quality flags) and the steepest points'
     residual is returned apart, for the line's own uncertainty.
 
-    ``buf`` is scratch, shape (5, >= max(n, 11)).  Returns (a, b, k, rms, mean_width, inside,
+    ``buf`` is scratch, shape (7, >= max(n, 11)): rows 5 and 6 hold the two sides' profiles
+    when they fit (2 (half + out) + 2 samples; else they are allocated).  Returns (a, b, k, rms, mean_width, inside,
     outside, rms_line): offset (px) and slope of the true axis relative to the given one,
     the stations used, the crossings' fit residual (px), the mean edge-to-edge width (px),
     the mean grey levels on the axis and ``out`` px beyond the edges (the local surround),
@@ -411,9 +413,12 @@ def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf, stee
     ww = buf[2]
     gg = buf[3]
     use = np.zeros(n, np.bool_)
+    # each side's walked profile (out to half + out every 0.5 px) in buf's rows 5 and 6
     n_prof = int(2.0 * (half + out)) + 2
-    prof0 = np.empty(n_prof)
-    prof1 = np.empty(n_prof)
+    if n_prof <= buf.shape[1]:
+        prof0, prof1 = buf[5], buf[6]
+    else:
+        prof0, prof1 = np.empty(n_prof), np.empty(n_prof)
     Sin = 0.0
     Sout = 0.0
     nin = 0
@@ -910,22 +915,6 @@ def frame_photometry(img, step, channel, sat_level):
 
 
 @njit(cache=True)
-def distort_px(u, v, fx, fy, cx, cy, k1, k2, p1, p2, k3):
-    """Undistorted pixel (u, v) -> distorted pixel, OpenCV's radial-tangential model:
-
-    x = (u − cx)/fx,  y = (v − cy)/fy,  r² = x² + y²,  ρ = 1 + k1 r² + k2 r⁴ + k3 r⁶
-    x_d = x ρ + 2 p1 x y + p2 (r² + 2x²),   y_d = y ρ + p1 (r² + 2y²) + 2 p2 x y
-    """
-    x = (u - cx) / fx
-    y = (v - cy) / fy
-    r2 = x * x + y * y
-    rho = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    xd = x * rho + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-    yd = y * rho + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-    return fx * xd + cx, fy * yd + cy
-
-
-@njit(cache=True)
 def undistort_px(u, v, fx, fy, cx, cy, k1, k2, p1, p2, k3):
     """Distorted pixel -> undistorted pixel by OpenCV's fixed-point iteration, with its
     default count of five (so the tracker's rays are the camera model's, which calls
@@ -933,7 +922,8 @@ def undistort_px(u, v, fx, fy, cx, cy, k1, k2, p1, p2, k3):
 
     x ← (x_d − Δx(x, y)) / ρ(x, y),  y ← (y_d − Δy(x, y)) / ρ(x, y)
 
-    (ρ and the tangential terms Δ as in :func:`distort_px`).
+    with ρ = 1 + k1 r² + k2 r⁴ + k3 r⁶ and the tangential terms Δx = 2 p1 x y + p2 (r² + 2x²),
+    Δy = p1 (r² + 2y²) + 2 p2 x y (the model cv2.projectPoints applies).
     """
     xd = (u - cx) / fx
     yd = (v - cy) / fy

@@ -194,7 +194,8 @@ class SilhouetteTracker:
         self._hist = np.zeros((256, 1), np.float32)
         self._peaks = np.zeros(4)
         self._prof = np.zeros(4 * (W + H))
-        self._fitbuf = np.zeros((5, 64))
+        # the edge fit's scratch: its stations, their walked profiles (a body up to the frame's size)
+        self._fitbuf = np.zeros((7, max(64, 2 * (W + H) + 32)))
         if self.s.edge_locator not in ("steepest", "level"):
             raise ValueError(f"edge_locator is {self.s.edge_locator!r}, expected 'steepest' or 'level'")
         self._steep = self.s.edge_locator == "steepest"
