@@ -457,8 +457,8 @@ def _rigid_tips_with_the_whole_pass(est, fo, rows, q_WT) -> int:
     """Offline only: the placed tips the filter accepted, placed again on the rigid torch with
     the distance learned over the whole pass (:func:`weldsense.fusion.kernels.rigid_replace_batch`)
     along the axis of ``q_WT`` (the output rows' orientation), before the smoother reads them
-    (``fo.frame_diag`` is updated in place; the causal rows, which live shows, are not).
-    Returns the number of frames placed."""
+    (``fo.frame_diag`` is updated in place; live, which runs its own causal filter, never
+    sees this).  Returns the number of frames placed."""
     from .fusion.kernels import rigid_replace_batch
 
     if len(fo.t) == 0:
