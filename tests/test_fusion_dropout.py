@@ -29,7 +29,7 @@ def _errors(s, df):
 
 @pytest.mark.parametrize("seed", [1, 8])
 def test_angles_hold_through_the_planned_dropout(sim_session, seed):
-    path = sim_session("dropouts", seed=seed, duration_s=12.0)
+    path = sim_session("dropouts", seed=seed, duration_s=12.0, frames="none")
     s = load_session(path)
     events = yaml.safe_load((path / "sim_truth.yaml").read_text())["vision_events"]
     long = [e for e in events if e["t1_s"] - e["t0_s"] >= 2.0 - 1e-9]

@@ -37,7 +37,7 @@ REACHED_CAUSAL_DEG_S = {"gtaw-side": 0.07, "gmaw-marker": 0.062}
 
 @pytest.mark.parametrize("scenario,seed", [("gtaw-side", 6), ("gtaw-side", 9), ("gmaw-marker", 7), ("gmaw-marker", 9)])
 def test_gyro_bias_after_10_s(sim_session, scenario, seed):
-    s = load_session(sim_session(scenario, seed=seed, duration_s=12.0))
+    s = load_session(sim_session(scenario, seed=seed, duration_s=12.0, frames="none"))
     obs = observations_from_sim_truth(s, seed=seed)
     for smooth in (1, 0):
         res = pipeline.process(s, observations=obs, settings=FusionSettings(smooth_orientation=smooth))

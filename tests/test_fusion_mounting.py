@@ -12,7 +12,7 @@ from weldsense.session.reader import load_session
 
 @pytest.mark.parametrize("scenario,seed", [("gmaw-marker", 9), ("gtaw-side", 10)])
 def test_mounting_estimated_when_sensor_yaml_lacks_it(sim_session, scenario, seed):
-    path = sim_session(scenario, seed=seed, duration_s=10.0, mounting_known=False)
+    path = sim_session(scenario, seed=seed, duration_s=10.0, mounting_known=False, frames="none")
     s = load_session(path)
     assert s.imu_sensor.T_BS is None
     truth = yaml.safe_load((path / "sim_truth.yaml").read_text())

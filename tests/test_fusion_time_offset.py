@@ -27,7 +27,7 @@ def test_time_offset_synthetic(seed, latency, marker):
 
 @pytest.mark.parametrize("scenario,seed", [("gtaw-side", 6), ("gmaw-marker", 7)])
 def test_time_offset_on_simulator_sessions(sim_session, scenario, seed):
-    path = sim_session(scenario, seed=seed, duration_s=12.0)
+    path = sim_session(scenario, seed=seed, duration_s=12.0, frames="none")
     s = load_session(path)
     truth = yaml.safe_load((path / "sim_truth.yaml").read_text())
     obs = observations_from_sim_truth(s, seed=seed)

@@ -164,7 +164,7 @@ def test_the_smoothed_work_angle_needs_no_seconds_to_learn_the_heading(sim_sessi
     of work angle on seeds 6 and 7), which no smoother removes."""
     e_s, e_c = [], []
     for seed in (1, 4, 6):
-        s = load_session(sim_session("gtaw-side", seed=seed, duration_s=12.0, **CALIBRATED_ACC))
+        s = load_session(sim_session("gtaw-side", seed=seed, duration_s=12.0, frames="none", **CALIBRATED_ACC))
         obs = observations_from_sim_truth(s, seed=seed)
         smooth = pipeline.process(s, observations=obs)
         causal = pipeline.process(s, observations=obs, settings=FusionSettings(smooth_orientation=0))

@@ -85,7 +85,7 @@ def _truth_errors(s, df):
 @pytest.mark.parametrize("scenario,seed", [("gtaw-side", 6), ("gmaw-marker", 7), ("dropouts", 8)])
 def test_fused_accuracy_with_an_ideal_tracker(sim_session, scenario, seed):
     """The estimator's own accuracy: observations straight from the simulator's pixels + noise."""
-    s = load_session(sim_session(scenario, seed=seed, duration_s=12.0))
+    s = load_session(sim_session(scenario, seed=seed, duration_s=12.0, frames="none"))
     obs = observations_from_sim_truth(s, seed=seed)
     res = pipeline.process(s, observations=obs)
     e = _truth_errors(s, res.estimates)

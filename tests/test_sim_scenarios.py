@@ -211,3 +211,17 @@ def test_imu_static_holds_read_scaled_gravity_plus_bias(sim_session):
     ups = np.array(ups)
     for axis in range(3):  # each axis pointed up and down
         assert ups[:, axis].max() > 0.99 and ups[:, axis].min() < -0.99
+
+
+def test_a_session_without_images_has_the_same_truth_and_imu(sim_session, tmp_path):
+    """``frames="none"``: the camera, every frame's stamp and truth, no images — the same
+    pass as the rendered one (the renderer draws from its own random stream)."""
+    drawn = sim_session("gtaw-side", seed=1, duration_s=3.0, camera_fps=5.0)
+    bare = simulate("gtaw-side", seed=1, out=tmp_path / "bare", duration_s=3.0, camera_fps=5.0, frames="none")
+    for f in ("mav0/cam0/truth.csv", "mav0/imu0/data.csv", "mav0/cam0/sensor.yaml", "mav0/imu0/sensor.yaml"):
+        assert (bare / f).read_bytes() == (drawn / f).read_bytes(), f
+    s = load_session(bare)
+    assert s.camera is not None and s.n_frames == 0 and len(_frames(bare)) == load_session(drawn).n_frames > 0
+    assert not list((bare / "mav0" / "cam0").glob("data/*.png"))
+    with pytest.raises(ConfigError, match="frames"):
+        simulate("gtaw-side", seed=1, out=tmp_path / "bad", duration_s=3.0, frames="jpeg")

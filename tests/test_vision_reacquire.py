@@ -10,6 +10,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from vision_scene import render, side_camera
+from weldsense.vision import TorchTracker, TrackerSettings
+
 
 # seed 2: under the arc's glare the sweep line disagreed with the edge fit by 4-6° and the
 # frames were flagged although their axis was right (29 % good in the second quarter); seed
@@ -52,3 +55,69 @@ def test_a_torch_turned_toward_the_camera_while_lost_is_not_learned(tracked, see
     err = np.asarray(err)
     assert len(err) >= 0.4 * n
     assert not np.any(np.abs(err) > 5.0), np.sort(np.abs(err))[-5:]
+
+
+def test_a_straight_piece_above_the_glove_found_after_a_loss_is_not_taken_for_the_torch(tracked):
+    """dropouts seed 5: while the torch is turned toward the camera (features lost), the only
+    straight, torch-wide piece left is the handle above the glove, 150 px from the plate.  It
+    scored ~0 against the torch's last place, yet was passed as good (quality 0.5): the
+    continuity prior moved onto it and the real torch, back at the plate, scored ~0 for the
+    rest of the pass — vision lost for the last 6 s, the fused CTWD off by 100 mm.  A
+    candidate scoring below the anchor score after a frame that was not good is now never
+    good: measured 0.74 of the frames good (was 0.51), the last quarter 0.96 (was 0.01)."""
+    path, obs = tracked("dropouts", seed=5, duration_s=20.0)
+    truth = pd.read_csv(path / "mav0" / "cam0" / "truth.csv")
+    good = np.array([ob is not None and ob.is_good for ob in obs])
+    err = np.array([np.degrees((ob.angle_rad - truth.axis_angle_rad[i] + np.pi) % (2 * np.pi) - np.pi)
+                    if good[i] else np.nan for i, ob in enumerate(obs)])
+    n = len(good)
+    assert not np.any(np.abs(err[good]) > 5.0), np.sort(np.abs(err[good]))[-5:]
+    # found again after the turn: the last quarter of the pass mostly good
+    assert good[3 * n // 4 :].mean() >= 0.6, good[3 * n // 4 :].mean()
+    # and every good frame's tip on the torch (within 10 mm of the true tip, latency included)
+    tips = np.array([ob.tip_W for ob, g in zip(obs, good, strict=True) if g and ob.tip_W is not None])
+    t_good = np.array([ob.t for ob, g in zip(obs, good, strict=True) if g and ob.tip_W is not None])
+    from weldsense.session.reader import load_session
+
+    tr = load_session(path).truth
+    p = np.column_stack([np.interp(t_good, tr.t, tr.p[:, i]) for i in (0, 2)])
+    assert np.max(np.hypot(tips[:, 0] - p[:, 0], tips[:, 2] - p[:, 1])) < 0.01
+
+
+def _lost_then_moved(lost_frames, settings=None):
+    """A bar tracked at x = −0.08 m, gone for ``lost_frames`` frames, back 0.26 m away:
+    (good flags, angle errors in degrees) of the 20 frames after it is back."""
+    cam = side_camera()
+    rng = np.random.default_rng(3)
+    tr = TorchTracker(cam, settings=settings)
+    t = 0.0
+    for _ in range(10):
+        ob = tr.update(render(cam, (-0.08, 0.0, 0.0), 15.0, rng=rng)[0], t)
+        t += 1 / 30
+    assert ob is not None and ob.is_good
+    empty = render(cam, (-0.08, 0.0, 0.0), 15.0, rng=rng, torch=190)[0]  # the scene without the torch
+    for _ in range(lost_frames):
+        tr.update(empty, t)
+        t += 1 / 30
+    good, err = [], []
+    for _ in range(20):
+        img, truth = render(cam, (0.18, 0.0, 0.0), 15.0, rng=rng)
+        ob = tr.update(img, t)
+        t += 1 / 30
+        good.append(ob is not None and ob.is_good)
+        if good[-1]:
+            err.append(np.degrees((ob.angle_rad - truth["angle_rad"] + np.pi) % (2 * np.pi) - np.pi))
+    return np.array(good), np.array(err)
+
+
+def test_a_torch_that_moved_while_lost_is_found_where_it_is():
+    """The continuity prior's reach grows with the frames lost (doubled after
+    ``lost_reach_frames``): a torch back 0.26 m (1.3 lengths) from where it was lost is found
+    there — at once after 3 s, within a few frames after 5; with the reach held fixed it
+    scores 0.03 there, under the anchor score, and is never found again."""
+    good, err = _lost_then_moved(90)
+    assert good.all() and np.all(np.abs(err) < 0.3), (good, err)
+    good, err = _lost_then_moved(5)
+    assert good[10:].all() and np.all(np.abs(err) < 0.3), (good, err)
+    good, _ = _lost_then_moved(90, TrackerSettings(lost_reach_frames=10**9))
+    assert not good.any()

@@ -199,7 +199,7 @@ def _simulate_weld(scn, seed, out, rngs, force, progress):
         marker = MarkerSpec(T_TM=rig.marker_pose(scn.torch_length_m, scn.torch_radius_m, scn.process))
 
     writer = SessionWriter(out, rig=make_rig(scn, marker), imu_sensor=make_imu_sensor(scn, T_TS),
-                           camera=camera if with_camera else None, frames=scn.frames,
+                           camera=camera if with_camera else None, frames="png" if scn.frames == "none" else scn.frames,
                            video_fps=float(scn.camera_fps), force=force)
     frame_rows = []
     with writer:
@@ -213,9 +213,10 @@ def _simulate_weld(scn, seed, out, rngs, force, progress):
             stamp_ns = to_ns(scn, stamp)
             cap_ns = to_ns(scn, t_cap)
             ctwd0 = welder["target_ctwd_mm"] * 1e-3
+            render = scn.frames != "none"  # "none": the frames' times and truth only (an ideal tracker's input)
             renderer = SceneRenderer(camera, rngs["render"], process=scn.process, torch_length=scn.torch_length_m,
                                      torch_radius=scn.torch_radius_m, ctwd=ctwd0, x_end=x_end, T_TS=T_TS,
-                                     marker=marker, color=scn.color)
+                                     marker=marker, color=scn.color) if render else None
             p_f, q_f = traj.pose(t_cap) if len(t_cap) else (np.zeros((0, 3)), np.zeros((0, 4)))
             x_pass = traj.channels(np.clip(t_cap, tl.t_on, tl.t_off))[:, 0] if len(t_cap) else np.zeros(0)
             ft = FrameTruth(camera, scn.torch_length_m)
@@ -228,10 +229,11 @@ def _simulate_weld(scn, seed, out, rngs, force, progress):
                     tc = float(t_cap[j])
                     active = [(e.kind, e.progress(tc), e.strength(tc)) for e in events if e.strength(tc) > 0]
                     heat = 0.0 if tc < tl.t_on else (1.0 if tc < tl.t_off else float(np.exp(-(tc - tl.t_off) / 1.5)))
-                    img = renderer.render(tc, p_f[j], q_f[j], arc=_arc_level(tc, tl), exposure=_exposure(tc, tl),
-                                          x_bead=max(0.0, x_pass[j]) if tc >= tl.t_on else 0.0, heat=heat,
-                                          events=active)
-                    sink.put(int(stamp_ns[j]), img)
+                    if render:
+                        img = renderer.render(tc, p_f[j], q_f[j], arc=_arc_level(tc, tl), exposure=_exposure(tc, tl),
+                                              x_bead=max(0.0, x_pass[j]) if tc >= tl.t_on else 0.0, heat=heat,
+                                              events=active)
+                        sink.put(int(stamp_ns[j]), img)
                     hidden = [e.kind for e in events if e.covers(tc)]
                     frame_rows.append(ft.row(int(stamp_ns[j]), int(cap_ns[j]), p_f[j], q_f[j], hidden))
             finally:

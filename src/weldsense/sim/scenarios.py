@@ -42,7 +42,7 @@ class Scenario:
     duration_s: float = 20.0  # whole session, rests included
     imu_rate_hz: float = 200.0  # 100..1000
     camera_fps: float = 30.0
-    frames: str = "png"  # png | video
+    frames: str = "png"  # png | video | none (the camera, its frame times and their truth, no images: for ideal-tracker studies)
     t0_ns: int = 1_765_584_000_000_000_000  # IMU clock at the first sample (ns)
     mag: bool = False  # also write mav0/mag0 (world field, no arc disturbance)
 
@@ -172,8 +172,8 @@ class Scenario:
     def validate(self):
         if self.kind not in ("weld", "chessboard", "imu-static"):
             raise ConfigError(f"scenario {self.name}: kind must be weld|chessboard|imu-static, got {self.kind!r}")
-        if self.frames not in ("png", "video"):
-            raise ConfigError(f"scenario {self.name}: frames must be 'png' or 'video', got {self.frames!r}")
+        if self.frames not in ("png", "video", "none"):
+            raise ConfigError(f"scenario {self.name}: frames must be 'png', 'video' or 'none', got {self.frames!r}")
         if not 50.0 <= float(self.imu_rate_hz) <= 2000.0:
             raise ConfigError(f"scenario {self.name}: imu_rate_hz must be in 50..2000, got {self.imu_rate_hz}")
         if not 1.0 <= float(self.camera_fps) <= 240.0:
