@@ -46,3 +46,27 @@ def test_angles_hold_through_the_planned_dropout(sim_session, seed):
         assert df.vision_ok.to_numpy()[inside].mean() < 0.5
         k = int(np.searchsorted(tt, e["t1_s"]))
         assert abs(travel[k]) < 1.0 and abs(work[k]) < 1.0, (e, travel[k], work[k])
+
+
+def test_a_camera_lost_for_good_leaves_the_tip_unknown_not_guessed(sim_session):
+    """Vision ends at 6 s (the camera unplugged): the angles go on from the IMU to the end; the
+    tip coasts on its last velocity for ``tip_coast_max_s`` (3 s) and is then not output —
+    no travel speed, CTWD or tip carried on for the rest of the pass."""
+    from weldsense.fusion import FusionSettings
+
+    s = load_session(sim_session("dropouts", seed=1, duration_s=12.0, frames="none"))
+    obs = [(t, o) for t, o in observations_from_sim_truth(s, seed=1) if t < 6.0]
+    t_last = max(t for t, o in obs if o is not None)
+    df = pipeline.process(s, observations=obs).estimates
+    tt = (df.t_ns.to_numpy() - s.t0_ns) * 1e-9
+    assert np.isfinite(df.travel_angle_deg).all() and np.isfinite(df.work_angle_deg).all()
+    # the frames' stamps are late by the latency: the last tip's capture is earlier still
+    gone = tt > t_last + 3.0 + 0.05
+    kept = (tt > 3.0) & (tt < t_last + 2.5 - 0.2)
+    for col in ("tip_x_mm", "tip_z_mm", "travel_speed_mm_s", "ctwd_mm"):
+        assert df[col][gone].isna().all(), col
+        assert np.isfinite(df[col][kept]).all(), col
+    # tip_coast_max_s = 0: the coasting tip is output to the end, as before
+    old = pipeline.process(s, observations=obs, settings=FusionSettings(tip_coast_max_s=0.0)).estimates
+    assert np.isfinite(old.ctwd_mm[gone]).all()
+    np.testing.assert_array_equal(old.ctwd_mm[kept].to_numpy(), df.ctwd_mm[kept].to_numpy())

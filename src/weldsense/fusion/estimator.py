@@ -75,6 +75,7 @@ def pack_coefficients(settings: FusionSettings, geometry: Geometry, use_vision: 
     c[L.C_RIGID_TAU] = max(s.rigid_tip_memory_s, 1e-3)
     c[L.C_RIGID_MIN_N] = s.rigid_tip_min_frames
     c[L.C_TIP_HOLD] = s.tip_hold_s
+    c[L.C_TIP_COAST_MAX] = s.tip_coast_max_s
     c[L.C_HEADING_SCAN] = 1.0 if s.heading_scan else 0.0
     c[L.C_RAY_ONLY] = 1.0 if s.angle_ray_only else 0.0
     c[L.C_AXIS_PLANE] = 1.0 if s.vision_axis_plane else 0.0

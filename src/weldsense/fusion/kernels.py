@@ -148,6 +148,7 @@ from .layout import (
     C_TIP_ACC,
     C_TIP_B0,
     C_TIP_BIAS,
+    C_TIP_COAST_MAX,
     C_TIP_HOLD,
     C_TIP_MAX_SIG,
     C_TIP_SIG_PX,
@@ -1070,7 +1071,10 @@ def imu_step(s, c, t, gx, gy, gz, ax, ay, az, row):
 def _write_row(s, c, row, flags, nis_g):
     for i in range(4):
         row[R_Q + i] = s[Q + i]
-    if s[POS_INIT] == 1.0:
+    # the tip is output while it has a vision tip within tip_coast_max_s (coasting longer,
+    # it is the last velocity carried on, not a measurement: NaN, the angles go on)
+    coasting = c[C_TIP_COAST_MAX] > 0.0 and s[T_LAST] - s[T_TIP] > c[C_TIP_COAST_MAX]
+    if s[POS_INIT] == 1.0 and not coasting:
         row[R_TIP] = s[P]
         row[R_TIP + 1] = s[P + 1]
         row[R_TIP + 2] = s[P + 2]

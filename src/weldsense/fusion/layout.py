@@ -117,7 +117,8 @@ C_RIGID_TAU = 79  # s, memory of the learned distance
 C_RIGID_MIN_N = 80  # frames behind the learned distance before it places tips
 C_CAM_C = 81  # 3: camera centre in W, m
 C_AXIS_PLANE = 84  # 1: a silhouette's axis is measured by its plane through the camera centre (O_PLANE), 0: by the angle
-N_COEF = 85
+C_TIP_COAST_MAX = 85  # s, a tip coasting this long without a vision tip is not output (NaN); 0: always output
+N_COEF = 86
 
 # ---- vision observation rows (batch input) ------------------------------------------
 O_T = 0  # capture time on the IMU clock (stamp − time offset), s

@@ -126,6 +126,13 @@ class FusionSettings:
       ``tip_init_bias_std`` — m/s² (0.1).
     * ``tip_hold_s`` — after this long without a vision tip the tip coasts at constant
       velocity instead of integrating the accelerometer, s (0.3).
+    * ``tip_coast_max_s`` — after this long without a vision tip the tip (and the travel
+      speed, CTWD and aim from it) is not output: NaN until vision gives a tip again, s
+      (3.0; 0 = output the coasting tip however long).  A coasting tip is the last
+      velocity carried on: a guess that a welder holds speed and height, fair over a
+      dropout of a second or two, not over a camera lost for the rest of the pass (a
+      tip wrong by 100 mm and a speed of −21 mm/s for 6 s after a bad fix, dropouts
+      seed 5).  The angles come from the IMU and are output throughout.
     * ``tip_max_sigma_px`` — silhouette tips whose ``tip_sigma_px`` exceeds this are not
       used for the tip (their axis angle still is), px (12; 0 = use every tip).  A tip the
       tracker places the learned distance beyond the silhouette with the electrode unknown
@@ -237,6 +244,7 @@ class FusionSettings:
     tip_init_vel_std: float = 0.02
     tip_init_bias_std: float = 0.1
     tip_hold_s: float = 0.3
+    tip_coast_max_s: float = 3.0
     aim_prior_noise: float = 0.002
     rigid_tip: float = 1.0
     rigid_tip_memory_s: float = 60.0
