@@ -63,8 +63,9 @@ def test_a_straight_piece_above_the_glove_found_after_a_loss_is_not_taken_for_th
     scored ~0 against the torch's last place, yet was passed as good (quality 0.5): the
     continuity prior moved onto it and the real torch, back at the plate, scored ~0 for the
     rest of the pass — vision lost for the last 6 s, the fused CTWD off by 100 mm.  A
-    candidate scoring below the anchor score after a frame that was not good is now never
-    good: measured 0.74 of the frames good (was 0.51), the last quarter 0.96 (was 0.01)."""
+    candidate found after a frame that was not good, beyond the continuity prior's reach of
+    where the torch was, is now never good: measured 0.74 of the frames good (was 0.51), the
+    last quarter 0.96 (was 0.01)."""
     path, obs = tracked("dropouts", seed=5, duration_s=20.0)
     truth = pd.read_csv(path / "mav0" / "cam0" / "truth.csv")
     good = np.array([ob is not None and ob.is_good for ob in obs])
@@ -114,7 +115,7 @@ def test_a_torch_that_moved_while_lost_is_found_where_it_is():
     """The continuity prior's reach grows with the frames lost (doubled after
     ``lost_reach_frames``): a torch back 0.26 m (1.3 lengths) from where it was lost is found
     there — at once after 3 s, within a few frames after 5; with the reach held fixed it
-    scores 0.03 there, under the anchor score, and is never found again."""
+    lies beyond it there (continuity 0.03), and is never found again."""
     good, err = _lost_then_moved(90)
     assert good.all() and np.all(np.abs(err) < 0.3), (good, err)
     good, err = _lost_then_moved(5)

@@ -48,7 +48,7 @@ class TrackerSettings:
     roi_wide_frac: float = 0.25  # margin (fraction of the torch length) of the wider region searched when the torch is not in the ROI
     roi_motion_k: float = 3.0  # ROI margin at least this many times the silhouette's last per-frame motion (px)
     keep_score_frac: float = 0.5  # tracking keeps last frame's threshold while the blob scores >= this x usual
-    anchor_score: float = 0.1  # a found blob scoring this keeps the ROI on it even when flagged; below it, one found after a loss is never good
+    anchor_score: float = 0.1  # a found blob scoring this keeps the ROI on it even when flagged
     accept_score: float = 0.8  # a candidate scoring this ends the threshold search early
     max_misses: int = 10  # frames without a good detection before searching the full frame
     lost_reach_frames: int = 60  # frames lost after which the continuity prior's reach (place, direction) has doubled
@@ -63,6 +63,10 @@ class TrackerSettings:
     max_disagreement_deg: float = 2.5  # sweep line vs edge fit; above: features lost (moments: 3x this)
     max_edge_rms_px: float = 0.5  # residual of the edge line fit above this: edges not straight (glove, glare)
     max_jump_deg: float = 12.0  # angle change from the last good frame above this (per frame): not trusted
+    reacquire_tol_frac: float = 0.5  # found again after a loss scoring < anchor_score: straightness tolerances x this
+    # found after a frame that was not good: the continuity prior's factor for the blob's place and
+    # direction (exp(−d²/2) exp(−Δθ²/2σ²), the reach widened by the frames lost) at least this, or never good
+    reacquire_place_min: float = 0.1
     reference_rate: float = 0.05  # EMA rate of the usual contrast / sharpness / length from good frames
     # a cylinder's image width does not change with its tilt, only with its distance (slowly)
     # and with what hides or joins it: while tracked (lost for fewer than max_misses frames),

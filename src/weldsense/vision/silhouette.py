@@ -7,8 +7,8 @@ found, its margin the larger of ``roi_margin_frac`` of the torch's length and
 the full frame when lost for ``max_misses`` frames, trying the learned polarity and
 threshold first; the candidates are scored against the last good frame's place and
 direction with a reach that grows with the frames lost, ``lost_reach_frames``, and one
-scoring below ``anchor_score`` after a frame that was not good is never good, so a wrong
-blob found during a loss cannot become the place the torch is looked for):
+beyond that reach (``reacquire_place_min``) after a frame that was not good is never good,
+so a wrong blob found during a loss cannot become the place the torch is looked for):
 
 1. V3 denoise: ``cv2.GaussianBlur`` (3x3, σ = 1.5, BORDER_REFLECT) on the grey ROI
    (BGR frames are converted only inside the ROI).
@@ -135,6 +135,7 @@ class _Candidate:
     y0: int
     w: int
     h: int
+    place: float = 1.0  # the continuity prior's factor for its place and direction (1 with no last good frame)
 
 
 @dataclass
@@ -515,17 +516,19 @@ class SilhouetteTracker:
             # reach growing with the frames since it was last found (k = 1 + misses /
             # lost_reach_frames): a torch lost for seconds may have moved anywhere near the
             # work, and a prior that stayed as tight would never let it be found elsewhere
+            place = 1.0
             if st.have:
                 scale = st.ref_length or exp_l or 100.0
                 k_lost = 1.0 + st.misses / max(1, s.lost_reach_frames)
                 d = math.hypot(cx + x0 - st.centroid[0], cy + y0 - st.centroid[1]) / (0.5 * scale * k_lost)
                 dth = _axis_diff(th, st.angle) / k_lost
-                score *= math.exp(-0.5 * d * d) * math.exp(-0.5 * (dth / math.radians(20.0)) ** 2)
+                place = math.exp(-0.5 * d * d) * math.exp(-0.5 * (dth / math.radians(20.0)) ** 2)
+                score *= place
                 if st.ref_width > 0:
                     score *= math.exp(-0.5 * (math.log(width / st.ref_width) / 0.25) ** 2)
                 if st.ref_length > 0:
                     score *= math.exp(-0.5 * (math.log(length / st.ref_length) / 0.3) ** 2)
-            out.append(_Candidate(k, area, cx, cy, th, length, width, score, bx, by, bw, bh))
+            out.append(_Candidate(k, area, cx, cy, th, length, width, score, bx, by, bw, bh, place))
         out.sort(key=lambda c: -c.score)
         return out
 
@@ -1172,15 +1175,23 @@ class SilhouetteTracker:
                 worse(0.3, "features_lost")
         if not st.have and c.score < 0.3:
             worse(0.4, "ambiguous")
-        elif st.have and not st.last_good and c.score < s.anchor_score:
-            # found after a frame that was not good, but scoring too weakly to anchor the region
-            # of interest (shape, place, direction unlike the torch it was): not taken for the
-            # torch — the straight handle above the glove, or a torch turned toward the camera
-            # (an outline nearly straight yet off the axis), learned as the torch, would move
-            # the continuity prior onto it and hold the search there.  The prior widens while
-            # the torch stays lost (_candidates), so the torch itself scores again wherever it
-            # went (hysteresis: a tighter gate to acquire than to keep)
+        elif st.have and not st.last_good and c.place < s.reacquire_place_min:
+            # found after a frame that was not good, away from where the torch was (beyond the
+            # continuity prior's reach in place or direction): not taken for the torch — the
+            # straight handle above the glove, found while the torch was turned toward the
+            # camera and learned as the torch, moved the prior onto it and held the search
+            # there.  The reach widens while the torch stays lost (_candidates), so the torch
+            # itself is taken again wherever it went
             worse(0.4, "ambiguous")
+        elif st.have and st.misses >= s.max_misses and c.score < s.anchor_score:
+            # found again after a loss, but scoring too weakly to anchor the region of interest
+            # (shape unlike the torch it was): a weak candidate needs stronger evidence — the
+            # straightness tolerances tightened (hysteresis: a tighter gate to acquire than to
+            # keep); a torch turned toward the camera shows an outline nearly straight yet off
+            # the axis
+            k = s.reacquire_tol_frac
+            if dis > k * math.radians(s.max_disagreement_deg) or not diag["edge_fit_rms_px"] <= k * s.max_edge_rms_px:
+                worse(0.4, "ambiguous")
         q = min(q, 0.5 + 0.5 * min(1.0, c.score / 0.3)) if q >= 0.5 else q
         return q, reason if q < 0.5 else ""
 
