@@ -38,7 +38,8 @@ def simulate(scenario: str | Scenario = "gtaw-side", seed: int = 0, out=Path("se
     """Write a synthetic session with truth to ``out`` and return its path.
 
     ``overrides`` replace scenario fields (``duration_s``, ``imu_rate_hz``, ``camera_fps``,
-    ``frames="png"|"video"``, ``latency_s``, ``imu_noise=False`` for an ideal IMU,
+    ``frames="png"|"video"|"none"`` (none: frame stamps and truth, no images), ``latency_s``,
+    ``imu_noise=False`` for an ideal IMU,
     ``weave=True|(freq_hz, amp_mm)``, ...; see :class:`weldsense.sim.scenarios.Scenario`).
     ``progress`` wraps the frame loop (e.g. a tqdm bar).  Refuses a non-empty ``out``
     unless ``force``.

@@ -1185,10 +1185,10 @@ class SilhouetteTracker:
             worse(0.4, "ambiguous")
         elif st.have and st.misses >= s.max_misses and c.score < s.anchor_score:
             # found again after a loss, but scoring too weakly to anchor the region of interest
-            # (shape unlike the torch it was): a weak candidate needs stronger evidence — the
-            # straightness tolerances tightened (hysteresis: a tighter gate to acquire than to
-            # keep); a torch turned toward the camera shows an outline nearly straight yet off
-            # the axis
+            # (shape, place or direction unlike the torch it was): a weak candidate needs
+            # stronger evidence — the straightness tolerances tightened (hysteresis: a tighter
+            # gate to acquire than to keep); a torch turned toward the camera shows an outline
+            # nearly straight yet off the axis
             k = s.reacquire_tol_frac
             if dis > k * math.radians(s.max_disagreement_deg) or not diag["edge_fit_rms_px"] <= k * s.max_edge_rms_px:
                 worse(0.4, "ambiguous")
