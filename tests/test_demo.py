@@ -32,8 +32,9 @@ def test_demo_writes_outputs_and_history(tmp_path, capsys):
     from weldsense.report.history import History
 
     assert len(History(db).passes()) == 1
-    # our own previous demo folder is replaced without --force ...
-    assert main(args) == 0
+    # our own previous demo folder is replaced without --force (a shorter pass: the same folder)
+    assert main(args[:-4] + ["--duration", "4", "--history", str(db)]) == 0
+    assert 0 < len(pd.read_csv(out / "estimates.csv")) < 0.6 * len(est)  # the new, shorter pass's
     assert len(History(db).passes()) == 2
 
 

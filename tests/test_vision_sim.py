@@ -146,7 +146,7 @@ def test_some_tips_are_tip_good(sim_session):
     (Seed 2 at its full length: its rest phase shows the electrode against a background plain
     enough to measure its end to a pixel; where the plate's texture beyond the end is as strong
     as the electrode, as in the short sessions of CASES, the tracker no longer claims it.)"""
-    root = sim_session("gtaw-side", seed=2)
+    root = sim_session("gtaw-side", seed=2, duration_s=20.0)  # the full length; shared with the tracked fixture
     _, obs, m = _joined(root)
     good, err, sig, tg = _tip_table(obs, m)
     assert tg.sum() >= 0.1 * len(good)
