@@ -113,12 +113,12 @@ def _lost_then_moved(lost_frames, settings=None):
 
 def test_a_torch_that_moved_while_lost_is_found_where_it_is():
     """The continuity prior's reach grows with the frames lost (doubled after
-    ``lost_reach_frames``): a torch back 0.26 m (1.3 lengths) from where it was lost is found
+    ``lost_reach_s``): a torch back 0.26 m (1.3 lengths) from where it was lost is found
     there — at once after 3 s, within a few frames after 5; with the reach held fixed it
     lies beyond it there (continuity 0.03), and is never found again."""
     good, err = _lost_then_moved(90)
     assert good.all() and np.all(np.abs(err) < 0.3), (good, err)
     good, err = _lost_then_moved(5)
     assert good[10:].all() and np.all(np.abs(err) < 0.3), (good, err)
-    good, _ = _lost_then_moved(90, TrackerSettings(lost_reach_frames=10**9))
+    good, _ = _lost_then_moved(90, TrackerSettings(lost_reach_s=1e9))
     assert not good.any()

@@ -51,7 +51,7 @@ class TrackerSettings:
     anchor_score: float = 0.1  # a found blob scoring this keeps the ROI on it even when flagged
     accept_score: float = 0.8  # a candidate scoring this ends the threshold search early
     max_misses: int = 10  # frames without a good detection before searching the full frame
-    lost_reach_frames: int = 60  # frames lost after which the continuity prior's reach (place, direction) has doubled
+    lost_reach_s: float = 2.0  # s lost after which the continuity prior's reach (place, direction) has doubled
 
     # -- quality (honest flags) ---------------------------------------------------------------------
     flash_saturated_frac: float = 0.05  # fraction of the region at grey >= 250 that means a flash

@@ -6,7 +6,7 @@ found, its margin the larger of ``roi_margin_frac`` of the torch's length and
 ``roi_wide_frac`` of its length, when the torch is not in it just after it was found;
 the full frame when lost for ``max_misses`` frames, trying the learned polarity and
 threshold first; the candidates are scored against the last good frame's place and
-direction with a reach that grows with the frames lost, ``lost_reach_frames``, and one
+direction with a reach that grows with the time lost, ``lost_reach_s``, and one
 beyond that reach (``reacquire_place_min``) after a frame that was not good is never good,
 so a wrong blob found during a loss cannot become the place the torch is looked for):
 
@@ -148,6 +148,7 @@ class TrackerState:
     angle: float = 0.0  # rad, last good axis angle (tail -> tip)
     polarity: str = ""  # "bright" | "dark" | ""
     misses: int = 0  # frames since the torch was last found (good, or flagged yet scoring anchor_score)
+    t_found: float = math.nan  # s, stamp of the last frame the torch was found in
     last_good: bool = False  # the last frame's observation was good (tracked without a break)
     ref_contrast: float = 0.0  # usual |object - background| grey levels
     ref_edge: float = 0.0  # usual boundary gradient
@@ -339,6 +340,7 @@ class SilhouetteTracker:
     def _update(self, image, t):
         s, st = self.s, self.state
         self._img = self._check(image)
+        self._t = float(t)
         # whole-frame photometry for the flash test (every 32nd pixel of every 32nd row of a
         # VGA frame: 300 samples, the saturated fraction to ~1 % against the 5 % of a flash;
         # green ~ luminance)
@@ -371,6 +373,7 @@ class SilhouetteTracker:
             st.anchor_c = (float(c[0]), float(c[1]))
             st.anchor_angle = float(obs.angle_rad)
             st.misses = 0
+            st.t_found = float(t)
             st.anchor = (tuple(obs.tip_uv), tuple(obs.tail_uv))
         else:
             st.misses += 1
@@ -513,13 +516,15 @@ class SilhouetteTracker:
             if bx + x0 <= 0 or by + y0 <= 0 or bx + x0 + bw >= self.W or by + y0 + bh >= self.H:
                 score *= 0.5
             # continuity with the last good frame: within half its length and 20° of it, the
-            # reach growing with the frames since it was last found (k = 1 + misses /
-            # lost_reach_frames): a torch lost for seconds may have moved anywhere near the
-            # work, and a prior that stayed as tight would never let it be found elsewhere
+            # reach growing with the time since it was last found (k = 1 + Δt / lost_reach_s,
+            # once a frame has gone without it): a torch lost for seconds may have moved
+            # anywhere near the work, and a prior that stayed as tight would never let it be
+            # found elsewhere
             place = 1.0
             if st.have:
                 scale = st.ref_length or exp_l or 100.0
-                k_lost = 1.0 + st.misses / max(1, s.lost_reach_frames)
+                lost_s = self._t - st.t_found if st.misses > 0 and math.isfinite(st.t_found) else 0.0
+                k_lost = 1.0 + max(0.0, lost_s) / max(1e-3, s.lost_reach_s)
                 d = math.hypot(cx + x0 - st.centroid[0], cy + y0 - st.centroid[1]) / (0.5 * scale * k_lost)
                 dth = _axis_diff(th, st.angle) / k_lost
                 place = math.exp(-0.5 * d * d) * math.exp(-0.5 * (dth / math.radians(20.0)) ** 2)
