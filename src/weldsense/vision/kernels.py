@@ -471,15 +471,15 @@ def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf, stee
     width = wsum / k if k > 0 else 0.0
     rms_line = rms
     if steep and k >= 6:
-        # the line through the steepest points of the stations kept (all of them found)
-        sel = np.zeros(n, np.bool_)
+        # the line through the steepest points of the stations kept (those with both found;
+        # ``use`` is done with: the width and k above are the crossings')
         m = 0
         for i in range(n):
-            if use[i] and math.isfinite(gg[i]):
-                sel[i] = True
+            use[i] = use[i] and math.isfinite(gg[i])
+            if use[i]:
                 m += 1
         if m >= 6:
-            ga, gb, gk, grms = _refit_line(ss, gg, sel, n, 6)
+            ga, gb, gk, grms = _refit_line(ss, gg, use, n, 6)
             if gk >= 6 and math.isfinite(grms):
                 a, b, rms_line = ga, gb, grms
     return a, b, k, rms, width, vin, vout, rms_line

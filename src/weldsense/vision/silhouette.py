@@ -1294,13 +1294,9 @@ class SilhouetteTracker:
 
     def _tip_world(self, tip):
         """The tip on the side plane y = 0 of W: the undistorted ray d from the camera centre c
-        meets y = 0 at λ = −c_y / d_y (:func:`ray_plane_y0`, without its per-call allocations)."""
+        meets y = 0 at λ = −c_y / d_y (:func:`_hit_y0`, on the ray without its per-call arrays)."""
         d = self._ray(tip)
-        if d is None or abs(d[1]) < 1e-12:
-            return None
-        c = self._c_W
-        lam = -c[1] / d[1]
-        return np.array([c[0] + lam * d[0], 0.0, c[2] + lam * d[2]]) if lam > 0 else None
+        return None if d is None else _hit_y0(self._c_W, d)
 
 
 def torch_size_px(camera: CameraModel, rig=None) -> tuple[float | None, float | None, float | None]:
@@ -1325,15 +1321,14 @@ def ray_plane_y0(camera: CameraModel, uv) -> np.ndarray | None:
 
 
 def _hit_y0(c, d) -> np.ndarray | None:
-    """The ray c + λ d (λ > 0) meets the plane y = 0 at c + λ d, λ = −c_y / d_y (None: parallel or behind)."""
+    """The ray c + λ d (λ > 0) meets the plane y = 0 at c + λ d, λ = −c_y / d_y (None: parallel
+    or behind); c and d are any three-element sequences."""
     if abs(d[1]) < 1e-12:
         return None
     lam = -c[1] / d[1]
     if lam <= 0:
         return None
-    p = c + lam * d
-    p[1] = 0.0
-    return p
+    return np.array([c[0] + lam * d[0], 0.0, c[2] + lam * d[2]])
 
 
 def lv_noise(diag):
