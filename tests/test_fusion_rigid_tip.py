@@ -167,17 +167,63 @@ def test_a_body_end_far_from_the_placed_tip_is_not_trusted(glare_run):
 
 
 
-def test_a_placement_teaches_nothing():
+def _ctwd_bias_mm(run, est, window):
+    """Mean signed CTWD error (mm) over a window of capture time (its first 0.5 s left out)."""
+    tt = (est.t_ns.to_numpy() - est.t_ns.to_numpy()[0]) * 1e-9
+    m = (tt >= window[0] + 0.5) & (tt < window[1])
+    k = np.clip(np.searchsorted(run.t, tt[m]), 0, len(run.t) - 1)
+    return float(np.nanmean(est.ctwd_mm.to_numpy()[m] - 1000.0 * Q.ctwd(run.q_WT[k], run.p_tip[k])))
+
+
+def _speed_error_mm_s(run, est, windows):
+    """RMS travel-speed error (mm/s) over windows of time."""
+    tt = (est.t_ns.to_numpy() - est.t_ns.to_numpy()[0]) * 1e-9
+    m = np.zeros(len(tt), bool)
+    for a, b in windows:
+        m |= (tt >= a) & (tt < b)
+    truth = np.interp(tt[m], run.t, 1000.0 * Q.travel_speed(run.t, run.p_tip[:, 0]))
+    return float(np.sqrt(np.nanmean((est.travel_speed_mm_s.to_numpy()[m] - truth) ** 2)))
+
+
+def test_without_a_sighting_live_learns_nothing_and_offline_pools_the_placements():
     """No frame shows the electrode: the clear frames' tips sit on the body's end (quality
-    0.5, the stick-out placed mid-way: +3 px off), the glare's wander (−6 ± 2 px).  Carrying
-    a placement through the glare would only repeat its error: the rigid torch learns
-    nothing from it and leaves every tip as the tracker placed it."""
+    0.5, the stick-out placed mid-way: +3 px off), the glare's wander (−6 ± 2 px).  Live,
+    carrying an early placement through the glare would only repeat its error: the causal
+    filter learns nothing from them.  Offline the whole pass is there: every placement
+    places the same rigid distance, so their weighted mean (−2.8 px from the truth) places
+    all of them — the tip keeps one error through the pass instead of jumping by 9 px where
+    the glare begins and ends, and the travel speed loses those jumps."""
     run = make_run(duration_s=12.0, seed=23)
     run.observations = _with_body_end(run, np.random.default_rng(23), clear=(3.0, 4.0, 0.5), jitter_px=2.0)
     s = to_session(run)
-    est = pipeline.process(s, observations=run.observations).estimates
+    causal = FusionSettings(tip_smooth=0.0)
+    live = pipeline.process(s, observations=run.observations, settings=causal).estimates
+    live_off = pipeline.process(s, observations=run.observations,
+                                settings=FusionSettings(tip_smooth=0.0, rigid_tip=0.0)).estimates
+    np.testing.assert_allclose(live.ctwd_mm.to_numpy(), live_off.ctwd_mm.to_numpy(), atol=1e-9, equal_nan=True)
+
+    res = pipeline.process(s, observations=run.observations)
     off = pipeline.process(s, observations=run.observations, settings=FusionSettings(rigid_tip=0.0)).estimates
-    np.testing.assert_allclose(est.ctwd_mm.to_numpy(), off.ctwd_mm.to_numpy(), atol=1e-9, equal_nan=True)
+    rt = res.summary["rigid_tip"]
+    assert rt["distance_mm"] is None and rt["offline_distance_from"] == "placements"
+    assert res.summary["rigid_tip_replaced"] > 0.8 * sum(1 for _, o in run.observations if o is not None)
+    est = res.estimates
+    clear_a, glare, clear_b = (1.5, GLARE[0]), GLARE, (GLARE[1], 11.5)
+    # the tracker's placements: the CTWD's error changes by the placements' 9 px (≈ 5 mm;
+    # the glare's −6 px, toward the torch, lifts the tip)
+    b_off = [_ctwd_bias_mm(run, off, w) for w in (clear_a, glare, clear_b)]
+    assert b_off[1] - b_off[0] > 3.5 and b_off[1] - b_off[2] > 3.5, b_off
+    # pooled: one error all through, about the placements' weighted mean (−2.8 px ≈ +1.6 mm
+    # of CTWD), smaller than the placements' own in either part
+    b = [_ctwd_bias_mm(run, est, w) for w in (clear_a, glare, clear_b)]
+    assert max(b) - min(b) < 0.4, b
+    assert abs(np.mean(b)) < min(abs(np.mean(b_off[::2])), abs(b_off[1])), (b, b_off)
+    # ... and the travel speed loses the jumps (here 0.15 against 0.54 mm/s; on other
+    # seeds the smoother's lag through the run's sudden speed shifts dominates both, so
+    # only the direction is asserted)
+    whole = [(1.5, 12.0)]
+    e_speed, e_speed_off = _speed_error_mm_s(run, est, whole), _speed_error_mm_s(run, off, whole)
+    assert e_speed < e_speed_off, (e_speed, e_speed_off)
 
 
 def test_the_seen_electrodes_distance_also_places_later_body_end_tips():

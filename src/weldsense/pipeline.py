@@ -228,7 +228,8 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
         vel = fo.vel_W if use_vision else None
         if use_vision and settings.tip_smooth:
             if not marker and rows is not None and len(rows):
-                summary["rigid_tip_replaced"] = _rigid_tips_with_the_whole_pass(est, fo, rows, q_out)
+                n_rigid, d_rigid, pooled = _rigid_tips_with_the_whole_pass(est, fo, rows, q_out)
+                summary["rigid_tip_replaced"] = n_rigid
             tip, vel, n_smoothed = _smoothed_tip(fo, settings)
             summary["tip_smoothed_fraction"] = n_smoothed
         vision_ok = fo.flag("vision_ok") if use_vision else np.zeros(len(fo.t), bool)
@@ -265,6 +266,13 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
                 "frames_placed": int(placed.sum()),
                 "placed_fraction_of_tip_updates": float((placed & used).sum() / max(1, used.sum())),
             }
+            if "rigid_tip_replaced" in summary:
+                # offline: the distance the whole pass placed its tips with, and where it came
+                # from ("electrode": frames that saw it; "placements": no such frames, the
+                # distance every placed tip agrees on — its error is theirs, on average)
+                summary["rigid_tip"]["offline_distance_mm"] = float(1000.0 * d_rigid) if np.isfinite(d_rigid) else None
+                summary["rigid_tip"]["offline_distance_from"] = (
+                    None if not np.isfinite(d_rigid) else ("placements" if pooled else "electrode"))
         summary["gyro_bias_rad_s"] = bias_S[-1].tolist()
         summary["gyro_bias_deg_s"] = np.degrees(bias_S[-1]).tolist()
         summary["vision_frames_used"] = fo.n_vision_used
@@ -458,16 +466,18 @@ def _rigid_tips_with_the_whole_pass(est, fo, rows, q_WT) -> int:
     the distance learned over the whole pass (:func:`weldsense.fusion.kernels.rigid_replace_batch`)
     along the axis of ``q_WT`` (the output rows' orientation), before the smoother reads them
     (``fo.frame_diag`` is updated in place; live, which runs its own causal filter, never
-    sees this).  Returns the number of frames placed."""
+    sees this).  Returns (frames placed, the distance used in m or NaN, whether it came from
+    placed tips alone)."""
     from .fusion.kernels import rigid_replace_batch
 
     if len(fo.t) == 0:
-        return 0
+        return 0, float("nan"), False
     # the attitude and its tilt variance at each frame's capture time (the first output row at or after it)
     k = np.clip(np.searchsorted(fo.t, rows[:, L.O_T]), 0, len(fo.t) - 1)
     q = np.ascontiguousarray(q_WT[k])
     p_th = np.ascontiguousarray(np.maximum(fo.p_diag[k, 0], fo.p_diag[k, 1]))
-    return int(rigid_replace_batch(est.get_state(), est.c, np.ascontiguousarray(rows), q, p_th, fo.frame_diag))
+    n, D, pooled = rigid_replace_batch(est.get_state(), est.c, np.ascontiguousarray(rows), q, p_th, fo.frame_diag)
+    return int(n), float(D), bool(pooled)
 
 
 def _smoothed_tip(fo, settings):

@@ -1404,8 +1404,10 @@ def _rigid_tip(s, c, o, z0, z1, z2, zc):
     the tip by D̂ δθ) — if at least C_RIGID_MIN_N frames are behind D̂, σ_T is below the
     placed tip's own (σ_px / quality, as the filter would weigh it), and the two agree
     along the axis within 3 σ of their difference (else the body's end is not what it
-    was).  Tips placed on the body's end alone (the stick-out placed mid-way) teach
-    nothing: carrying a placement through the glare repeats its error.  Returns
+    was).  Tips placed on the body's end alone (the stick-out placed mid-way) teach the
+    causal filter nothing: carrying an early placement through the glare repeats its
+    error (offline, a pass without a measured tip pools all its placements instead, see
+    :func:`_placed_distance`).  Returns
     (T_x, T_y, T_z, σ_w in px at the depth) or NaNs (nothing placed), with the frame's own
     part of the error as the measurement's:
 
@@ -1466,6 +1468,55 @@ def _rigid_placement(c, o, z0, z1, z2, zc, a0, a1, a2, D, var_D, p_th):
 
 
 @njit(cache=True)
+def _placed_distance(c, obs, q, diag):
+    r"""The rigid torch's distance from tips the tracker only placed, over the whole pass:
+    (D̂, σ̂²) in m, m², or NaNs with fewer than C_RIGID_MIN_N such frames.
+
+    Where no frame of the pass saw the electrode, every tip was placed (the arc's glare;
+    the cup's end with the stick-out taken mid-way) and each placement carries its own
+    error along the axis, which changes when the placement does (arc on, arc off).  They
+    all place the same rigid distance D from the body's end, so its weighted mean over the
+    frames the filter accepted, as in :func:`_rigid_tip`,
+
+        D̂ = Σ w_j D_j / Σ w_j,   σ̂² = Σ w_j σ_j² / Σ w_j,   w_j = 1 / σ_j²,
+
+    placed through every frame's body end keeps the torch's length fixed: the tip no
+    longer jumps by the placements' difference when they change, and follows the body
+    end's small σ rather than each placement's scatter.  Its error along the axis is the
+    placements' mean one (σ̂, shared by every frame).
+    """
+    sw = 0.0
+    swd = 0.0
+    swv = 0.0
+    n = 0
+    for j in range(obs.shape[0]):
+        o = obs[j]
+        if o[O_KIND] != 1.0 or not math.isfinite(o[O_END]) or not math.isfinite(diag[j, D_TIP_Z]):
+            continue
+        sp = o[O_TSIG]
+        if not (math.isfinite(sp) and sp > 0.0 and math.isfinite(o[O_TQ]) and o[O_TQ] > 0.0):
+            continue
+        z0, z1, z2 = o[O_TIP], o[O_TIP + 1], o[O_TIP + 2]
+        if not math.isfinite(z0):
+            continue
+        a0, a1, a2 = rotate_s(q[j, 0], q[j, 1], q[j, 2], q[j, 3], 0.0, 0.0, 1.0)
+        D = rigid_distance(z0 - c[C_CAM_C], z1 - c[C_CAM_C + 1], z2 - c[C_CAM_C + 2], a0, a1, a2,
+                           o[O_END], o[O_END + 1], o[O_END + 2])
+        if not (math.isfinite(D) and D > 0.0):
+            continue
+        scale = abs(_depth(c, z0, z1, z2)) / c[C_FX]
+        se = o[O_END_SIG] if math.isfinite(o[O_END_SIG]) else 0.0
+        var = (sp * sp + se * se) * scale * scale
+        sw += 1.0 / var
+        swd += D / var
+        swv += 1.0
+        n += 1
+    if n < c[C_RIGID_MIN_N] or not sw > 0.0:
+        return math.nan, math.nan
+    return swd / sw, swv / sw
+
+
+@njit(cache=True)
 def rigid_replace_batch(s_end, c, obs, q, p_th, diag):
     r"""Offline: the placed tips the causal filter used, placed again with the distance
     learned over the whole pass (the final state's D̂, σ̂) — frames before D̂ was ready, or
@@ -1474,12 +1525,21 @@ def rigid_replace_batch(s_end, c, obs, q, p_th, diag):
     (M,) are the filter's attitude and tilt variance at each frame; ``diag`` (M, N_DIAG)
     is updated in place: D_TIP_Z / D_TIP_R of x and z (what the smoother reads) and
     D_RIGID.  Only frames whose tip the filter accepted (D_TIP_Z finite) are touched.
-    Returns the number of frames placed.
+    Without C_RIGID_MIN_N measured frames behind D̂ the distance is the one every placement
+    of the pass agrees on (:func:`_placed_distance`).  Returns (frames placed, D̂ in m or
+    NaN, 1.0 when D̂ came from placed tips, else 0.0).
     """
-    if c[C_RIGID] == 0.0 or s_end[RIG + RD_N] < c[C_RIGID_MIN_N] or not s_end[RIG + RD_W] > 0.0:
-        return 0
-    D = s_end[RIG + RD_SUM] / s_end[RIG + RD_W]
-    var_D = s_end[RIG + RD_VAR] / s_end[RIG + RD_W]
+    if c[C_RIGID] == 0.0:
+        return 0, math.nan, 0.0
+    pooled = 0.0
+    if s_end[RIG + RD_N] >= c[C_RIGID_MIN_N] and s_end[RIG + RD_W] > 0.0:
+        D = s_end[RIG + RD_SUM] / s_end[RIG + RD_W]
+        var_D = s_end[RIG + RD_VAR] / s_end[RIG + RD_W]
+    else:
+        D, var_D = _placed_distance(c, obs, q, diag)
+        pooled = 1.0
+        if not math.isfinite(D):
+            return 0, math.nan, pooled
     n = 0
     for j in range(obs.shape[0]):
         o = obs[j]
@@ -1501,7 +1561,7 @@ def rigid_replace_batch(s_end, c, obs, q, p_th, diag):
         diag[j, D_TIP_R], diag[j, D_TIP_R + 2] = r2x, r2z
         diag[j, D_RIGID] = 1.0
         n += 1
-    return n
+    return n, D, pooled
 
 
 @njit(cache=True)

@@ -154,6 +154,11 @@ class FusionSettings:
       (60: a pass; a tungsten reground or a new wire stick-out is learned again).
     * ``rigid_tip_min_frames`` — frames behind D before it places tips (5).
 
+    Offline (``process``), a pass whose electrode no frame saw places its tips with the
+    distance all its placed tips agree on (their weighted mean over the pass), so the tip
+    no longer jumps where the tracker's placement changes (arc on, arc off); its CTWD keeps
+    the placements' mean error (``summary.json`` ``rigid_tip.offline_distance_from``).
+
     Offline tip smoother (``process`` only; live shows the causal filter):
 
     * ``tip_smooth`` — 1: the batch output's tip, travel speed and CTWD come from a
