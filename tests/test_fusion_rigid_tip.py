@@ -226,6 +226,49 @@ def test_without_a_sighting_live_learns_nothing_and_offline_pools_the_placements
     assert e_speed < e_speed_off, (e_speed, e_speed_off)
 
 
+def _stated(run, d_m):
+    s = to_session(run)
+    s.rig.body_end_to_tip_m = d_m
+    return s
+
+
+def test_a_stated_distance_places_every_tip_live_and_offline_without_a_sighting():
+    """The same pass with no electrode sighting, and the distance measured on the torch
+    stated in weld.yaml (torch.body_end_to_tip_m): it places the tips from the first frame,
+    live as well as offline, and the CTWD is right all through; stated 1 mm long, the tip
+    sits 1 mm further along the axis (the CTWD ~1 mm short) — the statement is used as given."""
+    run = make_run(duration_s=12.0, seed=23)
+    run.observations = _with_body_end(run, np.random.default_rng(23), clear=(3.0, 4.0, 0.5), jitter_px=2.0)
+    windows = ((1.5, GLARE[0]), GLARE, (GLARE[1], 11.5))
+    for settings in (FusionSettings(tip_smooth=0.0), FusionSettings()):
+        res = pipeline.process(_stated(run, D_TRUE), observations=run.observations, settings=settings)
+        for w in windows:
+            assert _ctwd_error_mm(run, res.estimates, w) < 0.4, (settings.tip_smooth, w)
+        assert res.summary["rigid_tip"]["stated_distance_mm"] == pytest.approx(1000.0 * D_TRUE)
+    assert res.summary["rigid_tip"]["offline_distance_from"] == "stated"
+    assert res.summary["rigid_tip"]["offline_distance_mm"] == pytest.approx(1000.0 * D_TRUE)
+    long = pipeline.process(_stated(run, D_TRUE + 0.001), observations=run.observations).estimates
+    a = quat.rotate(run.q_WT, [0.0, 0.0, 1.0])
+    expect = 1000.0 * 0.001 * np.mean(np.abs(a[:, 2]))  # 1 mm along the axis, seen as height
+    for w in windows:
+        assert _ctwd_bias_mm(run, long, w) == pytest.approx(-expect, abs=0.3), w
+
+
+def test_frames_that_saw_the_electrode_outweigh_a_wrong_statement(glare_run):
+    """Measured tips (σ 0.5 px) all through the clear parts: a statement 2 mm off moves the
+    learned distance by well under 0.1 mm (it counts as one frame of σ 0.5 mm) and the CTWD
+    is as good as without it."""
+    run = glare_run
+    res = pipeline.process(_stated(run, D_TRUE + 0.002), observations=run.observations)
+    unstated = pipeline.process(to_session(run), observations=run.observations)
+    rt = res.summary["rigid_tip"]
+    assert rt["offline_distance_from"] == "electrode and stated"
+    assert unstated.summary["rigid_tip"]["offline_distance_from"] == "electrode"
+    assert rt["offline_distance_mm"] == pytest.approx(1000.0 * D_TRUE, abs=0.1)
+    e, e0 = _ctwd_error_mm(run, res.estimates, GLARE), _ctwd_error_mm(run, unstated.estimates, GLARE)
+    assert e < e0 + 0.05, (e, e0)
+
+
 def test_the_seen_electrodes_distance_also_places_later_body_end_tips():
     """Electrode-seen frames (exact) first, body-end frames (+3 px) from 2.5 s on: the
     glare and the later body-end frames are placed from the electrode's distance."""
@@ -282,3 +325,27 @@ def test_a_placed_tip_carries_its_own_error_not_the_shared_distances():
         assert sig == pytest.approx(want, rel=1e-12)
     # a distance known no better than the tracker's own placement (3 px / 0.3) places nothing
     assert np.isnan(_rigid_placement(c, o, *T, zc, *a, D, (10.0 * scale) ** 2, p_th)[0])
+
+
+def test_live_places_with_the_stated_distance_as_the_batch_does():
+    """The live processor builds its filter with weld.yaml's distance too: its settled rows'
+    CTWD are the causal batch's, and right in the glare without a sighting."""
+    run = make_run(duration_s=8.0, seed=26)
+    run.observations = _with_body_end(run, np.random.default_rng(26), clear=(3.0, 4.0, 0.5), jitter_px=2.0)
+    s = _stated(run, D_TRUE)
+    causal = FusionSettings(smooth_orientation=0, tip_smooth=0.0)
+    res = pipeline.process(s, observations=run.observations, settings=causal)
+    lp = pipeline.LiveProcessor(s.camera, s.rig, s.imu_sensor, settings=causal,
+                                time_offset_s=res.summary["time_offset_s"], t0_ns=s.t0_ns)
+    rows, j, obs = [], 0, run.observations
+    for k in range(len(s.imu.t)):
+        while j < len(obs) and obs[j][0] <= s.imu.t[k]:
+            lp.push_observation(*obs[j])
+            j += 1
+        lp.push_imu(s.imu.t[k], s.imu.gyr[k], s.imu.acc[k])
+        rows += lp.final_rows()
+    rows += lp.flush()
+    assert len(rows) == len(res.estimates)
+    live_ctwd = np.array([r["ctwd_mm"] for r in rows], float)
+    np.testing.assert_allclose(live_ctwd, res.estimates.ctwd_mm.to_numpy(), atol=1e-9, equal_nan=True)
+    assert _ctwd_error_mm(run, res.estimates, (GLARE[0], 7.5)) < 0.4

@@ -202,6 +202,16 @@ def test_mag_file_is_validated(tmp_path):
         ),
         (
             "weld.yaml",
+            "torch: {body_end_to_tip_m: 0}\n",
+            "weld.yaml: torch.body_end_to_tip_m: expected a positive number, got 0",
+        ),
+        (
+            "weld.yaml",
+            "torch: {length_m: 0.2, body_end_to_tip_m: 0.25}\n",
+            "weld.yaml: torch.body_end_to_tip_m: expected less than torch.length_m (0.2 m), got 0.25",
+        ),
+        (
+            "weld.yaml",
             "torch: {radius_m: -0.01}\n",
             "weld.yaml: torch.radius_m: expected a positive number",
         ),

@@ -73,6 +73,7 @@ def parts():
         marker=MarkerSpec(dictionary="DICT_5X5_100", id=3, size_m=0.0312345, T_TM=_rigid(rng)),
         welder="A. Welder",
         electrode=ElectrodeSpec(radius_m=0.00045, point_m=0.0, stickout_max_m=0.018),
+        body_end_to_tip_m=0.0412345678901234,
         extra={"station": {"booth": 4, "note": "left"}, "torch": {"model": "WP-17", "electrode": {"alloy": "ER70S-6"}}},
     )
     sensor = ImuSensor(
@@ -159,6 +160,7 @@ def _assert_same_session(s, P):
         "vision_mode",
         "welder",
         "electrode",
+        "body_end_to_tip_m",
         "extra",
     ):
         assert getattr(rig, key) == getattr(rr, key), key

@@ -225,3 +225,34 @@ def test_a_session_without_images_has_the_same_truth_and_imu(sim_session, tmp_pa
     assert not list((bare / "mav0" / "cam0").glob("data/*.png"))
     with pytest.raises(ConfigError, match="frames"):
         simulate("gtaw-side", seed=1, out=tmp_path / "bad", duration_s=3.0, frames="jpeg")
+
+
+def test_the_stated_body_end_to_tip_distance_is_what_the_camera_sees(sim_session):
+    """weld.yaml's torch.body_end_to_tip_m (what a welder measures on the torch: from the
+    front of its dark head to the tungsten's point) is the distance the fusion's rigid torch
+    learns where the electrode is seen: from the true tip along the true axis back to the ray
+    through the body's end the tracker finds.  GMAW states none (its contact tip is hidden)."""
+    from weldsense.fusion.kernels import rigid_distance
+    from weldsense.geometry import quaternion as quat
+    from weldsense.vision import track_session
+
+    path = sim_session("gtaw-side", seed=1, duration_s=3.0, camera_fps=5.0)
+    s = load_session(path)
+    stated = s.rig.body_end_to_tip_m
+    assert stated == pytest.approx(0.2 * s.rig.torch_length_m)
+    assert yaml.safe_load((path / "weld.yaml").read_text())["torch"]["body_end_to_tip_m"] == pytest.approx(stated)
+    lat = _truth(path)["camera"]["latency_s"]
+    C = s.camera.T_WC[:3, 3]
+    D = []
+    for o in track_session(s):
+        if o is None or o.diagnostics.get("body_end_ray_W") is None:
+            continue
+        tc = o.t - lat
+        q = quat.normalize(np.array([np.interp(tc, s.truth.t, s.truth.q[:, i]) for i in range(4)]))
+        p = np.array([np.interp(tc, s.truth.t, s.truth.p[:, i]) for i in range(3)])
+        D.append(rigid_distance(*(p - C), *quat.rotate(q, [0.0, 0.0, 1.0]), *o.diagnostics["body_end_ray_W"]))
+    assert len(D) >= 10
+    # within the fusion's stated σ (0.5 mm): the step is seen on the head's rim, not its axis
+    assert np.median(D) == pytest.approx(stated, abs=0.0005)
+    marker = load_session(sim_session("gmaw-marker", seed=1, **FAST.get("gmaw-marker", dict(duration_s=3.0, camera_fps=5.0))))
+    assert marker.rig.body_end_to_tip_m is None

@@ -100,6 +100,7 @@ def _geometry(session, R_TS, t_TS, use_marker) -> Geometry:
         torch_length_m=float(session.rig.torch_length_m),
         camera=session.camera,
         marker=use_marker,
+        body_end_to_tip_m=getattr(session.rig, "body_end_to_tip_m", None),
     )
 
 
@@ -259,20 +260,33 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
             st = est.get_state()
             placed = fo.frame_diag[:, L.D_RIGID] == 1.0
             used = np.isfinite(fo.frame_diag[:, L.D_TIP_Z])
+            stated = est.geometry.body_end_to_tip_m
             summary["rigid_tip"] = {
                 # the distance from the body's end to the tip learned from frames whose electrode
-                # was seen (None: never seen), and how many tip measurements it placed
+                # was seen (None: never seen), the one stated in weld.yaml, and how many tip
+                # measurements they placed
                 "distance_mm": float(1000.0 * st[L.RIG + L.RD_SUM] / st[L.RIG + L.RD_W]) if st[L.RIG + L.RD_W] > 0 else None,
+                "stated_distance_mm": float(1000.0 * stated) if stated is not None else None,
                 "frames_placed": int(placed.sum()),
                 "placed_fraction_of_tip_updates": float((placed & used).sum() / max(1, used.sum())),
             }
             if "rigid_tip_replaced" in summary:
                 # offline: the distance the whole pass placed its tips with, and where it came
-                # from ("electrode": frames that saw it; "placements": no such frames, the
-                # distance every placed tip agrees on — its error is theirs, on average)
+                # from ("electrode": frames that saw it; "stated": weld.yaml's; "placements":
+                # neither, the distance every placed tip agrees on — its error is theirs)
+                seen = st[L.RIG + L.RD_N] >= settings.rigid_tip_min_frames and st[L.RIG + L.RD_W] > 0
+                src = None
+                if np.isfinite(d_rigid):
+                    src = "placements" if pooled else " and ".join(
+                        x for x, on in (("electrode", seen), ("stated", stated is not None)) if on)
                 summary["rigid_tip"]["offline_distance_mm"] = float(1000.0 * d_rigid) if np.isfinite(d_rigid) else None
-                summary["rigid_tip"]["offline_distance_from"] = (
-                    None if not np.isfinite(d_rigid) else ("placements" if pooled else "electrode"))
+                summary["rigid_tip"]["offline_distance_from"] = src
+                if src == "placements":
+                    log.warning(
+                        "%s: the electrode was never seen; the tip height (CTWD) keeps the error of the tracker's "
+                        "placements under the arc (a few mm). State torch.body_end_to_tip_m in weld.yaml: measured "
+                        "on the torch, or summary.json rigid_tip.distance_mm of a pass that saw it",
+                        session.path)
         summary["gyro_bias_rad_s"] = bias_S[-1].tolist()
         summary["gyro_bias_deg_s"] = np.degrees(bias_S[-1]).tolist()
         summary["vision_frames_used"] = fo.n_vision_used
@@ -594,6 +608,7 @@ class LiveProcessor:
         self.use_vision = "vision" in self.sensors and camera is not None
         T = getattr(imu_sensor, "T_BS", None) if imu_sensor is not None else None
         self.Lt = float(getattr(rig, "torch_length_m", 0.2))
+        self.body_end_to_tip_m = getattr(rig, "body_end_to_tip_m", None)
         if T is not None:
             T = np.asarray(T, float)
             self.R_TS, self.t_TS = T[:3, :3].copy(), T[:3, 3].copy()
@@ -651,7 +666,8 @@ class LiveProcessor:
         self._latest: dict = {}
 
     def _build_estimator(self) -> None:
-        geo = Geometry(R_TS=self.R_TS, t_TS=self.t_TS, torch_length_m=self.Lt, camera=self.camera, marker=self.marker)
+        geo = Geometry(R_TS=self.R_TS, t_TS=self.t_TS, torch_length_m=self.Lt, camera=self.camera, marker=self.marker,
+                       body_end_to_tip_m=self.body_end_to_tip_m)
         self.geometry = geo
         self.estimator = FusionEstimator(self.settings, geo, use_vision=self.use_vision)
         self.c = self.estimator.c
@@ -943,7 +959,8 @@ class LiveProcessor:
             R_TS, mounting_source = self._mounting(t, gyr, acc, frames, to.offset_s) or (R_TS, mounting_source)
         cc_ok = to.quality >= 0.3
         if span >= self.refine_after_s and refined is None:
-            geo = Geometry(R_TS=R_TS, t_TS=self.t_TS, torch_length_m=self.Lt, camera=self.camera, marker=self.marker)
+            geo = Geometry(R_TS=R_TS, t_TS=self.t_TS, torch_length_m=self.Lt, camera=self.camera, marker=self.marker,
+                           body_end_to_tip_m=self.body_end_to_tip_m)
             tau_f, curve = refine_time_offset_filter(
                 lambda: FusionEstimator(self.settings, geo, use_vision=True), t, gyr, acc, frames, 0.0, max_off,
                 segment_s=self.refine_after_s,

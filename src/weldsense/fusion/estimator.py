@@ -27,7 +27,9 @@ class Geometry:
     """What the estimator needs to know about the rig.
 
     R_TS: mounting rotation (S -> T); t_TS: IMU position in T (m); torch_length_m:
-    tip to tail; camera: a CameraModel with T_WC, or None; marker: vision gives poses.
+    tip to tail; camera: a CameraModel with T_WC, or None; marker: vision gives poses;
+    body_end_to_tip_m: the distance along the axis from the front of the torch's dark
+    body to the tip, as measured on the torch (None: learned from the frames only).
     """
 
     R_TS: np.ndarray = field(default_factory=lambda: np.eye(3))
@@ -35,6 +37,7 @@ class Geometry:
     torch_length_m: float = 0.20
     camera: object | None = None
     marker: bool = False
+    body_end_to_tip_m: float | None = None  # weld.yaml torch.body_end_to_tip_m (the rigid tip's stated distance)
 
 
 def pack_coefficients(settings: FusionSettings, geometry: Geometry, use_vision: bool = True) -> np.ndarray:
@@ -74,6 +77,9 @@ def pack_coefficients(settings: FusionSettings, geometry: Geometry, use_vision: 
     c[L.C_RIGID] = 1.0 if s.rigid_tip else 0.0
     c[L.C_RIGID_TAU] = max(s.rigid_tip_memory_s, 1e-3)
     c[L.C_RIGID_MIN_N] = s.rigid_tip_min_frames
+    d0 = geometry.body_end_to_tip_m
+    c[L.C_RIGID_D0] = float(d0) if d0 is not None and d0 > 0 else np.nan
+    c[L.C_RIGID_D0_VAR] = max(s.rigid_tip_stated_sigma_m, 1e-6) ** 2
     c[L.C_TIP_HOLD] = s.tip_hold_s
     c[L.C_TIP_COAST_MAX] = s.tip_coast_max_s
     c[L.C_HEADING_SCAN] = 1.0 if s.heading_scan else 0.0

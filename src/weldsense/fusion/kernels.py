@@ -141,6 +141,8 @@ from .layout import (
     C_REST_GYR,
     C_REST_TAU,
     C_RIGID,
+    C_RIGID_D0,
+    C_RIGID_D0_VAR,
     C_RIGID_MIN_N,
     C_RIGID_TAU,
     C_T_CW,
@@ -1371,6 +1373,30 @@ def _rigid_learn(s, t, D, var, tau):
 
 
 @njit(cache=True)
+def rigid_estimate(s, c):
+    r"""The rigid torch's distance D̂ and its σ̂² (m, m²) from the sums at RIG and the
+    distance stated for the torch (C_RIGID_D0, variance σ₀² = C_RIGID_D0_VAR), which
+    counts as one frame of weight w₀ = 1/σ₀²:
+
+        D̂ = (w₀ D₀ + Σw D) / (w₀ + Σw),   σ̂² = (w₀ σ₀² + Σw σ²) / (w₀ + Σw)
+
+    NaNs when neither is there: no stated distance and fewer than C_RIGID_MIN_N measured
+    frames behind the sums.
+    """
+    sw, swd, swv = 0.0, 0.0, 0.0
+    if s[RIG + RD_N] >= c[C_RIGID_MIN_N] and s[RIG + RD_W] > 0.0:
+        sw, swd, swv = s[RIG + RD_W], s[RIG + RD_SUM], s[RIG + RD_VAR]
+    elif not math.isfinite(c[C_RIGID_D0]):
+        return math.nan, math.nan
+    if math.isfinite(c[C_RIGID_D0]):
+        w0 = 1.0 / c[C_RIGID_D0_VAR]
+        sw += w0
+        swd += w0 * c[C_RIGID_D0]
+        swv += 1.0  # w₀ σ₀²
+    return swd / sw, swv / sw
+
+
+@njit(cache=True)
 def _tip_measured(o):
     """The frame's tip is its own measured electrode end (the tracker's O_TMEAS; without it,
     tip quality >= 0.6)."""
@@ -1394,14 +1420,15 @@ def _rigid_tip(s, c, o, z0, z1, z2, zc):
         D̂ = Σw D / Σw,   σ̂² = Σw σ² / Σw
 
     (σ̂ is a typical measured tip's σ, not divided by n: their errors share the electrode
-    end's bias).  A frame whose tip the tracker only placed (the arc's glare hides the
+    end's bias; a distance stated for the torch joins them as one more frame, see
+    :func:`rigid_estimate`).  A frame whose tip the tracker only placed (the arc's glare hides the
     electrode, only the cup's end is seen, or its own track's distance placed it) gets
     T = :func:`rigid_place` with
 
         σ_T² = σ̂² + (σ_e Z_C / f_x)² + D̂² σ_θ²
 
     (σ_θ² the larger attitude variance about the axes across the torch: a tilt δθ moves
-    the tip by D̂ δθ) — if at least C_RIGID_MIN_N frames are behind D̂, σ_T is below the
+    the tip by D̂ δθ) — if at least C_RIGID_MIN_N frames or a stated distance are behind D̂, σ_T is below the
     placed tip's own (σ_px / quality, as the filter would weigh it), and the two agree
     along the axis within 3 σ of their difference (else the body's end is not what it
     was).  Tips placed on the body's end alone (the stick-out placed mid-way) teach the
@@ -1436,10 +1463,10 @@ def _rigid_tip(s, c, o, z0, z1, z2, zc):
         if math.isfinite(D) and D > 0.0:
             _rigid_learn(s, o[O_T], D, (sp * sp + se * se) * scale * scale, c[C_RIGID_TAU])
         return nan, nan, nan, nan
-    if s[RIG + RD_N] < c[C_RIGID_MIN_N] or not s[RIG + RD_W] > 0.0:
+    D, var_D = rigid_estimate(s, c)
+    if not math.isfinite(D):
         return nan, nan, nan, nan
-    return _rigid_placement(c, o, z0, z1, z2, zc, a0, a1, a2, s[RIG + RD_SUM] / s[RIG + RD_W],
-                            s[RIG + RD_VAR] / s[RIG + RD_W], max(s[PA], s[PA + NE + 1]))
+    return _rigid_placement(c, o, z0, z1, z2, zc, a0, a1, a2, D, var_D, max(s[PA], s[PA + NE + 1]))
 
 
 @njit(cache=True)
@@ -1525,17 +1552,15 @@ def rigid_replace_batch(s_end, c, obs, q, p_th, diag):
     (M,) are the filter's attitude and tilt variance at each frame; ``diag`` (M, N_DIAG)
     is updated in place: D_TIP_Z / D_TIP_R of x and z (what the smoother reads) and
     D_RIGID.  Only frames whose tip the filter accepted (D_TIP_Z finite) are touched.
-    Without C_RIGID_MIN_N measured frames behind D̂ the distance is the one every placement
-    of the pass agrees on (:func:`_placed_distance`).  Returns (frames placed, D̂ in m or
+    D̂ is :func:`rigid_estimate`'s (the measured frames and the stated distance); with
+    neither, the one every placement of the pass agrees on (:func:`_placed_distance`).  Returns (frames placed, D̂ in m or
     NaN, 1.0 when D̂ came from placed tips, else 0.0).
     """
     if c[C_RIGID] == 0.0:
         return 0, math.nan, 0.0
     pooled = 0.0
-    if s_end[RIG + RD_N] >= c[C_RIGID_MIN_N] and s_end[RIG + RD_W] > 0.0:
-        D = s_end[RIG + RD_SUM] / s_end[RIG + RD_W]
-        var_D = s_end[RIG + RD_VAR] / s_end[RIG + RD_W]
-    else:
+    D, var_D = rigid_estimate(s_end, c)
+    if not math.isfinite(D):
         D, var_D = _placed_distance(c, obs, q, diag)
         pooled = 1.0
         if not math.isfinite(D):

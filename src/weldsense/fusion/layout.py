@@ -118,7 +118,9 @@ C_RIGID_MIN_N = 80  # frames behind the learned distance before it places tips
 C_CAM_C = 81  # 3: camera centre in W, m
 C_AXIS_PLANE = 84  # 1: a silhouette's axis is measured by its plane through the camera centre (O_PLANE), 0: by the angle
 C_TIP_COAST_MAX = 85  # s, a tip coasting this long without a vision tip is not output (NaN); 0: always output
-N_COEF = 86
+C_RIGID_D0 = 86  # m, the body-end-to-tip distance stated in weld.yaml (torch.body_end_to_tip_m), NaN: none
+C_RIGID_D0_VAR = 87  # m², its variance (settings.rigid_tip_stated_sigma_m²)
+N_COEF = 88
 
 # ---- vision observation rows (batch input) ------------------------------------------
 O_T = 0  # capture time on the IMU clock (stamp − time offset), s

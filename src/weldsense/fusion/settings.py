@@ -153,6 +153,11 @@ class FusionSettings:
     * ``rigid_tip_memory_s`` — time constant over which learned frames are forgotten, s
       (60: a pass; a tungsten reground or a new wire stick-out is learned again).
     * ``rigid_tip_min_frames`` — frames behind D before it places tips (5).
+    * ``rigid_tip_stated_sigma_m`` — std of a distance stated in weld.yaml
+      (``torch.body_end_to_tip_m``: measured on the torch, from the front of its dark
+      body — the head, where a ceramic cup starts — to the electrode's tip), m (0.0005).
+      It counts as one frame of that σ beside the frames that saw the electrode, and
+      places tips from the first frame on; without a sighting it is the only distance.
 
     Offline (``process``), a pass whose electrode no frame saw places its tips with the
     distance all its placed tips agree on (their weighted mean over the pass), so the tip
@@ -254,6 +259,7 @@ class FusionSettings:
     rigid_tip: float = 1.0
     rigid_tip_memory_s: float = 60.0
     rigid_tip_min_frames: float = 5.0
+    rigid_tip_stated_sigma_m: float = 0.0005
     tip_max_sigma_px: float = 12.0
     tip_smooth: float = 1.0
     smooth_orientation: float = 1.0

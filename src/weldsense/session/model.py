@@ -99,6 +99,9 @@ class Rig:
     marker: MarkerSpec | None = None
     welder: str | None = None
     electrode: ElectrodeSpec | None = None  # torch.electrode, None: the process's usual one
+    # torch.body_end_to_tip_m: measured on the torch, along its axis from the front of its dark
+    # body (the head, where a ceramic cup starts) to the electrode's tip; None: not stated
+    body_end_to_tip_m: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)  # keys not listed in DESIGN.md §4
 
 

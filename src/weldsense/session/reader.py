@@ -117,7 +117,11 @@ def read_rig(root: Path) -> Rig:
         )
         if electrode.point_m is not None and electrode.point_m < 0:
             raise SessionError(f"{rel}: {pe}point_m: expected a number >= 0 (0 = blunt), got {el['point_m']!r}")
-    torch_extra = {k: v for k, v in torch.items() if k not in ("length_m", "radius_m", "electrode")}
+    body_end_to_tip = Y.number(torch, "body_end_to_tip_m", rel, prefix="torch.", positive=True)
+    if body_end_to_tip is not None and body_end_to_tip >= length:
+        raise SessionError(f"{rel}: torch.body_end_to_tip_m: expected less than torch.length_m ({length} m), "
+                           f"got {body_end_to_tip}")
+    torch_extra = {k: v for k, v in torch.items() if k not in ("length_m", "radius_m", "electrode", "body_end_to_tip_m")}
     el_extra = {k: v for k, v in (el or {}).items() if k not in ("radius_m", "point_m", "stickout_max_m")}
     if el_extra:
         torch_extra["electrode"] = el_extra
@@ -164,6 +168,7 @@ def read_rig(root: Path) -> Rig:
         marker=marker,
         welder=welder,
         electrode=electrode,
+        body_end_to_tip_m=body_end_to_tip,
         extra=extra,
     )
 

@@ -101,6 +101,8 @@ def rig_yaml_dict(rig: Rig) -> dict:
     torch_extra = dict(extra.pop("torch", None) or {})
     el_extra = dict(torch_extra.pop("electrode", None) or {})
     torch.update(torch_extra)
+    if getattr(rig, "body_end_to_tip_m", None) is not None:
+        torch["body_end_to_tip_m"] = float(rig.body_end_to_tip_m)
     el = getattr(rig, "electrode", None)
     if el is not None:
         el_extra.update({k: float(v) for k, v in (("radius_m", el.radius_m), ("point_m", el.point_m),

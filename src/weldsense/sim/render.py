@@ -56,6 +56,17 @@ def electrode_of(process: str) -> tuple[float, float]:
     return (WIRE_RADIUS, 0.0) if process == "GMAW" else (TUNGSTEN_RADIUS, TUNGSTEN_POINT)
 
 
+def body_end_to_tip(process: str, length: float) -> float | None:
+    """Distance (m) along the axis from the front of the drawn torch's dark body to its tip,
+    as a welder would measure it for weld.yaml ``torch.body_end_to_tip_m``: GTAW, from the
+    head's front (where the light alumina cup starts) to the tungsten's point.  None for GMAW
+    (its contact tip sits inside the nozzle, out of a ruler's and the camera's reach)."""
+    if process == "GMAW":
+        return None
+    head = [s for s in torch_sections(process, length, 0.01, 0.0) if s.albedo[0] < 60]
+    return -head[-1].z1
+
+
 def torch_sections(process: str, length: float, radius: float, ctwd: float):
     """The torch's profile, tip at z = 0, tail at z = -length (GTAW: tungsten + ceramic cup)."""
     L, R = length, radius

@@ -64,7 +64,7 @@ def simulate(scenario: str | Scenario = "gtaw-side", seed: int = 0, out=Path("se
 
 
 def make_rig(scn: Scenario, marker: MarkerSpec | None = None) -> Rig:
-    from .render import electrode_of
+    from .render import body_end_to_tip, electrode_of
 
     mode = scn.vision_mode if scn.vision_mode in ("silhouette", "marker") else "silhouette"
     return Rig(
@@ -75,6 +75,7 @@ def make_rig(scn: Scenario, marker: MarkerSpec | None = None) -> Rig:
         vision_mode=mode,
         marker=marker,
         electrode=ElectrodeSpec(*electrode_of(scn.process)),
+        body_end_to_tip_m=body_end_to_tip(scn.process, float(scn.torch_length_m)),
         extra={"simulator": {"scenario": scn.name}},
     )
 
