@@ -99,15 +99,18 @@ def test_fused_accuracy_with_an_ideal_tracker(sim_session, scenario, seed):
     assert e["travel"] < 0.5 * imu["travel"], (e, imu)
 
 
-@pytest.mark.parametrize("scenario,seed", [("gtaw-side", 2), ("dropouts", 2)])
+@pytest.mark.parametrize("scenario,seed", [("gtaw-side", 2), ("dropouts", 2), ("gtaw-side", 4)])
 def test_fused_accuracy_with_the_real_tracker(tracked, scenario, seed):
     """The product as a user runs it: the silhouette tracker's own observations of a 20 s
     pass (approach, arc, lift-off).  Under the arc's glare the tip comes from the rigid
     torch (fusion.kernels._rigid_tip); vision alone has only the glare's placement.
-    Reached: gtaw-side seed 2 travel / work 0.067 / 0.097°, speed 0.14 mm/s, CTWD 0.33 mm;
-    dropouts seed 2 (a 2 s occlusion, flash, smoke) 0.096 / 0.095°, 0.15 mm/s, 0.36 mm.  The
+    Reached: gtaw-side seed 2 travel / work 0.064 / 0.099°, speed 0.14 mm/s, CTWD 0.32 mm;
+    dropouts seed 2 (a 2 s occlusion, flash, smoke) 0.093 / 0.090°, 0.15 mm/s, 0.36 mm.  The
     IMU alone (its heading assumed along the seam at the start) holds 0.166 / 0.291° and 0.231 / 0.328°
-    on these passes, the camera alone 0.19 / 2.4° and 0.21 / 3.2°."""
+    on these passes, the camera alone 0.19 / 2.4° and 0.21 / 3.2°.  On gtaw-side seed 4 no
+    frame resolves the electrode against the plate: the tip is carried from the body's end
+    with the distance weld.yaml states for the torch (torch.body_end_to_tip_m), 0.032 / 0.52°,
+    0.27 mm/s, 0.34 mm (camera alone 2.9° work, 1.08 mm/s, 2.6 mm; IMU alone 4.5° work)."""
     ctwd_mm = 0.5
     path, obs = tracked(scenario, seed=seed, duration_s=20.0)
     s = load_session(path)
@@ -122,6 +125,24 @@ def test_fused_accuracy_with_the_real_tracker(tracked, scenario, seed):
     for k in ("travel", "work"):
         assert e[k] <= 0.5 * min(v[k], i[k]), (k, e, v, i)
     assert e["speed"] <= 0.5 * v["speed"] and e["ctwd"] <= 0.5 * v["ctwd"], (e, v)
+
+
+def test_without_a_sighting_the_stated_distance_is_what_holds_the_ctwd(tracked, caplog):
+    """gtaw-side seed 4 with weld.yaml's torch.body_end_to_tip_m removed: nothing but the
+    tracker's placements under the glare gives the body-end-to-tip distance, so the CTWD
+    keeps their error, and the pass says so (summary and a warning)."""
+    path, obs = tracked("gtaw-side", seed=4, duration_s=20.0)
+    s = load_session(path)
+    obs = [o for o in obs if o is not None]
+    stated = pipeline.process(s, observations=obs)
+    assert stated.summary["rigid_tip"]["offline_distance_from"] == "stated"
+    s.rig.body_end_to_tip_m = None
+    with caplog.at_level("WARNING"):
+        res = pipeline.process(s, observations=obs)
+    assert res.summary["rigid_tip"]["offline_distance_from"] == "placements"
+    assert "electrode was never seen" in caplog.text and "torch.body_end_to_tip_m" in caplog.text
+    e, e_st = _truth_errors(s, res.estimates), _truth_errors(s, stated.estimates)
+    assert e["ctwd"] > 2.0 * e_st["ctwd"] and e["ctwd"] > 0.5, (e, e_st)
 
 
 def test_live_processor_matches_batch(side):
