@@ -70,3 +70,32 @@ def test_a_camera_lost_for_good_leaves_the_tip_unknown_not_guessed(sim_session):
     old = pipeline.process(s, observations=obs, settings=FusionSettings(tip_coast_max_s=0.0)).estimates
     assert np.isfinite(old.ctwd_mm[gone]).all()
     np.testing.assert_array_equal(old.ctwd_mm[kept].to_numpy(), df.ctwd_mm[kept].to_numpy())
+
+
+def test_a_long_gap_is_bridged_from_both_ends_not_coasted(sim_session):
+    """Vision lost for 4 s mid-pass (frames stamped 4.5-8.5 s, gtaw-side): offline, the smoother bridges the gap from
+    the tips at both of its ends, where the causal filter coasts on the velocity it had at
+    the start; the output still ends ``tip_coast_max_s`` (3 s) into the gap either way."""
+    from weldsense.fusion import FusionSettings
+
+    s = load_session(sim_session("gtaw-side", seed=1, duration_s=12.0, frames="none"))
+    obs = [(t, o) for t, o in observations_from_sim_truth(s, seed=1) if not 4.5 <= t < 8.5]
+    t_last = max(t for t, o in obs if o is not None and t < 4.5)
+    bridged = pipeline.process(s, observations=obs).estimates
+    coasted = pipeline.process(s, observations=obs, settings=FusionSettings(tip_smooth_max_gap_s=3.0)).estimates
+    tt = (bridged.t_ns.to_numpy() - s.t0_ns) * 1e-9
+    px = 1000.0 * np.interp(tt, s.truth.t, s.truth.p[:, 0])
+    sp = np.interp(tt, s.truth.t, 1000.0 * Q.travel_speed(s.truth.t, s.truth.p[:, 0]))
+    inside = (tt > t_last + 0.2) & (tt < t_last + 2.8)
+    gone = (tt > t_last + 3.05) & (tt < 8.3)
+    for df in (bridged, coasted):
+        assert df.tip_x_mm[gone].isna().all() and np.isfinite(df.tip_x_mm[inside]).all()
+
+    def rms(e):
+        return float(np.sqrt(np.mean(np.square(e[inside]))))
+
+    e_b, e_c = rms(bridged.tip_x_mm.to_numpy() - px), rms(coasted.tip_x_mm.to_numpy() - px)
+    s_b, s_c = rms(bridged.travel_speed_mm_s.to_numpy() - sp), rms(coasted.travel_speed_mm_s.to_numpy() - sp)
+    # (seeds 1-5: tip x 0.16-0.42 mm bridged against 0.85-2.6 coasted, speed 0.13-0.32
+    # against 0.44-1.37 mm/s; seed 1 the closest)
+    assert e_b < 0.7 * e_c and s_b < 0.8 * s_c, (e_b, e_c, s_b, s_c)
