@@ -254,18 +254,39 @@ def test_a_stated_distance_places_every_tip_live_and_offline_without_a_sighting(
         assert _ctwd_bias_mm(run, long, w) == pytest.approx(-expect, abs=0.3), w
 
 
-def test_frames_that_saw_the_electrode_outweigh_a_wrong_statement(glare_run):
-    """Measured tips (σ 0.5 px) all through the clear parts: a statement 2 mm off moves the
-    learned distance by well under 0.1 mm (it counts as one frame of σ 0.5 mm) and the CTWD
-    is as good as without it."""
+def test_a_statement_is_combined_with_the_sightings_or_dropped_when_they_disagree(glare_run, caplog):
+    """Measured tips (σ 0.5 px, ≈ 0.3 mm at the tip) all through the clear parts.  Their
+    errors share the electrode end's bias, so together they weigh as one such frame against
+    the statement's σ 0.5 mm: a statement 0.3 mm long moves the distance by the two's
+    variance ratio, one 2 mm off (over 3 σ of their difference) is dropped, with a warning,
+    and the CTWD is then as good as without it."""
+    from weldsense.fusion.estimator import pack_coefficients
+
     run = glare_run
-    res = pipeline.process(_stated(run, D_TRUE + 0.002), observations=run.observations)
     unstated = pipeline.process(to_session(run), observations=run.observations)
-    rt = res.summary["rigid_tip"]
-    assert rt["offline_distance_from"] == "electrode and stated"
     assert unstated.summary["rigid_tip"]["offline_distance_from"] == "electrode"
-    assert rt["offline_distance_mm"] == pytest.approx(1000.0 * D_TRUE, abs=0.1)
-    e, e0 = _ctwd_error_mm(run, res.estimates, GLARE), _ctwd_error_mm(run, unstated.estimates, GLARE)
+    assert unstated.summary["rigid_tip"]["stated_distance_used"] is None
+    d_s = unstated.summary["rigid_tip"]["offline_distance_mm"]
+    near = pipeline.process(_stated(run, D_TRUE + 0.0003), observations=run.observations)
+    rt = near.summary["rigid_tip"]
+    assert rt["offline_distance_from"] == "electrode and stated" and rt["stated_distance_used"] is True
+    # the combination by variances (v_s a typical sighting's, from the causal filter's sums)
+    geo = Geometry(R_TS=run.R_TS, t_TS=run.t_TS, torch_length_m=run.torch_length_m, camera=run.camera)
+    est = FusionEstimator(FusionSettings(), geo)
+    est.run(run.t, run.gyr, run.acc, observations_to_rows(run.observations, near.summary["time_offset_s"]))
+    st = est.get_state()
+    v_s = st[L.RIG + L.RD_VAR] / st[L.RIG + L.RD_W]
+    v_0 = pack_coefficients(FusionSettings(), geo)[L.C_RIGID_D0_VAR]
+    expect = (d_s / v_s + 1000.0 * (D_TRUE + 0.0003) / v_0) / (1.0 / v_s + 1.0 / v_0)
+    assert rt["offline_distance_mm"] == pytest.approx(expect, abs=0.02)
+    assert d_s < rt["offline_distance_mm"] < 1000.0 * (D_TRUE + 0.0003)
+    with caplog.at_level("WARNING"):
+        far = pipeline.process(_stated(run, D_TRUE + 0.002), observations=run.observations)
+    rt = far.summary["rigid_tip"]
+    assert rt["offline_distance_from"] == "electrode" and rt["stated_distance_used"] is False
+    assert "disagrees" in caplog.text and "torch.body_end_to_tip_m" in caplog.text
+    assert rt["offline_distance_mm"] == pytest.approx(d_s, abs=1e-9)
+    e, e0 = _ctwd_error_mm(run, far.estimates, GLARE), _ctwd_error_mm(run, unstated.estimates, GLARE)
     assert e < e0 + 0.05, (e, e0)
 
 

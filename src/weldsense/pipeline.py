@@ -275,10 +275,21 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
                 # from ("electrode": frames that saw it; "stated": weld.yaml's; "placements":
                 # neither, the distance every placed tip agrees on — its error is theirs)
                 seen = st[L.RIG + L.RD_N] >= settings.rigid_tip_min_frames and st[L.RIG + L.RD_W] > 0
+                used_stated = stated is not None
+                if seen and stated is not None:
+                    # kernels.rigid_estimate: the statement is dropped where the sightings disagree
+                    d_s, v_s = st[L.RIG + L.RD_SUM] / st[L.RIG + L.RD_W], st[L.RIG + L.RD_VAR] / st[L.RIG + L.RD_W]
+                    used_stated = (d_s - stated) ** 2 <= 9.0 * (v_s + est.c[L.C_RIGID_D0_VAR])
+                    if not used_stated:
+                        log.warning(
+                            "%s: weld.yaml's torch.body_end_to_tip_m (%.1f mm) disagrees with the %.1f mm the "
+                            "electrode's sightings give (by more than 3 σ): the sightings' distance is used",
+                            session.path, 1000.0 * stated, 1000.0 * d_s)
+                summary["rigid_tip"]["stated_distance_used"] = bool(used_stated) if stated is not None else None
                 src = None
                 if np.isfinite(d_rigid):
                     src = "placements" if pooled else " and ".join(
-                        x for x, on in (("electrode", seen), ("stated", stated is not None)) if on)
+                        x for x, on in (("electrode", seen), ("stated", used_stated)) if on)
                 summary["rigid_tip"]["offline_distance_mm"] = float(1000.0 * d_rigid) if np.isfinite(d_rigid) else None
                 summary["rigid_tip"]["offline_distance_from"] = src
                 if src == "placements":

@@ -1374,26 +1374,31 @@ def _rigid_learn(s, t, D, var, tau):
 
 @njit(cache=True)
 def rigid_estimate(s, c):
-    r"""The rigid torch's distance D̂ and its σ̂² (m, m²) from the sums at RIG and the
-    distance stated for the torch (C_RIGID_D0, variance σ₀² = C_RIGID_D0_VAR), which
-    counts as one frame of weight w₀ = 1/σ₀²:
+    r"""The rigid torch's distance D̂ and its σ̂² (m, m²) from the sums at RIG (the frames
+    that saw the electrode: D_s = Σw D / Σw, σ_s² = Σw σ² / Σw) and the distance stated for
+    the torch (D₀ = C_RIGID_D0, σ₀² = C_RIGID_D0_VAR).  The sightings' errors share the
+    electrode end's bias, so together they are worth one frame of σ_s, not n of them; the
+    two estimates combine by their variances,
 
-        D̂ = (w₀ D₀ + Σw D) / (w₀ + Σw),   σ̂² = (w₀ σ₀² + Σw σ²) / (w₀ + Σw)
+        D̂ = (D_s / σ_s² + D₀ / σ₀²) / (1 / σ_s² + 1 / σ₀²),   σ̂² = 1 / (1 / σ_s² + 1 / σ₀²)
 
-    NaNs when neither is there: no stated distance and fewer than C_RIGID_MIN_N measured
-    frames behind the sums.
+    unless they disagree by more than 3 √(σ_s² + σ₀²): then the statement is not what the
+    camera sees (another torch, a new stick-out) and D_s alone is used.  With fewer than
+    C_RIGID_MIN_N sightings D₀ alone; NaNs without either.
     """
-    sw, swd, swv = 0.0, 0.0, 0.0
-    if s[RIG + RD_N] >= c[C_RIGID_MIN_N] and s[RIG + RD_W] > 0.0:
-        sw, swd, swv = s[RIG + RD_W], s[RIG + RD_SUM], s[RIG + RD_VAR]
-    elif not math.isfinite(c[C_RIGID_D0]):
-        return math.nan, math.nan
-    if math.isfinite(c[C_RIGID_D0]):
-        w0 = 1.0 / c[C_RIGID_D0_VAR]
-        sw += w0
-        swd += w0 * c[C_RIGID_D0]
-        swv += 1.0  # w₀ σ₀²
-    return swd / sw, swv / sw
+    have_s = s[RIG + RD_N] >= c[C_RIGID_MIN_N] and s[RIG + RD_W] > 0.0
+    have_0 = math.isfinite(c[C_RIGID_D0])
+    if not have_0:
+        if not have_s:
+            return math.nan, math.nan
+        return s[RIG + RD_SUM] / s[RIG + RD_W], s[RIG + RD_VAR] / s[RIG + RD_W]
+    d0, v0 = c[C_RIGID_D0], c[C_RIGID_D0_VAR]
+    if not have_s:
+        return d0, v0
+    ds, vs = s[RIG + RD_SUM] / s[RIG + RD_W], s[RIG + RD_VAR] / s[RIG + RD_W]
+    if (ds - d0) ** 2 > 9.0 * (vs + v0):
+        return ds, vs
+    return (ds / vs + d0 / v0) / (1.0 / vs + 1.0 / v0), 1.0 / (1.0 / vs + 1.0 / v0)
 
 
 @njit(cache=True)
@@ -1420,8 +1425,7 @@ def _rigid_tip(s, c, o, z0, z1, z2, zc):
         D̂ = Σw D / Σw,   σ̂² = Σw σ² / Σw
 
     (σ̂ is a typical measured tip's σ, not divided by n: their errors share the electrode
-    end's bias; a distance stated for the torch joins them as one more frame, see
-    :func:`rigid_estimate`).  A frame whose tip the tracker only placed (the arc's glare hides the
+    end's bias; a distance stated for the torch is combined with them by :func:`rigid_estimate`).  A frame whose tip the tracker only placed (the arc's glare hides the
     electrode, only the cup's end is seen, or its own track's distance placed it) gets
     T = :func:`rigid_place` with
 

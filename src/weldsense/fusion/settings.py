@@ -156,8 +156,10 @@ class FusionSettings:
     * ``rigid_tip_stated_sigma_m`` — std of a distance stated in weld.yaml
       (``torch.body_end_to_tip_m``: measured on the torch, from the front of its dark
       body — the head, where a ceramic cup starts — to the electrode's tip), m (0.0005).
-      It counts as one frame of that σ beside the frames that saw the electrode, and
-      places tips from the first frame on; without a sighting it is the only distance.
+      It places tips from the first frame on; once frames see the electrode it is
+      combined with their distance by the two's variances (theirs a typical sighting's:
+      their errors share the electrode end's bias), and dropped where the two disagree by
+      more than 3 σ of their difference (``kernels.rigid_estimate``).
 
     Offline (``process``), a pass whose electrode no frame saw places its tips with the
     distance all its placed tips agree on (their weighted mean over the pass), so the tip
