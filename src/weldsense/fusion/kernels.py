@@ -1499,6 +1499,16 @@ def _rigid_placement(c, o, z0, z1, z2, zc, a0, a1, a2, D, var_D, p_th):
 
 
 @njit(cache=True)
+def _rigid_candidate(o, d):
+    """A silhouette frame with the body's end whose tip the causal filter accepted (its
+    diagnostics row ``d`` has D_TIP_Z), with a usable tip σ and quality."""
+    if o[O_KIND] != 1.0 or not math.isfinite(o[O_END]) or not math.isfinite(d[D_TIP_Z]):
+        return False
+    sp, tq = o[O_TSIG], o[O_TQ]
+    return math.isfinite(sp) and sp > 0.0 and math.isfinite(tq) and tq > 0.0
+
+
+@njit(cache=True)
 def _placed_distance(c, obs, q, diag):
     r"""The rigid torch's distance from tips the tracker only placed, over the whole pass:
     (D̂, σ̂²) in m, m², or NaNs with fewer than C_RIGID_MIN_N such frames.
@@ -1522,14 +1532,10 @@ def _placed_distance(c, obs, q, diag):
     n = 0
     for j in range(obs.shape[0]):
         o = obs[j]
-        if o[O_KIND] != 1.0 or not math.isfinite(o[O_END]) or not math.isfinite(diag[j, D_TIP_Z]):
+        if not _rigid_candidate(o, diag[j]) or not math.isfinite(o[O_TIP]):
             continue
         sp = o[O_TSIG]
-        if not (math.isfinite(sp) and sp > 0.0 and math.isfinite(o[O_TQ]) and o[O_TQ] > 0.0):
-            continue
         z0, z1, z2 = o[O_TIP], o[O_TIP + 1], o[O_TIP + 2]
-        if not math.isfinite(z0):
-            continue
         a0, a1, a2 = rotate_s(q[j, 0], q[j, 1], q[j, 2], q[j, 3], 0.0, 0.0, 1.0)
         D = rigid_distance(z0 - c[C_CAM_C], z1 - c[C_CAM_C + 1], z2 - c[C_CAM_C + 2], a0, a1, a2,
                            o[O_END], o[O_END + 1], o[O_END + 2])
@@ -1557,8 +1563,8 @@ def rigid_replace_batch(s_end, c, obs, q, p_th, diag):
     is updated in place: D_TIP_Z / D_TIP_R of x and z (what the smoother reads) and
     D_RIGID.  Only frames whose tip the filter accepted (D_TIP_Z finite) are touched.
     D̂ is :func:`rigid_estimate`'s (the measured frames and the stated distance); with
-    neither, the one every placement of the pass agrees on (:func:`_placed_distance`).  Returns (frames placed, D̂ in m or
-    NaN, 1.0 when D̂ came from placed tips, else 0.0).
+    neither, the one every placement of the pass agrees on (:func:`_placed_distance`).
+    Returns (frames placed, D̂ in m or NaN, 1.0 when D̂ came from placed tips, else 0.0).
     """
     if c[C_RIGID] == 0.0:
         return 0, math.nan, 0.0
@@ -1572,11 +1578,7 @@ def rigid_replace_batch(s_end, c, obs, q, p_th, diag):
     n = 0
     for j in range(obs.shape[0]):
         o = obs[j]
-        if o[O_KIND] != 1.0 or not math.isfinite(o[O_END]) or not math.isfinite(diag[j, D_TIP_Z]):
-            continue
-        tq = o[O_TQ]
-        sp = o[O_TSIG]
-        if not (math.isfinite(sp) and sp > 0.0 and math.isfinite(tq) and tq > 0.0) or _tip_measured(o):
+        if not _rigid_candidate(o, diag[j]) or _tip_measured(o):
             continue
         z0, z1, z2 = o[O_TIP], o[O_TIP + 1], o[O_TIP + 2]
         a0, a1, a2 = rotate_s(q[j, 0], q[j, 1], q[j, 2], q[j, 3], 0.0, 0.0, 1.0)
