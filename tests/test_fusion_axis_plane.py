@@ -84,12 +84,14 @@ def test_the_trackers_plane_holds_the_true_axis_closer_than_its_angle_matches(tr
 
 
 def test_the_fused_travel_angle_and_ctwd_gain_from_the_plane(tracked):
-    """Same real-tracker pass, the axis measured by the plane or by the angle.  Measured:
-    travel 0.095 → 0.067°, CTWD 0.400 → 0.330 mm."""
+    """Same real-tracker pass, the axis measured by the plane or by the angle.  The rigid
+    tip's distance is left to the sightings (weld.yaml's stated one removed), whose 3-D
+    distance rests on the axis.  Measured: travel 0.089 → 0.064°, CTWD 0.398 → 0.328 mm."""
     from weldsense.geometry import quantities as Q
 
     path, obs = tracked("gtaw-side", seed=2, duration_s=20.0)
     s = load_session(path)
+    s.rig.body_end_to_tip_m = None
     obs = [o for o in obs if o is not None]
 
     def errs(settings):
