@@ -99,3 +99,6 @@ def test_a_long_gap_is_bridged_from_both_ends_not_coasted(sim_session):
     # (seeds 1-5: tip x 0.16-0.42 mm bridged against 0.85-2.6 coasted, speed 0.13-0.32
     # against 0.44-1.37 mm/s; seed 1 the closest)
     assert e_b < 0.7 * e_c and s_b < 0.8 * s_c, (e_b, e_c, s_b, s_c)
+    # the height is bridged over 3 s at most (tip_smooth_max_gap_z_s: a lift-off at a gap's
+    # end bends a long cubic far below the truth): across this gap it is the coast's
+    np.testing.assert_array_equal(bridged.tip_z_mm[inside].to_numpy(), coasted.tip_z_mm[inside].to_numpy())

@@ -514,7 +514,8 @@ def _smoothed_tip(fo, settings):
     d = fo.frame_diag
     pos_s, vel_s = smooth_tip(fo.frame_t, d[:, L.D_TIP_Z : L.D_TIP_Z + 3], d[:, L.D_TIP_R : L.D_TIP_R + 3], fo.t,
                               (settings.tip_smooth_acc_noise, settings.tip_smooth_acc_noise, settings.tip_smooth_acc_noise_z),
-                              settings.tip_smooth_max_gap_s, settings.tip_init_vel_std)
+                              (settings.tip_smooth_max_gap_s, settings.tip_smooth_max_gap_s, settings.tip_smooth_max_gap_z_s),
+                              settings.tip_init_vel_std)
     have = np.isfinite(fo.tip_W)
     ok = np.isfinite(pos_s) & have
     tip = np.where(ok, pos_s, fo.tip_W)

@@ -182,13 +182,17 @@ class FusionSettings:
       again at 0.05, where a 2 s vision gap is bridged worse: an ideal tracker's CTWD on
       dropouts seeds 1 / 2 is 0.64 / 0.20 mm at 0.005, 0.76 / 0.30 at 0.02, 1.02 / 0.62 at 0.05).
     * ``tip_smooth_max_gap_s`` — vision gaps longer than this are not bridged by the
-      smoother; the causal filter's coasting estimate is kept there, s (6.0).  Within a
-      bridged gap the smoother has the tips at both of its ends, where the coast carries
-      the velocity at its start on the IMU's accelerations (whose noise alone moves the
-      velocity by ~1.5 mm/s over 1 s); what is output still ends ``tip_coast_max_s``
-      into the gap.  A camera at 0.6 m that loses 64 % of its frames, in gaps of 3-4 s:
-      travel speed 1.23 mm/s RMS at 3.0, 0.40 at 6.0; no gap in the 22 benchmark passes
-      is longer than 3 s, and they are unchanged.
+      smoother along the travel and the aim (x, y); the causal filter's coasting estimate
+      is kept there, s (6.0).  Within a bridged gap the smoother has the tips at both of
+      its ends, where the coast carries the velocity at its start on the IMU's
+      accelerations (whose noise alone moves the velocity by ~1.5 mm/s over 1 s); what is
+      output still ends ``tip_coast_max_s`` into the gap.  A camera at 0.6 m that loses
+      64 % of its frames, in gaps of 3-4 s: travel speed 1.23 mm/s RMS at 3.0, 0.40 at
+      6.0; no gap in the 22 benchmark passes is longer than 3 s, and they are unchanged.
+    * ``tip_smooth_max_gap_z_s`` — the same for the tip's height, s (3.0).  The height
+      moves fast when the torch is lifted off: a cubic across a 4 s gap that ends in a
+      lift dipped 10 mm below the truth (the far camera's CTWD 0.9 -> 4.2 mm at 6.0),
+      where the coast holds the height it had.
 
     Offline orientation smoother (``process`` only):
 
@@ -274,6 +278,7 @@ class FusionSettings:
     tip_smooth_acc_noise: float = 0.005
     tip_smooth_acc_noise_z: float = 0.02
     tip_smooth_max_gap_s: float = 6.0
+    tip_smooth_max_gap_z_s: float = 3.0
     health_stay: float = 0.98
     health_ok: float = 0.5
     bias_drift_max: float = 0.01

@@ -174,10 +174,12 @@ def smooth_tip(t_frames, z, r, t_out, acc_noise, max_gap_s, v0_std=0.02):
     """Smoothed tip position and velocity at t_out from the accepted vision tips.
 
     t_frames (M,), z (M, 3) m (NaN: axis not measured in that frame), r (M, 3) m²;
-    acc_noise q_a one density for all axes or one per world axis (3,), m/s²/√Hz;
-    returns pos (N, 3), vel (N, 3) — NaN per axis where it cannot be smoothed.
+    acc_noise q_a one density for all axes or one per world axis (3,), m/s²/√Hz; max_gap_s
+    likewise one or per axis, s; returns pos (N, 3), vel (N, 3) — NaN per axis where it
+    cannot be smoothed.
     """
     qa = np.broadcast_to(np.asarray(acc_noise, float), (3,))
+    gap = np.broadcast_to(np.asarray(max_gap_s, float), (3,))
     t_frames = np.asarray(t_frames, float)
     z = np.asarray(z, float)
     r = np.asarray(r, float)
@@ -193,6 +195,6 @@ def smooth_tip(t_frames, z, r, t_out, acc_noise, max_gap_s, v0_std=0.02):
         res = np.empty((len(tt), 4))
         rts_axis(tt, np.ascontiguousarray(z[ok, i][order]), np.ascontiguousarray(r[ok, i][order]), float(qa[i]), float(v0_std) ** 2, res)
         p_i, v_i = np.empty(len(t_out)), np.empty(len(t_out))
-        hermite_eval(tt, np.ascontiguousarray(res[:, 0]), np.ascontiguousarray(res[:, 1]), t_out, float(max_gap_s), p_i, v_i)
+        hermite_eval(tt, np.ascontiguousarray(res[:, 0]), np.ascontiguousarray(res[:, 1]), t_out, float(gap[i]), p_i, v_i)
         pos[:, i], vel[:, i] = p_i, v_i
     return pos, vel
