@@ -201,3 +201,16 @@ def test_welder_comes_from_the_session_when_the_summary_lacks_it(tmp_path):
     s = build_summary(df, {"session": str(sess)})
     assert s["welder"] == "dana"
     assert build_summary(df, {"session": str(tmp_path / "gone")})["welder"] is None
+
+
+@pytest.mark.parametrize("source,warned", [("electrode and stated", False), ("placements", True)])
+def test_report_says_how_the_tip_was_carried(tmp_path, source, warned):
+    """The distance the tip was carried with under the glare, where it came from, and a
+    warning when nothing but the tracker's placements gave it."""
+    df = synthetic_pass(PROC, PassSpec(duration_s=8, rate_hz=100), seed=3)
+    rt = {"offline_distance_mm": 40.12, "offline_distance_from": source, "stated_distance_mm": 40.0,
+          "stated_distance_used": source != "placements"}
+    html = write_report(_out(tmp_path, df, {**BASE, "rigid_tip": rt}), history=False).read_text()
+    assert _numbers(html)["rigid_tip.offline_distance_mm"][0] == "40.12"
+    assert ("the electrode was never seen" in html) == warned
+    assert ("sightings and weld.yaml combined" in html) == (not warned)

@@ -306,6 +306,23 @@ def render(summary: dict, df, diag=(None, None)) -> str:
         )
     else:
         w("<tr><td>Gyro bias</td><td>–</td></tr>")
+    rt = s.get("rigid_tip")
+    if isinstance(rt, dict) and (rt.get("offline_distance_from") or rt.get("stated_distance_mm") is not None):
+        # the distance the tip was carried with under the arc's glare (body end -> tip), and from what
+        src = {"electrode": "learned from the frames that saw the electrode",
+               "stated": "stated in weld.yaml", "electrode and stated": "sightings and weld.yaml combined",
+               "placements": "the tracker's placements only (the electrode was never seen)"}.get(
+            rt.get("offline_distance_from"), "")
+        w(f"<tr><td>Torch body end to tip [mm]</td><td>{num(s, 'rigid_tip.offline_distance_mm', '{:.2f}')}"
+          f"{' (' + _esc(src) + ')' if src else ''}</td></tr>")
+        if rt.get("offline_distance_from") == "placements":
+            w("<tr><td>Tip warning</td><td>The electrode was never seen: the tip height (CTWD) keeps the error of "
+              "the tracker's placements under the arc. State torch.body_end_to_tip_m in weld.yaml (measured on "
+              "the torch, or from a pass that saw it).</td></tr>")
+        elif rt.get("stated_distance_used") is False:
+            w(f"<tr><td>Tip warning</td><td>weld.yaml's torch.body_end_to_tip_m "
+              f"({num(s, 'rigid_tip.stated_distance_mm', '{:.1f}')} mm) disagrees with what the camera saw: not used."
+              f"</td></tr>")
     mnt = s.get("mounting")
     if isinstance(mnt, dict):
         for k, v in mnt.items():
