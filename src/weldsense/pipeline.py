@@ -227,10 +227,11 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
             q_out, bias_S = _smoothed_orientation(est, t, gyr, acc, rows, fo, stride, summary, diagnostics)
         tip = fo.tip_W if use_vision else np.full_like(fo.tip_W, np.nan)
         vel = fo.vel_W if use_vision else None
+        rigid_offline = None
         if use_vision and settings.tip_smooth:
             if not marker and rows is not None and len(rows):
-                n_rigid, d_rigid, pooled = _rigid_tips_with_the_whole_pass(est, fo, rows, q_out)
-                summary["rigid_tip_replaced"] = n_rigid
+                rigid_offline = _rigid_tips_with_the_whole_pass(est, fo, rows, q_out)
+                summary["rigid_tip_replaced"] = rigid_offline[0]
             tip, vel, n_smoothed = _smoothed_tip(fo, settings)
             summary["tip_smoothed_fraction"] = n_smoothed
         vision_ok = fo.flag("vision_ok") if use_vision else np.zeros(len(fo.t), bool)
@@ -257,47 +258,7 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
             frame_rigid_tip=fo.frame_diag[:, L.D_RIGID],
         )
         if use_vision and not marker:
-            st = est.get_state()
-            placed = fo.frame_diag[:, L.D_RIGID] == 1.0
-            used = np.isfinite(fo.frame_diag[:, L.D_TIP_Z])
-            stated = est.geometry.body_end_to_tip_m
-            summary["rigid_tip"] = {
-                # the distance from the body's end to the tip learned from frames whose electrode
-                # was seen (None: never seen), the one stated in weld.yaml, and how many tip
-                # measurements they placed
-                "distance_mm": float(1000.0 * st[L.RIG + L.RD_SUM] / st[L.RIG + L.RD_W]) if st[L.RIG + L.RD_W] > 0 else None,
-                "stated_distance_mm": float(1000.0 * stated) if stated is not None else None,
-                "frames_placed": int(placed.sum()),
-                "placed_fraction_of_tip_updates": float((placed & used).sum() / max(1, used.sum())),
-            }
-            if "rigid_tip_replaced" in summary:
-                # offline: the distance the whole pass placed its tips with, and where it came
-                # from ("electrode": frames that saw it; "stated": weld.yaml's; "placements":
-                # neither, the distance every placed tip agrees on — its error is theirs)
-                seen = st[L.RIG + L.RD_N] >= settings.rigid_tip_min_frames and st[L.RIG + L.RD_W] > 0
-                used_stated = stated is not None
-                if seen and stated is not None:
-                    # kernels.rigid_estimate: the statement is dropped where the sightings disagree
-                    d_s, v_s = st[L.RIG + L.RD_SUM] / st[L.RIG + L.RD_W], st[L.RIG + L.RD_VAR] / st[L.RIG + L.RD_W]
-                    used_stated = (d_s - stated) ** 2 <= 9.0 * (v_s + est.c[L.C_RIGID_D0_VAR])
-                    if not used_stated:
-                        log.warning(
-                            "%s: weld.yaml's torch.body_end_to_tip_m (%.1f mm) disagrees with the %.1f mm the "
-                            "electrode's sightings give (by more than 3 σ): the sightings' distance is used",
-                            session.path, 1000.0 * stated, 1000.0 * d_s)
-                summary["rigid_tip"]["stated_distance_used"] = bool(used_stated) if stated is not None else None
-                src = None
-                if np.isfinite(d_rigid):
-                    src = "placements" if pooled else " and ".join(
-                        x for x, on in (("electrode", seen), ("stated", used_stated)) if on)
-                summary["rigid_tip"]["offline_distance_mm"] = float(1000.0 * d_rigid) if np.isfinite(d_rigid) else None
-                summary["rigid_tip"]["offline_distance_from"] = src
-                if src == "placements":
-                    log.warning(
-                        "%s: the electrode was never seen; the tip height (CTWD) keeps the error of the tracker's "
-                        "placements under the arc (a few mm). State torch.body_end_to_tip_m in weld.yaml: measured "
-                        "on the torch, or summary.json rigid_tip.distance_mm of a pass that saw it",
-                        session.path)
+            summary["rigid_tip"] = _rigid_tip_summary(session, est, fo, rigid_offline)
         summary["gyro_bias_rad_s"] = bias_S[-1].tolist()
         summary["gyro_bias_deg_s"] = np.degrees(bias_S[-1]).tolist()
         summary["vision_frames_used"] = fo.n_vision_used
@@ -503,6 +464,50 @@ def _rigid_tips_with_the_whole_pass(est, fo, rows, q_WT) -> int:
     p_th = np.ascontiguousarray(np.maximum(fo.p_diag[k, 0], fo.p_diag[k, 1]))
     n, D, pooled = rigid_replace_batch(est.get_state(), est.c, np.ascontiguousarray(rows), q, p_th, fo.frame_diag)
     return int(n), float(D), bool(pooled)
+
+
+def _rigid_tip_summary(session, est, fo, offline) -> dict:
+    """summary.json ``rigid_tip``: the distance from the body's end to the tip learned from
+    frames whose electrode was seen (None: never seen), the one weld.yaml states and whether
+    it agreed with the sightings, how many tip measurements were placed, and offline
+    (``offline`` = what :func:`_rigid_tips_with_the_whole_pass` returned, or None) the
+    distance the whole pass was placed with and where it came from ("electrode", "stated",
+    both, or "placements": neither, the distance every placed tip agrees on, whose error is
+    theirs).  Says in the log what the user can do about a doubtful one."""
+    from .fusion.kernels import rigid_statement_agrees
+
+    st = est.get_state()
+    placed = fo.frame_diag[:, L.D_RIGID] == 1.0
+    used = np.isfinite(fo.frame_diag[:, L.D_TIP_Z])
+    stated = est.geometry.body_end_to_tip_m
+    have_w = st[L.RIG + L.RD_W] > 0
+    out = {
+        "distance_mm": float(1000.0 * st[L.RIG + L.RD_SUM] / st[L.RIG + L.RD_W]) if have_w else None,
+        "stated_distance_mm": float(1000.0 * stated) if stated is not None else None,
+        "frames_placed": int(placed.sum()),
+        "placed_fraction_of_tip_updates": float((placed & used).sum() / max(1, used.sum())),
+    }
+    agrees = int(rigid_statement_agrees(st, est.c))
+    out["stated_distance_used"] = None if stated is None else agrees != 0
+    if agrees == 0:
+        log.warning("%s: weld.yaml's torch.body_end_to_tip_m (%.1f mm) disagrees with the %.1f mm the electrode's "
+                    "sightings give (by more than 3 σ): the sightings' distance is used",
+                    session.path, 1000.0 * stated, out["distance_mm"])
+    if offline is None:
+        return out
+    _, d_rigid, pooled = offline
+    seen = st[L.RIG + L.RD_N] >= est.settings.rigid_tip_min_frames and have_w
+    src = None
+    if np.isfinite(d_rigid):
+        src = "placements" if pooled else " and ".join(
+            x for x, on in (("electrode", seen), ("stated", bool(out["stated_distance_used"]))) if on)
+    out["offline_distance_mm"] = float(1000.0 * d_rigid) if np.isfinite(d_rigid) else None
+    out["offline_distance_from"] = src
+    if src == "placements":
+        log.warning("%s: the electrode was never seen; the tip height (CTWD) keeps the error of the tracker's "
+                    "placements under the arc (a few mm). State torch.body_end_to_tip_m in weld.yaml: measured on the "
+                    "torch, or summary.json rigid_tip.distance_mm of a pass that saw it", session.path)
+    return out
 
 
 def _smoothed_tip(fo, settings):

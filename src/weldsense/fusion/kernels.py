@@ -1396,9 +1396,20 @@ def rigid_estimate(s, c):
     if not have_s:
         return d0, v0
     ds, vs = s[RIG + RD_SUM] / s[RIG + RD_W], s[RIG + RD_VAR] / s[RIG + RD_W]
-    if (ds - d0) ** 2 > 9.0 * (vs + v0):
+    if rigid_statement_agrees(s, c) == 0:
         return ds, vs
     return (ds / vs + d0 / v0) / (1.0 / vs + 1.0 / v0), 1.0 / (1.0 / vs + 1.0 / v0)
+
+
+@njit(cache=True)
+def rigid_statement_agrees(s, c):
+    """1 when the stated distance agrees with the sightings' (within 3 √(σ_s² + σ₀²), see
+    :func:`rigid_estimate`), 0 when it does not, −1 when there is no statement or too few
+    sightings to judge it by."""
+    if not math.isfinite(c[C_RIGID_D0]) or not (s[RIG + RD_N] >= c[C_RIGID_MIN_N] and s[RIG + RD_W] > 0.0):
+        return -1
+    ds, vs = s[RIG + RD_SUM] / s[RIG + RD_W], s[RIG + RD_VAR] / s[RIG + RD_W]
+    return 1 if (ds - c[C_RIGID_D0]) ** 2 <= 9.0 * (vs + c[C_RIGID_D0_VAR]) else 0
 
 
 @njit(cache=True)
