@@ -232,7 +232,7 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
             if not marker and rows is not None and len(rows):
                 rigid_offline = _rigid_tips_with_the_whole_pass(est, fo, rows, q_out)
                 summary["rigid_tip_replaced"] = rigid_offline[0]
-            tip, vel, n_smoothed = _smoothed_tip(fo, settings)
+            tip, vel, n_smoothed = _smoothed_tip(fo, settings, marker)
             summary["tip_smoothed_fraction"] = n_smoothed
         vision_ok = fo.flag("vision_ok") if use_vision else np.zeros(len(fo.t), bool)
         extra = {name: fo.flag(name).astype(np.int8) for name in FLAG_NAMES if name not in ("vision_ok", "imu_ok")}
@@ -510,15 +510,17 @@ def _rigid_tip_summary(session, est, fo, offline) -> dict:
     return out
 
 
-def _smoothed_tip(fo, settings):
+def _smoothed_tip(fo, settings, marker=False):
     """The causal filter's tip and velocity, replaced by the fixed-interval smoother's
     (:mod:`weldsense.fusion.smoother`) wherever it has frames on both sides; returns
-    (tip, vel, fraction of rows smoothed)."""
+    (tip, vel, fraction of rows smoothed).  The travel's and the aim's acceleration density
+    is the mode's (``tip_smooth_acc_noise`` or ``tip_smooth_acc_noise_marker``)."""
     from .fusion.smoother import smooth_tip
 
+    q_travel = settings.tip_smooth_acc_noise_marker if marker else settings.tip_smooth_acc_noise
     d = fo.frame_diag
     pos_s, vel_s = smooth_tip(fo.frame_t, d[:, L.D_TIP_Z : L.D_TIP_Z + 3], d[:, L.D_TIP_R : L.D_TIP_R + 3], fo.t,
-                              (settings.tip_smooth_acc_noise, settings.tip_smooth_acc_noise, settings.tip_smooth_acc_noise_z),
+                              (q_travel, q_travel, settings.tip_smooth_acc_noise_z),
                               (settings.tip_smooth_max_gap_s, settings.tip_smooth_max_gap_s, settings.tip_smooth_max_gap_z_s),
                               settings.tip_init_vel_std)
     have = np.isfinite(fo.tip_W)

@@ -172,8 +172,17 @@ class FusionSettings:
       fixed-interval (Rauch–Tung–Striebel) smoother over the vision tips the filter
       accepted, 0: from the causal filter (1).
     * ``tip_smooth_acc_noise`` — the smoother's white-acceleration density of a hand-held
-      torch tip, m/s²/√Hz (0.005; the travel-speed error has a broad minimum over
-      0.005–0.01 on every simulated scenario, and grows slowly outside it).
+      torch tip along the travel and the aim, silhouette mode, m/s²/√Hz (0.01).  Its best
+      value depends on how white the tips' errors are, not only on the hand: once the
+      rigid torch placed every tip under the glare on one distance, the travel speed's
+      error was 0.18 mm/s mean at 0.005, 0.133 at 0.01 and 0.015, 0.14 at 0.02, 0.16 at
+      0.03 (22 simulated 20 s passes with the real tracker), and 0.16–0.19 → 0.11–0.15 mm/s
+      at 0.01 on 4 passes not used to choose it.
+    * ``tip_smooth_acc_noise_marker`` — the same in marker mode, m/s²/√Hz (0.002).  A
+      marker's tip is its origin less the fused attitude times the lever, whose error
+      follows the attitude's from frame to frame; more smoothing pays: 0.106 mm/s mean at
+      0.005, 0.100 at 0.003, 0.095 at 0.002 (gmaw-marker seeds 1–4), 0.122 → 0.111 on
+      seeds 5–6 not used to choose it.
     * ``tip_smooth_acc_noise_z`` — the same for the tip's height, m/s²/√Hz (0.02: the
       torch is lowered onto the work before the arc and lifted off after it, ~13 mm in
       half a second, far faster than it travels; with the travel's 0.005 the smoothed
@@ -275,7 +284,8 @@ class FusionSettings:
     tip_max_sigma_px: float = 12.0
     tip_smooth: float = 1.0
     smooth_orientation: float = 1.0
-    tip_smooth_acc_noise: float = 0.005
+    tip_smooth_acc_noise: float = 0.01
+    tip_smooth_acc_noise_marker: float = 0.002
     tip_smooth_acc_noise_z: float = 0.02
     tip_smooth_max_gap_s: float = 6.0
     tip_smooth_max_gap_z_s: float = 3.0
