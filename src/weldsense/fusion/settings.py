@@ -197,7 +197,8 @@ class FusionSettings:
       accelerations (whose noise alone moves the velocity by ~1.5 mm/s over 1 s); what is
       output still ends ``tip_coast_max_s`` into the gap.  A camera at 0.6 m that loses
       64 % of its frames, in gaps of 3-4 s: travel speed 1.23 mm/s RMS at 3.0, 0.40 at
-      6.0; no gap in the 22 benchmark passes is longer than 3 s, and they are unchanged.
+      6.0 (with ``tip_smooth_acc_noise`` 0.005; 0.60 at its 0.01, which bends more across a
+      long gap); no gap in the 22 benchmark passes is longer than 3 s.
     * ``tip_smooth_max_gap_z_s`` — the same for the tip's height, s (3.0).  The height
       moves fast when the torch is lifted off: a cubic across a 4 s gap that ends in a
       lift dipped 10 mm below the truth (the far camera's CTWD 0.9 -> 4.2 mm at 6.0),
