@@ -104,13 +104,13 @@ def test_fused_accuracy_with_the_real_tracker(tracked, scenario, seed):
     """The product as a user runs it: the silhouette tracker's own observations of a 20 s
     pass (approach, arc, lift-off).  Under the arc's glare the tip comes from the rigid
     torch (fusion.kernels._rigid_tip); vision alone has only the glare's placement.
-    Reached: gtaw-side seed 2 travel / work 0.064 / 0.099°, speed 0.14 mm/s, CTWD 0.32 mm;
-    dropouts seed 2 (a 2 s occlusion, flash, smoke) 0.093 / 0.090°, 0.15 mm/s, 0.36 mm.  The
+    Reached: gtaw-side seed 2 travel / work 0.064 / 0.099°, speed 0.09 mm/s, CTWD 0.11 mm;
+    dropouts seed 2 (a 2 s occlusion, flash, smoke) 0.093 / 0.090°, 0.11 mm/s, 0.23 mm.  The
     IMU alone (its heading assumed along the seam at the start) holds 0.166 / 0.291° and 0.231 / 0.328°
     on these passes, the camera alone 0.19 / 2.4° and 0.21 / 3.2°.  On gtaw-side seed 4 no
     frame resolves the electrode against the plate: the tip is carried from the body's end
     with the distance weld.yaml states for the torch (torch.body_end_to_tip_m), 0.032 / 0.52°,
-    0.27 mm/s, 0.34 mm (camera alone 2.9° work, 1.08 mm/s, 2.6 mm; IMU alone 4.5° work)."""
+    0.21 mm/s, 0.34 mm (camera alone 2.9° work, 1.08 mm/s, 2.6 mm; IMU alone 4.5° work)."""
     ctwd_mm = 0.5
     path, obs = tracked(scenario, seed=seed, duration_s=20.0)
     s = load_session(path)

@@ -474,15 +474,14 @@ def _rigid_tip_summary(session, est, fo, offline) -> dict:
     distance the whole pass was placed with and where it came from ("electrode", "stated",
     both, or "placements": neither, the distance every placed tip agrees on, whose error is
     theirs).  Says in the log what the user can do about a doubtful one."""
-    from .fusion.kernels import rigid_statement_agrees
+    from .fusion.kernels import rigid_sightings, rigid_statement_agrees
 
     st = est.get_state()
     placed = fo.frame_diag[:, L.D_RIGID] == 1.0
     used = np.isfinite(fo.frame_diag[:, L.D_TIP_Z])
     stated = est.geometry.body_end_to_tip_m
-    have_w = st[L.RIG + L.RD_W] > 0
     out = {
-        "distance_mm": float(1000.0 * st[L.RIG + L.RD_SUM] / st[L.RIG + L.RD_W]) if have_w else None,
+        "distance_mm": float(1000.0 * st[L.RIG + L.RD_SUM] / st[L.RIG + L.RD_W]) if st[L.RIG + L.RD_W] > 0 else None,
         "stated_distance_mm": float(1000.0 * stated) if stated is not None else None,
         "frames_placed": int(placed.sum()),
         "placed_fraction_of_tip_updates": float((placed & used).sum() / max(1, used.sum())),
@@ -496,7 +495,7 @@ def _rigid_tip_summary(session, est, fo, offline) -> dict:
     if offline is None:
         return out
     _, d_rigid, pooled = offline
-    seen = st[L.RIG + L.RD_N] >= est.settings.rigid_tip_min_frames and have_w
+    seen = bool(np.isfinite(rigid_sightings(st, est.c)[0]))
     src = None
     if np.isfinite(d_rigid):
         src = "placements" if pooled else " and ".join(

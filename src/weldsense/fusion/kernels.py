@@ -1373,32 +1373,12 @@ def _rigid_learn(s, t, D, var, tau):
 
 
 @njit(cache=True)
-def rigid_estimate(s, c):
-    r"""The rigid torch's distance D̂ and its σ̂² (m, m²) from the sums at RIG (the frames
-    that saw the electrode: D_s = Σw D / Σw, σ_s² = Σw σ² / Σw) and the distance stated for
-    the torch (D₀ = C_RIGID_D0, σ₀² = C_RIGID_D0_VAR).  The sightings' errors share the
-    electrode end's bias, so together they are worth one frame of σ_s, not n of them; the
-    two estimates combine by their variances,
-
-        D̂ = (D_s / σ_s² + D₀ / σ₀²) / (1 / σ_s² + 1 / σ₀²),   σ̂² = 1 / (1 / σ_s² + 1 / σ₀²)
-
-    unless they disagree by more than 3 √(σ_s² + σ₀²): then the statement is not what the
-    camera sees (another torch, a new stick-out) and D_s alone is used.  With fewer than
-    C_RIGID_MIN_N sightings D₀ alone; NaNs without either.
-    """
-    have_s = s[RIG + RD_N] >= c[C_RIGID_MIN_N] and s[RIG + RD_W] > 0.0
-    have_0 = math.isfinite(c[C_RIGID_D0])
-    if not have_0:
-        if not have_s:
-            return math.nan, math.nan
+def rigid_sightings(s, c):
+    """The distance the frames that saw the electrode give, from the sums at RIG:
+    (D_s = Σw D / Σw, σ_s² = Σw σ² / Σw) in m, m², or NaNs with fewer than C_RIGID_MIN_N."""
+    if s[RIG + RD_N] >= c[C_RIGID_MIN_N] and s[RIG + RD_W] > 0.0:
         return s[RIG + RD_SUM] / s[RIG + RD_W], s[RIG + RD_VAR] / s[RIG + RD_W]
-    d0, v0 = c[C_RIGID_D0], c[C_RIGID_D0_VAR]
-    if not have_s:
-        return d0, v0
-    ds, vs = s[RIG + RD_SUM] / s[RIG + RD_W], s[RIG + RD_VAR] / s[RIG + RD_W]
-    if rigid_statement_agrees(s, c) == 0:
-        return ds, vs
-    return (ds / vs + d0 / v0) / (1.0 / vs + 1.0 / v0), 1.0 / (1.0 / vs + 1.0 / v0)
+    return math.nan, math.nan
 
 
 @njit(cache=True)
@@ -1406,10 +1386,35 @@ def rigid_statement_agrees(s, c):
     """1 when the stated distance agrees with the sightings' (within 3 √(σ_s² + σ₀²), see
     :func:`rigid_estimate`), 0 when it does not, −1 when there is no statement or too few
     sightings to judge it by."""
-    if not math.isfinite(c[C_RIGID_D0]) or not (s[RIG + RD_N] >= c[C_RIGID_MIN_N] and s[RIG + RD_W] > 0.0):
+    ds, vs = rigid_sightings(s, c)
+    if not (math.isfinite(c[C_RIGID_D0]) and math.isfinite(ds)):
         return -1
-    ds, vs = s[RIG + RD_SUM] / s[RIG + RD_W], s[RIG + RD_VAR] / s[RIG + RD_W]
     return 1 if (ds - c[C_RIGID_D0]) ** 2 <= 9.0 * (vs + c[C_RIGID_D0_VAR]) else 0
+
+
+@njit(cache=True)
+def rigid_estimate(s, c):
+    r"""The rigid torch's distance D̂ and its σ̂² (m, m²) from the sightings
+    (:func:`rigid_sightings`: D_s, σ_s²) and the distance stated for the torch (D₀ =
+    C_RIGID_D0, σ₀² = C_RIGID_D0_VAR).  The sightings' errors share the electrode end's
+    bias, so together they are worth one frame of σ_s, not n of them; the two estimates
+    combine by their variances,
+
+        D̂ = (D_s / σ_s² + D₀ / σ₀²) / (1 / σ_s² + 1 / σ₀²),   σ̂² = 1 / (1 / σ_s² + 1 / σ₀²)
+
+    unless they disagree by more than 3 √(σ_s² + σ₀²) (:func:`rigid_statement_agrees`):
+    then the statement is not what the camera sees (another torch, a new stick-out) and
+    D_s alone is used.  Either alone where the other is missing; NaNs without both.
+    """
+    ds, vs = rigid_sightings(s, c)
+    d0, v0 = c[C_RIGID_D0], c[C_RIGID_D0_VAR]
+    if not math.isfinite(d0):
+        return ds, vs
+    if not math.isfinite(ds):
+        return d0, v0
+    if rigid_statement_agrees(s, c) == 0:
+        return ds, vs
+    return (ds / vs + d0 / v0) / (1.0 / vs + 1.0 / v0), 1.0 / (1.0 / vs + 1.0 / v0)
 
 
 @njit(cache=True)
@@ -1436,15 +1441,16 @@ def _rigid_tip(s, c, o, z0, z1, z2, zc):
         D̂ = Σw D / Σw,   σ̂² = Σw σ² / Σw
 
     (σ̂ is a typical measured tip's σ, not divided by n: their errors share the electrode
-    end's bias; a distance stated for the torch is combined with them by :func:`rigid_estimate`).  A frame whose tip the tracker only placed (the arc's glare hides the
-    electrode, only the cup's end is seen, or its own track's distance placed it) gets
-    T = :func:`rigid_place` with
+    end's bias; a distance stated for the torch is combined with them by
+    :func:`rigid_estimate`).  A frame whose tip the tracker only placed (the arc's glare
+    hides the electrode, only the cup's end is seen, or its own track's distance placed
+    it) gets T = :func:`rigid_place` with
 
         σ_T² = σ̂² + (σ_e Z_C / f_x)² + D̂² σ_θ²
 
     (σ_θ² the larger attitude variance about the axes across the torch: a tilt δθ moves
-    the tip by D̂ δθ) — if at least C_RIGID_MIN_N frames or a stated distance are behind D̂, σ_T is below the
-    placed tip's own (σ_px / quality, as the filter would weigh it), and the two agree
+    the tip by D̂ δθ) — if at least C_RIGID_MIN_N frames or a stated distance are behind
+    D̂, σ_T is below the placed tip's own (σ_px / quality, as the filter would weigh it), and the two agree
     along the axis within 3 σ of their difference (else the body's end is not what it
     was).  Tips placed on the body's end alone (the stick-out placed mid-way) teach the
     causal filter nothing: carrying an early placement through the glare repeats its

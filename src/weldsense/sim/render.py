@@ -56,6 +56,10 @@ def electrode_of(process: str) -> tuple[float, float]:
     return (WIRE_RADIUS, 0.0) if process == "GMAW" else (TUNGSTEN_RADIUS, TUNGSTEN_POINT)
 
 
+#: the GTAW torch's black head ends (the alumina cup starts) this fraction of its length from the tip
+GTAW_HEAD_FRONT_FRAC = 0.2
+
+
 def body_end_to_tip(process: str, length: float) -> float | None:
     """Distance (m) along the axis from the front of the drawn torch's dark body to its tip,
     as a welder would measure it for weld.yaml ``torch.body_end_to_tip_m``: GTAW, from the
@@ -63,8 +67,7 @@ def body_end_to_tip(process: str, length: float) -> float | None:
     (its contact tip sits inside the nozzle, out of a ruler's and the camera's reach)."""
     if process == "GMAW":
         return None
-    head = [s for s in torch_sections(process, length, 0.01, 0.0) if s.albedo[0] < 60]
-    return -head[-1].z1
+    return GTAW_HEAD_FRONT_FRAC * length
 
 
 def torch_sections(process: str, length: float, radius: float, ctwd: float):
@@ -82,8 +85,8 @@ def torch_sections(process: str, length: float, radius: float, ctwd: float):
     return [
         Section(-L, -0.9 * L, 0.65 * R, 0.75 * R, (30, 30, 33), 0.3, 30),  # back cap
         Section(-0.9 * L, -0.45 * L, 0.85 * R, 0.95 * R, (48, 48, 52), 0.25, 25, ribs=0.007),  # handle
-        Section(-0.45 * L, -0.2 * L, 1.0 * R, 1.0 * R, (34, 34, 37), 0.35, 30),  # head
-        Section(-0.2 * L, -0.005, 0.85 * R, 0.55 * R, (120, 145, 200), 0.15, 10),  # alumina cup
+        Section(-0.45 * L, -GTAW_HEAD_FRONT_FRAC * L, 1.0 * R, 1.0 * R, (34, 34, 37), 0.35, 30),  # head
+        Section(-GTAW_HEAD_FRONT_FRAC * L, -0.005, 0.85 * R, 0.55 * R, (120, 145, 200), 0.15, 10),  # alumina cup
         Section(-0.005, -TUNGSTEN_POINT, TUNGSTEN_RADIUS, TUNGSTEN_RADIUS, (150, 150, 158), 0.9, 60),  # tungsten stick-out
         Section(-TUNGSTEN_POINT, 0.0, TUNGSTEN_RADIUS, 0.0002, (170, 170, 178), 0.9, 60),  # ground point
     ]
