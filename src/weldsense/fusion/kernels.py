@@ -825,23 +825,35 @@ def tip_nis(s, i, z, r2):
 
 @njit(cache=True)
 def tip_update_axis(s, i, z, r2):
-    """Scalar position update of axis i: y = z − p_i, H = [1, 0, 0]; Joseph form."""
+    """Scalar position update of axis i: y = z − p_i, H = [1, 0, 0]; Joseph form.
+
+        S = P₀₀ + r²,   K = P·₀ / S,   x ← x + K y
+        P ← (I − K H) P (I − K H)ᵀ + K r² Kᵀ:   A = (I − K H) P,  A_ab = P_ab − K_a P_0b,
+                                                P'_ab = A_ab − A_a0 K_b + K_a K_b r²
+
+    (scalar loops over the 3x3 block: a matrix product through BLAS costs more than this
+    arithmetic, and it runs three times a frame).
+    """
     k = PP + 9 * i
-    Pm = s[k : k + 9].reshape(3, 3).copy()
-    S = Pm[0, 0] + r2
+    S = s[k] + r2
     y = z - s[P + i]
-    K = Pm[:, 0] / S
-    s[P + i] += K[0] * y
-    s[V + i] += K[1] * y
-    s[BA + i] += K[2] * y
-    IKH = np.eye(3)
-    IKH[0, 0] -= K[0]
-    IKH[1, 0] -= K[1]
-    IKH[2, 0] -= K[2]
-    Pn = IKH @ Pm @ IKH.T + np.outer(K, K) * r2
+    K0, K1, K2 = s[k] / S, s[k + 3] / S, s[k + 6] / S
+    s[P + i] += K0 * y
+    s[V + i] += K1 * y
+    s[BA + i] += K2 * y
+    r0 = (s[k], s[k + 1], s[k + 2])  # row 0 of P before the update
+    Kv = (K0, K1, K2)
+    A = np.empty(9)
     for a_ in range(3):
         for b_ in range(3):
-            s[k + 3 * a_ + b_] = 0.5 * (Pn[a_, b_] + Pn[b_, a_])
+            A[3 * a_ + b_] = s[k + 3 * a_ + b_] - Kv[a_] * r0[b_]
+    for a_ in range(3):
+        for b_ in range(a_, 3):
+            v1 = A[3 * a_ + b_] - A[3 * a_] * Kv[b_] + Kv[a_] * Kv[b_] * r2
+            v2 = A[3 * b_ + a_] - A[3 * b_] * Kv[a_] + Kv[b_] * Kv[a_] * r2
+            v = 0.5 * (v1 + v2)
+            s[k + 3 * a_ + b_] = v
+            s[k + 3 * b_ + a_] = v
     return y * y / S
 
 
@@ -1075,8 +1087,10 @@ def _write_row(s, c, row, flags, nis_g):
         row[R_Q + i] = s[Q + i]
     # the tip is output while it has a vision tip within tip_coast_max_s (coasting longer,
     # it is the last velocity carried on, not a measurement: NaN, the angles go on)
-    coasting = c[C_TIP_COAST_MAX] > 0.0 and s[T_LAST] - s[T_TIP] > c[C_TIP_COAST_MAX]
-    if s[POS_INIT] == 1.0 and not coasting:
+    # (both comparisons evaluated, no short-circuit: this runs at the IMU rate, and numba's
+    # branching `and` here cost 40 ns a sample, more than the rest of the row)
+    coasting = (c[C_TIP_COAST_MAX] > 0.0) & (s[T_LAST] - s[T_TIP] > c[C_TIP_COAST_MAX])
+    if (s[POS_INIT] == 1.0) & (not coasting):
         row[R_TIP] = s[P]
         row[R_TIP + 1] = s[P + 1]
         row[R_TIP + 2] = s[P + 2]
@@ -1629,17 +1643,20 @@ def marker_tip(s, o):
     vx, vy, vz = rotate_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], tx, ty, tz)
     # M = R̂ [t]×: column j of [t]× is t × e_j
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = matrix_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3])
-    R = np.array([[r00, r01, r02], [r10, r11, r12], [r20, r21, r22]])
-    K = np.array([[0.0, -tz, ty], [tz, 0.0, -tx], [-ty, tx, 0.0]])
-    M = R @ K
-    P = np.empty((3, 3))
+    R = ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22))
+    Kx = ((0.0, -tz, ty), (tz, 0.0, -tx), (-ty, tx, 0.0))
+    # M = R̂ [t]×, then (M P Mᵀ)_ii = Σ_jl M_ij P_jl M_il (scalar loops: no BLAS on 3x3)
+    M = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
-            P[i, j] = s[PA + NE * i + j]
-    C = M @ P @ M.T
+            M[i, j] = R[i][0] * Kx[0][j] + R[i][1] * Kx[1][j] + R[i][2] * Kx[2][j]
     var = np.empty(3)
     for i in range(3):
-        var[i] = o[O_SPM + i] ** 2 + C[i, i]
+        acc = 0.0
+        for j in range(3):
+            for l_ in range(3):
+                acc += M[i, j] * s[PA + NE * j + l_] * M[i, l_]
+        var[i] = o[O_SPM + i] ** 2 + acc
     return o[O_PM] - vx, o[O_PM + 1] - vy, o[O_PM + 2] - vz, var[0], var[1], var[2]
 
 

@@ -15,8 +15,8 @@ def inv_sym3_s(axx, axy, axz, ayy, ayz, azz):
     cyy = axx * azz - axz * axz
     cyz = axy * axz - axx * ayz
     czz = axx * ayy - axy * axy
-    det = axx * cxx + axy * cxy + axz * cxz
-    return cxx / det, cxy / det, cxz / det, cyy / det, cyz / det, czz / det
+    r = 1.0 / (axx * cxx + axy * cxy + axz * cxz)  # 1 / det(A): one division, six products
+    return cxx * r, cxy * r, cxz * r, cyy * r, cyz * r, czz * r
 
 
 @njit(cache=True, inline="always")
