@@ -150,19 +150,20 @@ def combine_reference(fwd: np.ndarray, bwd: np.ndarray) -> Smoothed:
     return Smoothed(q_WT=q, gyro_bias_T=b, source=source)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _combine_one(f, r, q_out, b_out, k):
     """Row k of the smoothed output from the forward row f and the backward row r (the
     equations of the module docstring); returns the row's source (0, 1, 2)."""
     has_f = f[L.R_INIT] >= 2.0
     has_b = r[L.R_INIT] >= 2.0
-    if has_b and not has_f:
+    # (`&`, not `and`: numba's branching `and` on these costs more than the whole combination)
+    if has_b & (not has_f):
         for i in range(4):
             q_out[k, i] = r[L.R_Q + i]
         for i in range(3):
             b_out[k, i] = -r[L.R_BG + i]
         return 1
-    if not (has_f and has_b):
+    if not (has_f & has_b):
         for i in range(4):
             q_out[k, i] = f[L.R_Q + i]
         for i in range(3):
@@ -174,8 +175,17 @@ def _combine_one(f, r, q_out, b_out, k):
     dw, dx, dy, dz = normalize_s(dw, dx, dy, dz)
     if dw < 0.0:
         dw, dx, dy, dz = -dw, -dx, -dy, -dz
-    sn = math.sqrt(dx * dx + dy * dy + dz * dz)
-    g = 2.0 * math.atan2(sn, dw) / sn if sn > 1e-12 else 2.0
+    # δ = g u with g = 2 atan2(|u|, w) / |u| (u the vector part); the two filters agree to
+    # well under a degree, and for x = |u| / w < 0.01 the series 2 (1 − x²/3 + x⁴/5 − x⁶/7) / w
+    # is exact to 1e-17 and spares the square root and the arctangent (per sample, per pass)
+    sn2 = dx * dx + dy * dy + dz * dz
+    rw = 1.0 / dw if dw > 0.0 else 0.0
+    x2 = sn2 * rw * rw
+    if x2 < 1e-4:
+        g = 2.0 * rw * (1.0 - x2 * (1.0 / 3.0 - x2 * (0.2 - x2 * (1.0 / 7.0))))
+    else:
+        sn = math.sqrt(sn2)
+        g = 2.0 * math.atan2(sn, dw) / sn
     d0, d1, d2 = g * dx, g * dy, g * dz
     # δ_s = P_f (P_f + P_b)⁻¹ δ
     pf = (f[L.R_PDIAG], f[L.R_POFF], f[L.R_POFF + 1], f[L.R_PDIAG + 1], f[L.R_POFF + 2], f[L.R_PDIAG + 2])
@@ -219,6 +229,11 @@ def _combine_chunk(fwd_rows, buf, lo, hi, n, stride, q_out, b_out, src_out):
     """The backward samples lo..hi−1 (their rows in ``buf``) combined in place with the
     forward output rows at the same instants: backward sample j is the instant of IMU
     sample m = n − 1 − j, forward output row m / stride where stride divides m."""
+    if stride == 1:  # (no integer division per sample)
+        for j in range(lo, hi):
+            k = n - 1 - j
+            src_out[k] = _combine_one(fwd_rows[k], buf[j - lo], q_out, b_out, k)
+        return
     for j in range(lo, hi):
         m = n - 1 - j
         if m % stride != 0:
