@@ -95,9 +95,9 @@ def cam():
     return side_camera()
 
 
-def _run(cam, frames, settings=None):
+def _run(cam, frames, settings=None, fps=30.0):
     tr = TorchTracker(cam, mode="silhouette", rig=Rig(), settings=settings)
-    return tr, [tr.update(img, k / 30.0) for k, (img, _) in enumerate(frames)]
+    return tr, [tr.update(img, k / fps) for k, (img, _) in enumerate(frames)]
 
 
 @pytest.mark.parametrize("color", [False, True])
@@ -154,12 +154,14 @@ def test_clutter_glove_rod_and_glare_do_not_steal_the_track(cam):
         assert err < 0.3 or not o.is_good
 
 
-def test_a_torch_split_by_a_highlight_is_not_half_a_torch(cam):
+@pytest.mark.parametrize("fps", [30.0, 60.0])
+def test_a_torch_split_by_a_highlight_is_not_half_a_torch(cam, fps):
     """A glossy body's highlight, as bright as the background, runs along one side of it:
     the dark part left is a straight bar of 65 % of the width, off the axis by a sixth of it
     — still within the calibration's width range.  While the torch is tracked at its full
-    width that bar is flagged; once it has been lost that long (max_misses frames) the bar
-    is judged as a torch found again, and its width becomes the usual one."""
+    width that bar is flagged; once it has been lost that long (``max_lost_s``, a time: 10
+    frames at 30 fps, 20 at 60) the bar is judged as a torch found again, and its width
+    becomes the usual one."""
     tip_W, travel = (0.03, 0.0, 0.003), 15.0
 
     def highlight(big, ss):
@@ -171,10 +173,11 @@ def test_a_torch_split_by_a_highlight_is_not_half_a_torch(cam):
         cv2.fillPoly(big, [np.round(uv * 8).astype(np.int32)], 190.0, lineType=cv2.LINE_8, shift=3)
 
     rng = np.random.default_rng(4)
-    k = TrackerSettings.max_misses
+    k = math.ceil(TrackerSettings.max_lost_s * fps) - 1  # frames after the last good one still within it
+    assert k == round(10 * fps / 30.0)
     whole = [render(cam, tip_W, travel, rng=rng) for _ in range(6)]
     split = [render(cam, tip_W, travel, rng=rng, extra=highlight) for _ in range(k + 6)]
-    tr, obs = _run(cam, whole + split)
+    tr, obs = _run(cam, whole + split, fps=fps)
     assert all(o.is_good for o in obs[:6])
     w_exp = torch_size_px(cam, Rig())[2]
     for o in obs[6:]:

@@ -50,7 +50,11 @@ class TrackerSettings:
     keep_score_frac: float = 0.5  # tracking keeps last frame's threshold while the blob scores >= this x usual
     anchor_score: float = 0.1  # a found blob scoring this keeps the ROI on it even when flagged
     accept_score: float = 0.8  # a candidate scoring this ends the threshold search early
-    max_misses: int = 10  # frames without a good detection before searching the full frame
+    # s without the torch found (good, or flagged yet anchoring the region) before the full frame is
+    # searched and what was learned of its usual width stops judging it: a time, not a count of
+    # frames, so a 15 fps and a 60 fps camera wait alike (10 frames missed at 30 fps: the 11th is
+    # 0.367 s after the last found)
+    max_lost_s: float = 0.35
     lost_reach_s: float = 2.0  # s lost after which the continuity prior's reach (place, direction) has doubled
 
     # -- quality (honest flags) ---------------------------------------------------------------------
@@ -69,7 +73,7 @@ class TrackerSettings:
     reacquire_place_min: float = 0.1
     reference_rate: float = 0.05  # EMA rate of the usual contrast / sharpness / length from good frames
     # a cylinder's image width does not change with its tilt, only with its distance (slowly)
-    # and with what hides or joins it: while tracked (lost for fewer than max_misses frames),
+    # and with what hides or joins it: while tracked (lost for less than max_lost_s),
     # a width this far (factor 1 ± tol) from the usual one is part of the torch (a highlight
     # splitting it) or the torch merged with something
     ref_width_tol: float = 0.3

@@ -4,7 +4,7 @@ Per frame, inside a region of interest (ROI) around the last place the torch was
 found, its margin the larger of ``roi_margin_frac`` of the torch's length and
 ``roi_motion_k`` times the silhouette's last per-frame motion (a wider one, margin
 ``roi_wide_frac`` of its length, when the torch is not in it just after it was found;
-the full frame when lost for ``max_misses`` frames, trying the learned polarity and
+the full frame when lost for ``max_lost_s``, trying the learned polarity and
 threshold first; the candidates are scored against the last good frame's place and
 direction with a reach that grows with the time lost, ``lost_reach_s``, and one
 beyond that reach (``reacquire_place_min``) after a frame that was not good is never good,
@@ -292,7 +292,7 @@ class SilhouetteTracker:
     # -- the pipeline ---------------------------------------------------------------------------------
     def _roi(self, wide=False):
         st, s = self.state, self.s
-        if not (s.roi and st.have and st.misses < s.max_misses):
+        if not (s.roi and st.have and not self._lost_long()):
             return 0, 0, self.W, self.H, True
         L = self.exp_length or st.ref_length or 0.5 * max(self.W, self.H)
         # margin: the torch may move by about its last per-frame motion again (times k), but
@@ -311,6 +311,11 @@ class SilhouetteTracker:
         if x1 - x0 < 16 or y1 - y0 < 16:
             return 0, 0, self.W, self.H, True
         return x0, y0, x1 - x0, y1 - y0, False
+
+    def _lost_long(self) -> bool:
+        """Not found for ``max_lost_s`` or longer (by this frame's stamp; never found: True)."""
+        st = self.state
+        return st.misses > 0 and not (self._t - st.t_found < self.s.max_lost_s)
 
     def update(self, image: np.ndarray, t: float) -> Observation | None:
         """One frame (HxW grey or HxWx3 BGR uint8) at stamp t (s) -> Observation or None (not found)."""
@@ -352,7 +357,7 @@ class SilhouetteTracker:
             # not in the region, just after it was found: search a wider one (the torch cannot
             # have moved further than roi_wide_frac of its length in one frame); while it stays
             # hidden (flash, smoke, a hand) the region is searched, and once lost for
-            # max_misses frames the full frame (_roi)
+            # max_lost_s the full frame (_roi)
             x0, y0, w, h, full = self._roi(wide=True)
             self._to_gray(x0, y0, w, h)
             obs = self._search(t, x0, y0, w, h)
@@ -556,7 +561,7 @@ class SilhouetteTracker:
         else:
             self._seg_gain = 1.0  # self._seg is self._blur
         lv = self._levels(x0, y0, w, h)
-        tracking = bool(st.polarity and st.have and st.misses < s.max_misses)
+        tracking = bool(st.polarity and st.have and not self._lost_long())
         if s.polarity in ("bright", "dark"):
             pols = [s.polarity]
         elif tracking:
@@ -984,7 +989,7 @@ class SilhouetteTracker:
             diagnostics=diag,
         )
         if obs.is_good:
-            found_again = st.have and st.misses >= s.max_misses
+            found_again = st.have and self._lost_long()
             self._learn(diag, angle, end, tip, tail, vis_len, c, pol, rod, strong, sighted=seen)
             if found_again:
                 st.ref_width = diag["width_px"]  # lost that long: its width is what it is now
@@ -1122,7 +1127,7 @@ class SilhouetteTracker:
         exp_w = self.exp_width or st.ref_width
         if exp_w and not (s.width_range[0] * exp_w < width < s.width_range[1] * exp_w):
             worse(0.3, "occlusion" if width < exp_w else "features_lost")
-        if st.ref_width > 0 and st.have and st.misses < s.max_misses:
+        if st.ref_width > 0 and st.have and not self._lost_long():
             # while tracked: the usual width (once lost, the calibration's range judges it, and
             # the first good frame sets the usual width anew, see _measure)
             rw = width / st.ref_width
@@ -1188,7 +1193,7 @@ class SilhouetteTracker:
             # there.  The reach widens while the torch stays lost (_candidates), so the torch
             # itself is taken again wherever it went
             worse(0.4, "ambiguous")
-        elif st.have and st.misses >= s.max_misses and c.score < s.anchor_score:
+        elif st.have and self._lost_long() and c.score < s.anchor_score:
             # found again after a loss, but scoring too weakly to anchor the region of interest
             # (shape, place or direction unlike the torch it was): a weak candidate needs
             # stronger evidence — the straightness tolerances tightened (hysteresis: a tighter
