@@ -25,3 +25,4 @@ def test_process_applies_the_calibration_written_by_calibrate_imu(sim_session, t
     assert np.allclose(cal.estimates[cols].to_numpy(), ref.estimates[cols].to_numpy(), atol=1e-12)
     assert not np.allclose(cal.estimates[cols].to_numpy(), raw.estimates[cols].to_numpy(), atol=1e-4)
     assert "imu_calibration" in cal.summary
+

@@ -196,3 +196,34 @@ def test_cli_calibrate_imu_writes_yaml(tmp_path, capsys):
         main(["calibrate-imu", "--help"])
     assert e.value.code == 0
     assert "example" in capsys.readouterr().out
+
+
+def test_nine_orientations_fit_bias_and_scale_not_the_full_model():
+    """The full model's 9 unknowns from 9 orientations: solved exactly by more than one (b, C)
+    with no residual to tell the sensor's (a simulated unit's 9 holds gave C01 = 0.74).  9-11
+    orientations fit bias and scale; the full model needs 12 and says so."""
+    r = static_recording(n_pos=9, seed=6)
+    c = cal.calibrate_imu(r["gyr"], r["acc"], r["rate"], g=G)
+    assert c.info["model"] == "bias+scale" and c.info["positions"] == 9
+    assert np.abs(c.acc_bias - r["b_a"]).max() < 0.03
+    means = np.array([r["acc"][a:b].mean(axis=0) for a, b in cal.rest_segments(r["rest"], r["rate"], 0.25)])
+    with pytest.raises(CalibrationError, match="at least 12"):
+        cal.calibrate_accelerometer(means, g=G, full=True)
+
+
+def test_the_full_model_is_symmetric_and_a_fit_that_is_no_sensor_is_refused():
+    rng = np.random.default_rng(8)
+    u = rng.normal(size=(12, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    u[:6] = np.vstack([np.eye(3), -np.eye(3)])
+    b = np.array([0.05, -0.03, 0.08])
+    # a sensor 4 % off in scale and 1 % skewed: fitted, C symmetric (the polar factor) and exact
+    S = np.diag([1.04, 0.98, 1.01]) + np.array([[0, 0.01, 0], [0, 0, -0.005], [0.008, 0, 0]])
+    b_fit, C, rms = cal.calibrate_accelerometer(G * u @ S.T + b, g=G)
+    np.testing.assert_allclose(C, C.T, atol=1e-12)
+    np.testing.assert_allclose(b_fit, b, atol=1e-6)
+    np.testing.assert_allclose(C.T @ C, np.linalg.inv(S).T @ np.linalg.inv(S), atol=1e-6)
+    assert rms < 1e-6
+    # 30 % off in one axis' scale is no accelerometer: refused, not returned
+    with pytest.raises(CalibrationError, match="not a sensor's"):
+        cal.calibrate_accelerometer(G * u @ np.diag([1.3, 1.0, 1.0]).T + b, g=G)

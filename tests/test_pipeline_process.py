@@ -145,6 +145,38 @@ def test_without_a_sighting_the_stated_distance_is_what_holds_the_ctwd(tracked, 
     assert e["ctwd"] > 2.0 * e_st["ctwd"] and e["ctwd"] > 0.5, (e, e_st)
 
 
+def test_a_static_recording_of_the_same_unit_calibrates_the_weld_sessions_imu(tracked, tmp_path):
+    """The workflow a user follows: hold the torch's IMU still in a dozen orientations
+    (``simulate --scenario imu-static --imu-like SESSION`` records the same unit),
+    ``calibrate-imu`` it, ``process --imu-calib``.  In a side view the work angle rests on
+    gravity's tilt (the camera sees the travel angle), so the accelerometer's bias, scale and
+    misalignment go straight into it: gtaw-side seed 7, fused work angle 0.50° raw, 0.31° so
+    calibrated (0.21° with the true parameters), the travel angle unchanged (0.02°)."""
+    import yaml
+
+    from weldsense.cli import main
+    from weldsense.imu.calibration import load_imu_calibration
+    from weldsense.sim import imu_unit_of, simulate
+
+    path, obs = tracked("gtaw-side", seed=7, duration_s=20.0)
+    static = simulate("imu-static", seed=7, out=tmp_path / "static", imu_unit=imu_unit_of(path))
+    weld_imu = yaml.safe_load((path / "sim_truth.yaml").read_text())["imu"]
+    static_imu = yaml.safe_load((static / "sim_truth.yaml").read_text())["imu"]
+    for key in ("S_a", "S_w", "b_a0_m_s2", "b_w0_rad_s", "accelerometer_noise_density"):
+        assert static_imu[key] == weld_imu[key], key
+    calib_file = tmp_path / "imu.yaml"
+    assert main(["calibrate-imu", str(static), "--out", str(calib_file), "--gravity", "9.81"]) == 0
+    assert load_imu_calibration(calib_file).info["model"] == "full"
+    session = load_session(path)
+    observations = [o for o in obs if o is not None]
+    raw = _truth_errors(session, pipeline.process(session, observations=observations).estimates)
+    cal = _truth_errors(session, pipeline.process(session, observations=observations,
+                                                  imu_calibration=str(calib_file)).estimates)
+    assert raw["work"] > 0.4, raw
+    assert cal["work"] < 0.75 * raw["work"], (cal, raw)
+    assert cal["travel"] < 0.05 and cal["speed"] < 0.3, cal
+
+
 def test_live_processor_matches_batch(side):
     s, obs = side
     res = pipeline.process(s, observations=obs)

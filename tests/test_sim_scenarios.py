@@ -67,6 +67,34 @@ def test_cli_simulate_writes_and_refuses_a_full_folder(tmp_path, capsys):
         simulate("gtaw-side", out=out, duration_s=2)  # the library refuses too
 
 
+
+def test_the_same_imu_unit_needs_a_simulated_session_and_its_whole_imu_block(tmp_path, capsys):
+    weld = tmp_path / "weld"
+    assert main(["simulate", "--scenario", "gtaw-side", "--seed", "3", "--out", str(weld), "--duration", "1.5",
+                 "--fps", "5"]) == 0
+    capsys.readouterr()
+    static = tmp_path / "static"
+    assert main(["simulate", "--scenario", "imu-static", "--seed", "9", "--out", str(static), "--duration", "20",
+                 "--imu-like", str(weld)]) == 0
+    a = yaml.safe_load((weld / "sim_truth.yaml").read_text())["imu"]
+    b = yaml.safe_load((static / "sim_truth.yaml").read_text())["imu"]
+    assert a["S_a"] == b["S_a"] and a["b_a0_m_s2"] == b["b_a0_m_s2"] and a["S_w"] == b["S_w"]
+    assert a["temp_rise_K"] != b["temp_rise_K"]  # the torch's heating is the recording's own
+    # a folder the simulator did not write: exit 2, one line naming it
+    assert main(["simulate", "--scenario", "imu-static", "--out", str(tmp_path / "x"), "--imu-like",
+                 str(tmp_path / "nothing")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nothing" in err[0] and "sim_truth.yaml" in err[0]
+    # an imu block without a unit's errors, or an ideal IMU with a unit: named errors
+    unit = dict(a)
+    del unit["S_a"]
+    with pytest.raises(ConfigError, match="missing S_a"):
+        simulate("imu-static", out=tmp_path / "y", imu_unit=unit)
+    with pytest.raises(ConfigError, match="b_a0_m_s2"):
+        simulate("imu-static", out=tmp_path / "z", imu_unit={**a, "b_a0_m_s2": [0.1, 0.2]})
+    with pytest.raises(ConfigError, match="contradict"):
+        simulate("imu-static", out=tmp_path / "w", imu_unit=a, imu_noise=False)
+
 def test_cli_simulate_lists_scenarios(capsys):
     assert main(["simulate", "--list"]) == 0
     out = capsys.readouterr().out

@@ -6,6 +6,7 @@ NAME = "simulate"
 HELP = "write a synthetic welding session (camera frames, IMU, ground truth) from a named scenario"
 EXAMPLE = """weldsense simulate --scenario gtaw-side --seed 1 --out session
 weldsense simulate --scenario dropouts --seed 2 --out s2 --duration 12 --imu-rate 400 --video
+weldsense simulate --scenario imu-static --seed 1 --out imu-calib --imu-like session
 weldsense simulate --list"""
 
 
@@ -18,6 +19,9 @@ def add_arguments(p):
     p.add_argument("--fps", type=float, default=None, help="camera frame rate (default: the scenario's)")
     p.add_argument("--video", action="store_true", help="write frames as a video instead of PNG files")
     p.add_argument("--ideal-imu", action="store_true", help="noiseless IMU without bias or scale errors")
+    p.add_argument("--imu-like", metavar="SESSION", default=None,
+                   help="the same IMU unit as the simulated SESSION (its errors from SESSION/sim_truth.yaml): "
+                        "e.g. an imu-static recording to calibrate that session's IMU with")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
     p.add_argument("--force", action="store_true", help="overwrite an output folder that holds something")
 
@@ -48,6 +52,10 @@ def run(args) -> int:
         overrides["frames"] = "video"
     if args.ideal_imu:
         overrides["imu_noise"] = False
+    if args.imu_like:
+        from ..sim import imu_unit_of
+
+        overrides["imu_unit"] = imu_unit_of(args.imu_like)
     out = prepare_output_dir(args.out, force=args.force)
     path = simulate(args.scenario, seed=args.seed, out=out, force=True, progress=progress, **overrides)
     print(f"wrote {path} ({args.scenario}, seed {args.seed})")

@@ -8,15 +8,21 @@ The calibration inverts it:  ω = G (ω_meas − b_w),  a = C (a_meas − b_a)  
 G = S_w⁻¹ (gyro scale, identity unless a known rotation was recorded) and
 C = S_a⁻¹ (accelerometer scale and misalignment).  From static data alone C is
 known only up to a rotation (|R C x| = |C x|), so C is solved as an upper
-triangular matrix: scale factors on the diagonal, non-orthogonality above it.
+triangular matrix (scale factors on the diagonal, non-orthogonality above it) and
+then given as the symmetric positive-definite factor P of its polar decomposition
+C = U P (the same |C x|): the calibrated axes are where the sensor's three axes are
+on average, not on its x axis and in its xy plane as the triangle has them.  On five
+simulated units the calibrated frame was 0.09–0.20° from the true one this way,
+0.14–0.24° as the triangle.
 
 * rest detection — moving-window deviation of gyro and accelerometer
   (:func:`detect_rest`, :func:`rest_segments`);
 * static gyro bias — the mean gyro at rest (:func:`static_gyro_bias`);
 * multi-position accelerometer calibration — one mean specific force per rest
   segment; nonlinear least squares on |C (a_i − b)| = g
-  (:func:`calibrate_accelerometer`; ≥ 9 orientations for the full model, 6-8 fit
-  bias and diagonal scale only);
+  (:func:`calibrate_accelerometer`; ≥ 12 orientations for the full model, 6-11 fit
+  bias and diagonal scale only: 9 orientations for its 9 unknowns fit any of several
+  roots exactly, with no residual to tell a wrong one);
 * gyro scale from known rotations (:func:`gyro_scale_from_rotations`).
 
 :class:`ImuCalibration` holds the result, applies it (``apply(gyr, acc)``) and
@@ -33,6 +39,11 @@ import numpy as np
 from ..errors import CalibrationError, ConfigError
 
 G_STANDARD = 9.80665
+#: the largest |C / s − I| entry a calibration may find (s the mean scale): 10 % (a consumer
+#: MEMS accelerometer's scale error is below ~3 %, its cross-axis sensitivity below ~2 %)
+MAX_DEVIATION = 0.10
+#: orientations the full model (bias, scale and misalignment: 9 unknowns) needs by default
+FULL_MIN_POSITIONS = 12
 
 
 @dataclass
@@ -129,11 +140,16 @@ def _upper(p):
 
 
 def calibrate_accelerometer(means, g=G_STANDARD, full=None):
-    """Bias b and upper-triangular C with |C (a_i − b)| = g for the mean specific forces a_i (K, 3).
+    """Bias b and C with |C (a_i − b)| = g for the mean specific forces a_i (K, 3): C solved upper
+    triangular, returned as the symmetric factor of its polar decomposition (module docstring).
 
     Solved by ``scipy.optimize.least_squares`` (residuals |C (a_i − b)| − g, in m/s²)
     from b = 0, C = I / (mean |a_i| / g).  ``full``: fit the off-diagonal terms too
-    (default: when K >= 9; 6-8 positions fit bias and diagonal scale).
+    (default: when K >= 12; 6-11 positions fit bias and diagonal scale).  The full model
+    has 9 unknowns: from 9 orientations the equations are solved exactly by more than one
+    (b, C) — a simulated unit's 9 holds gave C₀₁ = 0.74 at zero residual — so it needs
+    more orientations than unknowns, and a fit that is not a sensor's (a scale factor or a
+    misalignment beyond ``MAX_DEVIATION`` of the nominal) is refused.
     Returns (b (3,), C (3, 3), residual RMS m/s²).
     """
     from scipy.optimize import least_squares
@@ -141,8 +157,8 @@ def calibrate_accelerometer(means, g=G_STANDARD, full=None):
     a = np.asarray(means, dtype=float).reshape(-1, 3)
     k = len(a)
     if full is None:
-        full = k >= 9
-    need = 9 if full else 6
+        full = k >= FULL_MIN_POSITIONS
+    need = FULL_MIN_POSITIONS if full else 6
     if k < need:
         raise CalibrationError(
             f"accelerometer calibration: {k} static orientations found, need at least {need} "
@@ -181,7 +197,21 @@ def calibrate_accelerometer(means, g=G_STANDARD, full=None):
     b, C = unpack(sol.x)
     if np.any(np.diag(C) <= 0):  # the sign of each row is free; fix it positive
         C = np.diag(np.sign(np.diag(C))) @ C
+    if full:
+        from scipy.linalg import polar
+
+        # C = U P: the rotation U is the static data's blind spot; P puts no axis first
+        C = polar(C)[1]
     rms = float(np.sqrt(np.mean(sol.fun**2)))
+    # a MEMS accelerometer is within a few % of its nominal scale and a few mrad of
+    # orthogonal: a fit far outside that is one of the equations' other roots
+    dev = np.abs(C / s0 - np.eye(3)).max()
+    if not dev < MAX_DEVIATION:
+        raise CalibrationError(
+            f"accelerometer calibration: the fit is not a sensor's (scale or misalignment "
+            f"{100 * dev:.0f} % off nominal, residual {1000 * rms:.1f} mm/s²): the {k} orientations "
+            f"do not pin it down; hold the IMU still in more, and more varied, orientations"
+        )
     return b, C, rms
 
 
@@ -358,7 +388,7 @@ def calibrate_imu(
         "rest_s": float(sel.sum() / rate_hz),
         "residual_rms_m_s2": rms,
         "gravity_m_s2": float(g),
-        "model": "full" if (full if full is not None else len(means) >= 9) else "bias+scale",
+        "model": "full" if (full if full is not None else len(means) >= FULL_MIN_POSITIONS) else "bias+scale",
     }
     return ImuCalibration(b_w, b_a, C, G, info)
 

@@ -50,6 +50,41 @@ class ImuErrorModel:
         """A perfect sensor: output = truth."""
         return cls()
 
+    #: sim_truth.yaml keys of what belongs to the unit itself (not to the torch's heating)
+    UNIT_KEYS = {
+        "S_w": "S_w", "S_a": "S_a", "b_w0_rad_s": "b_w", "b_a0_m_s2": "b_a",
+        "gyroscope_noise_density": "gyro_noise_density", "accelerometer_noise_density": "acc_noise_density",
+        "gyroscope_random_walk": "gyro_random_walk", "accelerometer_random_walk": "acc_random_walk",
+        "gyro_temp_coeff_rad_s_K": "gyro_temp_coeff", "gyro_lsb_rad_s": "gyro_lsb", "acc_lsb_m_s2": "acc_lsb",
+        "gyro_range_rad_s": "gyro_range", "acc_range_m_s2": "acc_range",
+    }
+    UNIT_VECTORS = ("b_w0_rad_s", "b_a0_m_s2", "gyro_temp_coeff_rad_s_K")
+
+    def with_unit(self, unit: dict, where: str = "imu unit") -> ImuErrorModel:
+        """This model with the unit's own errors replaced by ``unit`` (the ``imu`` block of another
+        session's sim_truth.yaml, :meth:`to_dict`'s keys): the same IMU in another recording.  The
+        torch's heating (temp_rise_K, temp_tau_s) stays this session's."""
+        from dataclasses import replace
+
+        from ..errors import ConfigError
+
+        if not isinstance(unit, dict):
+            raise ConfigError(f"{where}: expected the imu block of a sim_truth.yaml (a mapping)")
+        missing = [k for k in self.UNIT_KEYS if k not in unit]
+        if missing:
+            raise ConfigError(f"{where}: missing {', '.join(missing)} (not a simulated IMU's truth?)")
+        kw = {}
+        for key, name in self.UNIT_KEYS.items():
+            shape = (3, 3) if key in ("S_w", "S_a") else (3,) if key in self.UNIT_VECTORS else ()
+            try:
+                v = np.asarray(unit[key], dtype=float)
+            except (TypeError, ValueError):
+                raise ConfigError(f"{where}: {key} is not numeric: {unit[key]!r}") from None
+            if v.shape != shape or np.isnan(v).any():
+                raise ConfigError(f"{where}: {key} must be {'a number' if not shape else f'{shape} numbers'}, got {unit[key]!r}")
+            kw[name] = v if shape else float(v)
+        return replace(self, **kw)
+
     @classmethod
     def from_scenario(cls, scn: Scenario, rng: np.random.Generator) -> ImuErrorModel:
         """Draw the IMU's errors from the scenario's ranges (always the same number of draws)."""

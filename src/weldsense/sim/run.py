@@ -81,13 +81,14 @@ def make_rig(scn: Scenario, marker: MarkerSpec | None = None) -> Rig:
 
 
 def make_imu_sensor(scn: Scenario, T_TS) -> ImuSensor:
+    u = scn.imu_unit or {}  # a given unit's noise, else the scenario's
     return ImuSensor(
         T_BS=T_TS if scn.mounting_known else None,
         rate_hz=float(scn.imu_rate_hz),
-        gyroscope_noise_density=float(scn.gyro_noise_density),
-        gyroscope_random_walk=float(scn.gyro_random_walk),
-        accelerometer_noise_density=float(scn.acc_noise_density),
-        accelerometer_random_walk=float(scn.acc_random_walk),
+        gyroscope_noise_density=float(u.get("gyroscope_noise_density", scn.gyro_noise_density)),
+        gyroscope_random_walk=float(u.get("gyroscope_random_walk", scn.gyro_random_walk)),
+        accelerometer_noise_density=float(u.get("accelerometer_noise_density", scn.acc_noise_density)),
+        accelerometer_random_walk=float(u.get("accelerometer_random_walk", scn.acc_random_walk)),
     )
 
 
@@ -104,6 +105,8 @@ def imu_measurements(scn, traj, t, T_TS, rngs, arc_on=None):
     """Ideal kinematics -> error model; returns gyr, acc, true biases, q_WS and the model."""
     gyr_true, f_true, q_WS = kinematics.ideal_imu(traj, t, T_TS)
     model = ImuErrorModel.from_scenario(scn, rngs["imu"])
+    if scn.imu_unit is not None:  # the same unit as another recording (the draws above still made)
+        model = model.with_unit(scn.imu_unit, where=f"scenario {scn.name}: imu_unit")
     dt = 1.0 / scn.imu_rate_hz
     gyr, acc, b_w, b_a = model.apply(gyr_true, f_true, dt, rngs["imu"], arc_on=arc_on)
     return gyr, acc, b_w, b_a, q_WS, model

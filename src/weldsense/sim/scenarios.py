@@ -107,6 +107,11 @@ class Scenario:
     acc_range_m_s2: float = 16 * 9.81
     gyro_lsb_deg_s: float = 1.0 / 16.4
     acc_lsb_m_s2: float = 9.81 / 2048.0
+    # the same IMU unit as another simulated recording: its sim_truth.yaml ``imu`` block (scale and
+    # misalignment, biases, noise, temperature coefficient, LSB, range), e.g. an imu-static
+    # recording to calibrate the IMU of a weld session with; None: the errors drawn from the ranges
+    # above.  The simulated unit repeats its biases exactly from one recording to the next.
+    imu_unit: dict | None = None
 
     # -- camera (V1) -----------------------------------------------------------------------
     fx_px: Range = (585.0, 615.0)
@@ -170,6 +175,8 @@ class Scenario:
         return out
 
     def validate(self):
+        if self.imu_unit is not None and not self.imu_noise:
+            raise ConfigError(f"scenario {self.name}: an imu_unit (a real unit's errors) and an ideal IMU contradict")
         if self.kind not in ("weld", "chessboard", "imu-static"):
             raise ConfigError(f"scenario {self.name}: kind must be weld|chessboard|imu-static, got {self.kind!r}")
         if self.frames not in ("png", "video", "none"):
@@ -248,7 +255,7 @@ SCENARIOS: dict[str, Scenario] = {
         description="multi-position static IMU recording for accelerometer/gyro calibration (no camera)",
         kind="imu-static",
         vision_mode="none",
-        duration_s=60.0,
+        duration_s=75.0,
         acc_bias_m_s2=(0.05, 0.2),
         acc_scale_frac=(0.005, 0.02),
         acc_misalign_rad=(-0.01, 0.01),

@@ -1,7 +1,8 @@
 """``imu-static``: a multi-position static IMU recording for calibration (METHODS.md I5).
 
 The IMU is set in 6 face-up orientations (+Z, +X, +Y, -Z, -X, -Y of S pointing up,
-each 90° from the last) and 3 oblique ones, each held still for a few seconds,
+each 90° from the last) and 6 oblique ones (12: more than the full accelerometer model's
+9 unknowns, see :func:`weldsense.imu.calibration.calibrate_accelerometer`), each held still for a few seconds,
 with smooth rotations about its own origin in between:
 
     q_WS(t) = q_a ⊗ exp(s(t) · log(q_a* ⊗ q_b)),   s = minimum-jerk 0 -> 1
@@ -19,6 +20,7 @@ from ..geometry import quaternion as quat
 from .motion import minimum_jerk
 from .scenarios import draw
 
+N_OBLIQUE = 6
 UP_AXES = [("+Z", (0, 0, 1)), ("+X", (1, 0, 0)), ("+Y", (0, 1, 0)), ("-Z", (0, 0, -1)), ("-X", (-1, 0, 0)),
            ("-Y", (0, -1, 0))]
 
@@ -72,7 +74,7 @@ class StaticTrajectory:
 def static_motion(scn, rng, T_TS):
     """The trajectory and the list of still intervals (t0, t1, label) with their q_WS."""
     orient = [(name, q_up(up, rng.uniform(-np.pi, np.pi))) for name, up in UP_AXES]
-    for k in range(3):
+    for k in range(N_OBLIQUE):
         ax = rng.standard_normal(3)
         orient.append((f"oblique{k + 1}", quat.multiply(q_up(ax, rng.uniform(-np.pi, np.pi)), quat.IDENTITY)))
     holds = [draw(rng, scn.static_hold_s) for _ in orient]

@@ -117,3 +117,23 @@ def write_sim_truth(out, *, scenario, seed, camera, latency_s, imu_model, T_TS, 
     path = Path(out) / SIM_TRUTH
     path.write_text(yaml.safe_dump(plain(d), sort_keys=False, default_flow_style=None, width=120))
     return path
+
+
+def imu_unit_of(session) -> dict:
+    """The ``imu`` block of a simulated session's sim_truth.yaml: its IMU unit's true errors, to
+    simulate another recording with the same unit (``simulate(..., imu_unit=...)``)."""
+    from ..errors import ConfigError
+
+    p = Path(session) / SIM_TRUTH
+    if not p.is_file():
+        raise ConfigError(f"{session}: no {SIM_TRUTH} (the same IMU unit needs a session the simulator wrote)")
+    try:
+        doc = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{p}: not valid YAML ({e})") from None
+    unit = doc.get("imu") if isinstance(doc, dict) else None
+    if not isinstance(unit, dict):
+        raise ConfigError(f"{p}: no imu block")
+    if unit.get("ideal"):
+        raise ConfigError(f"{p}: that session's IMU is ideal (no unit's errors to share)")
+    return unit
