@@ -33,8 +33,9 @@ from weldsense.fusion import FusionEstimator, FusionSettings, Geometry, observat
 from weldsense.fusion.synthetic import make_run, observations_from_sim_truth
 from weldsense.geometry import quantities as Q
 from weldsense.geometry import quaternion as quat
+from weldsense.imu.calibration import calibrate_imu
 from weldsense.session.reader import load_session
-from weldsense.sim import simulate
+from weldsense.sim import imu_unit_of, simulate
 
 SCENARIOS = ["gtaw-side", "gmaw-marker", "dropouts"]
 MODES = {"imu": (("imu",), "fusion"), "vision": (("vision",), "fusion"), "imu+vision": (("imu", "vision"), "fusion"), "thesis": (("imu", "vision"), "thesis")}
@@ -53,11 +54,22 @@ def errors(s, df):
         e = e[np.isfinite(e)]
         return float(np.sqrt(np.mean(e**2))) if len(e) else None
 
+    # the orientation's error as a rotation in W, δ = 2 log(q̂ ⊗ q*): about the seam (x), across
+    # it (y: what a side camera sees) and about the vertical (z: the heading).  For a torch
+    # tilted θ from vertical along the seam the work angle's error is about δx + tan θ · δz, so
+    # errors of opposite sign cancel in it (a sensor can look good on it by luck): each on its own
+    q_est = df[["q_w", "q_x", "q_y", "q_z"]].to_numpy(float)
+    ok = np.isfinite(q_est).all(axis=1)
+    rot = np.full((len(df), 3), np.nan)
+    if ok.any():
+        d = quat.normalize(quat.multiply(q_est[ok], quat.conjugate(qt[ok])))
+        rot[ok] = np.degrees(2.0 * quat.log(np.where(d[:, :1] < 0, -d, d)))
     return {
         "travel_angle_deg": rmse(df.travel_angle_deg - np.degrees(Q.travel_angle(qt))),
         "work_angle_deg": rmse(df.work_angle_deg - np.degrees(Q.work_angle(qt))),
         "travel_speed_mm_s": rmse(df.travel_speed_mm_s - sp),
         "ctwd_mm": rmse(df.ctwd_mm - 1000 * Q.ctwd(qt, pt)),
+        "rotation_error_W_deg": {ax: rmse(rot[:, i]) for i, ax in enumerate(("about_seam_x", "across_y", "heading_z"))},
     }
 
 
@@ -85,6 +97,13 @@ def accuracy(seeds, duration):
                     row["time_offset_s"] = res.summary["time_offset_s"]
                     row.update(bias_errors(s, res))
                 row["modes"][name] = e
+            # the IMU calibrated as a user would: the same unit held still in 12 orientations
+            # (imu-static with this session's unit), calibrate-imu, process --imu-calib
+            static = simulate("imu-static", seed=seed, out=tmp / f"{scn}-{seed}-imu-static", imu_unit=imu_unit_of(path))
+            st = load_session(static)
+            calib = calibrate_imu(st.imu.gyr, st.imu.acc, st.imu.rate_hz, g=9.81)  # the simulated world's g
+            res = pipeline.process(s, observations=obs, imu_calibration=calib)
+            row["modes"]["imu+vision, IMU calibrated"] = errors(s, res.estimates)
             ideal = observations_from_sim_truth(s, seed=seed)
             res = pipeline.process(s, observations=ideal)
             row["modes"]["imu+vision (ideal tracker)"] = errors(s, res.estimates)
@@ -111,10 +130,12 @@ def print_row(row):
           f"estimated {1000 * row['time_offset_s']:.1f} ms (ideal tracker {1000 * row['time_offset_ideal_s']:.1f} ms), "
           f"gyro bias error at 10 s {f3(row['gyro_bias_err_10s_deg_s'])}, max after {f3(row['gyro_bias_err_max_after_10s_deg_s'])}, "
           f"final {f3(row['gyro_bias_err_deg_s'])} deg/s")
-    print(f"  {'mode':<28}{'travel°':>9}{'work°':>9}{'speed mm/s':>12}{'CTWD mm':>10}")
+    print(f"  {'mode':<28}{'travel°':>9}{'work°':>9}{'speed mm/s':>12}{'CTWD mm':>10}   rotation error in W° (about seam / across / heading)")
     for name, e in row["modes"].items():
         f = lambda v: f"{v:.3f}" if v is not None else "-"  # noqa: E731
-        print(f"  {name:<28}{f(e['travel_angle_deg']):>9}{f(e['work_angle_deg']):>9}{f(e['travel_speed_mm_s']):>12}{f(e['ctwd_mm']):>10}")
+        r = e.get("rotation_error_W_deg", {})
+        print(f"  {name:<28}{f(e['travel_angle_deg']):>9}{f(e['work_angle_deg']):>9}{f(e['travel_speed_mm_s']):>12}{f(e['ctwd_mm']):>10}   "
+              + " / ".join(f(r.get(k)) for k in ("about_seam_x", "across_y", "heading_z")))
 
 
 def throughput(n_target=2_000_000):

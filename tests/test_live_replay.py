@@ -80,3 +80,44 @@ def test_replay_with_vision_equals_the_per_sample_path_and_is_near_batch(sim_ses
         d = np.abs(_wrap_deg(live[col].to_numpy() - batch[col].to_numpy()))
         assert np.nanmedian(d) <= 0.3, f"{col}: live and batch differ by {np.nanmedian(d):.3f} deg (median)"
         assert np.nanpercentile(d[late], 99) <= 2.5, f"{col}: p99 {np.nanpercentile(d[late], 99):.3f} deg after 5 s"
+
+
+def test_replay_with_an_imu_calibration_feeds_the_estimator_calibrated_samples(session, tmp_path, monkeypatch, capsys,
+                                                                               caplog):
+    """``live --imu-calib``: the estimator gets ω = G (ω_meas − b_w), a = C (a_meas − b_a) (the
+    rows equal the per-sample path fed the calibrated samples), the pass records the samples
+    as they came plus a copy of the calibration, and its report is processed with it."""
+    from weldsense.imu.calibration import load_imu_calibration
+    from weldsense.sim import imu_unit_of, simulate
+
+    static = simulate("imu-static", seed=4, out=tmp_path / "static", imu_unit=imu_unit_of(session))
+    calib_file = tmp_path / "imu.yaml"
+    assert main(["calibrate-imu", str(static), "--out", str(calib_file), "--gravity", "9.81"]) == 0
+    pass_dir = _run(session, tmp_path / "rec", monkeypatch, tmp_path, "--sensors", "imu", "--imu-calib", str(calib_file))
+    original = load_session(session)
+    recorded = load_session(pass_dir)
+    np.testing.assert_array_equal(recorded.imu.acc, original.imu.acc)  # raw, as they came
+    copy = load_imu_calibration(pass_dir / "imu_calibration.yaml")
+    np.testing.assert_array_equal(copy.acc_matrix, load_imu_calibration(calib_file).acc_matrix)
+    live = pd.read_csv(pass_dir / "live_estimates.csv")
+    cal = reprocess(original, vision=False, imu_calibration=calib_file)
+    raw = reprocess(original, vision=False)
+    for col in ("travel_angle_deg", "work_angle_deg"):
+        d = np.abs(_wrap_deg(live[col].to_numpy() - cal[col].to_numpy()))
+        assert np.nanmax(d) <= 1e-6, f"{col}: live and the calibrated per-sample path differ by {np.nanmax(d):.2e} deg"
+    assert np.nanmax(np.abs(_wrap_deg(cal["work_angle_deg"] - raw["work_angle_deg"]))) > 0.01  # it did something
+    summary = __import__("json").loads((pass_dir / "report" / "summary.json").read_text())
+    assert summary.get("imu_calibration", {}).get("applied") is True
+    # processing the pass again without it is allowed, and warned about
+    import logging
+
+    with caplog.at_level(logging.WARNING):
+        assert main(["process", str(pass_dir), "--out", str(tmp_path / "again"), "--sensors", "imu", "--no-history"]) == 0
+    assert "imu_calibration.yaml" in caplog.text and "--imu-calib" in caplog.text
+    # a bad calibration file: exit 2 naming it, before any source is opened
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("acc_bias_m_s2: [1, 2]\n")
+    capsys.readouterr()
+    assert main(["live", "--source", f"replay:{session}", "--port", "0", "--imu-calib", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.yaml" in err[0]

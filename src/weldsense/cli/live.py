@@ -27,6 +27,9 @@ def add_arguments(p):
                    help="a session folder whose weld.yaml, cam0/sensor.yaml and imu0/sensor.yaml describe the rig "
                         "(needed for camera:/serial:/udp: sources)")
     p.add_argument("--sensors", default="imu,vision", help="imu or imu,vision (default)")
+    p.add_argument("--imu-calib", default=None, metavar="YAML",
+                   help="IMU calibration from `weldsense calibrate-imu`, applied to every sample before the "
+                        "estimator (passes record the raw samples and a copy of it, and are processed with it)")
     p.add_argument("--camera-offset-ms", type=float, default=0.0,
                    help="camera latency vs the IMU: frames are re-stamped t - offset before merging (default 0)")
     p.add_argument("--publish-hz", type=float, default=60.0, help="estimate rate to the page (default 60)")
@@ -67,6 +70,11 @@ def run(args) -> int:
     if not 0 <= args.port <= 65535:
         raise ConfigError(f"--port: {args.port} is out of range 0..65535")
 
+    calib = None
+    if args.imu_calib:  # read before any device is opened: a bad file is named at once
+        from ..imu.calibration import load_imu_calibration
+
+        calib = load_imu_calibration(args.imu_calib)
     sources = [open_source(spec, vision=vision) for spec in args.source]
 
     rig = camera = imu_sensor = None
@@ -105,7 +113,7 @@ def run(args) -> int:
     else:
         record = Path(tempfile.mkdtemp(prefix="weldsense-live-"))
     settings = EngineSettings(publish_hz=args.publish_hz, camera_offset_s=args.camera_offset_ms / 1e3,
-                              frames=args.frames, process_at_end=not args.no_process)
+                              frames=args.frames, process_at_end=not args.no_process, imu_calibration=calib)
     engine = Engine(sources, procedure=procedure, rig=rig, camera=camera, imu_sensor=imu_sensor,
                     record_root=record, settings=settings, vision=vision, history_db=args.history)
 

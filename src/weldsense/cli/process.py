@@ -34,6 +34,15 @@ def run(args) -> int:
     if args.rate is not None and not args.rate > 0:
         raise ConfigError(f"--rate: expected a positive number of Hz, got {args.rate}")
     session = load_session(args.session)
+    from ..live.engine import PASS_IMU_CALIBRATION
+
+    held = session.path / PASS_IMU_CALIBRATION
+    if args.imu_calib is None and held.is_file():
+        import logging
+
+        logging.getLogger("weldsense.process").warning(
+            "%s: this pass was recorded with an IMU calibration (%s) that is not applied; "
+            "add --imu-calib %s to process it as it was shown live", session.path, held.name, held)
     out = prepare_output_dir(args.out, force=args.force)
     result = process(session, sensors=sensors, method=args.method, imu_calibration=args.imu_calib, progress=True, rate_hz=args.rate)
     result.write(out)

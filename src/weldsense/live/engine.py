@@ -94,6 +94,10 @@ class EngineSettings:
         for vision.  Recordings that must equal offline processing (``replay:``) are never skipped.
     frames_in_flight: int = 4 — frames handed to the tracking thread and not back yet, at most;
         the engine waits when that many are out (0: track on the engine thread itself).
+    imu_calibration: ImuCalibration | None = None — ``weldsense calibrate-imu``'s result, applied
+        to every IMU sample before the estimator (ω = G (ω_meas − b_w), a = C (a_meas − b_a)).  A
+        pass still records the samples as they came; it gets a copy of the calibration as
+        ``imu_calibration.yaml`` and is processed with it at its end.
     """
 
     publish_hz: float = 60.0
@@ -104,6 +108,7 @@ class EngineSettings:
     process_at_end: bool = True
     max_frame_lag_s: float = 0.2
     frames_in_flight: int = 4
+    imu_calibration: object = None
 
     def __post_init__(self):
         if not (1.0 <= self.publish_hz <= 1000.0):
@@ -114,6 +119,14 @@ class EngineSettings:
             raise ConfigError(f"camera offset = {self.camera_offset_s} s is out of range [-1, 1]")
         if self.frames not in ("png", "video"):
             raise ConfigError(f"frames must be png or video, got {self.frames!r}")
+        if self.imu_calibration is not None and not callable(getattr(self.imu_calibration, "apply", None)):
+            raise ConfigError("imu_calibration must be an ImuCalibration (weldsense calibrate-imu's result)")
+
+    def imu_sample(self, gyr, acc):
+        """The sample the estimator gets: calibrated when a calibration is set."""
+        if self.imu_calibration is None:
+            return gyr, acc
+        return self.imu_calibration.apply(gyr, acc)
 
 
 @dataclass
@@ -136,6 +149,10 @@ class PassInfo:
                 "elapsed_s": round(end - self.started_wall, 1), "message": self.message,
                 "report_url": f"/passes/{self.id}/report.html" if self.report else None,
                 "score": self.summary.get("score")}
+
+
+#: the IMU calibration a pass recorded live was processed with (in the pass folder)
+PASS_IMU_CALIBRATION = "imu_calibration.yaml"
 
 
 def _default_processor_factory(camera, rig, imu_sensor, vision: bool):
@@ -375,7 +392,7 @@ class Engine:
                     if last_imu is not None and t <= last_imu:
                         t = last_imu + 0.005
                     last_imu = t
-                    proc.push_imu(t, ev.gyr, ev.acc)
+                    proc.push_imu(t, *self.settings.imu_sample(ev.gyr, ev.acc))
                 elif self.vision:
                     proc.push_frame(t, ev.image)
             except Exception as exc:  # warm-up is best effort; the real run reports errors
@@ -440,6 +457,8 @@ class Engine:
             recorder = _Recorder(info, rig, self.imu_sensor, camera, self.settings.frames,
                                  self.settings.record_estimates)
             self._recorder = recorder
+            if self.settings.imu_calibration is not None:  # what the pass is processed with
+                self.settings.imu_calibration.save(info.path / PASS_IMU_CALIBRATION)
             self._new_processor()
             self.current = info
             self.passes.append(info)
@@ -479,7 +498,7 @@ class Engine:
 
             session = load_session(info.path)
             sensors = ("imu", "vision") if (self.vision and session.n_frames) else ("imu",)
-            result = process(session, sensors=sensors)
+            result = process(session, sensors=sensors, imu_calibration=self.settings.imu_calibration)
             out = info.path / "report"
             result.write(out)
             info.summary = dict(getattr(result, "summary", {}) or {})
@@ -583,7 +602,7 @@ class Engine:
                 self.t0_ns = ev.t_ns
             self._last_imu_t = ev.t_ns
             t = (ev.t_ns - self.t0_ns) / 1e9
-            row = self.processor.push_imu(t, ev.gyr, ev.acc)
+            row = self.processor.push_imu(t, *self.settings.imu_sample(ev.gyr, ev.acc))
             self.n_imu += 1
             est = self._publish_row(row, ev, t) if row is not None else None
             rec = self._recorder

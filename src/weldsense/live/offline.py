@@ -34,9 +34,12 @@ def skipped_stamps(session) -> set[int]:
     return out
 
 
-def reprocess(session, *, vision: bool = True, processor_factory=None, skip=None, rows: str = "settled") -> pd.DataFrame:
+def reprocess(session, *, vision: bool = True, processor_factory=None, skip=None, rows: str = "settled",
+              imu_calibration=None) -> pd.DataFrame:
     """``skip``: frame stamps not to track (default: those the live engine skipped);
-    ``rows``: "settled" or "shown" (see the module docstring)."""
+    ``rows``: "settled" or "shown" (see the module docstring); ``imu_calibration``: the
+    calibration the live engine applied to the samples (an ImuCalibration or its YAML; a pass
+    recorded with one holds it as ``imu_calibration.yaml``)."""
     if rows not in ("settled", "shown"):
         raise ValueError(f"rows must be 'settled' or 'shown', got {rows!r}")
     skip = skipped_stamps(session) if skip is None else set(skip)
@@ -44,6 +47,13 @@ def reprocess(session, *, vision: bool = True, processor_factory=None, skip=None
     use_vision = vision and session.camera is not None and session.n_frames > 0
     proc = factory(session.camera if use_vision else None, session.rig, session.imu_sensor, use_vision)
     imu = session.imu
+    gyr, acc = imu.gyr, imu.acc
+    if imu_calibration is not None:
+        if not hasattr(imu_calibration, "apply"):
+            from ..imu.calibration import load_imu_calibration
+
+            imu_calibration = load_imu_calibration(imu_calibration)
+        gyr, acc = imu_calibration.apply(gyr, acc)
     t0 = int(imu.t_ns[0])
     streams = [((int(t), 0, i) for i, t in enumerate(imu.t_ns.tolist()))]
     frames = None
@@ -54,7 +64,7 @@ def reprocess(session, *, vision: bool = True, processor_factory=None, skip=None
     out, stamps = [], []
     for t, kind, i in heapq.merge(*streams):
         if kind == 0:
-            row = proc.push_imu((t - t0) / 1e9, imu.gyr[i], imu.acc[i])
+            row = proc.push_imu((t - t0) / 1e9, gyr[i], acc[i])
             stamps.append(t)
             if settled is None:
                 out.append(dict(row))
