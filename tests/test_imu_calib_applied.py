@@ -24,5 +24,7 @@ def test_process_applies_the_calibration_written_by_calibrate_imu(sim_session, t
     cols = ["q_w", "q_x", "q_y", "q_z"]
     assert np.allclose(cal.estimates[cols].to_numpy(), ref.estimates[cols].to_numpy(), atol=1e-12)
     assert not np.allclose(cal.estimates[cols].to_numpy(), raw.estimates[cols].to_numpy(), atol=1e-4)
-    assert "imu_calibration" in cal.summary
+    ic = cal.summary["imu_calibration"]
+    assert ic["applied"] is True and ic["positions"] == calib.info["positions"] and ic["model"] == calib.info["model"]
+    assert raw.summary["imu_calibration"] == {"applied": False}
 

@@ -214,3 +214,21 @@ def test_report_says_how_the_tip_was_carried(tmp_path, source, warned):
     assert _numbers(html)["rigid_tip.offline_distance_mm"][0] == "40.12"
     assert ("the electrode was never seen" in html) == warned
     assert ("sightings and weld.yaml combined" in html) == (not warned)
+
+
+@pytest.mark.parametrize("calib,mode,noted", [
+    ({"applied": True, "positions": 12, "model": "full", "residual_rms_m_s2": 0.0004}, "silhouette", False),
+    ({"applied": False}, "silhouette", True),
+    ({"applied": False}, "marker", False),
+])
+def test_report_says_whether_the_imu_was_calibrated(tmp_path, calib, mode, noted):
+    """The sensor table shows the IMU calibration the pass was processed with; without one, a
+    side view (silhouette) gets the note that its work angle rests on the accelerometer."""
+    df = synthetic_pass(PROC, PassSpec(duration_s=6, rate_hz=100), seed=5)
+    html = write_report(_out(tmp_path, df, {**BASE, "imu_calibration": calib, "vision_mode": mode}),
+                        history=False).read_text()
+    if calib["applied"]:
+        assert "applied (12 orientations, model full, residual 0.40 mm/s²)" in html
+    else:
+        assert "<td>IMU calibration</td><td>none</td>" in html
+    assert ("weldsense calibrate-imu</code>" in html) == noted

@@ -151,8 +151,8 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
     summary: dict = {"sensors": list(sensors), "method": method}
     if use_vision:
         summary["vision_quality"] = _vision_quality(session, observations)
-    if calib_info:
-        summary["imu_calibration"] = calib_info
+    summary["imu_calibration"] = calib_info or {"applied": False}
+    summary["vision_mode"] = ("marker" if marker else "silhouette") if use_vision else None
 
     if sensors == ("vision",):
         df, diag = _vision_only(session, observations)
@@ -356,7 +356,11 @@ def _apply_calibration(calib, gyr, acc):
 
         calib = load_imu_calibration(calib)
     g, a = calib.apply(gyr, acc)
-    return np.asarray(g, float), np.asarray(a, float), {"applied": True}
+    info = {"applied": True}
+    for key in ("positions", "model", "residual_rms_m_s2", "rest_s"):  # what calibrate-imu saw
+        if key in (calib.info or {}):
+            info[key] = calib.info[key]
+    return np.asarray(g, float), np.asarray(a, float), info
 
 
 # ---- vision ------------------------------------------------------------------------------------------

@@ -306,6 +306,22 @@ def render(summary: dict, df, diag=(None, None)) -> str:
         )
     else:
         w("<tr><td>Gyro bias</td><td>–</td></tr>")
+    ic = s.get("imu_calibration")
+    if isinstance(ic, dict) and ic.get("applied"):
+        what = ", ".join(x for x in (
+            f"{int(ic['positions'])} orientations" if isinstance(ic.get("positions"), int | float) else "",
+            f"model {_esc(str(ic['model']))}" if ic.get("model") else "",
+            f"residual {1000.0 * ic['residual_rms_m_s2']:.2f} mm/s²" if isinstance(ic.get("residual_rms_m_s2"), int | float) else "",
+        ) if x)
+        w(f"<tr><td>IMU calibration</td><td>applied{' (' + what + ')' if what else ''}</td></tr>")
+    elif isinstance(ic, dict):
+        w("<tr><td>IMU calibration</td><td>none</td></tr>")
+        if s.get("vision_mode") == "silhouette":
+            # a side camera does not see the torch lean toward it: the work angle rests on gravity
+            w("<tr><td>Work angle note</td><td>Seen from the side, the work angle rests on the accelerometer's "
+              "tilt, and its bias, scale and misalignment go into it (0.1–0.5° for a typical MEMS unit). "
+              "Record the IMU held still in 12 or more orientations, run <code>weldsense calibrate-imu</code> "
+              "on it and process with <code>--imu-calib</code>.</td></tr>")
     rt = s.get("rigid_tip")
     if isinstance(rt, dict) and (rt.get("offline_distance_from") or rt.get("stated_distance_mm") is not None):
         # the distance the tip was carried with under the arc's glare (body end -> tip), and from what
