@@ -27,6 +27,9 @@ def test_demo_writes_outputs_and_history(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     for key in ("duration_s", "score", "time_offset_s", "sensor_health"):
         assert key in summary
+    # the IMU was calibrated first, from a static recording of the same simulated unit
+    assert summary["imu_calibration"]["applied"] is True and summary["imu_calibration"]["positions"] >= 12
+    assert (out / "imu.yaml").is_file() and "IMU calibration" in printed
     html = (out / "report.html").read_text()
     assert "<script src" not in html and "http://" not in html.replace("http://www.w3.org", "")
     from weldsense.report.history import History

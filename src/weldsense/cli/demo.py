@@ -23,6 +23,9 @@ def add_arguments(p):
     p.add_argument("--history", default=None, help="history database (default: $WELDSENSE_HISTORY or ~/.local/share/weldsense/history.db)")
     p.add_argument("--no-history", action="store_true", help="do not enter the pass into the history")
     p.add_argument("--force", action="store_true", help="use --out even if it holds other files")
+    p.add_argument("--no-imu-calib", action="store_true",
+                   help="process the pass with the IMU as it comes (default: first calibrate it from a simulated "
+                        "static recording of the same unit, as a user would once per IMU)")
 
 
 def _prepare(out: Path, force: bool) -> None:
@@ -44,9 +47,21 @@ def run(args) -> int:
     t0 = time.perf_counter()
     overrides = {} if args.duration is None else {"duration_s": args.duration}
     session_dir = simulate(args.scenario, seed=args.seed, out=out / "session", **overrides)
+    calib_file = None
+    if not args.no_imu_calib:
+        # the workflow of docs and README: the IMU held still in a dozen orientations once,
+        # calibrate-imu, then every pass processed with it (the simulated unit is the pass's own)
+        from ..imu.calibration import calibrate_imu
+        from ..sim import imu_unit_of
+        from ..sim.kinematics import G_W
+
+        static = load_session(simulate("imu-static", seed=args.seed, out=out / "imu-calibration",
+                                       imu_unit=imu_unit_of(session_dir)))
+        calib = calibrate_imu(static.imu.gyr, static.imu.acc, static.imu.rate_hz, g=float(-G_W[2]))
+        calib_file = calib.save(out / "imu.yaml")
     t_sim = time.perf_counter() - t0
     session = load_session(session_dir)
-    result = pipeline.process(session, sensors=("imu", "vision"), progress=True)
+    result = pipeline.process(session, sensors=("imu", "vision"), progress=True, imu_calibration=calib_file)
     result.write(out)
     if not args.no_history:
         from ..report.history import record_pass
@@ -55,6 +70,8 @@ def run(args) -> int:
     t_all = time.perf_counter() - t0
     print(format_summary(result.summary, title=f"weldsense demo — {args.scenario}, seed {args.seed}"))
     print(f"\n  session  {session_dir}")
+    if calib_file is not None:
+        print(f"  IMU calibration {calib_file} (from {out / 'imu-calibration'})")
     for name in ("estimates.csv", "summary.json", "report.html"):
         if (out / name).exists():
             print(f"  {name:<8} {out / name}")
@@ -99,5 +116,10 @@ def format_summary(summary: dict, title: str = "") -> str:
         lines.append(f"  camera latency   {1000 * summary['time_offset_s']:.1f} ms (estimated)")
     bias = summary.get("gyro_bias_deg_s")
     if bias is not None:
-        lines.append("  gyro bias        [" + ", ".join(f"{b:+.3f}" for b in bias) + "] deg/s (estimated)")
+        calibrated = (summary.get("imu_calibration") or {}).get("applied")
+        lines.append("  gyro bias        [" + ", ".join(f"{b:+.3f}" for b in bias) + "] deg/s (estimated"
+                     + (", what the calibration left)" if calibrated else ")"))
+    if (summary.get("imu_calibration") or {}).get("applied"):
+        ic = summary["imu_calibration"]
+        lines.append(f"  IMU calibrated   from {ic.get('positions', '?')} still orientations (model {ic.get('model', '?')})")
     return "\n".join(lines)
