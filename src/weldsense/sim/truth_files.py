@@ -122,16 +122,17 @@ def write_sim_truth(out, *, scenario, seed, camera, latency_s, imu_model, T_TS, 
 def imu_unit_of(session) -> dict:
     """The ``imu`` block of a simulated session's sim_truth.yaml: its IMU unit's true errors, to
     simulate another recording with the same unit (``simulate(..., imu_unit=...)``)."""
-    from ..errors import ConfigError
+    from ..errors import ConfigError, SessionError
+    from ..session.yamlio import load_yaml
 
     p = Path(session) / SIM_TRUTH
-    if not p.is_file():
-        raise ConfigError(f"{session}: no {SIM_TRUTH} (the same IMU unit needs a session the simulator wrote)")
     try:
-        doc = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as e:
-        raise ConfigError(f"{p}: not valid YAML ({e})") from None
-    unit = doc.get("imu") if isinstance(doc, dict) else None
+        doc = load_yaml(Path(session), SIM_TRUTH)
+    except SessionError as e:
+        raise ConfigError(f"{session}/{e}") from None
+    if doc is None:
+        raise ConfigError(f"{session}: no {SIM_TRUTH} (the same IMU unit needs a session the simulator wrote)")
+    unit = doc.get("imu")
     if not isinstance(unit, dict):
         raise ConfigError(f"{p}: no imu block")
     if unit.get("ideal"):
