@@ -147,6 +147,16 @@ def test_the_compiled_combination_equals_the_numpy_reference():
     np.testing.assert_array_equal(a.source, b.source)
     np.testing.assert_allclose(a.q_WT, b.q_WT, atol=1e-12)
     np.testing.assert_allclose(a.gyro_bias_T, b.gyro_bias_T, atol=1e-14)
+    # two filters that agree to within 0.0001-1° (as they do): the compiled loop's series for the
+    # rotation angle, against the reference's logarithm
+    fwd, bwd = [], []
+    for _ in range(300):
+        q = quat.normalize(rng.normal(size=4))
+        d = quat.from_rotvec(rng.normal(size=3) * 10.0 ** rng.uniform(-6, -1.8))
+        fwd.append(_row(q, rng.normal(0.0, 0.01, 3), _spd(rng, 1e-3), _spd(rng, 1e-6), 2.0))
+        bwd.append(_row(quat.multiply(q, d), rng.normal(0.0, 0.01, 3), _spd(rng, 1e-3), _spd(rng, 1e-6), 2.0))
+    a, b = combine(np.array(fwd), np.array(bwd)), combine_reference(np.array(fwd), np.array(bwd))
+    np.testing.assert_allclose(a.q_WT, b.q_WT, atol=1e-15, rtol=0)
 
 
 # an accelerometer without bias, scale or misalignment errors: the work angle's information

@@ -156,14 +156,13 @@ def _combine_one(f, r, q_out, b_out, k):
     equations of the module docstring); returns the row's source (0, 1, 2)."""
     has_f = f[L.R_INIT] >= 2.0
     has_b = r[L.R_INIT] >= 2.0
-    # (`&`, not `and`: numba's branching `and` on these costs more than the whole combination)
-    if has_b & (not has_f):
+    if has_b and not has_f:
         for i in range(4):
             q_out[k, i] = r[L.R_Q + i]
         for i in range(3):
             b_out[k, i] = -r[L.R_BG + i]
         return 1
-    if not (has_f & has_b):
+    if not (has_f and has_b):
         for i in range(4):
             q_out[k, i] = f[L.R_Q + i]
         for i in range(3):
@@ -179,13 +178,13 @@ def _combine_one(f, r, q_out, b_out, k):
     # well under a degree, and for x = |u| / w < 0.01 the series 2 (1 − x²/3 + x⁴/5 − x⁶/7) / w
     # is exact to 1e-17 and spares the square root and the arctangent (per sample, per pass)
     sn2 = dx * dx + dy * dy + dz * dz
-    rw = 1.0 / dw if dw > 0.0 else 0.0
-    x2 = sn2 * rw * rw
-    if x2 < 1e-4:
+    if dw > 0.0 and sn2 < 1e-4 * dw * dw:
+        rw = 1.0 / dw
+        x2 = sn2 * rw * rw
         g = 2.0 * rw * (1.0 - x2 * (1.0 / 3.0 - x2 * (0.2 - x2 * (1.0 / 7.0))))
     else:
         sn = math.sqrt(sn2)
-        g = 2.0 * math.atan2(sn, dw) / sn
+        g = 2.0 * math.atan2(sn, dw) / sn if sn > 1e-12 else 2.0
     d0, d1, d2 = g * dx, g * dy, g * dz
     # δ_s = P_f (P_f + P_b)⁻¹ δ
     pf = (f[L.R_PDIAG], f[L.R_POFF], f[L.R_POFF + 1], f[L.R_PDIAG + 1], f[L.R_POFF + 2], f[L.R_PDIAG + 2])
