@@ -34,9 +34,9 @@ def run(args) -> int:
     if args.rate is not None and not args.rate > 0:
         raise ConfigError(f"--rate: expected a positive number of Hz, got {args.rate}")
     session = load_session(args.session)
-    from ..live.engine import PASS_IMU_CALIBRATION
+    from ..imu.calibration import PASS_CALIBRATION_FILE
 
-    held = session.path / PASS_IMU_CALIBRATION
+    held = session.path / PASS_CALIBRATION_FILE
     if args.imu_calib is None and held.is_file():
         import logging
 

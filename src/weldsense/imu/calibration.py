@@ -44,6 +44,8 @@ G_STANDARD = 9.80665
 MAX_DEVIATION = 0.10
 #: orientations the full model (bias, scale and misalignment: 9 unknowns) needs by default
 FULL_MIN_POSITIONS = 12
+#: where a pass recorded live keeps the calibration its samples were corrected with (in its folder)
+PASS_CALIBRATION_FILE = "imu_calibration.yaml"
 
 
 @dataclass

@@ -151,10 +151,6 @@ class PassInfo:
                 "score": self.summary.get("score")}
 
 
-#: the IMU calibration a pass recorded live was processed with (in the pass folder)
-PASS_IMU_CALIBRATION = "imu_calibration.yaml"
-
-
 def _default_processor_factory(camera, rig, imu_sensor, vision: bool):
     from ..pipeline import LiveProcessor
 
@@ -458,7 +454,9 @@ class Engine:
                                  self.settings.record_estimates)
             self._recorder = recorder
             if self.settings.imu_calibration is not None:  # what the pass is processed with
-                self.settings.imu_calibration.save(info.path / PASS_IMU_CALIBRATION)
+                from ..imu.calibration import PASS_CALIBRATION_FILE
+
+                self.settings.imu_calibration.save(info.path / PASS_CALIBRATION_FILE)
             self._new_processor()
             self.current = info
             self.passes.append(info)
