@@ -351,10 +351,9 @@ def _summary_common(session, df, t) -> dict:
 
 
 def _apply_calibration(calib, gyr, acc):
-    if isinstance(calib, str | Path):
-        from .imu.calibration import load_imu_calibration
+    from .imu.calibration import as_imu_calibration
 
-        calib = load_imu_calibration(calib)
+    calib = as_imu_calibration(calib)
     g, a = calib.apply(gyr, acc)
     info = {"applied": True}
     for key in ("positions", "model", "residual_rms_m_s2", "rest_s"):  # what calibrate-imu saw
@@ -687,9 +686,13 @@ class LiveProcessor:
         self.n_restarts = 0
         self._latest: dict = {}
 
+    def _geometry(self, R_TS) -> Geometry:
+        """The rig's geometry with the mounting rotation R_TS (given, or estimated from the motion)."""
+        return Geometry(R_TS=R_TS, t_TS=self.t_TS, torch_length_m=self.Lt, camera=self.camera, marker=self.marker,
+                        body_end_to_tip_m=self.body_end_to_tip_m)
+
     def _build_estimator(self) -> None:
-        geo = Geometry(R_TS=self.R_TS, t_TS=self.t_TS, torch_length_m=self.Lt, camera=self.camera, marker=self.marker,
-                       body_end_to_tip_m=self.body_end_to_tip_m)
+        geo = self._geometry(self.R_TS)
         self.geometry = geo
         self.estimator = FusionEstimator(self.settings, geo, use_vision=self.use_vision)
         self.c = self.estimator.c
@@ -981,8 +984,7 @@ class LiveProcessor:
             R_TS, mounting_source = self._mounting(t, gyr, acc, frames, to.offset_s) or (R_TS, mounting_source)
         cc_ok = to.quality >= 0.3
         if span >= self.refine_after_s and refined is None:
-            geo = Geometry(R_TS=R_TS, t_TS=self.t_TS, torch_length_m=self.Lt, camera=self.camera, marker=self.marker,
-                           body_end_to_tip_m=self.body_end_to_tip_m)
+            geo = self._geometry(R_TS)
             tau_f, curve = refine_time_offset_filter(
                 lambda: FusionEstimator(self.settings, geo, use_vision=True), t, gyr, acc, frames, 0.0, max_off,
                 segment_s=self.refine_after_s,

@@ -347,6 +347,11 @@ def load_imu_calibration(path) -> ImuCalibration:
     return ImuCalibration.load(path)
 
 
+def as_imu_calibration(calib) -> ImuCalibration:
+    """``calib`` itself when it is an :class:`ImuCalibration`, else the one its YAML path holds."""
+    return calib if isinstance(calib, ImuCalibration) else load_imu_calibration(calib)
+
+
 def _plain(x):
     if isinstance(x, dict):
         return {str(k): _plain(v) for k, v in x.items()}

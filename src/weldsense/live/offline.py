@@ -49,11 +49,9 @@ def reprocess(session, *, vision: bool = True, processor_factory=None, skip=None
     imu = session.imu
     gyr, acc = imu.gyr, imu.acc
     if imu_calibration is not None:
-        if not hasattr(imu_calibration, "apply"):
-            from ..imu.calibration import load_imu_calibration
+        from ..imu.calibration import as_imu_calibration
 
-            imu_calibration = load_imu_calibration(imu_calibration)
-        gyr, acc = imu_calibration.apply(gyr, acc)
+        gyr, acc = as_imu_calibration(imu_calibration).apply(gyr, acc)
     t0 = int(imu.t_ns[0])
     streams = [((int(t), 0, i) for i, t in enumerate(imu.t_ns.tolist()))]
     frames = None
