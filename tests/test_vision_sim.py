@@ -153,10 +153,13 @@ def test_some_tips_are_tip_good(sim_session):
     assert math.sqrt(np.mean(err[tg] ** 2)) <= 1.0 and (err[tg] <= 3.0).all()
 
 
-def test_no_tip_good_claims_on_a_view_the_silhouette_cannot_follow(sim_session):
-    """gtaw-fillet: the torch leans toward the camera (work angle 45 deg), off the side plane
-    the silhouette tracker assumes; whatever it reports, no tip is claimed good yet wrong."""
-    root = sim_session("gtaw-fillet", seed=1, duration_s=3.0)
+def test_no_tip_good_claim_is_wrong_on_the_fillet_view(sim_session):
+    """gtaw-fillet: the torch leans toward the camera (work angle 45 deg), its head split by a
+    highlight and its electrode's end near the hot bead; whatever it reports, no tip is claimed
+    good yet wrong (an electrode end at the work surface may be the pool or the bead run on:
+    a sighting, not a measured tip: seed 2 at its full length ends with the arc out and the
+    bead glowing below the tungsten, where 3 tips 5-6 px off were claimed tip-good)."""
+    root = sim_session("gtaw-fillet", seed=2, duration_s=20.0)
     _, obs, m = _joined(root)
     assert len(obs) > 0.5 * len(m)  # it does find (and flag) something
     good, err, sig, tg = _tip_table(obs, m)

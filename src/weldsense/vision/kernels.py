@@ -298,6 +298,71 @@ def _edge_walk(gray, px, py, nx, ny, v0, sg, half, thr, dark, prof, m):
 
 
 @njit(cache=True)
+def _outer_walk(gray, px, py, nx, ny, sg, half, gap, thr, dark, prof):
+    """The outer edge along ±(nx, ny) (sg) of a body that may hold gaps (a highlight, its axis
+    on one): walked every 0.5 px from the axis, the run of samples on the body's side of
+    ``thr`` goes on across gaps of up to ``gap`` px and ends at the last such sample before a
+    longer one; the edge is the crossing just past it (linear interpolation).  nan when the
+    side holds none, or the run goes past ``half``.  The samples are cached in ``prof`` as by
+    :func:`_edge_walk`.  Returns (signed crossing, the side's extreme inside level, samples)."""
+    last = 0.0
+    ext = math.nan
+    i = 0
+    t = 0.5
+    n = prof.shape[0]
+    while True:
+        if t > half + gap or i >= n:
+            return math.nan, ext, i
+        v = _bilinear(gray, px + sg * t * nx, py + sg * t * ny)
+        prof[i] = v
+        i += 1
+        if v < 0.0:
+            return math.nan, ext, i
+        if (v < thr) if dark else (v > thr):
+            last = t
+            if not ext == ext or ((v < ext) if dark else (v > ext)):
+                ext = v
+        elif t - last > gap:
+            break
+        t += 0.5
+    if last == 0.0 or last > half:
+        return math.nan, ext, i
+    j = int(2.0 * last) - 1  # prof[j] is the run's last sample, prof[j + 1] the next
+    vin = prof[j]
+    vout = prof[j + 1]
+    dv = vout - vin
+    a = (thr - vin) / dv if dv != 0.0 else 0.5
+    return sg * (last + 0.5 * a), ext, i
+
+
+@njit(cache=True)
+def _edge_back(prof, m, v0, e, sg, level, dark):
+    """The crossing of ``level`` nearest the crossing ``e`` (signed, from :func:`_edge_walk`,
+    whose samples ``prof`` holds: v at t = 0.5 (i + 1), ``m`` of them) walking back toward the
+    axis (v0 at t = 0): the outer edge's own crossing where the profile inside the body rises
+    and falls again (a highlight along it).  Meant for a level on the body's side of the
+    first walk's threshold; nan when the walk reaches the axis still outside."""
+    j = int(2.0 * abs(e)) - 1  # the last sample inside e: t_j = 0.5 (j + 1) <= |e|
+    if j >= m:
+        j = m - 1
+    while j >= 0:
+        v = prof[j]
+        if (v < level) if dark else (v > level):
+            # inside at t_j, outside at t_{j+1} (or at e itself, beyond the last sample)
+            vn = prof[j + 1] if j + 1 < m else level
+            dv = vn - v
+            a = (level - v) / dv if dv != 0.0 else 0.5
+            return sg * (0.5 * (j + 1) + 0.5 * a)
+        j -= 1
+    if (v0 < level) if dark else (v0 > level):
+        vn = prof[0] if m > 0 else level
+        dv = vn - v0
+        a = (level - v0) / dv if dv != 0.0 else 0.5
+        return sg * 0.5 * a
+    return math.nan
+
+
+@njit(cache=True)
 def _steepest(gray, px, py, nx, ny, e, sg, dark, v):
     """The steepest point of the profile along ±(nx, ny) within 1.5 px of its crossing e.
 
@@ -377,7 +442,7 @@ def _refit_line(ss, mm, use, n, min_k):
 
 
 @njit(cache=True)
-def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf, steep=True):
+def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf, steep=True, outer=0.0, gap=0.0):
     """Line fit on the silhouette's two long edges (the second axis estimator).
 
     At n stations s in [s0, s1] along the axis (ux, uy) through (cx, cy), the grey
@@ -387,6 +452,16 @@ def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf, stee
     own background.  The midpoints m(s) = (e_left + e_right) / 2 are fit by least squares
     m(s) = a + b s, then refit without the stations whose residual is above 2.5x the rms
     (a rib, a glove's edge).
+
+    With ``outer`` > 0 (a torch split lengthwise by a highlight, its outline completed, see
+    :func:`outline_runs`) each station's cut is ``outer`` grey levels inside its own surround
+    (the darker, for a ``dark`` blob, of the two sides ``half + out`` px out) instead of
+    ``thr``; each side's first crossing is its outer edge, found across gaps of up to ``gap``
+    px (:func:`_outer_walk`: the axis may lie on the highlight); each is refined at the half
+    level between that side's extreme inside level (the body's own grey, not the highlight's)
+    and its surround, at the crossing nearest the first walking back toward the axis
+    (:func:`_edge_back`): the highlight's own flanks cross it too.  The inside level returned
+    is then the mean of the stations' extremes.
 
     With ``steep`` the line itself is fit, over the stations kept, to the midpoints of the
     edges' steepest points (:func:`_steepest`) instead, with the same rejection.  A body
@@ -414,7 +489,7 @@ def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf, stee
     gg = buf[3]
     use = np.zeros(n, np.bool_)
     # each side's walked profile (out to half + out every 0.5 px) in buf's rows 5 and 6
-    n_prof = int(2.0 * (half + out)) + 2
+    n_prof = int(2.0 * (half + max(out, gap))) + 4
     if n_prof <= buf.shape[1]:
         prof0, prof1 = buf[5], buf[6]
     else:
@@ -428,20 +503,43 @@ def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf, stee
         px = cx + s * ux
         py = cy + s * uy
         v0 = _bilinear(gray, px, py)
-        if v0 < 0.0 or ((v0 >= thr) if dark else (v0 <= thr)):
+        if v0 < 0.0:
             continue
-        # (each side's profile is sampled once: the refining walk reads the first's samples)
-        e0, m0 = _edge_walk(gray, px, py, nx, ny, v0, 1.0, half, thr, dark, prof0, 0)
-        e1, m1 = _edge_walk(gray, px, py, nx, ny, v0, -1.0, half, thr, dark, prof1, 0)
-        if not (math.isfinite(e0) and math.isfinite(e1)):
-            continue
+        if outer > 0.0:
+            sa = _bilinear(gray, px + (half + out) * nx, py + (half + out) * ny)
+            sb = _bilinear(gray, px - (half + out) * nx, py - (half + out) * ny)
+            if sa < 0.0 or sb < 0.0:
+                continue
+            t_st = min(sa, sb) - outer if dark else max(sa, sb) + outer
+            e0, x0, m0 = _outer_walk(gray, px, py, nx, ny, 1.0, half, gap, t_st, dark, prof0)
+            e1, x1, m1 = _outer_walk(gray, px, py, nx, ny, -1.0, half, gap, t_st, dark, prof1)
+            if not (math.isfinite(e0) and math.isfinite(e1)):
+                continue
+        else:
+            if (v0 >= thr) if dark else (v0 <= thr):
+                continue
+            t_st = thr
+            x0 = x1 = v0
+            # (each side's profile is sampled once: the refining walk reads the first's samples)
+            e0, m0 = _edge_walk(gray, px, py, nx, ny, v0, 1.0, half, t_st, dark, prof0, 0)
+            e1, m1 = _edge_walk(gray, px, py, nx, ny, v0, -1.0, half, t_st, dark, prof1, 0)
+            if not (math.isfinite(e0) and math.isfinite(e1)):
+                continue
         # refine each edge at the local half level between the axis and the side's own
         # background (a global threshold shifts an edge toward the darker background)
         vo0 = _bilinear(gray, px + (e0 + out) * nx, py + (e0 + out) * ny)
         vo1 = _bilinear(gray, px + (e1 - out) * nx, py + (e1 - out) * ny)
         if vo0 >= 0.0 and vo1 >= 0.0:
-            r0, m0 = _edge_walk(gray, px, py, nx, ny, v0, 1.0, half + out, 0.5 * (v0 + vo0), dark, prof0, m0)
-            r1, m1 = _edge_walk(gray, px, py, nx, ny, v0, -1.0, half + out, 0.5 * (v0 + vo1), dark, prof1, m1)
+            lv0 = 0.5 * (x0 + vo0)
+            lv1 = 0.5 * (x1 + vo1)
+            if outer > 0.0 and ((lv0 < t_st) if dark else (lv0 > t_st)):
+                r0 = _edge_back(prof0, m0, v0, e0, 1.0, lv0, dark)
+            else:
+                r0, m0 = _edge_walk(gray, px, py, nx, ny, v0, 1.0, half + out, lv0, dark, prof0, m0)
+            if outer > 0.0 and ((lv1 < t_st) if dark else (lv1 > t_st)):
+                r1 = _edge_back(prof1, m1, v0, e1, -1.0, lv1, dark)
+            else:
+                r1, m1 = _edge_walk(gray, px, py, nx, ny, v0, -1.0, half + out, lv1, dark, prof1, m1)
             if math.isfinite(r0) and math.isfinite(r1):
                 e0, e1 = r0, r1
         ss[i] = s
@@ -454,7 +552,10 @@ def midline_fit(gray, cx, cy, ux, uy, s0, s1, n, half, thr, dark, out, buf, stee
             if math.isfinite(g0) and math.isfinite(g1):
                 gg[i] = 0.5 * (g0 + g1)
         use[i] = True
-        Sin += v0
+        vi = v0
+        if outer > 0.0:
+            vi = min(x0, x1) if dark else max(x0, x1)
+        Sin += vi
         nin += 1
         for e, sg in ((e0, 1.0), (e1, -1.0)):
             v = _bilinear(gray, px + (e + sg * out) * nx, py + (e + sg * out) * ny)
@@ -936,3 +1037,154 @@ def undistort_px(u, v, fx, fy, cx, cy, k1, k2, p1, p2, k3):
         x = (xd - dx) / rho
         y = (yd - dy) / rho
     return fx * x + cx, fy * y + cy
+
+
+# ---- a torch split lengthwise (the silhouette's outline completed) ----------------------------
+
+
+@njit(cache=True)
+def outline_runs(seg, mask, cx, cy, ux, uy, s_lo, s_hi, half, off, lim, min_w, max_w, gap, dark, lev):
+    """The outline around a lengthwise part of a blob, station by station, into ``mask``.
+
+    Stations every px along the axis (ux, uy) through (cx, cy), s in [s_lo, s_hi] (n = (−uy, ux)
+    across).  Each station's cut is ``lim`` inside its own surround — the grey at ±``off``
+    across, the darker of the two for a ``dark`` blob (a bright thing beside it, the arc's
+    glare, does not raise the cut; a dark one lowers it: less is taken), median-filtered over
+    5 stations: a glow that brightens the surround toward the tip brightens the body alike.
+    From the axis the run on the blob's side of the cut is walked out every 0.5 px on either
+    side, up to ``half``, across gaps of up to ``gap`` px (the axis itself may lie on the
+    highlight; under the arc's glow a highlight may be as bright as the surround: the body
+    resumes beyond it); a station whose run reaches ``half``,
+    is wider than ``max_w`` (a glove, something merged) or narrower than ``min_w`` (nothing
+    added to the part: the highlight as bright as the surround there) keeps nothing.  The mask (cleared
+    first) holds every pixel within its station's run.  ``lev``: scratch of at least
+    4 (s_hi − s_lo + 1) + 5.  Returns the median cut (nan when no station kept a run).
+    """
+    h, w = mask.shape
+    nx = -uy
+    ny = ux
+    n = int(s_hi - s_lo) + 1
+    mask[:, :] = 0
+    if n < 1 or 4 * n + 5 > lev.shape[0]:
+        return math.nan
+    sur = lev[0:n]
+    cut = lev[n : 2 * n]
+    rp = lev[2 * n : 3 * n]
+    rm = lev[3 * n : 4 * n]
+    win = lev[4 * n : 4 * n + 5]
+    for i in range(n):
+        s = s_lo + i
+        px = cx + s * ux
+        py = cy + s * uy
+        a = _bilinear(seg, px + off * nx, py + off * ny)
+        b = _bilinear(seg, px - off * nx, py - off * ny)
+        if a < 0.0 and b < 0.0:
+            sur[i] = math.nan
+        elif a < 0.0:
+            sur[i] = b
+        elif b < 0.0:
+            sur[i] = a
+        else:
+            sur[i] = min(a, b) if dark else max(a, b)
+    for i in range(n):
+        k = 0
+        for j in range(max(0, i - 2), min(n, i + 3)):
+            v = sur[j]
+            if v == v:
+                q = k  # insertion into the sorted window
+                while q > 0 and win[q - 1] > v:
+                    win[q] = win[q - 1]
+                    q -= 1
+                win[q] = v
+                k += 1
+        if k == 0:
+            cut[i] = math.nan
+        else:
+            med = win[k // 2] if k % 2 == 1 else 0.5 * (win[k // 2 - 1] + win[k // 2])
+            cut[i] = med - lim if dark else med + lim
+    # the runs
+    kept = 0
+    for i in range(n):
+        rp[i] = -1.0
+        rm[i] = -1.0
+        t_c = cut[i]
+        if t_c != t_c:
+            continue
+        s = s_lo + i
+        px = cx + s * ux
+        py = cy + s * uy
+        if _bilinear(seg, px, py) < 0.0:
+            continue
+        ok = True
+        for side in range(2):
+            sg = 1.0 if side == 0 else -1.0
+            t = 0.5
+            last = 0.0
+            while True:
+                if t > half:
+                    if last > half - 1.0:
+                        ok = False  # the run reached the band's edge: not an outline
+                    break
+                v = _bilinear(seg, px + sg * t * nx, py + sg * t * ny)
+                if v < 0.0:
+                    break
+                if (v < t_c) if dark else (v > t_c):
+                    last = t
+                elif t - last > gap:
+                    break
+                t += 0.5
+            if not ok:
+                break
+            if side == 0:
+                rp[i] = last
+            else:
+                rm[i] = last
+        if not ok or rp[i] + rm[i] > max_w or rp[i] + rm[i] < min_w:
+            rp[i] = -1.0
+            rm[i] = -1.0
+        else:
+            kept += 1
+    if kept == 0:
+        return math.nan
+    # the band's bounding box, then every pixel within its station's run
+    xs0 = 1e9
+    xs1 = -1e9
+    ys0 = 1e9
+    ys1 = -1e9
+    for sa in (s_lo, s_hi):
+        for da in (-half, half):
+            x = cx + sa * ux + da * nx
+            y = cy + sa * uy + da * ny
+            xs0 = min(xs0, x)
+            xs1 = max(xs1, x)
+            ys0 = min(ys0, y)
+            ys1 = max(ys1, y)
+    bx0 = max(0, int(math.floor(xs0)))
+    bx1 = min(w - 1, int(math.ceil(xs1)))
+    by0 = max(0, int(math.floor(ys0)))
+    by1 = min(h - 1, int(math.ceil(ys1)))
+    for y in range(by0, by1 + 1):
+        dy = y - cy
+        for x in range(bx0, bx1 + 1):
+            dx = x - cx
+            s = dx * ux + dy * uy
+            i = int(math.floor(s - s_lo + 0.5))
+            if i < 0 or i >= n or rp[i] < 0.0:
+                continue
+            d = -dx * uy + dy * ux
+            if -rm[i] - 0.5 <= d <= rp[i] + 0.5:
+                mask[y, x] = 255
+    # the median cut of the stations kept
+    k = 0
+    for i in range(n):
+        if rp[i] >= 0.0:
+            sur[k] = cut[i]
+            k += 1
+    for a in range(1, k):
+        v = sur[a]
+        b = a - 1
+        while b >= 0 and sur[b] > v:
+            sur[b + 1] = sur[b]
+            b -= 1
+        sur[b + 1] = v
+    return sur[k // 2]

@@ -38,6 +38,20 @@ class TrackerSettings:
     min_elongation: float = 2.5  # length/width below which a blob cannot be the torch (unless features lost)
     min_cut_elongation: float = 1.5  # ... unless cut (glove): straight edges of the torch's width this many widths long
     cut_quality: float = 0.55  # quality of such a cut torch (>= 0.5: good, down-weighted by fusion)
+    # ... found anew (not tracked), only with its plate-side end this fraction of the torch's
+    # expected length or less from the plate line (a short piece farther up is the handle, the hose)
+    cut_reach_frac: float = 0.3
+    # the silhouette's plate-side end farther than this fraction of the torch's expected length
+    # from the plate line is not the torch reaching the work (a glove hides the rest): occlusion.
+    # With weld.yaml's torch.body_end_to_tip_m the bound is that distance, the longest stick-out
+    # and one torch width instead
+    max_end_frac: float = 0.45
+    # a blob narrower than this fraction of the expected width may be one lengthwise part of the
+    # torch (a highlight along it, a lit side at the background's grey): its outline is sought
+    split_width_frac: float = 0.75
+    split_min_frac: float = 0.2  # ... and at least this fraction of it wide (thinner: a filler rod, a wire)
+    split_gap_frac: float = 0.3  # ... the outline's runs bridge gaps up to this fraction of the expected width
+    split_turn_deg: float = 15.0  # ... and the outline runs within this of the part's direction
     cut_width_tol: float = 0.25  # the torch's own outline: width within this factor (1 ± tol) of the expected
     min_plate_angle_deg: float = 30.0  # the torch's image axis makes at least this angle with the plate line
     plate_margin_px: float = 1.0  # pixels beyond the plate's image line (joint line at z = 0) are the work piece

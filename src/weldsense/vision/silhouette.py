@@ -34,6 +34,18 @@ so a wrong blob found during a loss cannot become the place the torch is looked 
    border, and continuity with the last frame (position, angle, width, length):
    separates the torch from the glove (too wide), a filler rod (too thin), arc glare
    (round), the plate and the table.
+   A torch split lengthwise — a glossy body's highlight along its middle, a lit side at the
+   background's grey, as a torch leaning toward the camera (a fillet's work angle) or a GMAW
+   neck shows it — leaves the cut with a bar narrower than the torch (its edges below
+   ``split_width_frac`` of the width apart), or a ring around the highlight whose axis finds
+   no edges: its outline is completed (:meth:`SilhouetteTracker._complete`) in a band along it,
+   each station's run taken out to k σ_noise from its own surround across gaps up to
+   ``split_gap_frac`` of the width (:func:`kernels.outline_runs`), stations wider than the
+   torch (the glove) dropped; the outline's edges are then found on their outer flanks.
+   Where the search finds nothing clearly the torch, its best such bar is completed and
+   compared (:meth:`SilhouetteTracker._complete_part`).  A completed outline measures the
+   axis; its end is the last station's, so its tip is placed (σ >= ``glare_tip_sigma_px``),
+   no body end is reported, and it moves none of the usual values it measures differently.
 6. V7 centroid and three axis estimators: the V8 sweep line
    (:func:`weldsense.vision.sweep.sweep_axis`), the principal axis of the image
    moments, and a line fit on the two long edges (sub-pixel, each edge at the half
@@ -96,7 +108,11 @@ so a wrong blob found during a loss cannot become the place the torch is looked 
    sharpness lost against their usual values, or contrast at the noise), occlusion and
    features lost (V9: width off the expected, stubby or foreshortened blob, length
    far from the usual, edge-fit residual large, the three estimators disagreeing,
-   an angle jump).  ``quality`` speaks for the axis; the tip's own uncertainty is
+   an angle jump); a silhouette whose plate-side end stops short of the work (farther from
+   the plate line than weld.yaml's ``body_end_to_tip_m``, the longest stick-out and a width,
+   else ``max_end_frac`` of the torch's length) is the handle above a glove that hides the
+   rest: occlusion.  An electrode end at the plate line may be the pool or a glowing bead run
+   on: a sighting, never a measured tip.  ``quality`` speaks for the axis; the tip's own uncertainty is
    ``diagnostics["tip_sigma_px"]``.
 
 Buffers are allocated once for the full frame; the ROI steps work on views of
@@ -194,10 +210,12 @@ class SilhouetteTracker:
         self._tmp = np.zeros((H, W), np.uint8)
         self._labels = np.zeros((H, W), np.int32)
         self._labels_best = np.zeros((H, W), np.int32)
+        self._labels_part = np.zeros((H, W), np.int32)
         self._uv1 = None  # (1, 1, 2) pixel buffer of _ray (cv2 path)
         self._stats = np.zeros((256, 5), np.int64)  # per-label (x, y, w, h, area), grown on demand
         self._hist = np.zeros((256, 1), np.float32)
         self._peaks = np.zeros(4)
+        self._lev = np.zeros(2 * (W + H) + 5)
         self._prof = np.zeros(4 * (W + H))
         # the edge fit's scratch: its stations, their walked profiles (a body up to the frame's size)
         self._fitbuf = np.zeros((7, max(64, 2 * (W + H) + 32)))
@@ -218,6 +236,14 @@ class SilhouetteTracker:
         self.keep = None  # uint8 mask, 255 where the torch may be (not the work piece)
         self.plate_sign = 0.0
         self.px_per_m, self.exp_length, self.exp_width = torch_size_px(self.camera, self.rig)
+        # how far from the plate line the torch's dark body may end (px, see _quality)
+        d0 = getattr(self.rig, "body_end_to_tip_m", None)
+        if self.exp_length is None:
+            self._end_reach = math.inf
+        elif d0:
+            self._end_reach = (float(d0) + self._el_max_m) * self.px_per_m + self.exp_width
+        else:
+            self._end_reach = self.s.max_end_frac * self.exp_length
         # the lens for the compiled undistortion of _ray (kernels.undistort_px): fx, fy, cx, cy
         # and OpenCV's k1 k2 p1 p2 k3; None for a model beyond those five (cv2.undistortPoints)
         cam = self.camera
@@ -441,7 +467,7 @@ class SilhouetteTracker:
         separates them (when the learned threshold lies at least 2 k σ_noise from that level)."""
         s, st = self.s, self.state
         obj = st.ref_object
-        if obj < 0 or abs(st.thr - obj) <= 2 * s.noise_k * lv["noise"]:
+        if obj < 0 or st.thr <= 0 or abs(st.thr - obj) <= 2 * s.noise_k * lv["noise"]:
             return []
         return [(st.polarity, obj + f * (st.thr - obj)) for f in (0.5, 0.25)]
 
@@ -450,7 +476,11 @@ class SilhouetteTracker:
         blur = self._seg[y0 : y0 + h, x0 : x0 + w]
         mask = self._mask[y0 : y0 + h, x0 : x0 + w]
         cv2.threshold(blur, thr, 255, cv2.THRESH_BINARY_INV if pol == "dark" else cv2.THRESH_BINARY, dst=mask)
-        # V6: opening (ellipse) then closing (cross)
+        self._morph(x0, y0, w, h)
+
+    def _morph(self, x0, y0, w, h):
+        """V6 on the ROI's mask: opening (ellipse) then closing (cross); the work piece cleared."""
+        mask = self._mask[y0 : y0 + h, x0 : x0 + w]
         tmp = self._tmp[y0 : y0 + h, x0 : x0 + w]
         cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._ellipse, dst=tmp, borderType=cv2.BORDER_REPLICATE)
         cv2.morphologyEx(tmp, cv2.MORPH_CLOSE, self._cross, dst=mask, borderType=cv2.BORDER_REPLICATE)
@@ -464,7 +494,10 @@ class SilhouetteTracker:
         i = min(max(int(round(u)), 0), self.W - 1)
         return self.plate_sign * (self.plate_v[i] - v)
 
-    def _candidates(self, x0, y0, w, h):
+    def _candidates(self, x0, y0, w, h, outline=False):
+        """The mask's components, scored (best first).  ``outline``: the mask holds an outline
+        completed around a part of the torch (:meth:`_complete`), whose short piece of the
+        torch's width (a glove low on the handle) is not stubby."""
         s, st = self.s, self.state
         mask = self._mask[y0 : y0 + h, x0 : x0 + w]
         labels = self._labels[y0 : y0 + h, x0 : x0 + w]
@@ -498,7 +531,10 @@ class SilhouetteTracker:
                 over = max(0.0, math.log(length / exp_l) - 0.15)
                 score *= math.exp(-0.5 * (over / 0.2) ** 2)
             score *= min(1.0, elong / (2.0 * s.min_elongation))
-            if elong < s.min_elongation:
+            # stubby: not the torch — unless a completed outline of the torch's width at least
+            # min_cut_elongation widths long (a glove low on the handle leaves a short piece in view)
+            if elong < s.min_elongation and not (
+                    outline and elong >= s.min_cut_elongation and abs(math.log(width / exp_w)) < math.log1p(s.cut_width_tol)):
                 score *= 0.3
             # the torch reaches toward the work piece: its plate-side end is near the plate line
             ux, uy = math.cos(th), math.sin(th)
@@ -602,6 +638,8 @@ class SilhouetteTracker:
             trials += [c for c in self._own_level_cuts(lv) if c not in trials]
         best = None
         last = None
+        part = None
+        exp_w = self.exp_width or st.ref_width
         # good enough to stop: a clear torch, or (tracking) one scoring as it usually does
         enough = min(s.accept_score, s.keep_score_frac * st.ref_score) if tracking else s.accept_score
         labels = self._labels[y0 : y0 + h, x0 : x0 + w]
@@ -618,6 +656,18 @@ class SilhouetteTracker:
             if cands and (best is None or cands[0].score > best[0].score):
                 best = (cands[0], pol, thr, len(cands))
                 np.copyto(saved, labels)  # keep the winner's labels (later trials overwrite them)
+            if exp_w:
+                # the best slender bar narrower than the torch: maybe one lengthwise part of it
+                for o in cands[:3]:
+                    if (s.split_min_frac * exp_w <= o.width < s.split_width_frac * exp_w
+                            and o.length >= s.min_elongation * o.width and (part is None or o.score > part[0].score)):
+                        part = (o, pol, thr, len(cands))
+        if best is not None and best[0].score < enough and part is not None and part[0] is not best[0]:
+            # nothing clearly the torch: a bar completed to the torch's outline may be it
+            done = self._complete_part(t, best, part, lv, x0, y0, w, h)
+            if done is not None:
+                return done
+            last = (part[1], part[2])
         if best is None:
             return None
         c, pol, thr, ncand = best
@@ -625,7 +675,85 @@ class SilhouetteTracker:
             np.copyto(labels, saved)
         return self._measure(t, c, pol, thr, ncand, lv, x0, y0, w, h)
 
-    def _measure(self, t, c, pol, thr, ncand, lv, x0, y0, w, h):
+    def _complete_part(self, t, best, part, lv, x0, y0, w, h):
+        """Where the search found nothing clearly the torch (``best`` scores below what would
+        stop it) but a slender bar narrower than the torch (``part``): that bar's outline
+        (:meth:`_complete`, about its moments' axis) is measured instead when it outscores
+        ``best``; None otherwise (the labels then hold ``part``'s cut)."""
+        o, pol, thr, ncand = part
+        self._segment(x0, y0, w, h, pol, thr)
+        cands = self._candidates(x0, y0, w, h)
+        c = next((k for k in cands if abs(k.cx - o.cx) < 0.5 and abs(k.cy - o.cy) < 0.5), None)
+        if c is None:
+            return None
+        c2, thr2 = self._complete(c, pol, thr, lv, x0, y0, w, h, c.width, (c.cx, c.cy, c.theta))
+        if c2 is c or c2.score <= best[0].score:
+            return None
+        return self._measure(t, c2, pol, thr2, ncand, lv, x0, y0, w, h, cut=thr)
+
+    def _complete(self, c, pol, thr, lv, x0, y0, w, h, width, axis):
+        """The torch's whole outline where the cut showed a lengthwise part of it.
+
+        A glossy body's highlight along its middle, or a lit side at the background's grey,
+        leaves a cut between the torch's own levels with one bar of it, narrower than the
+        calibration's width: its edges below ``split_width_frac`` of it apart (``width``, px;
+        the moments' width of a wedge, or of a blob the glow has grown, is no guide; 0: no edges
+        were found from its axis — the axis on a highlight the part rings).  Along the
+        bar's fitted midline (``axis`` = (cx, cy, θ), ROI px) over the blob's length, each
+        station's run is taken out to k σ_noise from its own surround
+        (:func:`kernels.outline_runs`: the arc's glow brightens the surround toward the tip),
+        across gaps up to ``split_gap_frac`` of the torch's width (a highlight the glow has
+        brought to the surround's grey);
+        stations wider than (1 + cut_width_tol) x the torch (the glove, the hand), or adding
+        less than cut_width_tol x the bar's width to it, keep nothing.  That outline replaces the
+        bar when its width is in the calibration's ``width_range`` and nearer the expected than
+        the bar's edges, and runs the bar's way (within ``split_turn_deg``: a bar beside a highlight
+        is a wedge, its edges are not the torch's); its edges are then found on
+        their outer flanks (:func:`kernels.midline_fit` ``outer``).  Returns (candidate, its cut).
+        """
+        s, st = self.s, self.state
+        exp_w = self.exp_width or st.ref_width
+        if not exp_w or width >= s.split_width_frac * exp_w:
+            return c, thr
+        dark = pol == "dark"
+        acx, acy, ath = axis
+        ux, uy = math.cos(ath), math.sin(ath)
+        # the blob's extent along the fitted axis
+        e_pos = kernels.axis_extent(self._labels[y0 : y0 + h, x0 : x0 + w], c.lab, acx, acy, ux, uy, c.length + 8, GAP)
+        e_neg = kernels.axis_extent(self._labels[y0 : y0 + h, x0 : x0 + w], c.lab, acx, acy, -ux, -uy, c.length + 8, GAP)
+        # (at least the moments' half length either way: a ring's axis may miss its pixels)
+        s_lo, s_hi = -max(e_neg, 0.5 * c.length) - 2.0, max(e_pos, 0.5 * c.length) + 2.0
+        max_w = (1.0 + s.cut_width_tol) * exp_w
+        half = max_w - 0.5 * width
+        n_st = int(s_hi - s_lo) + 1
+        if self._lev.shape[0] < 4 * n_st + 5:
+            self._lev = np.zeros(4 * n_st + 5)
+        labels = self._labels[y0 : y0 + h, x0 : x0 + w]
+        saved = self._labels_part[y0 : y0 + h, x0 : x0 + w]  # (not _labels_best: the search's winner is there)
+        np.copyto(saved, labels)
+        seg = self._seg[y0 : y0 + h, x0 : x0 + w]
+        # a station must add to the part's width (a ring: be of the torch's width at least)
+        min_w = (1.0 + s.cut_width_tol) * width if width > 0 else s.width_range[0] * exp_w
+        thr_o = kernels.outline_runs(seg, self._mask[y0 : y0 + h, x0 : x0 + w], acx, acy, ux, uy, s_lo, s_hi,
+                                     half, half + 2.0, s.noise_k * lv["noise"], min_w, max_w,
+                                     s.split_gap_frac * exp_w, dark, self._lev)
+        if not math.isfinite(thr_o):
+            return c, thr
+        self._morph(x0, y0, w, h)
+        cands = self._candidates(x0, y0, w, h, outline=True)
+        # the best of the band's outlines (the glove's stations dropped, a blob around the torch
+        # and its glove leaves the torch's part below the glove and the handle's above)
+        c2 = cands[0] if cands else None
+        if (c2 is None or (width > 0 and abs(math.log(c2.width / exp_w)) >= abs(math.log(width / exp_w)))
+                or not s.width_range[0] * exp_w < c2.width < s.width_range[1] * exp_w
+                or abs(_axis_diff(c2.theta, ath)) > math.radians(s.split_turn_deg)):
+            np.copyto(labels, saved)
+            return c, thr
+        return c2, thr_o
+
+    def _measure(self, t, c, pol, thr, ncand, lv, x0, y0, w, h, cut=None):
+        """``thr``: the cut the edges are found at; ``cut``: where :meth:`_complete` completed the
+        outline, the cut that found the torch's part (which the next frame tries first)."""
         s, st = self.s, self.state
         labels = self._labels[y0 : y0 + h, x0 : x0 + w]
         blur = self._seg[y0 : y0 + h, x0 : x0 + w]
@@ -643,10 +771,25 @@ class SilhouetteTracker:
         half = 0.5 * c.width + 6.0
         span = e_pos + e_neg
         f_lo, f_hi = -e_neg + 0.15 * span, e_pos - 0.15 * span
-        fit = kernels.midline_fit(blur, c.cx, c.cy, ux, uy, f_lo, f_hi, 24, half, thr, dark, 4.0, self._fitbuf, self._steep)
+        # (a completed outline: each edge is its outer flank's, see kernels.midline_fit)
+        self._completed = cut is not None
+        self._outer = s.noise_k * lv["noise"] if cut is not None else 0.0
+        self._gap = s.split_gap_frac * (self.exp_width or st.ref_width or c.width)
+        fit = kernels.midline_fit(blur, c.cx, c.cy, ux, uy, f_lo, f_hi, 24, half, thr, dark, 4.0, self._fitbuf, self._steep,
+                                  self._outer, self._gap)
         if st.last_good:
             fit, f_lo, f_hi = self._fit_clear_half(blur, c, ux, uy, e_pos, e_neg, half, thr, dark, fit, f_lo, f_hi)
         fa, fb, fk, frms, fwidth, v_in, v_out, frms_line = fit
+        if cut is None:
+            # one lengthwise part of the torch (a highlight along it), or a ring around one (the
+            # edges were not found from the axis): its whole outline, measured anew
+            if fk >= 6 and math.isfinite(frms):
+                ax, wd = (c.cx - fa * uy, c.cy + fa * ux, math.atan2(uy + fb * ux, ux - fb * uy)), fwidth
+            else:
+                ax, wd = (c.cx, c.cy, c.theta), 0.0
+            c2, thr2 = self._complete(c, pol, thr, lv, x0, y0, w, h, wd, ax)
+            if c2 is not c:
+                return self._measure(t, c2, pol, thr2, ncand, lv, x0, y0, w, h, cut=thr)
         # the fit's stations as fractions of the length from the −axis end
         fit_frac = ((f_lo + e_neg) / span, (f_hi + e_neg) / span) if span > 0 else (math.nan, math.nan)
         th_edge = float("nan")
@@ -761,6 +904,12 @@ class SilhouetteTracker:
             elec, strict = kernels.electrode_end(self._blur, bx, by, e[0], e[1], nx, ny, e_far, 0.7 * self._electrode_r_px(),
                                                  side_e, thr_e, 2.0 * s.blur_sigma, 2.0 * self._electrode_r_px(), self._prof)
             weak = elec > 0 and not strict
+            if elec > 0 and self.keep is not None:
+                # an end at the work surface (within a pixel of the plate line, or past it) may be
+                # the electrode run on into what glows there (the pool, a bead still hot after the
+                # arc): a sighting, not a measured tip
+                d_end = self._plate_distance(bx + elec * e[0], by + elec * e[1])
+                weak = weak or (d_end is not None and d_end < 1.0)
             if elec > 0:
                 # the texture moves the half-level crossing: a contrast error δ shifts it by
                 # δ / slope, the blurred fall's slope at most A / (√(2π) σ_b) (A the electrode's
@@ -898,6 +1047,13 @@ class SilhouetteTracker:
             else:
                 span = max(0.0, (self.exp_length or st.ref_length or vis_len) - vis_len) + e_max
             tip_sigma, tip_q = max(s.blur_sigma, e_max, span / math.sqrt(3.0)), 0.1
+        if self._completed:
+            # an outline completed across a highlight ends where its stations did: its axis is
+            # measured, its end is not — the tip is placed (σ at least glare_tip_sigma_px) and
+            # no body end is reported for the rigid torch
+            tip_sigma, tip_q = max(tip_sigma, s.glare_tip_sigma_px), min(tip_q, 0.3)
+            measured = False
+            body_end, body_sig = None, math.nan
         tip = (end[0] + tip_off * e[0], end[1] + tip_off * e[1])
         # across the axis the tip lies on the fitted midline: its lateral std at the tip's
         # station s_T is the line fit's prediction error from stations spread evenly over
@@ -932,6 +1088,8 @@ class SilhouetteTracker:
             width_px=float(fwidth if fwidth > 0 else c.width),
             moments_length_px=float(c.length),
             threshold=float(thr),
+            cut_threshold=float(thr if cut is None else cut),
+            completed=bool(self._completed),
             polarity=pol,
             background=float(lv["mode"]),
             noise_sigma=float(lv["sigma"]),
@@ -972,6 +1130,8 @@ class SilhouetteTracker:
             roi=(int(x0), int(y0), int(w), int(h)),
             centroid_uv=(float(cx + x0), float(cy + y0)),
         )
+        dp = self._plate_distance(*end)
+        diag["end_plate_px"] = float(dp) if dp is not None else math.nan
         quality, reason = self._quality(diag, angle, vis_len, c)
         # the plane through the camera centre that holds the axis: the fitted line's two ends,
         # undistorted, are rays of it (exact for a straight axis through any lens, where the
@@ -1016,7 +1176,8 @@ class SilhouetteTracker:
         span = e_pos + e_neg
         need = min(self.s.max_edge_rms_px, 0.5 * fit[3])
         for h0, h1 in ((-e_neg + 0.15 * span, -e_neg + 0.55 * span), (e_pos - 0.55 * span, e_pos - 0.15 * span)):
-            refit = kernels.midline_fit(blur, c.cx, c.cy, ux, uy, h0, h1, 24, half, thr, dark, 4.0, self._fitbuf, self._steep)
+            refit = kernels.midline_fit(blur, c.cx, c.cy, ux, uy, h0, h1, 24, half, thr, dark, 4.0, self._fitbuf, self._steep,
+                                        self._outer, self._gap)
             if refit[2] >= 6 and refit[3] <= need and not refit[3] >= best[0][3]:
                 best = (refit, h0, h1)
         return best
@@ -1141,19 +1302,29 @@ class SilhouetteTracker:
         # glare eats the silhouette's end unevenly, which turns the whole-blob estimators
         # (sweep line, moments) by a few degrees while the edge fit over the blob's middle is
         # untouched: under glare at the tip the sweep line is held to the moments' looser bound
-        tol = s.max_disagreement_deg * (3.0 if diag["glare_at_tip"] else 1.0)
+        # — and so is it on an outline completed across a highlight (_complete), whose ends are the
+        # band's, not the torch's
+        tol = s.max_disagreement_deg * (3.0 if diag["glare_at_tip"] or diag["completed"] else 1.0)
         bent = dis > math.radians(tol)
         rough = not (math.isfinite(ed) and diag["edge_fit_rms_px"] <= s.max_edge_rms_px)
         straight = not bent and not rough
-        # the torch's own outline: two straight edges, its expected width
-        outline = bool(straight and exp_w and abs(math.log(max(width, 1e-6) / exp_w)) < math.log1p(s.cut_width_tol))
+        # the torch's own outline: two straight edges, its usual width (while tracked: what it has
+        # looked like — weld.yaml's radius may be another part's, a GMAW neck is 0.7 of the
+        # handle — else the expected)
+        own_w = st.ref_width if (st.have and st.ref_width > 0 and not self._lost_long()) else exp_w
+        outline = bool(straight and own_w and abs(math.log(max(width, 1e-6) / own_w)) < math.log1p(s.cut_width_tol))
         # short: seen end-on (the axis is lost, V9) — or cut by a glove or a hand that has slid
         # down the handle, its outline still showing the axis over at least
         # min_cut_elongation widths (measured, but with less weight).  Only while the torch
         # was found in the last frame: a short straight piece found after a loss (the handle
         # between the glove and the IMU box, the hose) has the torch's width and direction,
         # not its place
-        cut = outline and ratio <= 1.0 / s.min_cut_elongation and st.have and st.misses == 0
+        # Found anew, such a piece is taken only as an outline completed across a highlight
+        # (_complete: a glove low on a torch seen split) that reaches the work: its plate-side
+        # end within cut_reach_frac of the torch's length of the plate line
+        reach = s.cut_reach_frac * (self.exp_length or math.inf)
+        cut = outline and ratio <= 1.0 / s.min_cut_elongation and (
+            (st.have and st.misses == 0) or (diag["completed"] and 0.0 <= diag["end_plate_px"] <= reach))
         if ratio > 1.0 / s.min_elongation:
             worse(s.cut_quality if cut else 0.1, "occlusion" if cut else "features_lost")
         if st.ref_length > 0:
@@ -1183,6 +1354,13 @@ class SilhouetteTracker:
             jump = abs(_wrap(angle - st.angle))
             if jump > math.radians(s.max_jump_deg):
                 worse(0.3, "features_lost")
+        # the torch reaches the work: its dark body ends no farther from the plate line than
+        # its front is from the tip (weld.yaml's body_end_to_tip_m), the longest stick-out and
+        # one body width the arc's glare may eat — or, without that distance, than
+        # max_end_frac of its length.  What ends farther is the handle above a glove that hides
+        # the rest (the torch turned toward the camera), or not the torch
+        if math.isfinite(diag["end_plate_px"]) and diag["end_plate_px"] > self._end_reach:
+            worse(0.3, "occlusion")
         if not st.have and c.score < 0.3:
             worse(0.4, "ambiguous")
         elif st.have and not st.last_good and c.place < s.reacquire_place_min:
@@ -1216,13 +1394,22 @@ class SilhouetteTracker:
         def ema(old, new):
             return new if (first or old <= 0) else (1 - a) * old + a * new
 
-        st.ref_contrast = ema(st.ref_contrast, diag["contrast"])
+        # an outline completed across a highlight (_complete) starts what is not known yet but
+        # moves no usual value its own measures differently (its length ends where the band's
+        # stations did, its contrast is the body's darkest against the surround, its axis may lie
+        # on the highlight) — nor, while tracked, the cut tried first, which showed only a part
+        comp = bool(diag.get("completed"))
+
+        def ema_whole(old, new):
+            return ema(old, new) if (not comp or first or old <= 0) else old
+
+        st.ref_contrast = ema_whole(st.ref_contrast, diag["contrast"])
         st.ref_edge = ema(st.ref_edge, diag["edge_gradient"])
-        st.ref_length = ema(st.ref_length, vis_len)
+        st.ref_length = ema_whole(st.ref_length, vis_len)
         st.ref_width = ema(st.ref_width, diag["width_px"])
         st.ref_bg = ema(st.ref_bg, diag["frame_mean"])
         if math.isfinite(diag["axis_level"]):
-            st.ref_object = ema(st.ref_object, diag["axis_level"])
+            st.ref_object = ema_whole(st.ref_object, diag["axis_level"])
         if rod > 0:
             # the learned distance to the tip: to the electrode's end once one was seen (the
             # first sighting replaces what the body's end taught; a body-only end later is not
@@ -1250,7 +1437,10 @@ class SilhouetteTracker:
         st.centroid = diag["centroid_uv"]
         st.angle = angle
         st.polarity = pol
-        st.thr = float(diag["threshold"])
+        if not comp or first or st.thr <= 0 or not st.last_good:
+            # (a completed frame found after one that was not good: its cut is the one that
+            # shows the torch now)
+            st.thr = float(diag.get("cut_threshold", diag["threshold"]))
         st.ref_score = ema(st.ref_score, diag["score"])
         if math.isfinite(diag["edge_fit_rms_px"]):
             st.ref_fit_rms = ema(st.ref_fit_rms, diag["edge_fit_rms_px"])
