@@ -2,7 +2,7 @@
 
 Each probe is a simulator scenario with one thing changed (a monochrome camera, a wide lens,
 a far or yawed camera, a thin or long torch, a pulled torch, another frame or IMU rate, no
-T_BS in imu0/sensor.yaml, ...).  For each: the tracker's share of good frames, its axis RMS
+T_BS in imu0/sensor.yaml, a fillet's work angle, a GMAW torch followed by its silhouette, ...).  For each: the tracker's share of good frames, its axis RMS
 on them and the frames wrong by more than 5° yet marked good (must be 0), then RMSE after
 the first 3 s of the fused and the vision-only estimates against simulator truth (as
 benchmarks/fusion.py computes them) and the estimated time offset against the latency.
@@ -45,6 +45,8 @@ PROBES = [
     ("1000 Hz IMU", "gtaw-side", 3, {"imu_rate_hz": 1000.0}),
     ("no T_BS (mounting estimated)", "dropouts", 3, {"mounting_known": False}),
     ("marker, camera at 0.7 m", "gmaw-marker", 3, {"camera_distance_m": 0.7}),
+    ("fillet, work angle 45 deg", "gtaw-fillet", 3, {}),
+    ("GMAW in silhouette mode (weave)", "weave", 3, {}),
 ]
 
 

@@ -188,6 +188,7 @@ class TrackerState:
     motion: float = 0.0  # px, silhouette motion between the last two frames it was found in
     anchor_c: tuple = (0.0, 0.0)  # centroid (px) of the last frame the torch was found in
     anchor_angle: float = 0.0  # rad, its axis angle
+    whole_seen: bool = False  # a good frame has shown the torch whole (not an outline completed around a part)
 
 
 class SilhouetteTracker:
@@ -1437,10 +1438,15 @@ class SilhouetteTracker:
         st.centroid = diag["centroid_uv"]
         st.angle = angle
         st.polarity = pol
-        if not comp or first or st.thr <= 0 or not st.last_good:
-            # (a completed frame found after one that was not good: its cut is the one that
-            # shows the torch now)
+        if not comp:
             st.thr = float(diag.get("cut_threshold", diag["threshold"]))
+            st.whole_seen = True
+        elif first or st.thr <= 0 or not st.last_good:
+            # found anew as a completed outline: the cut that showed its part is the one to try
+            # first where the torch is only ever seen split; where it has been seen whole, that
+            # cut shows the torch with what merges with it (a glove), and the last whole cut is
+            # stale: the next frame searches the histogram's cuts
+            st.thr = 0.0 if st.whole_seen else float(diag.get("cut_threshold", diag["threshold"]))
         st.ref_score = ema(st.ref_score, diag["score"])
         if math.isfinite(diag["edge_fit_rms_px"]):
             st.ref_fit_rms = ema(st.ref_fit_rms, diag["edge_fit_rms_px"])
