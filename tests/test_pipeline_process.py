@@ -99,7 +99,7 @@ def test_fused_accuracy_with_an_ideal_tracker(sim_session, scenario, seed):
     assert e["travel"] < 0.5 * imu["travel"], (e, imu)
 
 
-@pytest.mark.parametrize("scenario,seed", [("gtaw-side", 2), ("dropouts", 2), ("gtaw-side", 4)])
+@pytest.mark.parametrize("scenario,seed", [("gtaw-side", 2), ("dropouts", 2), ("gtaw-side", 4), ("gtaw-fillet", 3)])
 def test_fused_accuracy_with_the_real_tracker(tracked, scenario, seed):
     """The product as a user runs it: the silhouette tracker's own observations of a 20 s
     pass (approach, arc, lift-off).  Under the arc's glare the tip comes from the rigid
@@ -109,8 +109,12 @@ def test_fused_accuracy_with_the_real_tracker(tracked, scenario, seed):
     IMU alone (its heading assumed along the seam at the start) holds 0.166 / 0.291° and 0.231 / 0.328°
     on these passes, the camera alone 0.19 / 2.4° and 0.21 / 3.2°.  On gtaw-side seed 4 no
     frame resolves the electrode against the plate: the tip is carried from the body's end
-    with the distance weld.yaml states for the torch (torch.body_end_to_tip_m), 0.032 / 0.52°,
-    0.21 mm/s, 0.34 mm (camera alone 2.9° work, 1.08 mm/s, 2.6 mm; IMU alone 4.5° work)."""
+    with the distance weld.yaml states for the torch (torch.body_end_to_tip_m), 0.038 / 0.54°,
+    0.20 mm/s, 0.34 mm (camera alone 2.9° work, 1.08 mm/s, 2.6 mm; IMU alone 4.5° work).
+    gtaw-fillet seed 3 (work angle 45°: a highlight splits the black head, every good frame an
+    outline completed around a part, its tip placed and carried on the rigid torch from the
+    body's end): 0.14 / 0.56°, 0.20 mm/s, 0.26 mm (seed 1: 0.07 / 0.15°, 0.12 mm/s, 0.41 mm;
+    seed 2, a third of its frames good, misses: 0.38 mm/s, 0.72 mm)."""
     ctwd_mm = 0.5
     path, obs = tracked(scenario, seed=seed, duration_s=20.0)
     s = load_session(path)

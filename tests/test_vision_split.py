@@ -203,3 +203,34 @@ def test_the_split_torch_views_are_followed(sim_session, scenario, seed):
     assert math.sqrt(np.mean(g["err_deg"] ** 2)) < 0.3
     assert not (g["err_deg"].abs() > 5.0).any()
     assert not m.loc[m["event"] == "flash", "good"].any()
+
+
+def test_a_completed_outline_teaches_neither_the_tip_distance_nor_a_part_cut():
+    """A completed outline ends where its stations did, not at the body's end: it teaches no
+    distance to the tip (learned first, a wrong one turned every electrode seen later away as
+    too far: a level camera's CTWD went from 0.16 to 5.8 mm).  Its part's cut is tried first
+    only where the torch was never seen whole; once it was, a completed frame found after a
+    loss leaves the next frame to search the histogram's cuts."""
+    from weldsense.vision.silhouette import SilhouetteTracker
+
+    tr = SilhouetteTracker(side_camera(), rig=Rig())
+    st = tr.state
+    diag = dict(contrast=100.0, edge_gradient=20.0, width_px=28.0, frame_mean=120.0, axis_level=45.0,
+                centroid_uv=(300.0, 200.0), threshold=110.0, cut_threshold=60.0, completed=True, score=0.5,
+                edge_fit_rms_px=0.1)
+
+    def learn(d, rod, seen):
+        tr._learn(d, 1.3, (300.0, 300.0), (300.0, 300.0 + rod), (250.0, 100.0), 200.0, None, "dark", rod, seen)
+
+    learn(diag, 50.0, True)
+    assert st.tip_offset == 0.0 and st.elec_n == 0 and st.tip_n == 0
+    assert st.thr == 60.0  # never seen whole: the part's cut comes first
+    whole = dict(diag, completed=False, threshold=70.0, cut_threshold=70.0)
+    learn(whole, 58.0, True)
+    assert st.tip_offset == 58.0 and st.elec_n == 1 and st.thr == 70.0
+    st.last_good = True
+    learn(diag, 40.0, True)  # completed while tracked: the whole cut stays
+    assert st.thr == 70.0 and st.tip_offset == 58.0
+    st.last_good = False
+    learn(diag, 40.0, True)  # completed after a loss, the torch seen whole before: search anew
+    assert st.thr == 0.0

@@ -38,8 +38,9 @@ class TrackerSettings:
     min_elongation: float = 2.5  # length/width below which a blob cannot be the torch (unless features lost)
     min_cut_elongation: float = 1.5  # ... unless cut (glove): straight edges of the torch's width this many widths long
     cut_quality: float = 0.55  # quality of such a cut torch (>= 0.5: good, down-weighted by fusion)
-    # ... found anew (not tracked), only with its plate-side end this fraction of the torch's
-    # expected length or less from the plate line (a short piece farther up is the handle, the hose)
+    # ... found anew (not tracked), only as an outline completed across a highlight whose plate-side
+    # end is this fraction of the torch's expected length or less from the plate line (a short
+    # piece farther up is the handle, the hose)
     cut_reach_frac: float = 0.3
     # the silhouette's plate-side end farther than this fraction of the torch's expected length
     # from the plate line is not the torch reaching the work (a glove hides the rest): occlusion.

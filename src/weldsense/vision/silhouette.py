@@ -1050,11 +1050,14 @@ class SilhouetteTracker:
             tip_sigma, tip_q = max(s.blur_sigma, e_max, span / math.sqrt(3.0)), 0.1
         if self._completed:
             # an outline completed across a highlight ends where its stations did: its axis is
-            # measured, its end is not — the tip is placed (σ at least glare_tip_sigma_px) and
-            # no body end is reported for the rigid torch
+            # measured, its end is not — the tip is placed (σ at least glare_tip_sigma_px).  The
+            # body's end by its grey step (found from there) serves the rigid torch only where
+            # the torch is never seen whole (a fillet's lean): elsewhere the whole views give it,
+            # and a completed frame's (under the glare, a hand) would only add a worse one
             tip_sigma, tip_q = max(tip_sigma, s.glare_tip_sigma_px), min(tip_q, 0.3)
             measured = False
-            body_end, body_sig = None, math.nan
+            if st.whole_seen:
+                body_end, body_sig = None, math.nan
         tip = (end[0] + tip_off * e[0], end[1] + tip_off * e[1])
         # across the axis the tip lies on the fitted midline: its lateral std at the tip's
         # station s_T is the line fit's prediction error from stations spread evenly over
@@ -1411,6 +1414,10 @@ class SilhouetteTracker:
         st.ref_bg = ema(st.ref_bg, diag["frame_mean"])
         if math.isfinite(diag["axis_level"]):
             st.ref_object = ema_whole(st.ref_object, diag["axis_level"])
+        if comp:
+            # its end is the last station's, not the body's: it teaches no distance to the tip
+            # (a wrong one learned first would turn every electrode seen later away as too far)
+            rod, seen, sighted = -1.0, False, False
         if rod > 0:
             # the learned distance to the tip: to the electrode's end once one was seen (the
             # first sighting replaces what the body's end taught; a body-only end later is not
