@@ -337,8 +337,9 @@ def _outer_walk(gray, px, py, nx, ny, sg, half, gap, thr, dark, prof):
 
 @njit(cache=True)
 def _edge_back(prof, m, v0, e, sg, level, dark):
-    """The crossing of ``level`` nearest the crossing ``e`` (signed, from :func:`_edge_walk`,
-    whose samples ``prof`` holds: v at t = 0.5 (i + 1), ``m`` of them) walking back toward the
+    """The crossing of ``level`` nearest the crossing ``e`` (signed, the first walk's:
+    :func:`_edge_walk` or :func:`_outer_walk`, whose samples ``prof`` holds: v at
+    t = 0.5 (i + 1), ``m`` of them) walking back toward the
     axis (v0 at t = 0): the outer edge's own crossing where the profile inside the body rises
     and falls again (a highlight along it).  Meant for a level on the body's side of the
     first walk's threshold; nan when the walk reaches the axis still outside."""

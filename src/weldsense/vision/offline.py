@@ -72,9 +72,11 @@ FEW_GOOD_PCT = 10.0
 def frame_quality(observations, n_frames: int, expected_width_px: float | None = None,
                   width_range: tuple = TrackerSettings.width_range) -> dict:
     """How the tracker saw a session: the share of frames found and good, each flag's share
-    (DESIGN.md's reasons), the torch's median width where it was found, and — when fewer
-    than FEW_GOOD_PCT % of the frames are good — a one-line ``warning`` naming the flag
-    that most often held and what to check.
+    (DESIGN.md's reasons), the torch's median width where it was found (outlines completed
+    around a part aside, where there are others), and — when fewer than FEW_GOOD_PCT % of the
+    frames are good — a one-line ``warning`` naming the flag that most often held and what to
+    check (weld.yaml's radius when the widths' lower quartile, the torch alone, is outside
+    ``width_range`` of the expected).
 
     ``observations``: Observation list, or (stamp, Observation | None) pairs.
     """
@@ -92,8 +94,15 @@ def frame_quality(observations, n_frames: int, expected_width_px: float | None =
     def pct(k):
         return 100.0 * k / n if n else 0.0
 
-    widths = [float(o.diagnostics["width_px"]) for o in obs if "width_px" in (o.diagnostics or {})]
+    # the torch's width as the cut shows it: an outline completed around a part (a highlight
+    # along the body) has the width it was completed to, so it counts only where nothing else is
+    seen = [o for o in obs if "width_px" in (o.diagnostics or {})]
+    whole = [o for o in seen if not o.diagnostics.get("completed")]
+    widths = [float(o.diagnostics["width_px"]) for o in (whole or seen)]
     width = float(np.median(widths)) if widths else None
+    # the torch alone is the narrowest of what was found (a glove or the plate merged with it
+    # only adds width): the lower quartile is its width for the radius check
+    alone = float(np.percentile(widths, 25)) if widths else None
     out = {
         "frames": n,
         "found_pct": pct(len(obs)),
@@ -106,9 +115,9 @@ def frame_quality(observations, n_frames: int, expected_width_px: float | None =
     if n and out["good_pct"] < FEW_GOOD_PCT:
         top, share = next(iter(out["flagged_pct"].items()), ("not_found", 100.0))
         msg = f"vision: {out['good_pct']:.0f} % of {n} frames usable; most were {top} ({share:.0f} %)"
-        if width is not None and expected_width_px and top in ("occlusion", "features_lost") \
-                and not width_range[0] < width / expected_width_px < width_range[1]:
-            msg += (f"; the torch is seen {width:.0f} px wide where weld.yaml's torch.radius_m gives "
+        if alone is not None and expected_width_px and top in ("occlusion", "features_lost") \
+                and not width_range[0] < alone / expected_width_px < width_range[1]:
+            msg += (f"; the torch is seen {alone:.0f} px wide where weld.yaml's torch.radius_m gives "
                     f"{expected_width_px:.0f} px at the side plane: check torch.radius_m (the body below "
                     f"the hand) and the camera's pose")
         elif top == "not_found":
