@@ -45,7 +45,8 @@ so a wrong blob found during a loss cannot become the place the torch is looked 
    Where the search finds nothing clearly the torch, its best such bar is completed and
    compared (:meth:`SilhouetteTracker._complete_part`).  A completed outline measures the
    axis; its end is the last station's, so its tip is placed (σ >= ``glare_tip_sigma_px``),
-   no body end is reported, and it moves none of the usual values it measures differently.
+   its body end (by the grey step) is reported only where the torch is never seen whole, and
+   it moves none of the usual values it measures differently (nor the tip's distance).
 6. V7 centroid and three axis estimators: the V8 sweep line
    (:func:`weldsense.vision.sweep.sweep_axis`), the principal axis of the image
    moments, and a line fit on the two long edges (sub-pixel, each edge at the half
