@@ -8,13 +8,12 @@ import math
 
 import cv2
 import numpy as np
-import pandas as pd
 import pytest
 
+from test_vision_sim import _joined
 from vision_scene import render, side_camera, torch_points
 from weldsense.session.model import Rig
-from weldsense.session.reader import load_session
-from weldsense.vision import TorchTracker, observations_to_frame, track_session
+from weldsense.vision import TorchTracker
 from weldsense.vision import kernels as K
 from weldsense.vision.silhouette import torch_size_px
 
@@ -179,25 +178,13 @@ def test_a_torch_hidden_up_to_the_handle_is_not_taken_for_the_torch():
     assert all(tr.update(img, k / 30.0).is_good for k, (img, _) in enumerate(whole))
 
 
-def _joined(root):
-    s = load_session(root)
-    obs = track_session(s)
-    df = observations_to_frame(obs)
-    truth = pd.read_csv(root / "mav0" / "cam0" / "truth.csv")
-    truth["t"] = (truth["t_ns"] - s.t0_ns) / 1e9
-    m = truth.merge(df, on="t", how="left", suffixes=("_true", ""))
-    m["err_deg"] = np.degrees((m["angle_rad"] - m["axis_angle_rad"] + np.pi) % (2 * np.pi) - np.pi)
-    m["good"] = m["good"].fillna(False).astype(bool)
-    return obs, m
-
-
 @pytest.mark.parametrize("scenario, seed", [("gtaw-fillet", 1), ("weave", 1)])
 def test_the_split_torch_views_are_followed(sim_session, scenario, seed):
     """gtaw-fillet (work angle 45°: the torch leans toward the camera, a highlight runs along
     its black head and the glove sits low) and GMAW in silhouette mode (its grey neck's lit side
     at the background's grey): before the outline was completed no frame of either was good.
     Now most are, to the usual accuracy, and none is good yet wrong."""
-    obs, m = _joined(sim_session(scenario, seed=seed, duration_s=6.0))
+    _, obs, m = _joined(sim_session(scenario, seed=seed, duration_s=6.0))
     g = m[m["good"]]
     assert len(g) >= 0.5 * len(m), f"{len(g)} of {len(m)} frames good"
     assert math.sqrt(np.mean(g["err_deg"] ** 2)) < 0.3

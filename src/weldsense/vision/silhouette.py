@@ -213,6 +213,7 @@ class SilhouetteTracker:
         self._labels = np.zeros((H, W), np.int32)
         self._labels_best = np.zeros((H, W), np.int32)
         self._labels_part = np.zeros((H, W), np.int32)
+        self._labels_cand = np.zeros((H, W), np.int32)  # the search's best bar narrower than the torch
         self._uv1 = None  # (1, 1, 2) pixel buffer of _ray (cv2 path)
         self._stats = np.zeros((256, 5), np.int64)  # per-label (x, y, w, h, area), grown on demand
         self._hist = np.zeros((256, 1), np.float32)
@@ -664,6 +665,7 @@ class SilhouetteTracker:
                     if (s.split_min_frac * exp_w <= o.width < s.split_width_frac * exp_w
                             and o.length >= s.min_elongation * o.width and (part is None or o.score > part[0].score)):
                         part = (o, pol, thr, len(cands))
+                        np.copyto(self._labels_cand[y0 : y0 + h, x0 : x0 + w], labels)  # (its labels, kept)
         if best is not None and best[0].score < enough and part is not None and part[0] is not best[0]:
             # nothing clearly the torch: a bar completed to the torch's outline may be it
             done = self._complete_part(t, best, part, lv, x0, y0, w, h)
@@ -682,12 +684,8 @@ class SilhouetteTracker:
         stop it) but a slender bar narrower than the torch (``part``): that bar's outline
         (:meth:`_complete`, about its moments' axis) is measured instead when it outscores
         ``best``; None otherwise (the labels then hold ``part``'s cut)."""
-        o, pol, thr, ncand = part
-        self._segment(x0, y0, w, h, pol, thr)
-        cands = self._candidates(x0, y0, w, h)
-        c = next((k for k in cands if abs(k.cx - o.cx) < 0.5 and abs(k.cy - o.cy) < 0.5), None)
-        if c is None:
-            return None
+        c, pol, thr, ncand = part
+        np.copyto(self._labels[y0 : y0 + h, x0 : x0 + w], self._labels_cand[y0 : y0 + h, x0 : x0 + w])
         c2, thr2 = self._complete(c, pol, thr, lv, x0, y0, w, h, c.width, (c.cx, c.cy, c.theta))
         if c2 is c or c2.score <= best[0].score:
             return None
