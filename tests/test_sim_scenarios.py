@@ -128,6 +128,54 @@ def test_torch_is_drawn_where_the_truth_projects_it(sim_session):
         assert on < off - 30
 
 
+def _half_level_crossing(img, p0, d, ss, offsets, across):
+    """Where the mean of profiles along ``d`` (px steps ``ss`` from p0, each shifted by ``offsets``
+    along ``across``) crosses the half level between its first and last quarters (a blurred step's
+    place, whatever its two levels)."""
+    prof = np.mean([[cv2.getRectSubPix(img, (1, 1), tuple(float(c) for c in p0 + x * d + o * across))[0, 0]
+                     for x in ss] for o in offsets], axis=0)
+    lo, hi = prof[: len(ss) // 4].mean(), prof[-len(ss) // 4 :].mean()
+    k = int(np.nonzero(np.sign(hi - lo) * (prof - 0.5 * (lo + hi)) > 0)[0][0])
+    return ss[k - 1] + (0.5 * (lo + hi) - prof[k - 1]) / (prof[k] - prof[k - 1]) * (ss[k] - ss[k - 1])
+
+
+@pytest.mark.parametrize("growth", ["drawn", "untrimmed"])
+def test_torch_outline_is_drawn_at_its_geometry_not_the_fill_reach(sim_session, monkeypatch, growth):
+    """cv2.fillPoly's anti-aliased fill reaches about 0.7 supersampled px past each edge: drawn as
+    they project, the body would be 0.7 px too wide and the cup would eat a third of a pixel of the
+    head's end (the end the fusion's rigid tip is placed from).  The renderer trims each frustum's
+    outline by that reach: the head's edges sit within 0.1 px of its projected rim, its end within
+    0.2 px of its projected front.  ("untrimmed" draws without the trim: both miss, so the check can.)"""
+    from weldsense.geometry import quaternion as quat
+    from weldsense.sim import render
+
+    if growth == "untrimmed":
+        monkeypatch.setattr(render, "AA_GROWTH", 0.0)
+    s = load_session(sim_session("gtaw-side", seed=1, duration_s=1.0, camera_fps=5.0))
+    cam, L, R = s.camera, s.rig.torch_length_m, s.rig.torch_radius_m
+    q = quat.normalize(np.array([np.interp(0.2, s.truth.t, s.truth.q[:, i]) for i in range(4)]))
+    p = np.array([np.interp(0.2, s.truth.t, s.truth.p[:, i]) for i in range(3)])
+    a = quat.rotate(q, [0.0, 0.0, 1.0])
+    ren = render.SceneRenderer(cam, np.random.default_rng(3), torch_length=L, torch_radius=R, filler=False)
+    front = p - render.body_end_to_tip("GTAW", L) * a  # where the head ends and the cup starts
+    mid = p - 0.32 * L * a  # the head's middle
+    side = np.cross(a, mid - cam.T_WC[:3, 3])
+    u_front, u_tip, u_mid, u_rim = cam.project(np.array([front, p, mid, mid + R * side / np.linalg.norm(side)]))
+    e = (u_tip - u_front) / np.linalg.norm(u_tip - u_front)
+    n = np.array([-e[1], e[0]])
+    half_w = np.linalg.norm(u_rim - u_mid)
+    out = (u_rim - u_mid) / half_w
+    ends, edges = [], []
+    for k in range(4):  # four noise draws
+        img = ren.render(0.2, p, q, rng=np.random.default_rng(k)).astype(np.float32).mean(axis=2)
+        ends.append(_half_level_crossing(img, u_front, e, np.arange(-4.0, 4.01, 0.25), (-4, -2, 0, 2, 4), n))
+        for sg in (1.0, -1.0):
+            ss = np.arange(half_w - 4.0, half_w + 4.01, 0.25)
+            edges.append(_half_level_crossing(img, u_mid, sg * out, ss, (-6, -3, 0, 3, 6), e) - half_w)
+    ok = abs(np.mean(edges)) < 0.1 and abs(np.mean(ends)) < 0.2
+    assert ok == (growth == "drawn"), (np.mean(edges), np.mean(ends))
+
+
 def test_vision_events_show_in_the_frames(sim_session):
     path = sim_session("dropouts", seed=2, duration_s=14.0, camera_fps=6.0)
     s = load_session(path)
@@ -280,7 +328,8 @@ def test_the_stated_body_end_to_tip_distance_is_what_the_camera_sees(sim_session
         p = np.array([np.interp(tc, s.truth.t, s.truth.p[:, i]) for i in range(3)])
         D.append(rigid_distance(*(p - C), *quat.rotate(q, [0.0, 0.0, 1.0]), *o.diagnostics["body_end_ray_W"]))
     assert len(D) >= 10
-    # within the fusion's stated σ (0.5 mm): the step is seen on the head's rim, not its axis
-    assert np.median(D) == pytest.approx(stated, abs=0.0005)
+    # within 0.2 mm, under the fusion's stated σ (0.5 mm); 0.2-0.3 mm long while the renderer
+    # drew each part by its fill's reach (the cup over the head's end) past its geometry
+    assert np.median(D) == pytest.approx(stated, abs=0.0002)
     marker = load_session(sim_session("gmaw-marker", seed=1, **FAST.get("gmaw-marker", dict(duration_s=3.0, camera_fps=5.0))))
     assert marker.rig.body_end_to_tip_m is None

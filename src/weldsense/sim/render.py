@@ -11,7 +11,9 @@ supersampling with anti-aliased polygons, then area-downsampled:
     -> vision events (smoke, occlusion, flash) -> defocus blur -> shot + read noise
 
 The torch is a stack of frusta along its axis (Z_T from the handle to the tip),
-each drawn as a few strips across its width with Lambert + Blinn shading.
+each drawn as a few strips across its width with Lambert + Blinn shading, its outline
+trimmed by the anti-aliased fill's reach (:data:`AA_GROWTH`) so each part's edges and ends
+land where its geometry projects.
 """
 
 from __future__ import annotations
@@ -27,6 +29,35 @@ from .textures import add_sprite, fractal_noise, glare_sprite, glow_sprite, mul_
 
 SS = 2  # supersampling factor
 _LIGHT = np.array([-0.35, -0.55, 0.76]) / np.linalg.norm([-0.35, -0.55, 0.76])  # key light (to the light)
+
+
+#: how far (supersampled px) cv2.fillPoly's anti-aliased fill reaches past a polygon's edge:
+#: an edge's coverage ramps over about 1.4 px instead of 1, centred 0.7 px outside the edge
+#: (a 40 px wide rectangle covers 41.4 px), so a part drawn over another would eat this much
+#: of it — at the torch's body end, a third of a final pixel
+AA_GROWTH = 0.7
+
+
+def _inset(q, g, end=True):
+    """A frustum's projected strip grid (n_strips + 1, n_ax, 2) with its outline moved inward
+    by ``g`` px (its outer strips' long edges toward the axis, its start along it, and its end
+    if ``end``), so the anti-aliased fill's reach (:data:`AA_GROWTH`) brings each edge back to
+    where it projects.  Edges another polygon drawn later covers keep their reach, which that
+    one's own reach meets without a seam: the strips' shared edges, and the end of a frustum
+    the next one starts at (frusta are drawn tail to tip)."""
+    q = q.copy()
+    across = q[-1] - q[0]  # (n_ax, 2), from the s = -1 edge to the s = +1 edge
+    w = np.sqrt((across * across).sum(axis=1))[:, None]
+    d = np.minimum(g, 0.5 * w) * across / np.maximum(w, 1e-9)
+    q[0] += d
+    q[-1] -= d
+    along = q[:, -1] - q[:, 0]  # (n_strips + 1, 2), end to end along the axis
+    ln = np.sqrt((along * along).sum(axis=1))[:, None]
+    d = np.minimum(g, 0.5 * ln) * along / np.maximum(ln, 1e-9)
+    q[:, 0] += d
+    if end:
+        q[:, -1] -= d
+    return q
 
 
 def _cross(a, b):
@@ -297,13 +328,13 @@ class SceneRenderer:
         if ok.any():
             uv[ok] = self.proj.pixels(pc[ok])
         k = 0
-        for pts, cols, ribs_seg, dark in items:
+        for j, (pts, cols, ribs_seg, dark) in enumerate(items):
             m = pts.shape[0] * pts.shape[1]
             q = uv[k : k + m].reshape(pts.shape[0], pts.shape[1], 2)
             k += m
             good = ok[k - m : k].all()
             if good:
-                qi = np.round(q * 16).astype(np.int32)
+                qi = np.round(_inset(q, AA_GROWTH, end=j == len(items) - 1) * 16).astype(np.int32)
                 for i in range(len(cols)):
                     poly = np.concatenate([qi[i], qi[i + 1][::-1]])
                     cv2.fillPoly(img, [poly], tuple(cols[i].tolist()), cv2.LINE_AA, 4)
