@@ -83,10 +83,12 @@ def test_the_trackers_plane_holds_the_true_axis_closer_than_its_angle_matches(tr
     assert rms(ep) < 0.2 and rms(ep) < 0.9 * rms(ea), (rms(ep), rms(ea))
 
 
-def test_the_fused_travel_angle_and_ctwd_gain_from_the_plane(tracked):
+def test_the_fused_travel_angle_gains_from_the_plane_and_the_ctwd_keeps(tracked):
     """Same real-tracker pass, the axis measured by the plane or by the angle.  The rigid
     tip's distance is left to the sightings (weld.yaml's stated one removed), whose 3-D
-    distance rests on the axis.  Measured: travel 0.089 → 0.064°, CTWD 0.398 → 0.328 mm."""
+    distance rests on the axis.  Measured: travel 0.079 → 0.056°, CTWD 0.123 → 0.134 mm.
+    (With the simulator drawing each part 0.35 px larger than its geometry, the CTWD was
+    0.398 → 0.328 mm: the plane's better axis then made up for part of that error.)"""
     from weldsense.geometry import quantities as Q
 
     path, obs = tracked("gtaw-side", seed=2, duration_s=20.0)
@@ -104,4 +106,4 @@ def test_the_fused_travel_angle_and_ctwd_gain_from_the_plane(tracked):
         return (rms(df.travel_angle_deg - np.degrees(Q.travel_angle(qt))), rms(df.ctwd_mm - 1000 * Q.ctwd(qt, pt)))
 
     plane, angle = errs(FusionSettings()), errs(FusionSettings(vision_axis_plane=0))
-    assert plane[0] < angle[0] and plane[1] < 0.9 * angle[1], (plane, angle)
+    assert plane[0] < 0.85 * angle[0] and plane[1] < 0.2, (plane, angle)

@@ -16,7 +16,10 @@ from weldsense.vision import TorchTracker, TrackerSettings
 
 # seed 2: under the arc's glare the sweep line disagreed with the edge fit by 4-6° and the
 # frames were flagged although their axis was right (29 % good in the second quarter); seed
-# 13: a glove over the handle turned the edge fit by 0.5° for seconds (0.35° RMS)
+# 13: a glove over the handle turned the edge fit by 0.5° for seconds (0.35° RMS); seed 7: in
+# the smoke before a flash an outline completed around a part was found anew, which leaves no
+# threshold to continue with, and once lost the search had no learned cut to try first either
+# (18 % good in the second quarter): the last cut that showed the torch whole is kept for it
 @pytest.mark.parametrize("seed", [2, 3, 7, 13])
 def test_torch_found_again_after_it_was_lost(tracked, seed):
     path, obs = tracked("gtaw-side", seed=seed, duration_s=20.0)

@@ -190,6 +190,7 @@ class TrackerState:
     anchor_c: tuple = (0.0, 0.0)  # centroid (px) of the last frame the torch was found in
     anchor_angle: float = 0.0  # rad, its axis angle
     whole_seen: bool = False  # a good frame has shown the torch whole (not an outline completed around a part)
+    whole_thr: float = 0.0  # threshold of the last good frame that showed the torch whole (what a lost search tries first)
 
 
 class SilhouetteTracker:
@@ -462,17 +463,19 @@ class SilhouetteTracker:
                 out.append(t)
         return out
 
-    def _own_level_cuts(self, lv):
-        """Cuts nearer the torch's own level: the learned threshold sat between the torch and
-        what was behind it then; over the whole frame, after the torch has moved in front of a
-        darker floor or a brighter wall, or under the arc's glow, that background (or the glove)
-        may reach it, while a cut half or a quarter of the way from the torch's level still
-        separates them (when the learned threshold lies at least 2 k σ_noise from that level)."""
+    def _own_level_cuts(self, lv, thr=None):
+        """Cuts nearer the torch's own level: the learned threshold (``thr``, default st.thr)
+        sat between the torch and what was behind it then; over the whole frame, after the torch
+        has moved in front of a darker floor or a brighter wall, or under the arc's glow, that
+        background (or the glove) may reach it, while a cut half or a quarter of the way from
+        the torch's level still separates them (when the learned threshold lies at least
+        2 k σ_noise from that level)."""
         s, st = self.s, self.state
         obj = st.ref_object
-        if obj < 0 or st.thr <= 0 or abs(st.thr - obj) <= 2 * s.noise_k * lv["noise"]:
+        thr = st.thr if thr is None else thr
+        if obj < 0 or thr <= 0 or abs(thr - obj) <= 2 * s.noise_k * lv["noise"]:
             return []
-        return [(st.polarity, obj + f * (st.thr - obj)) for f in (0.5, 0.25)]
+        return [(st.polarity, obj + f * (thr - obj)) for f in (0.5, 0.25)]
 
     def _segment(self, x0, y0, w, h, pol, thr):
         """Binary mask of one polarity and threshold in the ROI, V6 morphology, plate removed."""
@@ -627,11 +630,14 @@ class SilhouetteTracker:
                 if cands[0].score >= s.keep_score_frac * st.ref_score:
                     return self._measure(t, *best, lv, x0, y0, w, h)
         trials = []
-        if not tracking and st.polarity and st.thr > 0 and s.polarity not in ("bright", "dark"):
+        thr_lost = st.thr if st.thr > 0 else st.whole_thr
+        if not tracking and st.polarity and thr_lost > 0 and s.polarity not in ("bright", "dark"):
             # lost: the threshold that last cut the torch out comes first — over a whole frame
-            # the torch is too small a part of the histogram to make a peak of its own
-            trials.append((st.polarity, st.thr))
-            trials += self._own_level_cuts(lv)
+            # the torch is too small a part of the histogram to make a peak of its own.  (A
+            # completed outline found anew leaves no threshold to continue with, st.thr = 0,
+            # but the last cut that showed the torch whole still does for a search once lost)
+            trials.append((st.polarity, thr_lost))
+            trials += self._own_level_cuts(lv, thr_lost)
         for pol in pols:
             trials += [(pol, v) for v in self._thresholds(lv, pol, x0, y0, w, h) if (pol, v) != last and (pol, v) not in trials]
         if tracking and thr0 > 0:
@@ -1447,6 +1453,7 @@ class SilhouetteTracker:
         if not comp:
             st.thr = float(diag.get("cut_threshold", diag["threshold"]))
             st.whole_seen = True
+            st.whole_thr = st.thr
         elif first or st.thr <= 0 or not st.last_good:
             # found anew as a completed outline: the cut that showed its part is the one to try
             # first where the torch is only ever seen split; where it has been seen whole, that
