@@ -87,8 +87,8 @@ def test_the_fused_travel_angle_gains_from_the_plane_and_the_ctwd_keeps(tracked)
     """Same real-tracker pass, the axis measured by the plane or by the angle.  The rigid
     tip's distance is left to the sightings (weld.yaml's stated one removed), whose 3-D
     distance rests on the axis.  Measured: travel 0.079 → 0.056°, CTWD 0.123 → 0.134 mm.
-    (With the simulator drawing each part 0.35 px larger than its geometry, the CTWD was
-    0.398 → 0.328 mm: the plane's better axis then made up for part of that error.)"""
+    (While the simulator drew each part 0.35 px past its geometry the CTWD was 0.398 → 0.328
+    mm; the plane's CTWD is no longer the lower one, both are well inside 0.5 mm.)"""
     from weldsense.geometry import quantities as Q
 
     path, obs = tracked("gtaw-side", seed=2, duration_s=20.0)

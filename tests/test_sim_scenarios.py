@@ -145,7 +145,8 @@ def test_torch_outline_is_drawn_at_its_geometry_not_the_fill_reach(sim_session, 
     they project, the body would be 0.7 px too wide and the cup would eat a third of a pixel of the
     head's end (the end the fusion's rigid tip is placed from).  The renderer trims each frustum's
     outline by that reach: the head's edges sit within 0.1 px of its projected rim, its end within
-    0.2 px of its projected front.  ("untrimmed" draws without the trim: both miss, so the check can.)"""
+    0.2 px of its projected front.  ("untrimmed" draws without the trim: its edges sit 0.37 px out
+    and its end 0.24 px short, so the check can fail.)"""
     from weldsense.geometry import quaternion as quat
     from weldsense.sim import render
 
