@@ -43,8 +43,10 @@ def _inset(q, g, end=True):
     by ``g`` px (its outer strips' long edges toward the axis, its start along it, and its end
     if ``end``), so the anti-aliased fill's reach (:data:`AA_GROWTH`) brings each edge back to
     where it projects.  Edges another polygon drawn later covers keep their reach, which that
-    one's own reach meets without a seam: the strips' shared edges, and the end of a frustum
-    the next one starts at (frusta are drawn tail to tip)."""
+    one's own reach meets without a seam: the strips' shared edges, and the end of every frustum
+    but the last of a list (:meth:`SceneRenderer._draw_frusta` is given the hose's segments
+    and the torch's sections tail to tip, each starting where the one before ends, and the
+    hose's far end leaves the image)."""
     q = q.copy()
     across = q[-1] - q[0]  # (n_ax, 2), from the s = -1 edge to the s = +1 edge
     w = np.sqrt((across * across).sum(axis=1))[:, None]
