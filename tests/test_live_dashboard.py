@@ -28,7 +28,7 @@ from weldsense.weld.procedures import load_procedure
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
                  "--disable-sync", "--no-first-run"]
-SPEC = "sim:gtaw-side?seed=3&duration_s=16&drift_travel_deg_s=3.5&habit_travel_deg=0&exact=1"
+SPEC = "sim:gtaw-side?seed=3&duration_s=24&drift_travel_deg_s=3.5&habit_travel_deg=0&exact=1"
 Q = ("travel_angle", "work_angle", "travel_speed", "ctwd")
 # live rows are causal (a frame arrives ~50 ms after capture; the time offset is learnt on the
 # way), the batch rows are not: they agree to this median difference, not sample for sample
@@ -78,11 +78,14 @@ def test_dashboard_shows_a_live_simulated_pass(tmp_path):
                 s = page.evaluate(READ_PAGE)
                 samples.append(s)
                 if shot is None and s["travel_angle"]["state"] == "out":
+                    t_shot = time.monotonic()
                     time.sleep(0.3)
                     shot = tmp_path / "dashboard.png"
                     page.screenshot(path=str(shot))
                     if os.environ.get("WELDSENSE_DOCS_SCREENSHOT"):
                         shutil.copy(shot, os.environ["WELDSENSE_DOCS_SCREENSHOT"])
+                    # 10 s of reading the page, the screenshot's time aside (seconds on a busy machine)
+                    t_end += time.monotonic() - t_shot
                 time.sleep(0.1)
             assert not errors, errors
 
