@@ -1,8 +1,11 @@
 """End to end: ``weldsense live --source sim`` driven in headless Chromium.
 
-The simulated welder's push angle drifts up by 3.5 deg/s (fatigue), so during the
-10 s the page is watched the travel angle gauge must go from green to red with a
-"decrease" arrow ("less push"); the other gauges must keep updating.  At the end
+The simulated welder's push angle drifts up by 1 deg/s (fatigue): in its band for the
+first 9 s of the stream, red from 15 s.  The page is watched for at least 10 s and
+until the gauge has been red for 2 s: the travel angle gauge must go from green to
+red with a "decrease" arrow ("less push"); the other gauges must keep updating.
+(The 9 s leave a slow machine time to start the browser; at 3.5 deg/s the band was
+left 5 s into the stream, before one machine's page had read it.)  At the end
 the pass is stopped from the page, the report link must appear and serve the
 report, and the recorded session must reprocess offline to the estimates shown.
 """
@@ -28,7 +31,7 @@ from weldsense.weld.procedures import load_procedure
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
                  "--disable-sync", "--no-first-run"]
-SPEC = "sim:gtaw-side?seed=3&duration_s=24&drift_travel_deg_s=3.5&habit_travel_deg=0&exact=1"
+SPEC = "sim:gtaw-side?seed=3&duration_s=24&drift_travel_deg_s=1.0&habit_travel_deg=0&exact=1"
 Q = ("travel_angle", "work_angle", "travel_speed", "ctwd")
 # live rows are causal (a frame arrives ~50 ms after capture; the time offset is learnt on the
 # way), the batch rows are not: they agree to this median difference, not sample for sample
@@ -73,8 +76,11 @@ def test_dashboard_shows_a_live_simulated_pass(tmp_path):
             assert page.get_attribute("#sound", "aria-pressed") == "true"
             samples = []
             shot = None
-            t_end = time.monotonic() + 10.0
-            while time.monotonic() < t_end:
+            # read for 10 s (the screenshot's time aside: seconds on a busy machine) and on until
+            # the gauge has been red for 2 s; give up at 60 s, the pass being over by then
+            t_start = time.monotonic()
+            t_min, t_out = t_start + 10.0, None
+            while time.monotonic() < t_start + 60.0:
                 s = page.evaluate(READ_PAGE)
                 samples.append(s)
                 if shot is None and s["travel_angle"]["state"] == "out":
@@ -84,8 +90,10 @@ def test_dashboard_shows_a_live_simulated_pass(tmp_path):
                     page.screenshot(path=str(shot))
                     if os.environ.get("WELDSENSE_DOCS_SCREENSHOT"):
                         shutil.copy(shot, os.environ["WELDSENSE_DOCS_SCREENSHOT"])
-                    # 10 s of reading the page, the screenshot's time aside (seconds on a busy machine)
-                    t_end += time.monotonic() - t_shot
+                    t_min += time.monotonic() - t_shot
+                    t_out = time.monotonic()
+                if t_out is not None and time.monotonic() >= max(t_min, t_out + 2.0):
+                    break
                 time.sleep(0.1)
             assert not errors, errors
 
