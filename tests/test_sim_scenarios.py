@@ -304,19 +304,21 @@ def test_a_session_without_images_has_the_same_truth_and_imu(sim_session, tmp_pa
         simulate("gtaw-side", seed=1, out=tmp_path / "bad", duration_s=3.0, frames="jpeg")
 
 
-def test_the_stated_body_end_to_tip_distance_is_what_the_camera_sees(sim_session):
-    """weld.yaml's torch.body_end_to_tip_m (what a welder measures on the torch: from the
-    front of its dark head to the tungsten's point) is the distance the fusion's rigid torch
-    learns where the electrode is seen: from the true tip along the true axis back to the ray
-    through the body's end the tracker finds.  GMAW states none (its contact tip is hidden)."""
+@pytest.mark.parametrize("scenario, frac, duration", [("gtaw-side", 0.2, 3.0), ("weave", 0.23, 5.0)])
+def test_the_stated_body_end_to_tip_distance_is_what_the_camera_sees(sim_session, scenario, frac, duration):
+    """weld.yaml's torch.body_end_to_tip_m (what a welder measures on the torch: GTAW, from the
+    front of its dark head to the tungsten's point; GMAW, from the front of its dark insulator,
+    where the copper nozzle starts, to the contact tip inside the nozzle) is the distance from
+    the true tip along the true axis back to the ray through the body's end the tracker finds:
+    what the fusion's rigid torch places the tip with."""
     from weldsense.fusion.kernels import rigid_distance
     from weldsense.geometry import quaternion as quat
     from weldsense.vision import track_session
 
-    path = sim_session("gtaw-side", seed=1, duration_s=3.0, camera_fps=5.0)
+    path = sim_session(scenario, seed=1, duration_s=duration, camera_fps=5.0)
     s = load_session(path)
     stated = s.rig.body_end_to_tip_m
-    assert stated == pytest.approx(0.2 * s.rig.torch_length_m)
+    assert stated == pytest.approx(frac * s.rig.torch_length_m)
     assert yaml.safe_load((path / "weld.yaml").read_text())["torch"]["body_end_to_tip_m"] == pytest.approx(stated)
     lat = _truth(path)["camera"]["latency_s"]
     C = s.camera.T_WC[:3, 3]
@@ -331,6 +333,4 @@ def test_the_stated_body_end_to_tip_distance_is_what_the_camera_sees(sim_session
     assert len(D) >= 10
     # within 0.2 mm, under the fusion's stated σ (0.5 mm); 0.2-0.3 mm long while the renderer
     # drew each part by its fill's reach (the cup over the head's end) past its geometry
-    assert np.median(D) == pytest.approx(stated, abs=0.0002)
-    marker = load_session(sim_session("gmaw-marker", seed=1, **FAST.get("gmaw-marker", dict(duration_s=3.0, camera_fps=5.0))))
-    assert marker.rig.body_end_to_tip_m is None
+    assert np.median(D) == pytest.approx(stated, abs=0.0002), np.median(D)

@@ -491,6 +491,11 @@ def _rigid_tip_summary(session, est, fo, offline) -> dict:
     }
     agrees = int(rigid_statement_agrees(st, est.c))
     out["stated_distance_used"] = None if stated is None else agrees != 0
+    if stated is None and str(getattr(session.rig, "process", "") or "").upper() == "GMAW":
+        log.warning("%s: GMAW seen by its silhouette: the contact tip is inside the nozzle, where no camera sees it, "
+                    "so without weld.yaml's torch.body_end_to_tip_m (from the front of the dark insulator, where the "
+                    "nozzle starts, to the contact tip: the nozzle's length less the tip's recess) the tip, CTWD and "
+                    "travel speed are not output (NaN)", session.path)
     if agrees == 0:
         log.warning("%s: weld.yaml's torch.body_end_to_tip_m (%.1f mm) disagrees with the %.1f mm the electrode's "
                     "sightings give (by more than 3 σ): the sightings' distance is used",

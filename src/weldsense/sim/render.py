@@ -91,16 +91,20 @@ def electrode_of(process: str) -> tuple[float, float]:
 
 #: the GTAW torch's black head ends (the alumina cup starts) this fraction of its length from the tip
 GTAW_HEAD_FRONT_FRAC = 0.2
+#: the GMAW torch's dark insulator ends (the copper nozzle starts) this fraction of its length
+#: behind the contact tip, and the nozzle's front stands GMAW_TIP_RECESS (m) beyond the contact
+#: tip: the tip is recessed in it, as on a short-circuit / spray torch (0-6 mm)
+GMAW_INSULATOR_FRONT_FRAC, GMAW_TIP_RECESS = 0.23, 0.003
 
 
-def body_end_to_tip(process: str, length: float) -> float | None:
+def body_end_to_tip(process: str, length: float) -> float:
     """Distance (m) along the axis from the front of the drawn torch's dark body to its tip,
     as a welder would measure it for weld.yaml ``torch.body_end_to_tip_m``: GTAW, from the
-    head's front (where the light alumina cup starts) to the tungsten's point.  None for GMAW
-    (its contact tip sits inside the nozzle, out of a ruler's and the camera's reach)."""
-    if process == "GMAW":
-        return None
-    return GTAW_HEAD_FRONT_FRAC * length
+    head's front (where the light alumina cup starts) to the tungsten's point; GMAW, from the
+    insulator's front (where the copper nozzle starts) to the contact tip, which the nozzle
+    hides (with the nozzle off: the nozzle's length less the tip's recess)."""
+    frac = GMAW_INSULATOR_FRONT_FRAC if process == "GMAW" else GTAW_HEAD_FRONT_FRAC
+    return round(frac * length, 6)  # a ruler's reading: 0.046, not 0.046000000000000006
 
 
 def torch_sections(process: str, length: float, radius: float, ctwd: float):
@@ -111,9 +115,11 @@ def torch_sections(process: str, length: float, radius: float, ctwd: float):
             Section(-L, -0.93 * L, 0.8 * R, 1.05 * R, (38, 38, 42), 0.15),  # cable boot
             Section(-0.93 * L, -0.55 * L, 1.15 * R, 1.2 * R, (42, 42, 48), 0.25, 25, ribs=0.008),  # handle
             Section(-0.55 * L, -0.28 * L, 0.7 * R, 0.7 * R, (70, 70, 75), 0.5, 40),  # neck
-            Section(-0.28 * L, -0.23 * L, 0.9 * R, 0.9 * R, (30, 30, 32), 0.2),  # insulator
-            Section(-0.23 * L, 0.015, 0.95 * R, 0.75 * R, (105, 122, 140), 0.9, 60),  # copper nozzle
-            Section(0.015, max(0.8 * ctwd, 0.02), WIRE_RADIUS, WIRE_RADIUS, (70, 120, 175), 0.8, 60),  # wire stub
+            Section(-0.28 * L, -GMAW_INSULATOR_FRONT_FRAC * L, 0.9 * R, 0.9 * R, (30, 30, 32), 0.2),  # insulator
+            Section(-GMAW_INSULATOR_FRONT_FRAC * L, GMAW_TIP_RECESS, 0.95 * R, 0.75 * R, (105, 122, 140), 0.9, 60),  # copper nozzle
+            # the wire from the contact tip to the arc: its end a fifth of the CTWD above the work
+            Section(GMAW_TIP_RECESS, max(0.8 * ctwd, GMAW_TIP_RECESS + 0.001), WIRE_RADIUS, WIRE_RADIUS,
+                    (70, 120, 175), 0.8, 60),  # wire stub
         ]
     return [
         Section(-L, -0.9 * L, 0.65 * R, 0.75 * R, (30, 30, 33), 0.3, 30),  # back cap

@@ -98,6 +98,15 @@ so a wrong blob found during a loss cannot become the place the torch is looked 
    0.1   the silhouette's end                                   ≥ stick-out
    ====  =====================================================  ===========================
 
+   GMAW (weld.yaml ``process``): the tip is the contact tip, inside the nozzle, and what is
+   seen beyond the body (the wire's end, the glare) is a stick-out further on, which the
+   welder varies; it is never the tip.  The tip is placed from the dark insulator's front
+   (the body's step, ``body_end_uv``) with weld.yaml's ``torch.body_end_to_tip_m``
+   (:meth:`SilhouetteTracker._contact_tip`): ``tip_source`` "stated", tq 0.5, σ ≥
+   ``glare_tip_sigma_px``; where the step is not found or nothing is stated, tq 0.1 with σ
+   of the span from the silhouette's end to the work (``tip_source`` "silhouette").  The
+   tracker's region of interest and learning follow what it sees (``seen_end_uv``).
+
    *Tip-good* (:attr:`Observation.tip_is_good`) is a good frame with ``tip_sigma_px`` <=
    ``TIP_GOOD_SIGMA_PX`` (1 px): in practice the first two rows.  These σ are *along*
    the axis, where the tip's place is uncertain; *across* it the tip lies on the fitted
@@ -202,6 +211,8 @@ class SilhouetteTracker:
         self.s = settings or TrackerSettings()
         # the electrode's size (settings, else weld.yaml, else the process's usual one)
         self._el_radius_m, self._el_point_m, self._el_max_m = electrode_geometry(self.s, rig)
+        # GMAW's tip (the contact tip) sits inside the nozzle: placed from the body, never seen
+        self._tip_hidden = str(getattr(rig, "process", "GTAW") or "GTAW").upper() == "GMAW"
         W, H = int(camera.width), int(camera.height)
         self.W, self.H = W, H
         self._gray = np.zeros((H, W), np.uint8)
@@ -409,7 +420,7 @@ class SilhouetteTracker:
             st.anchor_angle = float(obs.angle_rad)
             st.misses = 0
             st.t_found = float(t)
-            st.anchor = (tuple(obs.tip_uv), tuple(obs.tail_uv))
+            st.anchor = (tuple(obs.diagnostics.get("seen_end_uv", obs.tip_uv)), tuple(obs.tail_uv))
         else:
             st.misses += 1
         return obs
@@ -1058,11 +1069,21 @@ class SilhouetteTracker:
             # measured, its end is not — the tip is placed (σ at least glare_tip_sigma_px).  The
             # body's end by its grey step (found from there) serves the rigid torch only where
             # the torch is never seen whole (a fillet's lean): elsewhere the whole views give it,
-            # and a completed frame's (under the glare, a hand) would only add a worse one
+            # and a completed frame's (under the glare, a hand) would only add a worse one.
+            # Except for GMAW, whose only tip is the one placed from it: its insulator's front,
+            # far from the glare, is found from a completed neck to 0.3-1 px (weave seeds 1-5)
             tip_sigma, tip_q = max(tip_sigma, s.glare_tip_sigma_px), min(tip_q, 0.3)
             measured = False
-            if st.whole_seen:
+            if st.whole_seen and not self._tip_hidden:
                 body_end, body_sig = None, math.nan
+        # the tracker's own tip: the end of what it sees (its region of interest, its learning)
+        tip_seen = (end[0] + tip_off * e[0], end[1] + tip_off * e[1])
+        if self._tip_hidden:
+            # GMAW: the tip is the contact tip, inside the nozzle; what the camera sees beyond
+            # the body (the wire's end, the arc's glare) lies a stick-out further on, which the
+            # welder varies: it is not the tip, and never a measured one
+            tip_off, tip_sigma, tip_q, tip_src = self._contact_tip(end, e, body_end, body_sig, vis_len, e_max)
+            measured = False
         tip = (end[0] + tip_off * e[0], end[1] + tip_off * e[1])
         # across the axis the tip lies on the fitted midline: its lateral std at the tip's
         # station s_T is the line fit's prediction error from stations spread evenly over
@@ -1128,6 +1149,9 @@ class SilhouetteTracker:
             tip_quality=float(tip_q),
             electrode_px=float(elec),
             tip_offset_px=float(tip_off),
+            # the end of what the tracker sees along the axis (the tip, but for GMAW: the wire's
+            # end or the glare, a stick-out beyond the hidden contact tip)
+            seen_end_uv=tip_seen,
             # the body's end by its step (px), its σ along the axis (px) and the undistorted
             # ray through it in W (unit; None without the camera's pose or the step)
             body_end_uv=body_end,
@@ -1159,7 +1183,7 @@ class SilhouetteTracker:
         )
         if obs.is_good:
             found_again = st.have and self._lost_long()
-            self._learn(diag, angle, end, tip, tail, vis_len, c, pol, rod, strong, sighted=seen)
+            self._learn(diag, angle, end, tip_seen, tail, vis_len, c, pol, rod, strong, sighted=seen)
             if found_again:
                 st.ref_width = diag["width_px"]  # lost that long: its width is what it is now
         return obs
@@ -1196,6 +1220,55 @@ class SilhouetteTracker:
         if self.px_per_m:
             return max(0.5, self._el_radius_m * self.px_per_m)
         return max(0.5, 0.12 * 0.5 * (self.state.ref_width or 16.0))
+
+    def _contact_tip(self, end, e, body_end, body_sig, vis_len, e_max):
+        r"""A hidden tip (GMAW's contact tip) placed from the dark body's end: (offset along e
+        from ``end`` in px, σ px, tip quality, source).
+
+        With weld.yaml's ``torch.body_end_to_tip_m`` D (the insulator's front to the contact
+        tip) the tip is D beyond the body's end B along the axis, with the torch taken in the
+        side plane y = 0 (as the side-plane tip position is): B and a point a little further
+        along the image axis are cast onto the plane, the tip put D on along their line and
+        projected back, T = π(B_W + D (B'_W − B_W) / |B'_W − B_W|).  Its σ along the axis:
+        the body end's and a lean of the torch out of the plane (foreshortening, 5 % of D's
+        length in px); at least ``glare_tip_sigma_px`` (placed, not measured); tip quality 0.5.
+        Where the body's step was not found the silhouette's end is no body end: the nozzle's
+        shaded side may continue it (before the arc lights the nozzle) up to the nozzle's
+        front, about the tip, or the insulator and the neck may be cut off it (the arc's
+        glow, a cut threshold), so the tip lies anywhere from the silhouette's end to the
+        work surface (s_P along the axis; D where the plate's line is unknown): at that
+        span's middle, σ = span / √12 (with a third of the body's width), tip quality 0.1.
+        Without D the same, from the end.  (The fusion leaves tips that uncertain out, and
+        CTWD is not output rather than wrong.)
+        """
+        s = self.s
+        d0 = getattr(self.rig, "body_end_to_tip_m", None)
+        base, off0 = end, 0.0
+        if body_end is not None:
+            base = body_end
+            off0 = (body_end[0] - end[0]) * e[0] + (body_end[1] - end[1]) * e[1]
+        if d0 and self.camera.T_WC is not None:
+            b_w = ray_plane_y0(self.camera, base)
+            b2_w = ray_plane_y0(self.camera, (base[0] + 10.0 * e[0], base[1] + 10.0 * e[1]))
+            if b_w is not None and b2_w is not None:
+                step = b2_w - b_w
+                n = float(np.linalg.norm(step))
+                if n > 0:
+                    uv = self.camera.project((b_w + float(d0) * step / n)[None])[0]
+                    d_px = (uv[0] - base[0]) * e[0] + (uv[1] - base[1]) * e[1]
+                    if math.isfinite(d_px) and d_px > 0 and body_end is not None:
+                        sig_b = body_sig if math.isfinite(body_sig) else s.blur_sigma
+                        return off0 + d_px, max(s.glare_tip_sigma_px, math.hypot(sig_b, 0.05 * d_px)), 0.5, "stated"
+        s_pl = self._plate_along(end, e)
+        if s_pl is not None:
+            span = max(0.0, s_pl)
+        elif d0 and self.px_per_m:
+            span = float(d0) * self.px_per_m
+        else:
+            span = max(0.0, (self.exp_length or vis_len) - vis_len) + e_max
+        width = self.state.ref_width or self.exp_width or 0.0
+        sig = max(s.glare_tip_sigma_px, math.hypot(span / math.sqrt(12.0), width / 3.0))
+        return 0.5 * span, sig, 0.1, "silhouette"
 
     def _feasible_stickout(self, end, e, s_body, e_max):
         """The longest stick-out (px) an electrode unseen beyond the body's end at ``s_body``

@@ -1,0 +1,100 @@
+"""GMAW seen by its silhouette (the ``weave`` scenario): the tip DESIGN.md means is the contact
+tip, inside the nozzle.  What the camera sees beyond the body — the wire's end, the arc's
+glare — lies a stick-out further on, which the welder varies.  The tracker used to place the
+tip there, 14 px past the contact tip with a claimed σ of 3 px, and the fused CTWD was
+12-20 mm wrong (travel speed 1.6-5.6 mm/s).  Now the contact tip is placed from the dark
+insulator's front with the distance weld.yaml states (``torch.body_end_to_tip_m``), and
+without that statement it is not claimed at all.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from weldsense import pipeline
+from weldsense.geometry import quantities as Q
+from weldsense.geometry import quaternion as quat
+from weldsense.session.reader import load_session
+
+
+@pytest.fixture(scope="module")
+def weave(tracked):
+    path, obs = tracked("weave", seed=2, duration_s=12.0)
+    return path, [o for o in obs if o is not None]
+
+
+def _tips(path, obs):
+    s = load_session(path)
+    truth = pd.read_csv(path / "mav0" / "cam0" / "truth.csv")
+    t_true = (truth["t_ns"].to_numpy() - s.t0_ns) / 1e9
+    rows = []
+    for o in obs:
+        i = int(np.argmin(np.abs(t_true - o.t)))
+        d = o.diagnostics
+        rows.append(dict(good=o.is_good, src=d["tip_source"], sig=d["tip_sigma_px"], measured=d["tip_measured"],
+                         tip_good=o.tip_is_good, body=d.get("body_end_uv") is not None,
+                         err=float(np.hypot(o.tip_uv[0] - truth.tip_u[i], o.tip_uv[1] - truth.tip_v[i]))))
+    return pd.DataFrame(rows)
+
+
+def test_the_contact_tip_is_placed_from_the_insulator_and_never_claimed_seen(weave):
+    path, obs = weave
+    df = _tips(path, obs)
+    g = df[df["good"]]
+    assert len(g) >= 0.25 * len(df), f"{len(g)} of {len(df)} frames good"
+    # the contact tip is never seen: no frame measures it, none claims a 1 px tip
+    assert not g["measured"].any() and not g["tip_good"].any()
+    assert set(g["src"]) <= {"stated", "silhouette"}, set(g["src"])
+    # from the insulator's front (its step found on most good frames) with the stated distance
+    st = g[g["src"] == "stated"]
+    assert st["body"].all() and len(st) >= 0.4 * len(g), (len(st), len(g))
+    assert np.sqrt(np.mean(st["err"] ** 2)) < 1.5, st["err"].describe()
+    # every claim honest: none beyond 4 σ, >= 90 % within 2 σ, per source
+    for src, k in g.groupby("src"):
+        z = (k["err"] / k["sig"]).to_numpy()
+        assert z.max() <= 4.0 and np.mean(z <= 2.0) >= 0.9, (src, np.sort(z)[-5:])
+
+
+def _errors(path, s, df):
+    """CTWD and travel speed errors while the arc burns (the simulator's timeline)."""
+    tl = yaml.safe_load((path / "sim_truth.yaml").read_text())["timeline"]
+    tt = (df.t_ns.to_numpy() - s.t0_ns) * 1e-9
+    qt = quat.normalize(np.column_stack([np.interp(tt, s.truth.t, s.truth.q[:, i]) for i in range(4)]))
+    pt = np.column_stack([np.interp(tt, s.truth.t, s.truth.p[:, i]) for i in range(3)])
+    arc = (tt > tl["t_arc_on_s"]) & (tt < tl["t_arc_off_s"])
+    ctwd = (df.ctwd_mm.to_numpy() - 1000 * Q.ctwd(qt, pt))[arc]
+    speed = (df.travel_speed_mm_s.to_numpy() - np.interp(tt, s.truth.t, 1000 * Q.travel_speed(s.truth.t, s.truth.p[:, 0])))[arc]
+    return ctwd, speed
+
+
+def test_the_fused_ctwd_and_speed_follow_the_contact_tip(weave, caplog):
+    path, obs = weave
+    s = load_session(path)
+    assert s.rig.process == "GMAW" and s.rig.body_end_to_tip_m == pytest.approx(0.046)
+    res = pipeline.process(s, observations=obs)
+    ctwd, speed = _errors(path, s, res.estimates)
+    assert np.isfinite(ctwd).mean() > 0.8 and np.isfinite(speed).mean() > 0.8
+    rms = lambda e: float(np.sqrt(np.nanmean(e**2)))  # noqa: E731
+    # this pass: 1.41 mm and 1.61 mm/s (the tip taken at the wire's end: 21.1 mm, 3.4 mm/s); a
+    # third of its frames good, vision lost for most of its second half (the glove over the
+    # neck, whose lit side matches the background).  12 s passes of seeds 1-5: 0.28-1.41 mm,
+    # 0.57-1.61 mm/s; 20 s ones 0.45-1.33 mm, 0.34-0.63 mm/s
+    assert rms(ctwd) < 2.0 and rms(speed) < 2.0, (rms(ctwd), rms(speed))
+    assert res.summary["rigid_tip"]["offline_distance_from"] == "stated"
+
+    # without the statement nothing places the contact tip: CTWD and speed are not output,
+    # rather than the wire's end taken for the tip, and the pass says why
+    s.rig.body_end_to_tip_m = None
+    from weldsense.vision import track_session
+
+    with caplog.at_level(logging.WARNING, logger="weldsense"):
+        bare = pipeline.process(s, observations=track_session(s))
+    assert np.isnan(bare.estimates.ctwd_mm).all() and np.isnan(bare.estimates.travel_speed_mm_s).all()
+    assert any("contact tip is inside the nozzle" in r.getMessage() for r in caplog.records)
+    # the angles stay what both sensors give
+    assert np.isfinite(bare.estimates.travel_angle_deg).all()
