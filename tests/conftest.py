@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import atexit
+import hashlib
 import os
 import shutil
 import tempfile
@@ -38,8 +39,16 @@ def sim_session(tmp_path_factory):
     """Factory: ``sim_session("gtaw-side", seed=1, **overrides)`` -> session folder Path.
 
     Sessions are simulated once per test run and cached by their arguments, so
-    several test modules can share an expensive scenario.
+    several test modules can share an expensive scenario — also across pytest-xdist's
+    workers: the sessions live in the run's common temporary folder, each simulated by the
+    first worker that needs it while the others wait on its lock (filelock, as
+    pytest-xdist documents for session fixtures run once).
     """
+    from filelock import FileLock
+
+    base = tmp_path_factory.getbasetemp()
+    root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "sim-cache"
+    root.mkdir(exist_ok=True)
     cache: dict = {}
 
     def make(scenario: str, seed: int = 0, **overrides) -> Path:
@@ -47,9 +56,14 @@ def sim_session(tmp_path_factory):
         if key not in cache:
             from weldsense.sim import simulate
 
-            out = tmp_path_factory.mktemp(f"sim-{scenario}-{seed}") / "session"
-            simulate(scenario, seed=seed, out=out, **overrides)
-            cache[key] = out
+            tag = hashlib.sha1(repr(key).encode()).hexdigest()[:12]
+            folder = root / f"sim-{scenario}-{seed}-{tag}"
+            with FileLock(str(folder) + ".lock"):
+                if not (folder / "done").exists():
+                    shutil.rmtree(folder, ignore_errors=True)  # a worker's half-written one
+                    simulate(scenario, seed=seed, out=folder / "session", **overrides)
+                    (folder / "done").touch()
+            cache[key] = folder / "session"
         return cache[key]
 
     return make

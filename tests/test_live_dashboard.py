@@ -4,8 +4,9 @@ The simulated welder's push angle drifts up by 1 deg/s (fatigue): in its band fo
 first 9 s of the stream, red from 15 s.  The page is watched for at least 10 s and
 until the gauge has been red for 2 s: the travel angle gauge must go from green to
 red with a "decrease" arrow ("less push"); the other gauges must keep updating.
-(The 9 s leave a slow machine time to start the browser; at 3.5 deg/s the band was
-left 5 s into the stream, before one machine's page had read it.)  At the end
+(The browser is started before the live process, and the 9 s leave a slow machine time
+to load the page; at 3.5 deg/s the band was left 5 s into the stream, before one
+machine's page had read it.)  At the end
 the pass is stopped from the page, the report link must appear and serve the
 report, and the recorded session must reprocess offline to the estimates shown.
 """
@@ -64,12 +65,14 @@ def test_dashboard_shows_a_live_simulated_pass(tmp_path):
     rec = tmp_path / "rec"
     env = {"WELDSENSE_HISTORY": str(tmp_path / "history.db")}
     band = load_procedure("gtaw-flat-butt").bands["travel_angle"]
-    with LiveProcess(["--source", SPEC, "--record", str(rec), "--welder", "Ada"], env=env, timeout=240) as lp:
-        with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-            page = browser.new_page(viewport={"width": 1600, "height": 1000}, bypass_csp=True)
-            errors = []
-            page.on("pageerror", lambda e: errors.append(str(e)))
+    with sync_playwright() as p:
+        # the browser first: on a busy machine it takes seconds to start, which the live pass
+        # (streamed from when the process is up) would not wait for
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        page = browser.new_page(viewport={"width": 1600, "height": 1000}, bypass_csp=True)
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        with LiveProcess(["--source", SPEC, "--record", str(rec), "--welder", "Ada"], env=env, timeout=240) as lp:
             page.goto(lp.url)
             page.wait_for_function("window.weldsense && window.weldsense.latest() !== null", timeout=30000)
             page.click("#sound")  # the audio cue needs a click, as in any browser
