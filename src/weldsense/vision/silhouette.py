@@ -1243,22 +1243,17 @@ class SilhouetteTracker:
         """
         s = self.s
         d0 = getattr(self.rig, "body_end_to_tip_m", None)
-        base, off0 = end, 0.0
-        if body_end is not None:
-            base = body_end
-            off0 = (body_end[0] - end[0]) * e[0] + (body_end[1] - end[1]) * e[1]
-        if d0 and self.camera.T_WC is not None:
-            b_w = ray_plane_y0(self.camera, base)
-            b2_w = ray_plane_y0(self.camera, (base[0] + 10.0 * e[0], base[1] + 10.0 * e[1]))
-            if b_w is not None and b2_w is not None:
-                step = b2_w - b_w
-                n = float(np.linalg.norm(step))
-                if n > 0:
-                    uv = self.camera.project((b_w + float(d0) * step / n)[None])[0]
-                    d_px = (uv[0] - base[0]) * e[0] + (uv[1] - base[1]) * e[1]
-                    if math.isfinite(d_px) and d_px > 0 and body_end is not None:
-                        sig_b = body_sig if math.isfinite(body_sig) else s.blur_sigma
-                        return off0 + d_px, max(s.glare_tip_sigma_px, math.hypot(sig_b, 0.05 * d_px)), 0.5, "stated"
+        if d0 and body_end is not None and self.camera.T_WC is not None:
+            b_w = ray_plane_y0(self.camera, body_end)
+            b2_w = ray_plane_y0(self.camera, (body_end[0] + 10.0 * e[0], body_end[1] + 10.0 * e[1]))
+            n = float(np.linalg.norm(b2_w - b_w)) if b_w is not None and b2_w is not None else 0.0
+            if n > 0:
+                uv = self.camera.project((b_w + float(d0) * (b2_w - b_w) / n)[None])[0]
+                d_px = (uv[0] - body_end[0]) * e[0] + (uv[1] - body_end[1]) * e[1]
+                if math.isfinite(d_px) and d_px > 0:
+                    off0 = (body_end[0] - end[0]) * e[0] + (body_end[1] - end[1]) * e[1]
+                    sig_b = body_sig if math.isfinite(body_sig) else s.blur_sigma
+                    return off0 + d_px, max(s.glare_tip_sigma_px, math.hypot(sig_b, 0.05 * d_px)), 0.5, "stated"
         s_pl = self._plate_along(end, e)
         if s_pl is not None:
             span = max(0.0, s_pl)
