@@ -12,10 +12,10 @@ from __future__ import annotations
 import logging
 
 import numpy as np
-import pandas as pd
 import pytest
 import yaml
 
+from frame_truth import frame_table
 from weldsense import pipeline
 from weldsense.geometry import quantities as Q
 from weldsense.geometry import quaternion as quat
@@ -28,23 +28,9 @@ def weave(tracked):
     return path, [o for o in obs if o is not None]
 
 
-def _tips(path, obs):
-    s = load_session(path)
-    truth = pd.read_csv(path / "mav0" / "cam0" / "truth.csv")
-    t_true = (truth["t_ns"].to_numpy() - s.t0_ns) / 1e9
-    rows = []
-    for o in obs:
-        i = int(np.argmin(np.abs(t_true - o.t)))
-        d = o.diagnostics
-        rows.append(dict(good=o.is_good, src=d["tip_source"], sig=d["tip_sigma_px"], measured=d["tip_measured"],
-                         tip_good=o.tip_is_good, body=d.get("body_end_uv") is not None,
-                         err=float(np.hypot(o.tip_uv[0] - truth.tip_u[i], o.tip_uv[1] - truth.tip_v[i]))))
-    return pd.DataFrame(rows)
-
-
 def test_the_contact_tip_is_placed_from_the_insulator_and_never_claimed_seen(weave):
     path, obs = weave
-    df = _tips(path, obs)
+    df = frame_table(path, obs)
     g = df[df["good"]]
     assert len(g) >= 0.25 * len(df), f"{len(g)} of {len(df)} frames good"
     # the contact tip is never seen: no frame measures it, none claims a 1 px tip

@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from frame_truth import frame_table
 from vision_scene import side_camera
 from weldsense.session.reader import load_session
 from weldsense.vision import track_session
@@ -16,21 +17,8 @@ from weldsense.vision.silhouette import SilhouetteTracker
 
 def _per_frame(root):
     s = load_session(root)
-    obs = track_session(s)
     truth = pd.read_csv(root / "mav0" / "cam0" / "truth.csv")
-    t_true = (truth["t_ns"].to_numpy() - s.t0_ns) / 1e9
-    rows = []
-    for o in obs:
-        i = int(np.argmin(np.abs(t_true - o.t)))
-        assert abs(t_true[i] - o.t) < 1e-6  # the observation's stamp is its frame's
-        r = truth.iloc[i]
-        d = o.diagnostics
-        rows.append(dict(
-            t=o.t, good=o.is_good, src=d["tip_source"], sig=d["tip_sigma_px"],
-            err=float(np.hypot(o.tip_uv[0] - r.tip_u, o.tip_uv[1] - r.tip_v)),
-            dang=float(np.degrees((o.angle_rad - r.axis_angle_rad + np.pi) % (2 * np.pi) - np.pi)),
-        ))
-    return s, truth, pd.DataFrame(rows)
+    return s, truth, frame_table(root, track_session(s))
 
 
 @pytest.fixture(scope="module")
