@@ -117,7 +117,7 @@ def torch_sections(process: str, length: float, radius: float, ctwd: float):
             Section(-0.55 * L, -0.28 * L, 0.7 * R, 0.7 * R, (70, 70, 75), 0.5, 40),  # neck
             Section(-0.28 * L, -GMAW_INSULATOR_FRONT_FRAC * L, 0.9 * R, 0.9 * R, (30, 30, 32), 0.2),  # insulator
             Section(-GMAW_INSULATOR_FRONT_FRAC * L, GMAW_TIP_RECESS, 0.95 * R, 0.75 * R, (105, 122, 140), 0.9, 60),  # copper nozzle
-            # the wire from the contact tip to the arc: its end a fifth of the CTWD above the work
+            # the wire, out of the nozzle to the arc: its end a fifth of the CTWD above the work
             Section(GMAW_TIP_RECESS, max(0.8 * ctwd, GMAW_TIP_RECESS + 0.001), WIRE_RADIUS, WIRE_RADIUS,
                     (70, 120, 175), 0.8, 60),  # wire stub
         ]
