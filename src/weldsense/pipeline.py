@@ -478,6 +478,7 @@ def _rigid_tip_summary(session, est, fo, offline) -> dict:
     both, or "placements": neither, the distance every placed tip agrees on, whose error is
     theirs).  Says in the log what the user can do about a doubtful one."""
     from .fusion.kernels import rigid_sightings, rigid_statement_agrees
+    from .vision.settings import process_of
 
     st = est.get_state()
     placed = fo.frame_diag[:, L.D_RIGID] == 1.0
@@ -491,7 +492,7 @@ def _rigid_tip_summary(session, est, fo, offline) -> dict:
     }
     agrees = int(rigid_statement_agrees(st, est.c))
     out["stated_distance_used"] = None if stated is None else agrees != 0
-    if stated is None and str(getattr(session.rig, "process", "") or "").upper() == "GMAW":
+    if stated is None and process_of(session.rig) == "GMAW":
         log.warning("%s: GMAW seen by its silhouette: the contact tip is inside the nozzle, where no camera sees it, "
                     "so without weld.yaml's torch.body_end_to_tip_m (from the front of the dark insulator, where the "
                     "nozzle starts, to the contact tip: the nozzle's length less the tip's recess) the tip, CTWD and "

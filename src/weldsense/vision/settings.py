@@ -126,11 +126,15 @@ ELECTRODE_DEFAULTS = {
 }
 
 
+def process_of(rig=None) -> str:
+    """weld.yaml's process, upper case (GTAW when the rig or its process is missing)."""
+    return str(getattr(rig, "process", "GTAW") or "GTAW").upper()
+
+
 def electrode_geometry(settings: TrackerSettings, rig=None) -> tuple[float, float, float]:
     """(radius_m, point_m, stickout_max_m) of the tip's electrode: the settings where they
     are set, else weld.yaml's ``torch.electrode`` (Rig.electrode), else the process's usual."""
-    process = str(getattr(rig, "process", "GTAW") or "GTAW").upper()
-    base = ELECTRODE_DEFAULTS.get(process, ELECTRODE_DEFAULTS["GTAW"])
+    base = ELECTRODE_DEFAULTS.get(process_of(rig), ELECTRODE_DEFAULTS["GTAW"])
     el = getattr(rig, "electrode", None)
 
     def pick(mine, key, usual):

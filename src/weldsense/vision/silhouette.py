@@ -143,7 +143,7 @@ from ..geometry import pose
 from ..geometry.camera import CameraModel
 from . import kernels
 from .observation import Observation
-from .settings import TrackerSettings, electrode_geometry
+from .settings import TrackerSettings, electrode_geometry, process_of
 from .sweep import GAP, moments_axis, sweep_axis
 
 
@@ -212,7 +212,7 @@ class SilhouetteTracker:
         # the electrode's size (settings, else weld.yaml, else the process's usual one)
         self._el_radius_m, self._el_point_m, self._el_max_m = electrode_geometry(self.s, rig)
         # GMAW's tip (the contact tip) sits inside the nozzle: placed from the body, never seen
-        self._tip_hidden = str(getattr(rig, "process", "GTAW") or "GTAW").upper() == "GMAW"
+        self._tip_hidden = process_of(rig) == "GMAW"
         W, H = int(camera.width), int(camera.height)
         self.W, self.H = W, H
         self._gray = np.zeros((H, W), np.uint8)
@@ -1058,11 +1058,7 @@ class SilhouetteTracker:
             # line, within the torch's unseen length plus the longest stick-out.  The tip stays
             # at the end (on a bare torch it is the tip); for a tip uniform over [0, s_P] the
             # RMS error of that is s_P / √3
-            s_pl = self._plate_along(end, e)
-            if s_pl is not None:
-                span = max(0.0, s_pl)
-            else:
-                span = max(0.0, (self.exp_length or st.ref_length or vis_len) - vis_len) + e_max
+            span = self._span_to_work(end, e, vis_len, e_max)
             tip_sigma, tip_q = max(s.blur_sigma, e_max, span / math.sqrt(3.0)), 0.1
         if self._completed:
             # an outline completed across a highlight ends where its stations did: its axis is
@@ -1236,8 +1232,8 @@ class SilhouetteTracker:
         shaded side may continue it (before the arc lights the nozzle) up to the nozzle's
         front, about the tip, or the insulator and the neck may be cut off it (the arc's
         glow, a cut threshold), so the tip lies anywhere from the silhouette's end to the
-        work surface (s_P along the axis; D where the plate's line is unknown): at that
-        span's middle, σ = span / √12 (with a third of the body's width), tip quality 0.1.
+        work surface (:meth:`_span_to_work`): at that span's middle, σ = span / √12 (with a
+        third of the body's width), tip quality 0.1.
         Without D the same, from the end.  (The fusion leaves tips that uncertain out, and
         CTWD is not output rather than wrong.)
         """
@@ -1254,16 +1250,19 @@ class SilhouetteTracker:
                     off0 = (body_end[0] - end[0]) * e[0] + (body_end[1] - end[1]) * e[1]
                     sig_b = body_sig if math.isfinite(body_sig) else s.blur_sigma
                     return off0 + d_px, max(s.glare_tip_sigma_px, math.hypot(sig_b, 0.05 * d_px)), 0.5, "stated"
-        s_pl = self._plate_along(end, e)
-        if s_pl is not None:
-            span = max(0.0, s_pl)
-        elif d0 and self.px_per_m:
-            span = float(d0) * self.px_per_m
-        else:
-            span = max(0.0, (self.exp_length or vis_len) - vis_len) + e_max
+        span = self._span_to_work(end, e, vis_len, e_max)
         width = self.state.ref_width or self.exp_width or 0.0
         sig = max(s.glare_tip_sigma_px, math.hypot(span / math.sqrt(12.0), width / 3.0))
         return 0.5 * span, sig, 0.1, "silhouette"
+
+    def _span_to_work(self, end, e, vis_len, e_max):
+        """How far (px, along e) the tip can lie beyond the silhouette's end ``end``: to the
+        work surface (the plate's image line, s_P), or without that line the torch's unseen
+        length plus the longest stick-out ``e_max``."""
+        s_pl = self._plate_along(end, e)
+        if s_pl is not None:
+            return max(0.0, s_pl)
+        return max(0.0, (self.exp_length or self.state.ref_length or vis_len) - vis_len) + e_max
 
     def _feasible_stickout(self, end, e, s_body, e_max):
         """The longest stick-out (px) an electrode unseen beyond the body's end at ``s_body``
