@@ -84,3 +84,23 @@ def test_the_fused_ctwd_and_speed_follow_the_contact_tip(weave, caplog):
     assert any("contact tip is inside the nozzle" in r.getMessage() for r in caplog.records)
     # the angles stay what both sensors give
     assert np.isfinite(bare.estimates.travel_angle_deg).all()
+
+
+def test_a_short_ragged_piece_is_not_a_confident_axis(tracked):
+    """weave seed 1 (20 s): just before the arc an outline is completed over the lit nozzle and
+    the insulator above it, 46 px long — straight enough, its estimators agreeing, and passed
+    as a torch cut by the glove, 5.5° off (three more such pieces 2-4° off).  Its fitted midline
+    leaves a residual r = 0.39 px over a fit of ℓ = 32 px, which a step between the two parts
+    turns by up to ε = 6 r / ℓ ≈ 4°: the axis is flagged where ε exceeds the estimators'
+    allowed disagreement, while the tracker goes on from the piece as the torch (it is one)."""
+    path, obs = tracked("weave", seed=1, duration_s=20.0)
+    obs = [o for o in obs if o is not None]
+    df = frame_table(path, obs)
+    g = df[df["good"]]
+    # (before: 63.5 % good, RMS 0.30°, one frame 5.5° off and four more beyond 2°)
+    assert len(g) >= 0.55 * len(df), f"{len(g)} of {len(df)} frames good"
+    assert np.abs(g["dang"]).max() <= 1.5, g.loc[np.abs(g["dang"]) > 1.5, ["t", "dang"]]
+    assert np.sqrt(np.mean(g["dang"] ** 2)) <= 0.2
+    mis = np.array([o.diagnostics["axis_misfit_rad"] for o in obs])
+    loose = mis > np.radians(2.5)
+    assert loose.any() and not df["good"].to_numpy()[loose].any()

@@ -118,7 +118,10 @@ so a wrong blob found during a loss cannot become the place the torch is looked 
    sharpness lost against their usual values, or contrast at the noise), occlusion and
    features lost (V9: width off the expected, stubby or foreshortened blob, length
    far from the usual, edge-fit residual large, the three estimators disagreeing,
-   an angle jump); a silhouette whose plate-side end stops short of the work (farther from
+   an angle jump, or the line's misfit able to turn it by more than the estimators may
+   disagree: ε = 6 r / ℓ for a residual r over a fit of length ℓ, ``diagnostics
+   ["axis_misfit_rad"]`` — such a frame is still the torch to the tracker, only its axis
+   is not good); a silhouette whose plate-side end stops short of the work (farther from
    the plate line than weld.yaml's ``body_end_to_tip_m``, the longest stick-out and a width,
    else ``max_end_frac`` of the torch's length) is the handle above a glove that hides the
    rest: occlusion.  An electrode end at the plate line may be the pool or a glowing bead run
@@ -142,7 +145,7 @@ import numpy as np
 from ..geometry import pose
 from ..geometry.camera import CameraModel
 from . import kernels
-from .observation import Observation
+from .observation import GOOD_QUALITY, Observation
 from .settings import TrackerSettings, electrode_geometry, process_of
 from .sweep import GAP, moments_axis, sweep_axis
 
@@ -239,6 +242,7 @@ class SilhouetteTracker:
         self._steep = self.s.edge_locator == "steepest"
         self._noise = None
         self._noise_age = 0
+        self._tracked = False  # the last measured blob is the torch, tracked (its axis may yet be flagged)
         self._tex_var = 0.0
         g = kernels.gaussian_weights(self.s.blur_ksize, self.s.blur_sigma)
         self._blur_gain = float(np.sqrt(np.sum(g * g)))  # noise gain √(Σ g²) of the 2-D blur
@@ -402,11 +406,11 @@ class SilhouetteTracker:
             x0, y0, w, h, full = self._roi(wide=True)
             self._to_gray(x0, y0, w, h)
             obs = self._search(t, x0, y0, w, h)
-        st.last_good = obs is not None and obs.is_good
+        st.last_good = obs is not None and self._tracked
         if obs is None:
             st.misses += 1
             return None
-        if obs.is_good or obs.diagnostics["score"] >= s.anchor_score:
+        if st.last_good or obs.diagnostics["score"] >= s.anchor_score:
             # the torch is there (maybe flagged): keep the region of interest on it
             # per-frame motion of the silhouette (not of the tip, whose estimate may switch
             # source): centroid shift plus the rotation's sweep at half the visible length
@@ -1162,6 +1166,21 @@ class SilhouetteTracker:
         dp = self._plate_distance(*end)
         diag["end_plate_px"] = float(dp) if dp is not None else math.nan
         quality, reason = self._quality(diag, angle, vis_len, c)
+        # the torch, tracked (what the tracker itself goes on from: its region, what it learns,
+        # the next frame's fit) — but its axis is good only where the line's misfit cannot turn
+        # it by more than the estimators may disagree.  A residual of rms r about the fitted
+        # midline (its steepest points', edge_line_rms_px) over a fit of length ℓ may be a
+        # step of height δ = 4r (two parts of unequal outline: a nozzle under an insulator, a
+        # completed band's end), which turns the least-squares line by
+        #     ε = cov(s, step) / var(s) = (δ ℓ / 8) / (ℓ² / 12) = 1.5 δ / ℓ = 6 r / ℓ
+        # (a 32 px fit over a GMAW nozzle piece with r = 0.39 px: ε ≈ 4°, measured 5.5° off)
+        self._tracked = quality >= GOOD_QUALITY
+        lo, hi = diag["edge_fit_range"]
+        fit_len = (hi - lo) * vis_len if math.isfinite(hi - lo) else 0.0
+        misfit = 6.0 * diag["edge_line_rms_px"] / fit_len if fit_len > 0 else math.inf
+        diag["axis_misfit_rad"] = float(misfit)
+        if self._tracked and not misfit <= math.radians(s.max_disagreement_deg):
+            quality, reason = 0.3, "features_lost"
         # the plane through the camera centre that holds the axis: the fitted line's two ends,
         # undistorted, are rays of it (exact for a straight axis through any lens, where the
         # in-image angle is the lens-bent curve's local direction); the fusion's axis measurement
@@ -1177,7 +1196,7 @@ class SilhouetteTracker:
             reason=reason,
             diagnostics=diag,
         )
-        if obs.is_good:
+        if self._tracked:
             found_again = st.have and self._lost_long()
             self._learn(diag, angle, end, tip_seen, tail, vis_len, c, pol, rod, strong, sighted=seen)
             if found_again:
