@@ -178,7 +178,7 @@ class TrackerState:
     polarity: str = ""  # "bright" | "dark" | ""
     misses: int = 0  # frames since the torch was last found (good, or flagged yet scoring anchor_score)
     t_found: float = math.nan  # s, stamp of the last frame the torch was found in
-    last_good: bool = False  # the last frame's observation was good (tracked without a break)
+    last_good: bool = False  # the last frame showed the torch, tracked without a break (its axis good, or flagged only for its misfit)
     ref_contrast: float = 0.0  # usual |object - background| grey levels
     ref_edge: float = 0.0  # usual boundary gradient
     ref_length: float = 0.0  # usual visible length (px)
