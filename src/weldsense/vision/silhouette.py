@@ -120,8 +120,8 @@ so a wrong blob found during a loss cannot become the place the torch is looked 
    far from the usual, edge-fit residual large, the three estimators disagreeing,
    an angle jump, or the line's misfit able to turn it by more than the estimators may
    disagree: ε = 6 r / ℓ for a residual r over a fit of length ℓ, ``diagnostics
-   ["axis_misfit_rad"]`` — such a frame is still the torch to the tracker, only its axis
-   is not good); a silhouette whose plate-side end stops short of the work (farther from
+   ["axis_misfit_rad"]`` — such a frame is still the torch to the tracker (``diagnostics
+   ["tracked"]``), only its axis is not good); a silhouette whose plate-side end stops short of the work (farther from
    the plate line than weld.yaml's ``body_end_to_tip_m``, the longest stick-out and a width,
    else ``max_end_frac`` of the torch's length) is the handle above a glove that hides the
    rest: occlusion.  An electrode end at the plate line may be the pool or a glowing bead run
@@ -242,7 +242,6 @@ class SilhouetteTracker:
         self._steep = self.s.edge_locator == "steepest"
         self._noise = None
         self._noise_age = 0
-        self._tracked = False  # the last measured blob is the torch, tracked (its axis may yet be flagged)
         self._tex_var = 0.0
         g = kernels.gaussian_weights(self.s.blur_ksize, self.s.blur_sigma)
         self._blur_gain = float(np.sqrt(np.sum(g * g)))  # noise gain √(Σ g²) of the 2-D blur
@@ -406,7 +405,7 @@ class SilhouetteTracker:
             x0, y0, w, h, full = self._roi(wide=True)
             self._to_gray(x0, y0, w, h)
             obs = self._search(t, x0, y0, w, h)
-        st.last_good = obs is not None and self._tracked
+        st.last_good = obs is not None and obs.diagnostics["tracked"]
         if obs is None:
             st.misses += 1
             return None
@@ -1174,12 +1173,11 @@ class SilhouetteTracker:
         # completed band's end), which turns the least-squares line by
         #     ε = cov(s, step) / var(s) = (δ ℓ / 8) / (ℓ² / 12) = 1.5 δ / ℓ = 6 r / ℓ
         # (a 32 px fit over a GMAW nozzle piece with r = 0.39 px: ε ≈ 4°, measured 5.5° off)
-        self._tracked = quality >= GOOD_QUALITY
-        lo, hi = diag["edge_fit_range"]
-        fit_len = (hi - lo) * vis_len if math.isfinite(hi - lo) else 0.0
-        misfit = 6.0 * diag["edge_line_rms_px"] / fit_len if fit_len > 0 else math.inf
+        tracked = quality >= GOOD_QUALITY
+        misfit = 6.0 * diag["edge_line_rms_px"] / (f_hi - f_lo) if f_hi > f_lo else math.inf
         diag["axis_misfit_rad"] = float(misfit)
-        if self._tracked and not misfit <= math.radians(s.max_disagreement_deg):
+        diag["tracked"] = bool(tracked)
+        if tracked and not misfit <= math.radians(s.max_disagreement_deg):
             quality, reason = 0.3, "features_lost"
         # the plane through the camera centre that holds the axis: the fitted line's two ends,
         # undistorted, are rays of it (exact for a straight axis through any lens, where the
@@ -1196,7 +1194,7 @@ class SilhouetteTracker:
             reason=reason,
             diagnostics=diag,
         )
-        if self._tracked:
+        if tracked:
             found_again = st.have and self._lost_long()
             self._learn(diag, angle, end, tip_seen, tail, vis_len, c, pol, rod, strong, sighted=seen)
             if found_again:
