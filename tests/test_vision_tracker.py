@@ -270,9 +270,17 @@ def test_label_stats_match_opencv():
     mask = (cv2.GaussianBlur(rng.random((90, 130)).astype(np.float32), (0, 0), 2.0) > 0.52).astype(np.uint8) * 255
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=cv2.CV_32S)
     assert n > 5
-    out = np.zeros((n, 5), np.int64)
-    K.label_stats(labels, n, out)
-    np.testing.assert_array_equal(out[1:], stats[1:, :5])
+    out = np.zeros((n, 10), np.int64)
+    mom = np.zeros((n, 6))
+    K.label_stats(labels, n, out, mom)
+    np.testing.assert_array_equal(out[1:, :5], stats[1:, :5])
+    for k in range(1, n):
+        # bit for bit what the per-component kernel gives for the label's box ...
+        assert tuple(mom[k]) == K.component_moments(labels, k, *out[k, :4])
+        # ... and OpenCV's moments of that label
+        M = cv2.moments((labels == k).astype(np.uint8), True)
+        np.testing.assert_allclose(mom[k, :3], (M["m00"], M["m10"] / M["m00"], M["m01"] / M["m00"]), rtol=1e-12)
+        np.testing.assert_allclose(mom[k, 3:], (M["mu20"], M["mu02"], M["mu11"]), rtol=1e-9, atol=1e-6)
 
 
 def test_frame_photometry_matches_numpy():

@@ -951,18 +951,31 @@ def saturated_centroid(img, x0, y0, x1, y1, level, step):
 
 
 @njit(cache=True)
-def label_stats(labels, n, out):
-    """Area and bounding box of labels 1..n-1 in one pass (what ``cv2.connectedComponentsWithStats``
-    returns, without its cost): out[k] = (x, y, w, h, area), rows 0..n-1 of an (N, 5) int64 array."""
+def label_stats(labels, n, out, mom):
+    """Area, bounding box and moments of labels 1..n-1 in one pass (what
+    ``cv2.connectedComponentsWithStats`` returns, and :func:`component_moments` of each, without
+    their cost): out[k, :5] = (x, y, w, h, area), rows 0..n-1 of an (N, 10) int64 array (columns
+    5..9 hold the sums below); mom[k] = (m00, cx, cy, μ20, μ02, μ11), rows of an (N, 6) float64
+    array, as component_moments gives them for the label's box (bit for bit: the same sums,
+    exact in integers).
+
+    The pixels come in runs along each row; a run x = a .. b−1 on row y adds
+        L = b − a,   Σx = (a + b − 1) L / 2,   Σx² = Q(b) − Q(a),   Q(m) = (m − 1) m (2m − 1) / 6,
+        Σy = L y,    Σy² = L y²,   Σxy = y Σx
+    and the sums about the box's corner (x₀, y₀) follow from those about the region's:
+        Σ(x − x₀)² = Σx² − 2 x₀ Σx + L x₀²,   Σ(x − x₀)(y − y₀) = Σxy − y₀ Σx − x₀ Σy + L x₀ y₀
+    """
     h, w = labels.shape
+    acc = out[:, 5:]  # Σx, Σy, Σx², Σy², Σxy about the region's corner
     for k in range(n):
         out[k, 0] = w
         out[k, 1] = h
         out[k, 2] = -1
         out[k, 3] = -1
-        out[k, 4] = 0
-    # run by run along each row: a component's pixels come in runs, so the box and the
-    # area change only at a run's two ends
+        for j in range(4, 10):
+            out[k, j] = 0
+    # run by run along each row: a component's pixels come in runs, so the box, the area and
+    # the moments' sums change only once per run
     for y in range(h):
         x = 0
         while x < w:
@@ -982,14 +995,43 @@ def label_stats(labels, n, out):
                 out[k, 1] = y
             if y > out[k, 3]:
                 out[k, 3] = y
-            out[k, 4] += x - x0
+            ln = x - x0
+            out[k, 4] += ln
+            sx = (x0 + x - 1) * ln // 2
+            acc[k, 0] += sx
+            acc[k, 1] += ln * y
+            acc[k, 2] += ((x - 1) * x * (2 * x - 1) - (x0 - 1) * x0 * (2 * x0 - 1)) // 6
+            acc[k, 3] += ln * y * y
+            acc[k, 4] += y * sx
     for k in range(n):
-        if out[k, 4] > 0:
+        a = out[k, 4]
+        if a > 0:
             out[k, 2] = out[k, 2] - out[k, 0] + 1
             out[k, 3] = out[k, 3] - out[k, 1] + 1
+            bx = out[k, 0]
+            by = out[k, 1]
+            # sums about the box's corner, then component_moments' own float steps
+            nf = float(a)
+            mx = float(acc[k, 0] - a * bx) / nf
+            my = float(acc[k, 1] - a * by) / nf
+            sxx = float(acc[k, 2] - 2 * bx * acc[k, 0] + a * bx * bx)
+            syy = float(acc[k, 3] - 2 * by * acc[k, 1] + a * by * by)
+            sxy = float(acc[k, 4] - by * acc[k, 0] - bx * acc[k, 1] + a * bx * by)
+            mom[k, 0] = nf
+            mom[k, 1] = mx + bx
+            mom[k, 2] = my + by
+            mom[k, 3] = sxx - nf * mx * mx
+            mom[k, 4] = syy - nf * my * my
+            mom[k, 5] = sxy - nf * mx * my
         else:
             out[k, 2] = 0
             out[k, 3] = 0
+            mom[k, 0] = 0.0
+            mom[k, 1] = math.nan
+            mom[k, 2] = math.nan
+            mom[k, 3] = 0.0
+            mom[k, 4] = 0.0
+            mom[k, 5] = 0.0
     return n
 
 

@@ -230,7 +230,8 @@ class SilhouetteTracker:
         self._labels_part = np.zeros((H, W), np.int32)
         self._labels_cand = np.zeros((H, W), np.int32)  # the search's best bar narrower than the torch
         self._uv1 = None  # (1, 1, 2) pixel buffer of _ray (cv2 path)
-        self._stats = np.zeros((256, 5), np.int64)  # per-label (x, y, w, h, area), grown on demand
+        self._stats = np.zeros((256, 10), np.int64)  # per-label (x, y, w, h, area) and sums, grown on demand
+        self._moms = np.zeros((256, 6))  # per-label (m00, cx, cy, μ20, μ02, μ11)
         self._hist = np.zeros((256, 1), np.float32)
         self._peaks = np.zeros(4)
         self._lev = np.zeros(2 * (W + H) + 5)
@@ -523,9 +524,10 @@ class SilhouetteTracker:
         labels = self._labels[y0 : y0 + h, x0 : x0 + w]
         n, _ = cv2.connectedComponentsWithAlgorithm(mask, 8, cv2.CV_32S, cv2.CCL_GRANA, labels=labels)
         if n > len(self._stats):
-            self._stats = np.zeros((2 * n, 5), np.int64)
-        stats = self._stats
-        kernels.label_stats(labels, n, stats)
+            self._stats = np.zeros((2 * n, 10), np.int64)
+            self._moms = np.zeros((2 * n, 6))
+        stats, moms = self._stats, self._moms
+        kernels.label_stats(labels, n, stats, moms)
         exp_w = self.exp_width or st.ref_width or None
         exp_l = self.exp_length or None
         min_area = 20.0
@@ -537,7 +539,7 @@ class SilhouetteTracker:
             if area < min_area:
                 continue
             bx, by, bw, bh = int(stats[k, 0]), int(stats[k, 1]), int(stats[k, 2]), int(stats[k, 3])
-            m00, cx, cy, mu20, mu02, mu11 = kernels.component_moments(labels, k, bx, by, bw, bh)
+            m00, cx, cy, mu20, mu02, mu11 = moms[k].tolist()
             th, length, width = moments_axis(m00, mu20, mu02, mu11)
             if not math.isfinite(th) or width <= 0:
                 continue
