@@ -55,3 +55,20 @@ def test_the_trackers_rays_and_axis_plane_equal_opencvs_undistortion():
     for uv in rng.uniform([20.0, 20.0], [620.0, 460.0], (20, 2)):
         d = np.r_[cam.undistort_points(uv[None])[0], 1.0] @ T[:3, :3].T
         np.testing.assert_allclose(tr._tip_world(uv), T[:3, 3] - T[1, 3] / d[1] * d, atol=1e-12)
+
+
+def test_the_camera_models_projection_is_opencvs():
+    """CameraModel.project_camera (numpy, no Jacobian) gives cv2.projectPoints's pixels, over
+    the whole field of a strongly distorted lens, behind the camera and at Z = 0 too."""
+    from weldsense.geometry.camera import CameraModel
+
+    rng = np.random.default_rng(8)
+    p = np.column_stack([rng.uniform(-0.8, 0.8, (500, 2)), rng.uniform(0.05, 3.0, 500)])
+    p[:, :2] *= p[:, 2:]
+    p[:5, 2] = 0.0
+    p[5:10, 2] *= -1.0
+    for dist in (DIST, np.zeros(5), np.array([0.1, -0.3, 0.002, -0.001, 0.2])):
+        cam = CameraModel(K=K, dist=dist)
+        ref, _ = cv2.projectPoints(p, np.zeros(3), np.zeros(3), K, dist)
+        np.testing.assert_allclose(cam.project_camera(p), ref.reshape(-1, 2), rtol=1e-12, atol=1e-9)
+    assert cam.project_camera(np.zeros((0, 3))).shape == (0, 2)

@@ -65,10 +65,34 @@ class CameraModel:
 
     # -- projection -----------------------------------------------------------------
     def project_camera(self, p_C):
-        """Distorted pixel coordinates (N, 2) of points given in the camera frame."""
+        """Distorted pixel coordinates (N, 2) of points given in the camera frame.
+
+        OpenCV's model, in its own order of operations (so the pixels are
+        ``cv2.projectPoints``'s, which also computes a Jacobian nobody here needs, at
+        about 20 times the cost):
+
+            x = X / Z,  y = Y / Z  (as X · (1/Z); Z = 0 -> 1),  r² = x² + y²
+            x_d = x (1 + k1 r² + k2 r⁴ + k3 r⁶) + 2 p1 x y + p2 (r² + 2 x²)
+            y_d = y (1 + k1 r² + k2 r⁴ + k3 r⁶) + p1 (r² + 2 y²) + 2 p2 x y
+            u = fx x_d + cx,  v = fy y_d + cy
+        """
         p = np.asarray(p_C, dtype=float).reshape(-1, 3)
-        uv, _ = cv2.projectPoints(p, np.zeros(3), np.zeros(3), self.K, self.dist)
-        return uv.reshape(-1, 2)
+        z = p[:, 2]
+        nz = z != 0
+        iz = np.where(nz, 1.0 / np.where(nz, z, 1.0), 1.0)
+        x = p[:, 0] * iz
+        y = p[:, 1] * iz
+        r2 = x * x + y * y
+        r4 = r2 * r2
+        k1, k2, p1, p2, k3 = self.dist
+        cdist = 1 + k1 * r2 + k2 * r4 + k3 * (r4 * r2)
+        a1 = 2 * x * y
+        xd = x * cdist + p1 * a1 + p2 * (r2 + 2 * x * x)
+        yd = y * cdist + p1 * (r2 + 2 * y * y) + p2 * a1
+        uv = np.empty((len(p), 2))
+        uv[:, 0] = xd * self.K[0, 0] + self.K[0, 2]
+        uv[:, 1] = yd * self.K[1, 1] + self.K[1, 2]
+        return uv
 
     def project(self, p_W):
         """Distorted pixel coordinates (N, 2) of world points (needs T_WC)."""

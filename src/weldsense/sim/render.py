@@ -18,6 +18,7 @@ land where its geometry projects.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -60,6 +61,23 @@ def _inset(q, g, end=True):
     if end:
         q[:, -1] -= d
     return q
+
+
+@functools.cache
+def _grid(a, b, n):
+    """np.linspace(a, b, n), made once (read-only)."""
+    g = np.linspace(a, b, n)
+    g.flags.writeable = False
+    return g
+
+
+@functools.cache
+def _unit_sphere(n):
+    """Points of the unit sphere on n latitudes (off the poles) x 2n longitudes, (2 n², 3)."""
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 2 * n, endpoint=False), np.linspace(0.05, np.pi - 0.05, n))
+    unit = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)], -1).reshape(-1, 3)
+    unit.flags.writeable = False
+    return unit
 
 
 def _cross(a, b):
@@ -192,9 +210,17 @@ class SceneRenderer:
             return
         mask = np.zeros(img.shape[:2], np.uint8)
         cv2.fillPoly(mask, [pts], 255, cv2.LINE_AA, 4)
-        m = (mask.astype(np.float32) / 255.0)[:, :, None]
-        layer = np.asarray(color, np.float32)[None, None, :] * (1.0 + tex_amp * tex[:, :, None])
-        img[:] = (img * (1 - m) + layer * m).clip(0, 255)
+        # blended only over the polygon's box (its anti-aliased rim a pixel beyond the vertices;
+        # outside it the mask is 0 and the blend leaves the image as it is)
+        h, w = mask.shape
+        x0, y0 = np.maximum(pts.min(axis=0) // 16 - 2, 0)
+        x1, y1 = np.minimum(pts.max(axis=0) // 16 + 3, (w, h))
+        if x1 <= x0 or y1 <= y0:
+            return
+        box = np.s_[y0:y1, x0:x1]
+        m = (mask[box].astype(np.float32) / 255.0)[:, :, None]
+        layer = np.asarray(color, np.float32)[None, None, :] * (1.0 + tex_amp * tex[box][:, :, None])
+        img[box] = (img[box] * (1 - m) + layer * m).clip(0, 255)
 
     def _background(self, x_end):
         rng = self.rng
@@ -280,7 +306,7 @@ class SceneRenderer:
         if wdir @ view > 0:
             wdir = -wdir
         # keep the part of the axis that projects inside the drawable box (hoses leave the image)
-        g = np.linspace(0.0, 1.0, 21)
+        g = _grid(0.0, 1.0, 21)
         Pa = A + np.outer(g, B - A)
         ra = (rA + g * (rB - rA))[:, None]
         ok = self.proj.inside(self.proj.to_camera(np.concatenate([Pa + ra * e, Pa - ra * e])))
@@ -294,9 +320,9 @@ class SceneRenderer:
                 return None
             A, B, rA, rB = Pa[i0], Pa[i1], float(ra[i0, 0]), float(ra[i1, 0])
             length = float(np.sqrt((B - A) @ (B - A)))
-        s = np.linspace(-1.0, 1.0, n_strips + 1)
+        s = _grid(-1.0, 1.0, n_strips + 1)
         n_ax = max(2, int(np.ceil(length / 0.02)) + 1)
-        g = np.linspace(0.0, 1.0, n_ax)
+        g = _grid(0.0, 1.0, n_ax)
         P = A + np.outer(g, B - A)
         r = rA + g * (rB - rA)
         pts = P[None, :, :] + (s[:, None, None] * r[None, :, None]) * e[None, None, :]
@@ -356,8 +382,7 @@ class SceneRenderer:
 
     def _blob(self, img, center_W, axes_W, color, n=14, levels=6):
         """Shaded ellipsoid (axes_W: 3x3, columns = semi-axes in W)."""
-        u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 2 * n, endpoint=False), np.linspace(0.05, np.pi - 0.05, n))
-        unit = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)], -1).reshape(-1, 3)
+        unit = _unit_sphere(n)
         to_cam = -(center_W - self.proj.center_W)
         to_cam /= np.linalg.norm(to_cam)
         # nested, shrinking ellipsoids shifted toward the light: inner ones stay inside the outer
@@ -535,8 +560,11 @@ class SceneRenderer:
             self._blob(img, W(f_T), R @ np.diag([0.014, 0.008, 0.0085]), tuple(c * 1.06 for c in self.glove_col),
                        levels=3)
         # -- to the final resolution, photometry --
-        small = cv2.resize(img, (self.W, self.H), interpolation=cv2.INTER_AREA).astype(np.float32)
-        small = cv2.multiply(small, self.vignette, scale=float(exposure))
+        # (the frame-sized steps write into the renderer's own buffers: a fresh array each is a
+        # page-faulted allocation of up to 3.7 MB, as slow as the step)
+        buf = self._frame_buffers()
+        np.copyto(buf["f0"], cv2.resize(img, (self.W, self.H), dst=buf["u8"], interpolation=cv2.INTER_AREA))
+        small = cv2.multiply(buf["f0"], self.vignette, dst=buf["f0"], scale=float(exposure))
         if arc > 0 or any(k == "flash" for k, _, _ in events):
             arc_W = p_tip + a * (0.5 * p_tip[2] / max(-a[2], 0.2)) if self.process == "GTAW" else \
                 p_tip + a * 0.85 * p_tip[2] / max(-a[2], 0.2)
@@ -563,17 +591,26 @@ class SceneRenderer:
                 e = strength
                 mul_sprite(small, self.glow, u, v, 6.0 * e)
                 small[:] = small * (1.0 + 2.5 * e) + 160.0 * e
-        small = cv2.GaussianBlur(small, (0, 0), 0.7)
+        small = cv2.GaussianBlur(small, (0, 0), 0.7, dst=buf["f1"])
         # shot + read noise: σ² = σ_read² + k·I
         nb = self.noise_bank[int(rng.integers(len(self.noise_bank)))]
         oy, ox = int(rng.integers(0, 40)), int(rng.integers(0, 40))
         n = nb[oy : oy + self.H, ox : ox + self.W]
         np.clip(small, 0, 255, out=small)
-        sigma = cv2.sqrt(cv2.addWeighted(small, 0.04, small, 0.0, 2.0))
-        out = cv2.add(small, cv2.multiply(sigma, n)).clip(0, 255).astype(np.uint8)
+        sigma = cv2.sqrt(cv2.addWeighted(small, 0.04, small, 0.0, 2.0, dst=buf["f2"]), dst=buf["f2"])
+        noisy = cv2.add(small, cv2.multiply(sigma, n, dst=sigma), dst=sigma)
+        out = np.clip(noisy, 0, 255, out=noisy).astype(np.uint8)
         if not self.color:
             out = cv2.cvtColor(out, cv2.COLOR_BGR2GRAY)
         return out
+
+    def _frame_buffers(self):
+        """The final-resolution scratch frames of :meth:`render` (made on first use)."""
+        if getattr(self, "_buffers", None) is None:
+            shape = (self.H, self.W, 3)
+            self._buffers = {"u8": np.empty(shape, np.uint8), "f0": np.empty(shape, np.float32),
+                             "f1": np.empty(shape, np.float32), "f2": np.empty(shape, np.float32)}
+        return self._buffers
 
     def _box(self, img, T_WS, size, color):
         hx, hy, hz = 0.5 * np.asarray(size)
