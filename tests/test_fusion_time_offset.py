@@ -140,7 +140,7 @@ def test_compiled_cost_equals_the_numpy_reference(m):
     w1 = np.array([w[-1] + 1 for w in win])
     for tau in (0.0, 0.0371, 0.04, 0.113):
         ref = _cost(tau, t, G, ta, tb, dsig, win)
-        got = _cost_nb(tau, t, G, ta, tb, dsig, w0, w1, 4)
+        got = _cost_nb(tau, t, G, ta, tb, dsig, w0, w1, 4, np.empty(len(w0)))
         assert got == pytest.approx(ref, rel=1e-9, abs=1e-15)
 
 

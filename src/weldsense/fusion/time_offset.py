@@ -188,10 +188,11 @@ def _cost(tau, t_imu, G, ta, tb, dsig, win, n_irls=4):
 
 
 @njit(cache=True, nogil=True)
-def _cost_nb(tau, t_imu, G, ta, tb, dsig, w0, w1, n_irls, per=None):
+def _cost_nb(tau, t_imu, G, ta, tb, dsig, w0, w1, n_irls, per):
     """:func:`_cost` compiled: the same window fits, windows as index ranges
     [w0[j], w1[j]) of the pairs (sorted by t_a); releases the GIL (the live processor runs
-    it beside the tracker).  ``per`` (len(w0),), if given, receives each window's cost.
+    it beside the tracker).  ``per`` (len(w0),) receives each window's cost (always an
+    array: one compiled version serves every caller).
     tests/test_fusion_time_offset.py checks both agree."""
     n, m = dsig.shape
     X = np.empty((n, 4))
@@ -222,8 +223,7 @@ def _cost_nb(tau, t_imu, G, ta, tb, dsig, w0, w1, n_irls, per=None):
                 u = abs(r[i, c]) / sig
                 rho = 0.5 * u * u if u <= HUBER_K else HUBER_K * u - 0.5 * HUBER_K * HUBER_K
                 cw += sig * sig * rho
-        if per is not None:
-            per[j] = cw
+        per[j] = cw
         total += cw
     return total
 
@@ -256,8 +256,10 @@ def estimate_time_offset(t_imu, gyr, observations, max_offset_s=0.2, window_s=4.
     G = np.ascontiguousarray(G)
     dsig = np.ascontiguousarray(dsig, dtype=float)
 
+    scratch = np.empty(len(w0))
+
     def cost(x):
-        return _cost_nb(float(x), t_imu, G, ta, tb, dsig, w0, w1, 4)
+        return _cost_nb(float(x), t_imu, G, ta, tb, dsig, w0, w1, 4, scratch)
 
     taus = np.arange(min_offset_s, max_offset_s + 1e-12, 0.001)
     per = np.empty((len(taus), len(w0)))

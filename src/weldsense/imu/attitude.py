@@ -254,7 +254,7 @@ def initial_state() -> np.ndarray:
     return s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _bias_update_2(s, h00, h01, h02, h10, h11, h12, z0, z1, var):
     """Kalman update of b̂ with a 2-D measurement z = H b + v, H = [[h00 h01 h02], [h10 h11 h12]], R = var·I.
 
@@ -298,7 +298,7 @@ def _bias_update_2(s, h00, h01, h02, h10, h11, h12, z0, z1, var):
     s[S_P + 5] = pzz - (k20 * a2 + k21 * c2)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _bias_update_rest(s, z0, z1, z2, var):
     """Kalman update with z = b + v (H = I, R = var·I): K = P (P + R)⁻¹, b̂ += K (z − b̂), P ← P − K P."""
     pxx, pxy, pxz, pyy, pyz, pzz = (
@@ -334,7 +334,7 @@ def _bias_update_rest(s, z0, z1, z2, var):
     s[S_P + 5] = pzz - (kzx * pxz + kzy * pyz + kzz * pzz)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _bw(s, i, u, b0, b1, b2, a1, a2):
     """One Butterworth step on the channel whose (z1, z2) live at s[i], s[i+1].
 
@@ -348,7 +348,7 @@ def _bw(s, i, u, b0, b1, b2, a1, a2):
     return y
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _bw_steady(s, i, u, b0, b1, b2, a1, a2):
     """Set a channel to the steady state of a constant input u: z2 = (b2 − a2) u, z1 = (b1 − a1) u + z2."""
     s[i + 1] = (b2 - a2) * u
@@ -356,14 +356,14 @@ def _bw_steady(s, i, u, b0, b1, b2, a1, a2):
     return u
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _lp(s, i, u, b0, b1, b2, a1, a2, startup):
     if startup:
         return _bw_steady(s, i, u, b0, b1, b2, a1, a2)
     return _bw(s, i, u, b0, b1, b2, a1, a2)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _coeffs_for_dt(s, c, dt):
     """Derived coefficients for a step dt, recomputed only when dt changes."""
     # Butterworth, 2nd order, bilinear transform with prewarping:

@@ -205,6 +205,14 @@ class TrackerState:
     whole_thr: float = 0.0  # threshold of the last good frame that showed the torch whole (what a lost search tries first)
 
 
+
+def _frame_buffer(H, W, dtype):
+    """An H x W scratch image, a view one column short of its storage: every region of it,
+    the whole frame included, is then a strided view, so each compiled kernel it is handed to
+    is compiled once (numba compiles a C-contiguous and a strided array apart, a few seconds
+    each on a fresh install)."""
+    return np.zeros((H, W + 1), dtype)[:, :W]
+
 class SilhouetteTracker:
     """V3-V9 on each frame; see the module docstring."""
 
@@ -218,17 +226,17 @@ class SilhouetteTracker:
         self._tip_hidden = process_of(rig) == "GMAW"
         W, H = int(camera.width), int(camera.height)
         self.W, self.H = W, H
-        self._gray = np.zeros((H, W), np.uint8)
-        self._blur = np.zeros((H, W), np.uint8)
-        self._local = np.zeros((H, W), np.uint8)
+        self._gray = _frame_buffer(H, W, np.uint8)
+        self._blur = _frame_buffer(H, W, np.uint8)
+        self._local = _frame_buffer(H, W, np.uint8)
         # the image segmentation works on: the blurred one itself, or its normalised copy
-        self._seg = np.zeros((H, W), np.uint8) if self.s.normalize else self._blur
-        self._mask = np.zeros((H, W), np.uint8)
-        self._tmp = np.zeros((H, W), np.uint8)
-        self._labels = np.zeros((H, W), np.int32)
-        self._labels_best = np.zeros((H, W), np.int32)
-        self._labels_part = np.zeros((H, W), np.int32)
-        self._labels_cand = np.zeros((H, W), np.int32)  # the search's best bar narrower than the torch
+        self._seg = _frame_buffer(H, W, np.uint8) if self.s.normalize else self._blur
+        self._mask = _frame_buffer(H, W, np.uint8)
+        self._tmp = _frame_buffer(H, W, np.uint8)
+        self._labels = _frame_buffer(H, W, np.int32)
+        self._labels_best = _frame_buffer(H, W, np.int32)
+        self._labels_part = _frame_buffer(H, W, np.int32)
+        self._labels_cand = _frame_buffer(H, W, np.int32)  # the search's best bar narrower than the torch
         self._uv1 = None  # (1, 1, 2) pixel buffer of _ray (cv2 path)
         self._stats = np.zeros((256, 10), np.int64)  # per-label (x, y, w, h, area) and sums, grown on demand
         self._moms = np.zeros((256, 6))  # per-label (m00, cx, cy, μ20, μ02, μ11)
