@@ -205,13 +205,13 @@ class TrackerState:
     whole_thr: float = 0.0  # threshold of the last good frame that showed the torch whole (what a lost search tries first)
 
 
-
 def _frame_buffer(H, W, dtype):
     """An H x W scratch image, a view one column short of its storage: every region of it,
     the whole frame included, is then a strided view, so each compiled kernel it is handed to
     is compiled once (numba compiles a C-contiguous and a strided array apart, a few seconds
     each on a fresh install)."""
     return np.zeros((H, W + 1), dtype)[:, :W]
+
 
 class SilhouetteTracker:
     """V3-V9 on each frame; see the module docstring."""
