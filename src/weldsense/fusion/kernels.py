@@ -254,7 +254,7 @@ _EMIT = np.array([[0.90, 0.08, 0.02], [0.25, 0.50, 0.25], [0.02, 0.18, 0.80]])
 # ---- small linear algebra on the flat state ---------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rot(c, k, x, y, z):
     """3x3 row-major matrix stored at c[k:k+9] times (x, y, z)."""
     return (
@@ -360,7 +360,7 @@ def _inject(s, dx):
         s[BD + i] += dx[6 + i]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _n_active(s):
     """NE, or 6 while the bias rate has no covariance (P_ḃḃ = 0: no rate state).
 
@@ -508,7 +508,7 @@ def att_update_proj(s, H, y, R, gate, ux, uy, uz):
     return nis
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _propagate_cov6(s, c, dt, r00, r01, r02, r10, r11, r12, r20, r21, r22):
     """P ← F P Fᵀ + Q of the 6-state filter (no rate state), in 3x3 blocks P = [[A, B], [Bᵀ, C]]:
 
@@ -563,7 +563,7 @@ def _propagate_cov6(s, c, dt, r00, r01, r02, r10, r11, r12, r20, r21, r22):
         s[PA + NE * (3 + i) + 3 + i] += qb
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def att_propagate(s, c, wx, wy, wz, dt):
     """q ← q ⊗ exp(ω Δt/2), b ← b + ḃ Δt;  P ← F P Fᵀ + Q (see the module docstring).
 
@@ -783,7 +783,7 @@ def zero_rate_update(s, c, wx, wy, wz):
 # ---- tip filter --------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def tip_propagate(s, c, ux, uy, uz, dt):
     """Per axis: x ← F x + [½Δt², Δt, 0] u, P ← F P Fᵀ + Q (scalar form, no temporaries)."""
     qa = c[C_TIP_ACC] ** 2
@@ -878,7 +878,7 @@ def tip_seed(s, c, x, y, z):
 # ---- health HMM (X1) ------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def hmm_step(s, k, stay, symbol):
     """π ← normalise(B[:, o] ⊙ Aᵀ π), A = stay on the diagonal, (1 − stay)/2 elsewhere."""
     off = 0.5 * (1.0 - stay)
@@ -1081,7 +1081,7 @@ def imu_step(s, c, t, gx, gy, gz, ax, ay, az, row):
     return flags
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _write_row(s, c, row, flags, nis_g):
     for i in range(4):
         row[R_Q + i] = s[Q + i]

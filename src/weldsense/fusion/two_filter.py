@@ -150,7 +150,7 @@ def combine_reference(fwd: np.ndarray, bwd: np.ndarray) -> Smoothed:
     return Smoothed(q_WT=q, gyro_bias_T=b, source=source)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _combine_one(f, r, q_out, b_out, k):
     """Row k of the smoothed output from the forward row f and the backward row r (the
     equations of the module docstring); returns the row's source (0, 1, 2)."""

@@ -25,7 +25,7 @@ from numba import njit
 # --- scalar core --------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def mul_s(aw, ax, ay, az, bw, bx, by, bz):
     """Hamilton product a ⊗ b on scalars -> (w, x, y, z)."""
     return (
@@ -36,7 +36,7 @@ def mul_s(aw, ax, ay, az, bw, bx, by, bz):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def exp_s(vx, vy, vz):
     """exp([0, v]) = [cos|v|, v sin|v|/|v|].
 
@@ -55,7 +55,7 @@ def exp_s(vx, vy, vz):
     return c, vx * s, vy * s, vz * s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def rotate_s(w, x, y, z, vx, vy, vz):
     """q ⊗ v ⊗ q* as v + w t + u × t with t = 2 u × v (u = [x, y, z])."""
     tx = 2.0 * (y * vz - z * vy)
@@ -68,14 +68,14 @@ def rotate_s(w, x, y, z, vx, vy, vz):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def normalize_s(w, x, y, z):
     """q / |q| (sign kept)."""
     r = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
     return w * r, x * r, y * r, z * r
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def matrix_s(w, x, y, z):
     """R(q) of a unit quaternion, its entries row-major (r00, r01, r02, r10, ..., r22)."""
     return (

@@ -6,7 +6,7 @@ from __future__ import annotations
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def inv_sym3_s(axx, axy, axz, ayy, ayz, azz):
     """A⁻¹ by cofactors, A⁻¹ = adj(A) / det(A) (six entries; A must be invertible)."""
     cxx = ayy * azz - ayz * ayz
@@ -19,7 +19,7 @@ def inv_sym3_s(axx, axy, axz, ayy, ayz, azz):
     return cxx * r, cxy * r, cxz * r, cyy * r, cyz * r, czz * r
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def mul_sym3_s(axx, axy, axz, ayy, ayz, azz, x0, x1, x2):
     """A x."""
     return axx * x0 + axy * x1 + axz * x2, axy * x0 + ayy * x1 + ayz * x2, axz * x0 + ayz * x1 + azz * x2
