@@ -20,6 +20,7 @@ from weldsense import pipeline
 from weldsense.geometry import quantities as Q
 from weldsense.geometry import quaternion as quat
 from weldsense.session.reader import load_session
+from weldsense.vision import TrackerSettings
 
 
 @pytest.fixture(scope="module")
@@ -102,5 +103,5 @@ def test_a_short_ragged_piece_is_not_a_confident_axis(tracked):
     assert np.abs(g["dang"]).max() <= 1.5, g.loc[np.abs(g["dang"]) > 1.5, ["t", "dang"]]
     assert np.sqrt(np.mean(g["dang"] ** 2)) <= 0.2
     mis = np.array([o.diagnostics["axis_misfit_rad"] for o in obs])
-    loose = mis > np.radians(2.5)
+    loose = mis > np.radians(TrackerSettings().max_disagreement_deg)
     assert loose.any() and not df["good"].to_numpy()[loose].any()

@@ -78,8 +78,7 @@ class CameraModel:
         """
         p = np.asarray(p_C, dtype=float).reshape(-1, 3)
         z = p[:, 2]
-        nz = z != 0
-        iz = np.where(nz, 1.0 / np.where(nz, z, 1.0), 1.0)
+        iz = 1.0 / np.where(z != 0, z, 1.0)
         x = p[:, 0] * iz
         y = p[:, 1] * iz
         r2 = x * x + y * y

@@ -187,6 +187,10 @@ class SceneRenderer:
         yy, xx = np.mgrid[0 : self.H, 0 : self.W].astype(np.float32)
         r2 = ((xx - self.W / 2) ** 2 + (yy - self.H / 2) ** 2) / ((self.W / 2) ** 2 + (self.H / 2) ** 2)
         self.vignette = np.repeat((1.0 - 0.28 * r2)[:, :, None], 3, axis=2).astype(np.float32)
+        # the final-resolution scratch frames of render()
+        shape = (self.H, self.W, 3)
+        self._buffers = {"u8": np.empty(shape, np.uint8), "f0": np.empty(shape, np.float32),
+                         "f1": np.empty(shape, np.float32), "f2": np.empty(shape, np.float32)}
         self.noise_bank = [rng.standard_normal((self.H + 40, self.W + 40, 3)).astype(np.float32) for _ in range(2)]
         self.smoke_tex = 0.5 + 0.5 * np.tanh(
             1.2 * fractal_noise(rng, 2 * self.H, self.W + 200, ((4, 1.0), (12, 0.6), (40, 0.25)))
@@ -562,7 +566,7 @@ class SceneRenderer:
         # -- to the final resolution, photometry --
         # (the frame-sized steps write into the renderer's own buffers: a fresh array each is a
         # page-faulted allocation of up to 3.7 MB, as slow as the step)
-        buf = self._frame_buffers()
+        buf = self._buffers
         np.copyto(buf["f0"], cv2.resize(img, (self.W, self.H), dst=buf["u8"], interpolation=cv2.INTER_AREA))
         small = cv2.multiply(buf["f0"], self.vignette, dst=buf["f0"], scale=float(exposure))
         if arc > 0 or any(k == "flash" for k, _, _ in events):
@@ -603,14 +607,6 @@ class SceneRenderer:
         if not self.color:
             out = cv2.cvtColor(out, cv2.COLOR_BGR2GRAY)
         return out
-
-    def _frame_buffers(self):
-        """The final-resolution scratch frames of :meth:`render` (made on first use)."""
-        if getattr(self, "_buffers", None) is None:
-            shape = (self.H, self.W, 3)
-            self._buffers = {"u8": np.empty(shape, np.uint8), "f0": np.empty(shape, np.float32),
-                             "f1": np.empty(shape, np.float32), "f2": np.empty(shape, np.float32)}
-        return self._buffers
 
     def _box(self, img, T_WS, size, color):
         hx, hy, hz = 0.5 * np.asarray(size)
