@@ -318,7 +318,7 @@ def test_engine_keeps_the_imu_going_while_a_real_camera_comes_and_goes(tmp_path)
     proc = LogProcessor()
     eng = Engine([imu, cam], procedure="gtaw-flat-butt",
                  camera=CameraModel.from_intrinsics(200.0, 200.0, W / 2, H / 2, width=W, height=H),
-                 processor_factory=lambda *a: proc, settings=EngineSettings(hold_s=0.005))
+                 processor_factory=lambda *a: proc, settings=EngineSettings(hold_s=0.03))  # > scheduling jitter
     eng.start()
     try:
         _wait(lambda: cam.received >= 20, timeout=5.0)

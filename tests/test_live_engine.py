@@ -76,7 +76,9 @@ def _run(sources, settings, seconds):
 def test_events_from_different_threads_reach_the_estimator_in_stamp_order():
     imu = Ticker("imu", 200.0, 300, lambda r: r.uniform(0, 0.003), seed=1)
     cam = Ticker("camera", 30.0, 45, lambda r: r.uniform(0, 0.003), seed=2)
-    eng, proc = _run([imu, cam], EngineSettings(hold_s=0.005), 5.0)
+    # the hold must exceed the queueing delay (0-3 ms) plus the threads' scheduling: on a loaded
+    # 2-core host a woken thread can wait several of Python's 5 ms GIL switch intervals
+    eng, proc = _run([imu, cam], EngineSettings(hold_s=0.1), 5.0)
     assert eng.finished.is_set()
     kinds = [k for k, _, _ in proc.log]
     t = np.array([t for _, t, _ in proc.log])
@@ -90,7 +92,7 @@ def test_camera_offset_restamps_frames_and_keeps_order():
     imu = Ticker("imu", 200.0, 300, lambda r: 0.0, seed=3)
     # a camera whose frames arrive 30 ms after capture: stamped at arrival
     cam = Ticker("camera", 30.0, 40, lambda r: 0.0, seed=4)
-    eng, proc = _run([imu, cam], EngineSettings(hold_s=0.005, camera_offset_s=off), 5.0)
+    eng, proc = _run([imu, cam], EngineSettings(hold_s=0.1, camera_offset_s=off), 5.0)
     frames = [t for k, t, _ in proc.log if k == "frame"]
     t0 = eng.t0_ns
     assert t0 == imu.stamps[0]
@@ -99,6 +101,22 @@ def test_camera_offset_restamps_frames_and_keeps_order():
     np.testing.assert_allclose(frames, want, atol=1e-9)
     t = np.array([t for _, t, _ in proc.log])
     assert np.all(np.diff(t) >= 0)
+
+
+def test_an_event_later_than_the_hold_is_counted_late_and_still_used():
+    imu = Ticker("imu", 200.0, 300, lambda r: 0.0, seed=6)
+    # frames queued 60 ms after their stamps, no offset configured: the IMU samples stamped
+    # after each frame are merged once the 5 ms hold is over, before the frame arrives
+    cam = Ticker("camera", 30.0, 20, lambda r: 0.060, seed=7)  # 20 frames, 60 ms apart: within the IMU's 1.5 s
+    eng, proc = _run([imu, cam], EngineSettings(hold_s=0.005), 5.0)
+    assert eng.finished.is_set()
+    frames = [t for k, t, _ in proc.log if k == "frame"]
+    want = (np.array(cam.stamps) - eng.t0_ns) * 1e-9
+    want = want[want >= 0]
+    np.testing.assert_allclose(frames, want, atol=1e-9)  # every frame used, at its own stamp
+    imu_t = np.array([t for k, t, _ in proc.log if k == "imu"])
+    assert imu_t.size == 300 and np.all(np.diff(imu_t) > 0)
+    assert eng.n_late == len(frames)
 
 
 class Dead(Source):
