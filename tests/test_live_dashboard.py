@@ -79,8 +79,9 @@ def test_dashboard_shows_a_live_simulated_pass(tmp_path):
             assert page.get_attribute("#sound", "aria-pressed") == "true"
             samples = []
             shot = None
-            # read for 10 s (the screenshot's time aside: seconds on a busy machine) and on until
-            # the gauge has been red for 2 s; give up at 60 s, the pass being over by then
+            # read for 10 s (the screenshot's time aside: seconds on a busy machine), at least 60
+            # times (a busy machine's page answers in a few tenths of a second) and on until the
+            # gauge has been red for 2 s; give up at 60 s, the pass being over by then
             t_start = time.monotonic()
             t_min, t_out = t_start + 10.0, None
             while time.monotonic() < t_start + 60.0:
@@ -95,7 +96,7 @@ def test_dashboard_shows_a_live_simulated_pass(tmp_path):
                         shutil.copy(shot, os.environ["WELDSENSE_DOCS_SCREENSHOT"])
                     t_min += time.monotonic() - t_shot
                     t_out = time.monotonic()
-                if t_out is not None and time.monotonic() >= max(t_min, t_out + 2.0):
+                if t_out is not None and time.monotonic() >= max(t_min, t_out + 2.0) and len(samples) >= 60:
                     break
                 time.sleep(0.1)
             assert not errors, errors
