@@ -283,6 +283,28 @@ def test_label_stats_match_opencv():
         np.testing.assert_allclose(mom[k, 3:], (M["mu20"], M["mu02"], M["mu11"]), rtol=1e-9, atol=1e-6)
 
 
+def test_the_cut_of_the_morphed_grey_levels_is_the_morphology_of_the_cut(cam):
+    """V6 on the grey levels once per search, then each threshold a cut: the very mask that
+    cutting first and opening (ellipse) then closing (cross) the binary image gives."""
+    img, _ = render(cam, (0.04, 0, 0.003), 14.0, rng=np.random.default_rng(8), noise=6.0)
+    impl = TorchTracker(cam, rig=Rig())._impl
+    impl.update(img, 0.0)  # the first frame: a full-frame search fills the segmentation image
+    assert impl.keep is not None  # (the plate's removal is part of the comparison)
+    H, W = img.shape[:2]
+    for x0, y0, w, h in ((0, 0, W, H), (W // 3, 17, W // 3 + 1, H // 2)):
+        impl._n_search += 1  # a new search's region: its morphology is made anew
+        seg = impl._seg[y0 : y0 + h, x0 : x0 + w]
+        keep = impl.keep[y0 : y0 + h, x0 : x0 + w]
+        for pol in ("dark", "bright"):
+            for thr in (-1.0, 0.0, 44.5, 90.0, 121.7, 150.0, 254.9, 255.0):
+                cut = cv2.THRESH_BINARY_INV if pol == "dark" else cv2.THRESH_BINARY
+                _, want = cv2.threshold(seg, thr, 255, cut)
+                want = cv2.morphologyEx(want, cv2.MORPH_OPEN, impl._ellipse, borderType=cv2.BORDER_REPLICATE)
+                want = cv2.morphologyEx(want, cv2.MORPH_CLOSE, impl._cross, borderType=cv2.BORDER_REPLICATE) & keep
+                impl._segment(x0, y0, w, h, pol, thr)
+                np.testing.assert_array_equal(impl._mask[y0 : y0 + h, x0 : x0 + w], want, err_msg=f"{pol} {thr}")
+
+
 def test_frame_photometry_matches_numpy():
     rng = np.random.default_rng(5)
     img = rng.integers(0, 256, (480, 640, 3)).astype(np.uint8)

@@ -22,7 +22,8 @@ so a wrong blob found during a loss cannot become the place the torch is looked 
    last frame's threshold is tried first; if the blob degrades, the candidates, then cuts
    nearer the torch's own level (the arc's glow may have brought the glove past the old one).
 3. V6 opening with an ellipse (cuts noise and thin bridges, e.g. to a filler rod),
-   closing with a cross (fills pin holes).
+   closing with a cross (fills pin holes) — done on the grey levels, once per search and
+   polarity, whose cut is the cut's morphology exactly (:meth:`SilhouetteTracker._segment`).
 4. Work-piece removal: pixels beyond the plate's image line (the joint line
    y = z = 0 of W projected with T_WC, only its points on the lens model's one-to-one
    branch: far outside the field of view a k1 < 0 polynomial folds them back into the frame)
@@ -233,6 +234,10 @@ class SilhouetteTracker:
         self._seg = _frame_buffer(H, W, np.uint8) if self.s.normalize else self._blur
         self._mask = _frame_buffer(H, W, np.uint8)
         self._tmp = _frame_buffer(H, W, np.uint8)
+        # the search's grey levels after V6's morphology, per polarity (see _segment)
+        self._morphed = {"dark": _frame_buffer(H, W, np.uint8), "bright": _frame_buffer(H, W, np.uint8)}
+        self._morphed_for = {"dark": -1, "bright": -1}  # the search each is of
+        self._n_search = 0
         self._labels = _frame_buffer(H, W, np.int32)
         self._labels_best = _frame_buffer(H, W, np.int32)
         self._labels_part = _frame_buffer(H, W, np.int32)
@@ -501,11 +506,32 @@ class SilhouetteTracker:
         return [(st.polarity, obj + f * (thr - obj)) for f in (0.5, 0.25)]
 
     def _segment(self, x0, y0, w, h, pol, thr):
-        """Binary mask of one polarity and threshold in the ROI, V6 morphology, plate removed."""
-        blur = self._seg[y0 : y0 + h, x0 : x0 + w]
+        """Binary mask of one polarity and threshold in the ROI, V6 morphology, plate removed.
+
+        A flat structuring element's erosion and dilation (min and max over it) commute with
+        a monotone map of the grey levels φ, and the cut is one: φ(I) = [I > t] (bright) or
+        [I <= t] (dark, order-reversing, which swaps min and max).  With E the ellipse and C
+        the cross, the mask's opening then closing (V6) is therefore the cut of the grey
+        image's own morphology, the same for every threshold:
+
+            close_C(open_E([I > t]))  = [close_C(open_E(I)) > t]
+            close_C(open_E([I <= t])) = [open_C(close_E(I)) <= t]
+
+        (the replicated border is a grey level like any other), so the morphology is done
+        once per search and polarity, and each threshold tried costs a cut.
+        """
+        J = self._morphed[pol][y0 : y0 + h, x0 : x0 + w]
+        if self._morphed_for[pol] != self._n_search:
+            seg = self._seg[y0 : y0 + h, x0 : x0 + w]
+            tmp = self._tmp[y0 : y0 + h, x0 : x0 + w]
+            first, second = (cv2.MORPH_CLOSE, cv2.MORPH_OPEN) if pol == "dark" else (cv2.MORPH_OPEN, cv2.MORPH_CLOSE)
+            cv2.morphologyEx(seg, first, self._ellipse, dst=tmp, borderType=cv2.BORDER_REPLICATE)
+            cv2.morphologyEx(tmp, second, self._cross, dst=J, borderType=cv2.BORDER_REPLICATE)
+            self._morphed_for[pol] = self._n_search
         mask = self._mask[y0 : y0 + h, x0 : x0 + w]
-        cv2.threshold(blur, thr, 255, cv2.THRESH_BINARY_INV if pol == "dark" else cv2.THRESH_BINARY, dst=mask)
-        self._morph(x0, y0, w, h)
+        cv2.threshold(J, thr, 255, cv2.THRESH_BINARY_INV if pol == "dark" else cv2.THRESH_BINARY, dst=mask)
+        if self.keep is not None:
+            cv2.bitwise_and(mask, self.keep[y0 : y0 + h, x0 : x0 + w], dst=mask)
 
     def _morph(self, x0, y0, w, h):
         """V6 on the ROI's mask: opening (ellipse) then closing (cross); the work piece cleared."""
@@ -610,6 +636,7 @@ class SilhouetteTracker:
 
     def _search(self, t, x0, y0, w, h):
         s, st = self.s, self.state
+        self._n_search += 1  # (a new region's grey levels: the morphed ones are re-made)
         blur = self._blur[y0 : y0 + h, x0 : x0 + w]
         cv2.GaussianBlur(
             self._gray[y0 : y0 + h, x0 : x0 + w], (s.blur_ksize, s.blur_ksize), s.blur_sigma,
