@@ -552,9 +552,17 @@ class SilhouetteTracker:
     def _candidates(self, x0, y0, w, h, outline=False):
         """The mask's components, scored (best first).  ``outline``: the mask holds an outline
         completed around a part of the torch (:meth:`_complete`), whose short piece of the
-        torch's width (a glove low on the handle) is not stubby."""
+        torch's width (a glove low on the handle) is not stubby.  A mask with fewer pixels than
+        the smallest component kept gives none, without labelling (``_labels`` untouched)."""
         s, st = self.s, self.state
+        exp_w = self.exp_width or st.ref_width or None
+        exp_l = self.exp_length or None
+        min_area = 20.0
+        if exp_w:
+            min_area = max(min_area, s.min_area_frac * exp_w * exp_w * 2 * s.min_elongation)
         mask = self._mask[y0 : y0 + h, x0 : x0 + w]
+        if cv2.countNonZero(mask) < min_area:
+            return []  # no component can be large enough (a cut under a flash, past the torch's level): not labelled
         labels = self._labels[y0 : y0 + h, x0 : x0 + w]
         n, _ = cv2.connectedComponentsWithAlgorithm(mask, 8, cv2.CV_32S, cv2.CCL_GRANA, labels=labels)
         if n > len(self._stats):
@@ -562,11 +570,6 @@ class SilhouetteTracker:
             self._moms = np.zeros((2 * n, 6))
         stats, moms = self._stats, self._moms
         kernels.label_stats(labels, n, stats, moms)
-        exp_w = self.exp_width or st.ref_width or None
-        exp_l = self.exp_length or None
-        min_area = 20.0
-        if exp_w:
-            min_area = max(min_area, s.min_area_frac * exp_w * exp_w * 2 * s.min_elongation)
         out = []
         for k in range(1, n):
             area = float(stats[k, 4])
