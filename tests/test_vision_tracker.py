@@ -291,8 +291,11 @@ def test_the_cut_of_the_morphed_grey_levels_is_the_morphology_of_the_cut(cam):
     impl.update(img, 0.0)  # the first frame: a full-frame search fills the segmentation image
     assert impl.keep is not None  # (the plate's removal is part of the comparison)
     H, W = img.shape[:2]
-    for x0, y0, w, h in ((0, 0, W, H), (W // 3, 17, W // 3 + 1, H // 2)):
-        impl._n_search += 1  # a new search's region: its morphology is made anew
+    for width, (x0, y0, w, h) in [(None, (0, 0, W, H)), (None, (W // 3, 17, W // 3 + 1, H // 2)), (40.0, (0, 0, W, H))]:
+        if width:
+            impl._set_open_kernel(width)  # a wider torch's larger ellipse
+            assert impl._ellipse.shape[0] > 5
+        impl._n_search += 1  # a new search (its region, its kernel): its morphology is made anew
         seg = impl._seg[y0 : y0 + h, x0 : x0 + w]
         keep = impl.keep[y0 : y0 + h, x0 : x0 + w]
         for pol in ("dark", "bright"):
