@@ -63,3 +63,19 @@ def test_process_enters_the_fused_pass_into_the_history(sim_session, tmp_path):
     summary = json.loads((tmp_path / "a" / "summary.json").read_text())
     assert passes[0]["welder"] == "ada"
     assert passes[0]["score"] == summary["score"]
+
+
+def test_the_printed_mean_is_over_the_time_the_band_is_judged_on():
+    from weldsense.cli.demo import format_summary
+
+    # the approach and lift-off hold the torch far above the work: the whole pass's CTWD mean
+    # lies outside the band the arc-on time kept
+    q = {"ctwd_mm": {"mean": 5.52, "std": 5.48, "band": [1.6, 3.2], "percent_in_band": 98.9,
+                     "arc_on_mean": 2.54, "arc_on_std": 0.32},
+         "travel_angle_deg": {"mean": 18.69, "std": 2.53}}  # not scored: the whole pass's
+    text = format_summary({"quantities": q, "arc_on_s": 14.9})
+    ctwd = next(line for line in text.splitlines() if "CTWD" in line).split()
+    assert ctwd[-5:-2] == ["2.54", "0.32", "98.9%"]
+    travel = next(line for line in text.splitlines() if "travel angle" in line).split()
+    assert travel[2:4] == ["18.69", "2.53"]
+    assert "while the arc burns: 14.9 s" in text

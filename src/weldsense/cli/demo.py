@@ -89,7 +89,12 @@ QUANTITIES = [
 
 
 def format_summary(summary: dict, title: str = "") -> str:
-    """One screen: score, each quantity's mean ± std and time in tolerance, sensors, offsets."""
+    """One screen: score, each quantity's mean ± std and time in tolerance, sensors, offsets.
+
+    The mean and std are those of the arc-on time (``arc_on_mean``/``arc_on_std``), as the
+    time in band is: the approach and the lift-off, with the torch centimetres above the work,
+    would otherwise put a CTWD's mean outside a band it kept all pass.  Without arc-on values
+    (no scoring), the whole pass's."""
     lines = [title, "=" * len(title)] if title else []
     if "score" in summary:
         lines.append(f"  score            {summary['score']:.0f} / 100")
@@ -101,13 +106,20 @@ def format_summary(summary: dict, title: str = "") -> str:
         lines.append(f"  {'quantity':<20}{'mean':>9}{'std':>8}  {'in band':>8}  target")
         for key, label, unit in QUANTITIES:
             s = q.get(key)
-            if not s or s.get("mean") is None:
+            if not s:
+                continue
+            arc = s.get("arc_on_mean") is not None
+            mean, std = (s["arc_on_mean"], s.get("arc_on_std")) if arc else (s.get("mean"), s.get("std"))
+            if mean is None:
                 continue
             band = s.get("band")
             band_txt = f"{band[0]:g}..{band[1]:g} {unit}" if band else ""
             pct = s.get("percent_in_band")
             pct_txt = f"{pct:7.1f}%" if pct is not None else "      - "
-            lines.append(f"  {label:<20}{s['mean']:9.2f}{s.get('std', float('nan')):8.2f}  {pct_txt}  {band_txt}")
+            std_txt = f"{std:8.2f}" if std is not None else "       -"
+            lines.append(f"  {label:<20}{mean:9.2f}{std_txt}  {pct_txt}  {band_txt}")
+        if summary.get("arc_on_s") is not None:
+            lines.append(f"  (while the arc burns: {summary['arc_on_s']:.1f} s of the pass)")
     health = summary.get("sensor_health", {})
     if health:
         lines.append("")
