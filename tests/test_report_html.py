@@ -232,3 +232,11 @@ def test_report_says_whether_the_imu_was_calibrated(tmp_path, calib, mode, noted
     else:
         assert "<td>IMU calibration</td><td>none</td>" in html
     assert ("weldsense calibrate-imu</code>" in html) == noted
+
+
+def test_the_camera_frames_row_says_what_share_of_how_many_frames_was_good(tmp_path):
+    df = synthetic_pass(PROC, PassSpec(duration_s=6, rate_hz=100), seed=6)
+    vq = {"frames": 599, "found_pct": 98.7, "good_pct": 83.8, "flagged_pct": {"features_lost": 11.7, "flash": 1.3}}
+    html = write_report(_out(tmp_path, df, {**BASE, "vision_quality": vq}), history=False).read_text()
+    row = re.search(r"<td>Camera frames good</td><td>(.*?)</td></tr>", html).group(1)
+    assert re.sub(r"<[^>]+>", "", row) == "84 % of 599 frames (flagged: features lost 12 %, flash 1 %)"

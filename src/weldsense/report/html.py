@@ -287,7 +287,7 @@ def render(summary: dict, df, diag=(None, None)) -> str:
     vq = s.get("vision_quality") or {}
     if vq.get("frames"):
         flags = ", ".join(f"{_esc(k.replace('_', ' '))} {v:.0f} %" for k, v in (vq.get("flagged_pct") or {}).items())
-        w(f"<tr><td>Camera frames good [%]</td><td>{num(s, 'vision_quality.good_pct', '{:.0f}')} of {int(vq['frames'])}"
+        w(f"<tr><td>Camera frames good</td><td>{num(s, 'vision_quality.good_pct', '{:.0f}')} % of {int(vq['frames'])} frames"
           f"{' (flagged: ' + flags + ')' if flags else ''}</td></tr>")
         if vq.get("warning"):
             w(f"<tr><td>Vision warning</td><td>{_esc(vq['warning'])}</td></tr>")
