@@ -34,11 +34,22 @@ def test_demo_writes_outputs_and_history(tmp_path, capsys):
     assert "<script src" not in html and "http://" not in html.replace("http://www.w3.org", "")
     from weldsense.report.history import History
 
-    assert len(History(db).passes()) == 1
+    rows = History(db).passes()
+    assert len(rows) == 1 and rows[0]["procedure"] == summary["procedure"]["name"]
+    assert rows[0]["date"] == summary["date"]  # the report's pass, by which it is told from others
+    assert summary["welder"] == "demo" and "<td>Welder</td><td>demo</td>" in html
+    # the printed mean and std are the arc-on time's, as the time in band is
+    ctwd = next(line for line in printed.splitlines() if "CTWD" in line).split()
+    q = summary["quantities"]["ctwd_mm"]
+    assert ctwd[4:7] == [f"{q['arc_on_mean']:.2f}", f"{q['arc_on_std']:.2f}", f"{q['percent_in_band']:.1f}%"]
+    assert "No previous passes of this welder" in html
     # our own previous demo folder is replaced without --force (a shorter pass: the same folder)
     assert main(args[:-4] + ["--duration", "4", "--history", str(db)]) == 0
     assert 0 < len(pd.read_csv(out / "estimates.csv")) < 0.6 * len(est)  # the new, shorter pass's
     assert len(History(db).passes()) == 2
+    # the second pass's report compares it with the first, found in the history the demo was given
+    html = (out / "report.html").read_text()
+    assert "No previous passes" not in html and "previous pass(es) of this welder" in html
 
 
 def test_demo_refuses_a_folder_holding_other_files(tmp_path, capsys):
@@ -63,6 +74,12 @@ def test_process_enters_the_fused_pass_into_the_history(sim_session, tmp_path):
     summary = json.loads((tmp_path / "a" / "summary.json").read_text())
     assert passes[0]["welder"] == "ada"
     assert passes[0]["score"] == summary["score"]
+    assert passes[0]["procedure"] == summary["procedure"]["name"] and summary["welder"] == "ada"
+    assert "<td>Welder</td><td>ada</td>" in (tmp_path / "a" / "report.html").read_text()
+    # a second pass of hers, in another folder: its report compares it with the first
+    assert main(["process", str(session), "--out", str(tmp_path / "c"), *common]) == 0
+    assert json.loads((tmp_path / "c" / "summary.json").read_text())["history"]["n_previous"] == 1
+    assert len(History(db).passes()) == 2
 
 
 def test_the_printed_mean_is_over_the_time_the_band_is_judged_on():

@@ -58,8 +58,11 @@ class Result:
     summary: dict
     diagnostics: dict = field(default_factory=dict)
 
-    def write(self, out_dir) -> Path:
-        """estimates.csv, summary.json (and report.html if the report package is there)."""
+    def write(self, out_dir, history=None) -> Path:
+        """estimates.csv, summary.json (and report.html if the report package is there).
+
+        ``history``: where the report finds the welder's previous passes (a db path; None:
+        the default database, if it exists; False: no comparison)."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         self.estimates.to_csv(out / "estimates.csv", index=False, float_format="%.6g")
@@ -70,7 +73,7 @@ class Result:
             write_report = None
         if write_report is not None:
             try:
-                write_report(out)
+                write_report(out, history=history)
             except Exception as exc:  # the report must never lose the estimates
                 log.warning("report.html not written: %s", exc)
         return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 import time
 from pathlib import Path
@@ -62,13 +63,18 @@ def run(args) -> int:
     t_sim = time.perf_counter() - t0
     session = load_session(session_dir)
     result = pipeline.process(session, sensors=("imu", "vision"), progress=True, imu_calibration=calib_file)
-    result.write(out)
+    # the report names the welder and compares with the passes the history holds of them
+    result.summary["welder"] = args.welder
+    result.write(out, history=args.history)
+    summary = result.summary
+    if (out / "summary.json").is_file():  # as the report completed it (arc-on statistics, date)
+        summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     if not args.no_history:
         from ..report.history import record_pass
 
-        record_pass(result.summary, out, session_dir, args.welder, history_path=args.history)
+        record_pass(summary, out, session_dir, args.welder, history_path=args.history)
     t_all = time.perf_counter() - t0
-    print(format_summary(result.summary, title=f"weldsense demo — {args.scenario}, seed {args.seed}"))
+    print(format_summary(summary, title=f"weldsense demo — {args.scenario}, seed {args.seed}"))
     print(f"\n  session  {session_dir}")
     if calib_file is not None:
         print(f"  IMU calibration {calib_file} (from {out / 'imu-calibration'})")

@@ -45,12 +45,15 @@ def run(args) -> int:
             "add --imu-calib %s to process it as it was shown live", session.path, held.name, held)
     out = prepare_output_dir(args.out, force=args.force)
     result = process(session, sensors=sensors, method=args.method, imu_calibration=args.imu_calib, progress=True, rate_hz=args.rate)
-    result.write(out)
+    if args.welder or session.rig.welder:
+        # the report names the welder and compares with the passes the history holds of them
+        result.summary["welder"] = args.welder or session.rig.welder
+    result.write(out, history=args.history)
     if not args.no_history and "vision" in sensors and "imu" in sensors and args.method == "fusion":
         # only the full estimate is a pass of record; comparison modes stay out of the history
         from ..report.history import record_pass
 
-        welder = args.welder or session.rig.welder or "unknown"
+        welder = result.summary.get("welder") or "unknown"
         record_pass(result.summary, out, session.path, welder, history_path=args.history)
     s = result.summary
     print(f"processed {s['duration_s']:.1f} s, {s['samples']} rows -> {out}")

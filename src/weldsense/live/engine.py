@@ -498,14 +498,16 @@ class Engine:
             sensors = ("imu", "vision") if (self.vision and session.n_frames) else ("imu",)
             result = process(session, sensors=sensors, imu_calibration=self.settings.imu_calibration)
             out = info.path / "report"
-            result.write(out)
+            if info.welder:
+                result.summary["welder"] = info.welder  # the report names them, compares with their passes
+            result.write(out, history=self.history_db)
             info.summary = dict(getattr(result, "summary", {}) or {})
             rep = out / "report.html"
             if not rep.exists():
                 try:
                     from ..report.html import write_report
 
-                    write_report(out)
+                    write_report(out, history=self.history_db)
                 except Exception as exc:
                     log.warning("pass %s: report: %s", info.id, exc)
             info.report = rep if rep.exists() else None

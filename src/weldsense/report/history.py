@@ -224,14 +224,17 @@ def record_pass(
     """Enter a processed pass into the history; returns the pass id.
 
     ``result_summary`` is the summary dict (``Result.summary``) or, when it is a folder
-    path, the output folder whose summary.json is read.  The summary is completed with
-    scores if it lacks them (``estimates.csv`` in ``out_dir`` is then read).
-    ``history_path``/``db_path`` (alias) select the database (default: see module docs).
+    path, the output folder whose summary.json is read.  Where ``out_dir`` holds a
+    summary.json, its entries win: the one the report completed (its date, which tells this
+    pass from others written to the same folder, and its procedure, by which passes are
+    compared).  The summary is completed with scores if it lacks them (``estimates.csv`` in
+    ``out_dir`` is then read).  ``history_path``/``db_path`` (alias) select the database
+    (default: see module docs).
     """
     if isinstance(result_summary, str | os.PathLike) and out_dir is None:
         out_dir, result_summary = result_summary, None
     summary = dict(result_summary or {})
-    if out_dir is not None and (not summary or "scoring" not in summary):
+    if out_dir is not None:
         p = Path(out_dir) / "summary.json"
         if p.is_file():
             disk = json.loads(p.read_text(encoding="utf-8"))

@@ -78,8 +78,12 @@ def sensor_use(df) -> dict:
     return out
 
 
-def _history_part(history, welder, procedure_name, out_dir, score):
-    """Previous passes of the same welder (and procedure) and the score trend per pass."""
+def _history_part(history, welder, procedure_name, out_dir, score, date=None):
+    """Previous passes of the same welder (and procedure) and the score trend per pass.
+
+    A pass the history holds from ``out_dir`` with this summary's ``date`` is this pass,
+    reported again, and is left out; one from the same folder with another date is a pass
+    that folder held before (the demo replaces its own folder) and counts."""
     from .history import History, open_existing, score_trend
 
     if history is None or welder is None:
@@ -98,7 +102,8 @@ def _history_part(history, welder, procedure_name, out_dir, score):
                 h.close()
     if out_dir is not None:
         here = str(Path(out_dir).resolve())
-        rows = [r for r in rows if str(r.get("out_dir") or "") != here]
+        rows = [r for r in rows
+                if str(r.get("out_dir") or "") != here or (date is not None and r.get("date") not in (None, date))]
     rows = [r for r in rows if r.get("welder") == welder]
     if not rows:
         return {"n_previous": 0, "previous": [], "trend_per_pass": None}
@@ -225,7 +230,7 @@ def build_summary(
     if not s.get("welder"):
         s["welder"] = _welder_from_session(s.get("session"))
     welder = s.get("welder")
-    hist = _history_part(history, welder, proc.name, out_dir, s["score"])
+    hist = _history_part(history, welder, proc.name, out_dir, s["score"], s.get("date"))
     if hist is not None:
         s["history"] = hist
     s["summary_version"] = SUMMARY_VERSION
