@@ -292,6 +292,7 @@ class SilhouetteTracker:
     def _set_open_kernel(self, width_px):
         k = 3 if not width_px else max(3, int(round(self.s.open_frac * width_px)) | 1)
         self._ellipse = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+        self._morphed_for = {"dark": -1, "bright": -1}  # made with the old ellipse: re-made on use
 
     def _plate_mask(self):
         """Keep-mask: 255 on the torch's side of the joint line's image, 0 on the work piece."""
@@ -530,8 +531,7 @@ class SilhouetteTracker:
             self._morphed_for[pol] = self._n_search
         mask = self._mask[y0 : y0 + h, x0 : x0 + w]
         cv2.threshold(J, thr, 255, cv2.THRESH_BINARY_INV if pol == "dark" else cv2.THRESH_BINARY, dst=mask)
-        if self.keep is not None:
-            cv2.bitwise_and(mask, self.keep[y0 : y0 + h, x0 : x0 + w], dst=mask)
+        self._clear_plate(x0, y0, w, h)
 
     def _morph(self, x0, y0, w, h):
         """V6 on the ROI's mask: opening (ellipse) then closing (cross); the work piece cleared."""
@@ -539,8 +539,13 @@ class SilhouetteTracker:
         tmp = self._tmp[y0 : y0 + h, x0 : x0 + w]
         cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._ellipse, dst=tmp, borderType=cv2.BORDER_REPLICATE)
         cv2.morphologyEx(tmp, cv2.MORPH_CLOSE, self._cross, dst=mask, borderType=cv2.BORDER_REPLICATE)
+        self._clear_plate(x0, y0, w, h)
+
+    def _clear_plate(self, x0, y0, w, h):
+        """The work piece (beyond the plate's image line) cleared from the ROI's mask."""
         if self.keep is not None:
-            cv2.bitwise_and(mask, self.keep[y0 : y0 + h, x0 : x0 + w], dst=mask)
+            cv2.bitwise_and(self._mask[y0 : y0 + h, x0 : x0 + w], self.keep[y0 : y0 + h, x0 : x0 + w],
+                            dst=self._mask[y0 : y0 + h, x0 : x0 + w])
 
     def _plate_distance(self, u, v):
         """Signed distance (px, image rows) from (u, v) to the plate line; > 0 on the torch side."""
