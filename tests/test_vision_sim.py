@@ -108,7 +108,8 @@ def test_tip_good_frames_are_within_a_pixel(silhouette_run, sim_session):
 def test_the_body_end_is_where_the_cup_starts_whatever_the_glare(silhouette_run):
     """The body's end found by its grey step (for the fusion's rigid-torch tip) lies at the
     simulated head-to-cup junction, to well under a pixel along the axis, before and during
-    the arc alike; the silhouette's threshold end is eaten by the arc's glow (>= 5 px)."""
+    the arc alike; the raw levels' threshold end is eaten by the arc's glow (>= 5 px; the
+    normalised levels' much less, see TrackerSettings.normalize_fallback)."""
     from weldsense.geometry import quaternion as quat
     from weldsense.sim.render import torch_sections
 
@@ -130,7 +131,8 @@ def test_the_body_end_is_where_the_cup_starts_whatever_the_glare(silhouette_run)
         junction = s.camera.project((p + z_cup * quat.rotate(q, [0.0, 0.0, 1.0]))[None])[0]
         glare = bool(d["glare_at_tip"]) and burning
         step[glare].append(float(np.dot(np.asarray(d["body_end_uv"]) - junction, o.axis_uv)))
-        thr[glare].append(float(np.dot(o.tip_uv - d["tip_offset_px"] * o.axis_uv - junction, o.axis_uv)))
+        if d["space"] == "raw":
+            thr[glare].append(float(np.dot(o.tip_uv - d["tip_offset_px"] * o.axis_uv - junction, o.axis_uv)))
     n_good = sum(o.is_good for o in obs)
     assert len(step[False]) + len(step[True]) >= 0.9 * n_good
     for glare in (False, True):
@@ -178,8 +180,12 @@ def test_no_frame_wrong_yet_marked_good(silhouette_run):
     assert not ((ev["good"]) & (ev["err_deg"].abs() > 5.0)).any()
     assert all(0.0 <= o.quality <= 1.0 and o.reason in ("", "flash", "occlusion", "smoke", "features_lost",
                                                          "not_found", "ambiguous") for o in obs)
+    # a flash is flagged (saturated, or the frame far brighter than usual); as it fades the
+    # normalised levels may show the torch again, good only where right (gtaw-side seed 5's
+    # third flash frame, 28 % brighter than usual and 4 % saturated: 0.1° off)
     flashed = m[m["event"] == "flash"]
-    assert not flashed["good"].any()
+    assert len(flashed) and (~flashed["good"]).mean() >= 0.5
+    assert not (flashed["good"] & (flashed["err_deg"].abs() > 1.0)).any()
 
 
 def test_observation_table(silhouette_run):
@@ -213,3 +219,58 @@ def test_a_monochrome_camera_sees_the_cup(sim_session):
     assert math.sqrt(np.mean(err[before] ** 2)) < 3.0, np.sort(err[before])[-5:]
     assert (err[before] <= 4.0 * sig[before]).all()
     assert not (err[tg] > 3.0).any()
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_a_far_camera_follows_the_torch_under_the_arc_in_the_normalised_levels(sim_session, seed):
+    """Camera at 0.6 m (the torch ~12 px wide): the arc's glow lights the torch's lower part to
+    the glove's grey, so no cut of the raw levels shows the torch apart from the glove.  The
+    levels normalised by their local mean do (TrackerSettings.normalize_fallback): most arc-on
+    frames without a simulated event are good, against a few without the fallback, and none
+    of either is wrong by more than 5°."""
+    from weldsense.vision import TrackerSettings
+
+    root = sim_session("gtaw-side", seed=seed, duration_s=8.0, camera_distance_m=0.6)
+    s = load_session(root)
+    truth = pd.read_csv(root / "mav0" / "cam0" / "truth.csv")
+    t_true = (truth["t_ns"].to_numpy() - s.t0_ns) * 1e-9
+    clear = _arc(root, truth) & truth["event"].isna().to_numpy()
+    share = {}
+    for fallback in (True, False):
+        good = np.zeros(len(truth), bool)
+        err = np.full(len(truth), np.nan)
+        for o in track_session(s, settings=TrackerSettings(normalize_fallback=fallback)):
+            k = int(np.argmin(np.abs(t_true - o.t)))
+            good[k] = o.is_good
+            err[k] = math.degrees((o.angle_rad - truth["axis_angle_rad"].iloc[k] + math.pi) % (2 * math.pi) - math.pi)
+        assert not (np.abs(err[good]) > 5.0).any()
+        assert math.sqrt(np.mean(err[good] ** 2)) < 0.3
+        share[fallback] = good[clear].mean()
+    assert clear.sum() >= 100
+    assert share[True] >= 0.7 and share[False] <= 0.5, share
+
+
+def test_a_split_run_equals_an_unsplit_one_across_the_grey_level_switches(sim_session):
+    """The tracker's state (get_state / set_state) carries the grey levels it searches first
+    and what each space learned: a run restarted from the saved state, in the normalised levels
+    under the arc, gives the same observations, frame for frame."""
+    from weldsense.vision import TorchTracker
+
+    s = load_session(sim_session("gtaw-side", seed=1, duration_s=8.0, camera_distance_m=0.6))
+    frames = list(s.frames())
+
+    def run(part, tracker):
+        return [tracker.update(img, t) for t, img in part]
+
+    whole = run(frames, TorchTracker(s.camera, rig=s.rig))
+    for cut in (60, 150):
+        first = TorchTracker(s.camera, rig=s.rig)
+        head = run(frames[:cut], first)
+        assert first.get_state().space == "norm"  # under the arc, in the normalised levels
+        second = TorchTracker(s.camera, rig=s.rig)
+        second.set_state(first.get_state())
+        for a, b in zip(whole, head + run(frames[cut:], second), strict=True):
+            assert (a is None) == (b is None)
+            if a is not None:
+                assert (a.angle_rad, a.quality, a.reason) == (b.angle_rad, b.quality, b.reason)
+                np.testing.assert_array_equal(a.tip_uv, b.tip_uv)

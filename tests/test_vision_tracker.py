@@ -210,6 +210,26 @@ def test_flash_smoke_and_occlusion_are_flagged(cam):
     assert o is None or not o.is_good or abs(_angdiff(o.angle_rad, truth["angle_rad"])) < 1.0
 
 
+def test_a_torch_found_again_turned_after_flagged_frames_is_good_again(cam):
+    """The per-frame jump limit holds between good frames only: a torch that turned by more
+    than max_jump_deg while its frames were flagged (here smoke, still found where it was) is
+    good again on its first clear frame — measured from the last good frame's angle, it was
+    flagged as features lost on every frame after (the fallback to the other grey levels is
+    off, so the smoke frames stay flagged)."""
+    rng = np.random.default_rng(11)
+    s = TrackerSettings(normalize_fallback=False)
+    clean = [render(cam, (0.03, 0, 0.003), 5.0, rng=rng) for _ in range(4)]
+    smoky = [render(cam, (0.03, 0, 0.003), 5.0 + 4.0 * k, rng=rng, contrast=0.3, blur=2.0) for k in range(1, 6)]
+    after = [render(cam, (0.03, 0, 0.003), 25.0, rng=rng) for _ in range(4)]
+    tr, obs = _run(cam, clean + smoky + after, settings=s)
+    assert all(o.is_good for o in obs[:4])
+    assert all(o is not None and not o.is_good for o in obs[4:9])  # flagged, and still found
+    assert s.max_jump_deg < 20.0
+    for o, (_, truth) in zip(obs[9:], after, strict=True):
+        assert o.is_good, (o.reason, o.quality)
+        assert abs(_angdiff(o.angle_rad, truth["angle_rad"])) < 0.3
+
+
 @pytest.mark.parametrize("frame", [
     np.full((480, 640), 128, np.uint8),
     np.zeros((480, 640, 3), np.uint8),

@@ -20,8 +20,20 @@ class TrackerSettings:
     blur_sigma: float = 1.5  # px, Gaussian σ; border mirrored (BORDER_REFLECT)
 
     # -- V5 segmentation --------------------------------------------------------------------
-    normalize: bool = False  # divide by the local mean (box of normalize_widths torch widths) before V5
+    # divide by the local mean (box of normalize_widths torch widths) before V5 — in the first
+    # search of a pass; then each frame is searched first in the grey levels that last showed
+    # the torch good (see normalize_fallback)
+    normalize: bool = False
     normalize_widths: float = 3.0
+    # where the levels searched show the torch but flag it for its shape (not a flash, nor smoke that blurs),
+    # search the other levels too — the raw normalised by their local mean, or the normalised
+    # raw — and go on in whichever shows it good: the arc's glow lights a torch's lower part
+    # to the glove's grey (a far camera, a GMAW nozzle), where the normalised levels keep the
+    # two apart; a glossy body's highlight, where the raw ones keep it whole
+    normalize_fallback: bool = True
+    # after the other levels failed on two frames running, they are tried again only after
+    # 1, 2, 4 ... frames, at most this many (a flash or a hand hides the torch in both)
+    fallback_wait_max: int = 8
     threshold: str = "histogram"  # "histogram" (background mode + object mode) | "otsu"
     polarity: str = "auto"  # "auto" (chosen per search, kept while tracking) | "bright" | "dark"
     noise_every: int = 8  # frames between re-measurements of the sensor noise

@@ -21,6 +21,13 @@ so a wrong blob found during a loss cannot become the place the torch is looked 
    Polarity (dark or bright torch) is whichever gives the better blob; while tracking,
    last frame's threshold is tried first; if the blob degrades, the candidates, then cuts
    nearer the torch's own level (the arc's glow may have brought the glove past the old one).
+   Two spaces of grey levels: the blurred ones, and the same divided by their local mean
+   (a box of ``normalize_widths`` torch widths).  A frame is searched first in the space that
+   last showed the torch good; where it shows the torch but flags it (not for a flash), the
+   other space is searched too (``normalize_fallback``, the levels each space learned kept
+   apart: ``LEVELS``), and what is good there is taken and its space kept.  Under the arc a
+   far camera's or a GMAW nozzle's lit lower part reaches the glove's grey, which the
+   normalised levels keep apart; a glossy body's highlight the raw levels keep whole.
 3. V6 opening with an ellipse (cuts noise and thin bridges, e.g. to a filler rod),
    closing with a cross (fills pin holes) — done on the grey levels, once per search and
    polarity, whose cut is the cut's morphology exactly (:meth:`SilhouetteTracker._segment`).
@@ -138,7 +145,7 @@ per-frame array allocations beyond the Observation itself).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -204,6 +211,20 @@ class TrackerState:
     anchor_angle: float = 0.0  # rad, its axis angle
     whole_seen: bool = False  # a good frame has shown the torch whole (not an outline completed around a part)
     whole_thr: float = 0.0  # threshold of the last good frame that showed the torch whole (what a lost search tries first)
+    space: str = ""  # grey levels searched first: "raw" | "norm" (normalised by the local mean) | "" (settings.normalize's)
+    other_levels: tuple = ()  # the other space's LEVELS as it last left them, () before it was searched
+    fallback_fails: int = 0  # frames running on which the other space did not show the torch good either
+    fallback_wait: int = 0  # frames left before the other space is tried again
+    noise: float = -1.0  # sensor noise σ (grey levels) from the blur residual, re-measured every noise_every frames (< 0: not yet)
+    noise_age: int = 0  # frames since it was measured
+
+
+#: the state's grey levels, each of one space (see SilhouetteTracker._swap_space)
+LEVELS = ("thr", "whole_thr", "ref_object")
+#: the flags the other space's levels may lift: the segmentation's (the torch merged, cut,
+#: ended short, bent), not the scene's (a flash; smoke that blurs: the other levels would only
+#: hide them — see SilhouetteTracker._may_fall_back)
+FALLBACK_REASONS = ("features_lost", "occlusion", "ambiguous")
 
 
 def _frame_buffer(H, W, dtype):
@@ -230,8 +251,9 @@ class SilhouetteTracker:
         self._gray = _frame_buffer(H, W, np.uint8)
         self._blur = _frame_buffer(H, W, np.uint8)
         self._local = _frame_buffer(H, W, np.uint8)
-        # the image segmentation works on: the blurred one itself, or its normalised copy
-        self._seg = _frame_buffer(H, W, np.uint8) if self.s.normalize else self._blur
+        # the image segmentation works on: the blurred one itself, or its normalised copy (_search)
+        self._norm = _frame_buffer(H, W, np.uint8) if (self.s.normalize or self.s.normalize_fallback) else None
+        self._seg = self._blur
         self._mask = _frame_buffer(H, W, np.uint8)
         self._tmp = _frame_buffer(H, W, np.uint8)
         # the search's grey levels after V6's morphology, per polarity (see _segment)
@@ -254,8 +276,6 @@ class SilhouetteTracker:
         if self.s.edge_locator not in ("steepest", "level"):
             raise ValueError(f"edge_locator is {self.s.edge_locator!r}, expected 'steepest' or 'level'")
         self._steep = self.s.edge_locator == "steepest"
-        self._noise = None
-        self._noise_age = 0
         self._tex_var = 0.0
         g = kernels.gaussian_weights(self.s.blur_ksize, self.s.blur_sigma)
         self._blur_gain = float(np.sqrt(np.sum(g * g)))  # noise gain √(Σ g²) of the 2-D blur
@@ -401,6 +421,63 @@ class SilhouetteTracker:
         else:
             np.copyto(dst, src)
 
+    def _find(self, t):
+        """V3-V9 in the region of interest, or (just lost) a wider one."""
+        x0, y0, w, h, full = self._roi()
+        self._to_gray(x0, y0, w, h)
+        obs = self._search(t, x0, y0, w, h)
+        if obs is None and not full and self.state.misses == 0:
+            # not in the region, just after it was found: search a wider one (the torch cannot
+            # have moved further than roi_wide_frac of its length in one frame); while it stays
+            # hidden (flash, smoke, a hand) the region is searched, and once lost for
+            # max_lost_s the full frame (_roi)
+            x0, y0, w, h, full = self._roi(wide=True)
+            self._to_gray(x0, y0, w, h)
+            obs = self._search(t, x0, y0, w, h)
+        return obs
+
+    def _may_fall_back(self, obs) -> bool:
+        """Whether the other space may lift this frame's flag: one of FALLBACK_REASONS — or
+        smoke flagged for the contrast alone, its edges as sharp as usual (the arc's glow
+        lowers the raw contrast of a lit torch; smoke blurs)."""
+        if obs.reason == "smoke":
+            return obs.diagnostics["edge_gradient"] >= self.s.smoke_edge_frac * self.state.ref_edge
+        return obs.reason in FALLBACK_REASONS
+
+    def _space(self) -> str:
+        return self.state.space or ("norm" if self.s.normalize else "raw")
+
+    def _swap_space(self):
+        """Search the other grey levels: the state's LEVELS swapped with the other space's.
+        The usual contrast and sharpness are learned anew from the first good frame there:
+        they hold for the levels and the light they were learned in (the normalised torch's,
+        learned before the arc, flagged it as smoke under the arc's glow frame after frame)."""
+        st = self.state
+        mine = tuple(getattr(st, k) for k in LEVELS)
+        other = st.other_levels or tuple(getattr(TrackerState, k) for k in LEVELS)
+        for k, v in zip(LEVELS, other, strict=True):
+            setattr(st, k, v)
+        st.other_levels = mine
+        st.space = "raw" if self._space() == "norm" else "norm"
+        st.ref_contrast = st.ref_edge = 0.0
+
+    def _find_in_other_space(self, t, first):
+        """The frame searched in the other space after ``first`` (found, not good): its
+        observation and state where it shows the torch good, else ``first`` and the state as
+        ``first`` left it — the other space then waits 1, 2, 4 ... frames (at most
+        fallback_wait_max) from its second failure running."""
+        kept = replace(self.state)
+        self._swap_space()
+        obs = self._find(t)
+        if obs is not None and obs.is_good:
+            self.state.fallback_fails = 0
+            return obs
+        self.state = kept
+        kept.fallback_fails += 1
+        if kept.fallback_fails >= 2:
+            kept.fallback_wait = min(self.s.fallback_wait_max, 2 ** (kept.fallback_fails - 2))
+        return first
+
     def _update(self, image, t):
         s, st = self.s, self.state
         self._img = self._check(image)
@@ -409,17 +486,13 @@ class SilhouetteTracker:
         # VGA frame: 300 samples, the saturated fraction to ~1 % against the 5 % of a flash;
         # green ~ luminance)
         self._frame_mean, self._frame_sat = kernels.frame_photometry(self._img, 32, 1, 250)
-        x0, y0, w, h, full = self._roi()
-        self._to_gray(x0, y0, w, h)
-        obs = self._search(t, x0, y0, w, h)
-        if obs is None and not full and st.misses == 0:
-            # not in the region, just after it was found: search a wider one (the torch cannot
-            # have moved further than roi_wide_frac of its length in one frame); while it stays
-            # hidden (flash, smoke, a hand) the region is searched, and once lost for
-            # max_lost_s the full frame (_roi)
-            x0, y0, w, h, full = self._roi(wide=True)
-            self._to_gray(x0, y0, w, h)
-            obs = self._search(t, x0, y0, w, h)
+        obs = self._find(t)
+        if s.normalize_fallback and obs is not None and self._may_fall_back(obs):
+            if st.fallback_wait > 0:
+                st.fallback_wait -= 1
+            else:
+                obs = self._find_in_other_space(t, obs)
+                st = self.state
         st.last_good = obs is not None and obs.diagnostics["tracked"]
         if obs is None:
             st.misses += 1
@@ -451,13 +524,17 @@ class SilhouetteTracker:
         hist = self._hist[:, 0]
         mode, sigma, _, _, _, _ = kernels.histogram_levels(hist, s.noise_k)
         sat = float(hist[250:].sum()) / float(w * h)
+        if self._seg is not self._blur:
+            # the saturated share is the sensor's: the normalised levels hide it (a flash)
+            sat = float(cv2.countNonZero(cv2.inRange(self._blur[y0 : y0 + h, x0 : x0 + w], 250, 255))) / float(w * h)
         # sensor noise from the blur residual (the histogram's width is mostly texture); it
         # changes slowly, so it is re-measured every noise_every frames
-        self._noise_age += 1
-        if self._noise is None or self._noise_age >= s.noise_every or (w == self.W and h == self.H):
-            self._noise = kernels.noise_sigma(self._gray, self._blur, x0, y0, w, h, 3)
-            self._noise_age = 0
-        noise = self._noise * self._seg_gain
+        st = self.state
+        st.noise_age += 1
+        if st.noise < 0 or st.noise_age >= s.noise_every or (w == self.W and h == self.H):
+            st.noise = float(kernels.noise_sigma(self._gray, self._blur, x0, y0, w, h, 3))
+            st.noise_age = 0
+        noise = st.noise * self._seg_gain
         return dict(mode=float(mode), sigma=float(sigma), noise=float(noise), sat=sat)
 
     def _peaks_of(self, lv, pol):
@@ -650,8 +727,9 @@ class SilhouetteTracker:
             self._gray[y0 : y0 + h, x0 : x0 + w], (s.blur_ksize, s.blur_ksize), s.blur_sigma,
             dst=blur, borderType=cv2.BORDER_REFLECT,
         )
+        self._seg = self._norm if self._space() == "norm" else self._blur
         seg = self._seg[y0 : y0 + h, x0 : x0 + w]
-        if s.normalize:
+        if self._seg is not self._blur:
             # illumination normalisation: I / (box mean over ~3 torch widths) x 128, so the
             # arc's glow (multiplicative) and exposure changes leave the torch's contrast
             k = int(s.normalize_widths * (self.exp_width or st.ref_width or 20.0)) | 1
@@ -904,10 +982,15 @@ class SilhouetteTracker:
         s_pl = self._plate_along(end, e)
         if s_pl is not None:
             reach = min(reach, max(0.0, s_pl))
+        # (The step is sought in the blurred grey levels, whichever space found the silhouette:
+        # its levels v_in, v_out, in the normalised space, are the raw ones times about
+        # _seg_gain; and the normalised silhouette, less eaten by the glow, may end a little
+        # past the step: it is sought from a body width back)
+        norm = self._seg is not self._blur
         if reach > 2.0 and math.isfinite(v_in) and math.isfinite(v_out):
-            s_st, step = kernels.end_step(self._blur, end[0], end[1], e[0], e[1], -e[1], e[0], 3.0, reach,
-                                          0.25 * wb, 3.0, dark, self._prof)
-            if math.isfinite(s_st) and step >= 0.5 * abs(float(v_out) - float(v_in)):
+            s_st, step = kernels.end_step(self._blur, end[0], end[1], e[0], e[1], -e[1], e[0], max(3.0, wb) if norm else 3.0,
+                                          reach, 0.25 * wb, 3.0, dark, self._prof)
+            if math.isfinite(s_st) and step >= 0.5 * abs(float(v_out) - float(v_in)) / self._seg_gain:
                 body_end = (float(end[0] + s_st * e[0]), float(end[1] + s_st * e[1]))
                 sig_prof = lv["noise"] / self._seg_gain * self._blur_gain / math.sqrt(3.0)
                 body_sig = max(0.1 * s.blur_sigma, math.sqrt(2.0 * math.pi) * s.blur_sigma * sig_prof / step)
@@ -1110,13 +1193,16 @@ class SilhouetteTracker:
             tip_sigma, tip_q = max(s.blur_sigma, e_max, span / math.sqrt(3.0)), 0.1
         if self._completed:
             # an outline completed across a highlight ends where its stations did: its axis is
-            # measured, its end is not — the tip is placed (σ at least glare_tip_sigma_px).  The
+            # measured, its end is not — the tip is placed, σ at least glare_tip_sigma_px and the
+            # longest stick-out (what lies past the last station is not known: on gtaw-fillet
+            # seed 3, at the arc's ignition, a cup end sighted there put the tip 48 px off
+            # under a 7 px σ, and the fused travel speed went from 0.22 to 0.31 mm/s RMS).  The
             # body's end by its grey step (found from there) serves the rigid torch only where
             # the torch is never seen whole (a fillet's lean): elsewhere the whole views give it,
             # and a completed frame's (under the glare, a hand) would only add a worse one.
             # Except for GMAW, whose only tip is the one placed from it: its insulator's front,
             # far from the glare, is found from a completed neck to 0.3-1 px (weave seeds 1-5)
-            tip_sigma, tip_q = max(tip_sigma, s.glare_tip_sigma_px), min(tip_q, 0.3)
+            tip_sigma, tip_q = max(tip_sigma, s.glare_tip_sigma_px, e_max), min(tip_q, 0.3)
             measured = False
             if st.whole_seen and not self._tip_hidden:
                 body_end, body_sig = None, math.nan
@@ -1165,6 +1251,7 @@ class SilhouetteTracker:
             cut_threshold=float(thr if cut is None else cut),
             completed=bool(self._completed),
             polarity=pol,
+            space=self._space(),
             background=float(lv["mode"]),
             noise_sigma=float(lv["sigma"]),
             contrast=contrast,
@@ -1218,11 +1305,16 @@ class SilhouetteTracker:
         # completed band's end), which turns the least-squares line by
         #     ε = cov(s, step) / var(s) = (δ ℓ / 8) / (ℓ² / 12) = 1.5 δ / ℓ = 6 r / ℓ
         # (a 32 px fit over a GMAW nozzle piece with r = 0.39 px: ε ≈ 4°, measured 5.5° off)
+        # A piece taken only as the torch cut by a glove (diag["cut_piece"]: a few widths long,
+        # often an outline completed over two parts) keeps half that bound: the step model is a
+        # model (a 46 px piece completed over a GMAW nozzle and insulator at the arc's start,
+        # ε = 1.8°, was 2.3° off), and such a piece has no length to spare
         tracked = quality >= GOOD_QUALITY
         misfit = 6.0 * diag["edge_line_rms_px"] / (f_hi - f_lo) if f_hi > f_lo else math.inf
         diag["axis_misfit_rad"] = float(misfit)
         diag["tracked"] = bool(tracked)
-        if tracked and not misfit <= math.radians(s.max_disagreement_deg):
+        bound = math.radians(s.max_disagreement_deg) * (0.5 if diag["cut_piece"] else 1.0)
+        if tracked and not misfit <= bound:
             quality, reason = 0.3, "features_lost"
         # the plane through the camera centre that holds the axis: the fitted line's two ends,
         # undistorted, are rays of it (exact for a straight axis through any lens, where the
@@ -1463,11 +1555,14 @@ class SilhouetteTracker:
         reach = s.cut_reach_frac * (self.exp_length or math.inf)
         cut = outline and ratio <= 1.0 / s.min_cut_elongation and (
             (st.have and st.misses == 0) or (diag["completed"] and 0.0 <= diag["end_plate_px"] <= reach))
+        diag["cut_piece"] = False  # taken (at most cut_quality) as the torch cut by a glove or a hand
         if ratio > 1.0 / s.min_elongation:
             worse(s.cut_quality if cut else 0.1, "occlusion" if cut else "features_lost")
+            diag["cut_piece"] = cut
         if st.ref_length > 0:
             frac = vis_len / st.ref_length
             if frac < s.short_frac:
+                diag["cut_piece"] = diag["cut_piece"] or cut
                 # foreshortened (end on, wide for its length) or cut (occluded)
                 why = "features_lost" if ratio > 1.3 * st.ref_width / st.ref_length else "occlusion"
                 worse(s.cut_quality if cut else 0.15, why)
@@ -1488,7 +1583,10 @@ class SilhouetteTracker:
             worse(0.3, "features_lost")
         if rough:
             worse(0.35, "features_lost")
-        if st.have and st.misses == 0:
+        if st.have and st.misses == 0 and st.last_good:
+            # per frame: after a frame that was not good the torch may have turned further (the
+            # continuity prior's reach judges it then, "ambiguous" below) — measured from the
+            # last good frame's angle, a torch found again turned was flagged frame after frame
             jump = abs(_wrap(angle - st.angle))
             if jump > math.radians(s.max_jump_deg):
                 worse(0.3, "features_lost")
