@@ -31,8 +31,8 @@ class TrackerSettings:
     # to the glove's grey (a far camera, a GMAW nozzle), where the normalised levels keep the
     # two apart; a glossy body's highlight, where the raw ones keep it whole
     normalize_fallback: bool = True
-    # after the other levels failed on two frames running, they are tried again only after
-    # 1, 2, 4 ... frames, at most this many (a flash or a hand hides the torch in both)
+    # after the other levels failed on two flagged frames running, they are tried again only
+    # after 1, 2, 4 ... more flagged frames, at most this many (a hand hides the torch in both)
     fallback_wait_max: int = 8
     threshold: str = "histogram"  # "histogram" (background mode + object mode) | "otsu"
     polarity: str = "auto"  # "auto" (chosen per search, kept while tracking) | "bright" | "dark"

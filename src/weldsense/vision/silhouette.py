@@ -23,9 +23,11 @@ so a wrong blob found during a loss cannot become the place the torch is looked 
    nearer the torch's own level (the arc's glow may have brought the glove past the old one).
    Two spaces of grey levels: the blurred ones, and the same divided by their local mean
    (a box of ``normalize_widths`` torch widths).  A frame is searched first in the space that
-   last showed the torch good; where it shows the torch but flags it (not for a flash), the
-   other space is searched too (``normalize_fallback``, the levels each space learned kept
-   apart: ``LEVELS``), and what is good there is taken and its space kept.  Under the arc a
+   last showed the torch good; where it shows the torch but flags it for its shape (not a
+   flash, nor smoke that blurs: :meth:`SilhouetteTracker._may_fall_back`), the other space is
+   searched too (``normalize_fallback``, the levels each space learned kept apart:
+   ``LEVELS``), and what is good there is taken and its space kept; after two such retries
+   failed running, the next ones wait 1, 2, 4 ... flagged frames (``fallback_wait_max``).  Under the arc a
    far camera's or a GMAW nozzle's lit lower part reaches the glove's grey, which the
    normalised levels keep apart; a glossy body's highlight the raw levels keep whole.
 3. V6 opening with an ellipse (cuts noise and thin bridges, e.g. to a filler rod),
