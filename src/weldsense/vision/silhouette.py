@@ -279,6 +279,8 @@ class SilhouetteTracker:
             raise ValueError(f"edge_locator is {self.s.edge_locator!r}, expected 'steepest' or 'level'")
         self._steep = self.s.edge_locator == "steepest"
         self._tex_var = 0.0
+        self._frame_no = 0
+        self._prepared = None  # (frame, region) whose grey and blurred levels are in _gray, _blur
         g = kernels.gaussian_weights(self.s.blur_ksize, self.s.blur_sigma)
         self._blur_gain = float(np.sqrt(np.sum(g * g)))  # noise gain √(Σ g²) of the 2-D blur
         self._cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (self.s.close_px, self.s.close_px))
@@ -414,7 +416,12 @@ class SilhouetteTracker:
         return img
 
     def _to_gray(self, x0, y0, w, h):
-        """Grey levels of the region (BGR -> grey only where it is needed)."""
+        """Grey levels of the region (BGR -> grey only where it is needed); V3's blur of them
+        follows in _search — both once per frame and region (the other space's search of the
+        same region reuses them)."""
+        if self._prepared == (self._frame_no, x0, y0, w, h):
+            return
+        self._prepared = None
         img = self._img
         dst = self._gray[y0 : y0 + h, x0 : x0 + w]
         src = img[y0 : y0 + h, x0 : x0 + w]
@@ -484,6 +491,7 @@ class SilhouetteTracker:
         s, st = self.s, self.state
         self._img = self._check(image)
         self._t = float(t)
+        self._frame_no += 1
         # whole-frame photometry for the flash test (every 32nd pixel of every 32nd row of a
         # VGA frame: 300 samples, the saturated fraction to ~1 % against the 5 % of a flash;
         # green ~ luminance)
@@ -525,8 +533,9 @@ class SilhouetteTracker:
         cv2.calcHist([blur], [0], None, [256], [0, 256], hist=self._hist)
         hist = self._hist[:, 0]
         mode, sigma, _, _, _, _ = kernels.histogram_levels(hist, s.noise_k)
-        sat = float(hist[250:].sum()) / float(w * h)
-        if self._seg is not self._blur:
+        if self._seg is self._blur:
+            sat = float(hist[250:].sum()) / float(w * h)
+        else:
             # the saturated share is the sensor's: the normalised levels hide it (a flash)
             sat = float(cv2.countNonZero(cv2.inRange(self._blur[y0 : y0 + h, x0 : x0 + w], 250, 255))) / float(w * h)
         # sensor noise from the blur residual (the histogram's width is mostly texture); it
@@ -725,10 +734,12 @@ class SilhouetteTracker:
         s, st = self.s, self.state
         self._n_search += 1  # (a new region's grey levels: the morphed ones are re-made)
         blur = self._blur[y0 : y0 + h, x0 : x0 + w]
-        cv2.GaussianBlur(
-            self._gray[y0 : y0 + h, x0 : x0 + w], (s.blur_ksize, s.blur_ksize), s.blur_sigma,
-            dst=blur, borderType=cv2.BORDER_REFLECT,
-        )
+        if self._prepared != (self._frame_no, x0, y0, w, h):
+            cv2.GaussianBlur(
+                self._gray[y0 : y0 + h, x0 : x0 + w], (s.blur_ksize, s.blur_ksize), s.blur_sigma,
+                dst=blur, borderType=cv2.BORDER_REFLECT,
+            )
+            self._prepared = (self._frame_no, x0, y0, w, h)
         self._seg = self._norm if self._space() == "norm" else self._blur
         seg = self._seg[y0 : y0 + h, x0 : x0 + w]
         if self._seg is not self._blur:
