@@ -12,9 +12,11 @@ from weldsense.fusion.kernels import (
     gravity_update,
     imu_step,
     lever_acceleration,
+    marker_branch,
     marker_tip,
     predict_angle,
     project,
+    rot_innovation,
     tip_noise_xz,
     tip_propagate,
     zero_rate_update,
@@ -279,3 +281,40 @@ def test_gravity_update_sees_gravity_through_a_trembling_lever(interval_mean):
         errs[lever] = np.sqrt(np.mean(np.square(e[len(e) // 2 :])))
     assert errs[1.0] < 0.05, errs  # the tilt held to hundredths of a degree
     assert errs[0.0] > 5 * errs[1.0], errs
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_the_ambiguous_marker_branch_matches_reference(seed):
+    """marker_branch's NIS of both IPPE candidates and its pick against the full-matrix
+    reference; the pick is the candidate near the prediction when the two are 20° apart, and
+    none when the prediction is too vague to tell them apart (or both are far off)."""
+    rng = np.random.default_rng(seed)
+    s = _random_state(rng)
+    P = 1e-5 * np.eye(L.NE)  # a settled attitude: 0.18° std
+    s[L.PA : NP] = P.ravel()
+    q = s[L.Q : L.Q + 4]
+    near = quat.multiply(q, quat.from_rotvec(0.003 * rng.standard_normal(3)))
+    axis = rng.standard_normal(3)
+    far = quat.multiply(q, quat.from_rotvec(np.radians(20.0) * axis / np.linalg.norm(axis)))
+    H = np.hstack([np.eye(3), np.zeros((3, L.NE - 3))])
+    R = np.diag([0.004, 0.005, 0.006]) ** 2
+    gate = 16.27  # χ²₃ at 0.999
+    for qa, qb, want in ((near, far, 0), (far, near, 1)):
+        ya, yb = rot_innovation(*q, *qa), rot_innovation(*q, *qb)
+        np.testing.assert_allclose(ya, ref.rot_innovation(q, qa), atol=1e-12)
+        pick, na, nb = marker_branch(s, H, ya, R, yb, R, gate)
+        pr, na_r, nb_r = ref.marker_branch(s, H, ya, R, yb, R, gate)
+        assert pick == pr == want
+        assert na == pytest.approx(na_r, rel=1e-10) and nb == pytest.approx(nb_r, rel=1e-10)
+    # closed form with no prediction uncertainty: NIS = Σ y_i² / σ_i²
+    s0 = s.copy()
+    s0[L.PA : NP] = 0.0
+    y = rot_innovation(*q, *near)
+    _, n0, _ = marker_branch(s0, H, y, R, y, R, gate)
+    assert n0 == pytest.approx(float(np.sum(y**2 / np.diag(R))), rel=1e-12)
+    # a vague prediction (10° std): both pass, unresolved; both far off: unresolved
+    s[L.PA : NP] = (np.radians(10.0) ** 2 * np.eye(L.NE)).ravel()
+    assert marker_branch(s, H, rot_innovation(*q, *near), R, rot_innovation(*q, *far), R, gate)[0] == -1
+    s[L.PA : NP] = P.ravel()
+    other = quat.multiply(q, quat.from_rotvec(np.radians(-20.0) * axis / np.linalg.norm(axis)))
+    assert marker_branch(s, H, rot_innovation(*q, *other), R, rot_innovation(*q, *far), R, gate)[0] == -1

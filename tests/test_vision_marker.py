@@ -135,3 +135,79 @@ def test_refined_corners_are_where_the_edges_meet():
     dark = np.full_like(img, 20)
     kept, none = refine_quad(dark, start)
     assert none is None and np.array_equal(kept, start)
+
+
+def _supersampled_marker_view(cam, T_CM, size=0.03, ss=8, bg=90):
+    """The marker (one cell of white margin) drawn ss times finer and area-averaged down: the
+    pixels a camera integrates, without the warp's aliasing at a small size."""
+    d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
+    tex = cv2.copyMakeBorder(cv2.aruco.generateImageMarker(d, 7, 240), 40, 40, 40, 40, cv2.BORDER_CONSTANT, value=255)
+    h = 0.5 * size * 320 / 240
+    obj = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]])
+    uv = cam.project_camera(pose.apply(T_CM, obj))
+    src = np.array([[0, 0], [319, 0], [319, 319], [0, 319]], np.float32)
+    # pixel centres: fine pixel j covers coarse [j/ss - 1/2, (j+1)/ss - 1/2)
+    H = cv2.getPerspectiveTransform(src, (uv * ss + 0.5 * (ss - 1)).astype(np.float32))
+    W_, H_ = cam.width * ss, cam.height * ss
+    big = cv2.warpPerspective(tex.astype(np.float32), H, (W_, H_), flags=cv2.INTER_LINEAR, borderValue=bg)
+    img = cv2.resize(big, (cam.width, cam.height), interpolation=cv2.INTER_AREA)
+    return np.clip(cv2.GaussianBlur(img, (0, 0), 0.7), 0, 255).astype(np.uint8)
+
+
+def test_a_small_markers_corners_and_both_solutions():
+    """A 26 px marker (0.7 m): its refined corners on the drawn ones, not drawn in (edge
+    profiles reaching 3 px took in the bits' white cells past the 4 px border: the refinement
+    gave up on the detector's corners, or drew them in by 0.1 px and turned the pose by 2-3°);
+    seen nearly head on, the frame is ambiguous and carries the other solution for the fusion."""
+    from weldsense.vision.marker import marker_object_points
+
+    cam = CameraModel.from_intrinsics(600, 600, 320, 240, (), 640, 480, T_WC=np.eye(4))
+    rig = Rig(marker=MarkerSpec(T_TM=pose.make(t=[0, 0, -0.05])))
+    flip = cv2.Rodrigues(np.array([math.pi, 0.0, 0.0]))[0]
+    errs = []
+    for k, rv in enumerate(([0.45, 0.1, 0.0], [0.0, -0.4, 0.2], [0.3, 0.35, -0.1])):
+        T_CM = pose.make(R=flip @ cv2.Rodrigues(np.array(rv))[0], t=[0.01 * k, -0.01, 0.70])
+        o = TorchTracker(cam, mode="marker", rig=rig).update(_supersampled_marker_view(cam, T_CM), 0.0)
+        assert o is not None and o.is_good, (k, o and o.reason)
+        true = cam.project_camera(pose.apply(T_CM, marker_object_points(0.03)))
+        d = o.diagnostics["marker_corners"] - true
+        assert 20.0 < o.diagnostics["marker_side_px"] < 30.0
+        radial = np.sum(d * (true - true.mean(axis=0)), axis=1) / np.linalg.norm(true - true.mean(axis=0), axis=1)
+        errs.append(np.linalg.norm(d, axis=1))
+        assert abs(radial.mean()) < 0.05, radial
+    assert np.max(errs) < 0.15, np.max(errs)
+    # head on: ambiguous, not good, with the other IPPE solution, its covariance and the
+    # quality it would have apart from the ambiguity
+    T_on = pose.make(R=flip @ cv2.Rodrigues(np.array([0.03, 0.0, 0.0]))[0], t=[0.0, 0.0, 0.7])
+    o = TorchTracker(cam, mode="marker", rig=rig).update(_supersampled_marker_view(cam, T_on), 0.0)
+    assert o is not None and o.reason == "ambiguous" and not o.is_good
+    d = o.diagnostics
+    assert d["quality_resolved"] >= 0.5 and d["pose_cov_alt"].shape == (6, 6)
+    R_a, R_b = o.pose_WT[:3, :3], d["pose_WT_alt"][:3, :3]
+    turn = math.degrees(np.linalg.norm(cv2.Rodrigues(R_a.T @ R_b)[0]))
+    assert 0.5 < turn < 20.0  # the mirror tilts of a near head-on view
+    # the two share the marker's place
+    np.testing.assert_allclose((o.pose_WT @ rig.marker.T_TM)[:3, 3], (d["pose_WT_alt"] @ rig.marker.T_TM)[:3, 3], atol=2e-3)
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_a_far_marker_is_tracked(sim_session, seed):
+    """gmaw-marker with the camera at 0.7 m (a 26 px marker): most frames good (29 % were,
+    the rest ambiguous, with the edge profiles reaching into the bits), each pose within a few
+    degrees of the truth and no good frame's axis wrong."""
+    root = sim_session("gmaw-marker", seed=seed, duration_s=6.0, camera_distance_m=0.7)
+    s = load_session(root)
+    obs = track_session(s)
+    truth = pd.read_csv(root / "mav0" / "cam0" / "truth.csv")
+    truth["t"] = (truth["t_ns"] - s.t0_ns) / 1e9
+    tt = truth.set_index("t")
+    good = [o for o in obs if o.is_good]
+    assert len(good) >= 0.7 * len(truth)
+    rot, ang = [], []
+    for o in good:
+        r = tt.loc[o.t]
+        j = int(np.argmin(np.abs(s.truth.t - (r.t_capture_ns - s.t0_ns) / 1e9)))
+        rot.append(math.degrees(quat.angle_between(quat.from_matrix(o.pose_WT[:3, :3]), s.truth.q[j])))
+        ang.append(abs(math.degrees((o.angle_rad - r.axis_angle_rad + math.pi) % (2 * math.pi) - math.pi)))
+    assert np.median(rot) < 2.0 and np.max(rot) < 5.0
+    assert np.max(ang) < 5.0

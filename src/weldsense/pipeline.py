@@ -27,7 +27,7 @@ import json
 import logging
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -259,9 +259,16 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
             frame_health_symbol=fo.frame_diag[:, L.D_SYMBOL],
             frame_tip_nis=fo.frame_diag[:, L.D_POS_INNOV : L.D_POS_INNOV + 3],
             frame_rigid_tip=fo.frame_diag[:, L.D_RIGID],
+            frame_marker_branch=fo.frame_diag[:, L.D_BRANCH],
         )
         if use_vision and not marker:
             summary["rigid_tip"] = _rigid_tip_summary(session, est, fo, rigid_offline)
+        if use_vision and marker:
+            # ambiguous marker frames the filter's prediction told apart (D_BRANCH 0 or 1), or not (−1)
+            br = fo.frame_diag[:, L.D_BRANCH]
+            summary["marker_ambiguous_frames"] = int(np.isfinite(br).sum())
+            summary["marker_ambiguous_resolved"] = int((br >= 0).sum())
+            summary["marker_ambiguous_other_solution"] = int((br == 1).sum())
         summary["gyro_bias_rad_s"] = bias_S[-1].tolist()
         summary["gyro_bias_deg_s"] = np.degrees(bias_S[-1]).tolist()
         summary["vision_frames_used"] = fo.n_vision_used
@@ -279,7 +286,8 @@ def _choose_time_offset(settings, geo, t, gyr, acc, frames, to, cc_offset, summa
 
     # frames arrive late, never early: τ ∈ [0, max_time_offset_s]
     tau, curve = refine_time_offset_filter(
-        lambda: FusionEstimator(settings, geo, use_vision=True), t, gyr, acc, frames, 0.0, settings.max_time_offset_s,
+        lambda: FusionEstimator(replace(settings, marker_resolve_ambiguity=0.0), geo, use_vision=True), t, gyr, acc, frames,
+        0.0, settings.max_time_offset_s,
     )
     diagnostics["time_offset_filter_curve"] = curve
     # the filter curve is trusted when the filter used most frames near its optimum;

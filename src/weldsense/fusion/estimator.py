@@ -80,6 +80,7 @@ def pack_coefficients(settings: FusionSettings, geometry: Geometry, use_vision: 
     d0 = geometry.body_end_to_tip_m
     c[L.C_RIGID_D0] = float(d0) if d0 is not None and d0 > 0 else np.nan
     c[L.C_RIGID_D0_VAR] = max(s.rigid_tip_stated_sigma_m, 1e-6) ** 2
+    c[L.C_RESOLVE_AMB] = float(s.marker_resolve_ambiguity)
     c[L.C_TIP_HOLD] = s.tip_hold_s
     c[L.C_TIP_COAST_MAX] = s.tip_coast_max_s
     c[L.C_HEADING_SCAN] = 1.0 if s.heading_scan else 0.0
@@ -187,6 +188,16 @@ def observation_row(ob, t_capture: float) -> np.ndarray:
             crot = R.T @ cov[:3, :3] @ R
             r[L.O_SROT : L.O_SROT + 3] = np.sqrt(np.clip(np.diag(crot), 0, None))
             r[L.O_SPOS : L.O_SPOS + 3] = np.sqrt(np.clip(np.diag(cov[3:, 3:]), 0, None))
+        alt = dg.get("pose_WT_alt")
+        if alt is not None and dg.get("quality_resolved") is not None:
+            # an ambiguous frame's other IPPE solution (the filter's prediction may choose it)
+            Ta = np.asarray(alt, float)
+            r[L.O_QWT2 : L.O_QWT2 + 4] = quat.from_matrix(Ta[:3, :3])
+            r[L.O_QRES] = float(dg["quality_resolved"])
+            ca = dg.get("pose_cov_alt")
+            if ca is not None:
+                Ra = Ta[:3, :3]
+                r[L.O_SROT2 : L.O_SROT2 + 3] = np.sqrt(np.clip(np.diag(Ra.T @ np.asarray(ca, float)[:3, :3] @ Ra), 0, None))
         pm, cm, tm = (dg.get(k) for k in ("marker_origin_W", "marker_origin_cov_W", "marker_origin_T"))
         if pm is not None and cm is not None and tm is not None:
             r[L.O_PM : L.O_PM + 3] = np.asarray(pm, float).reshape(3)

@@ -137,6 +137,7 @@ from .layout import (
     C_R_TS,
     C_RAY_ONLY,
     C_RECOVER,
+    C_RESOLVE_AMB,
     C_REST_ACC,
     C_REST_GYR,
     C_REST_TAU,
@@ -161,6 +162,7 @@ from .layout import (
     C_VIS_ROT,
     C_ZR_NOISE,
     CENT_SUM,
+    D_BRANCH,
     D_INNOV,
     D_NIS,
     D_POS_INNOV,
@@ -194,11 +196,14 @@ from .layout import (
     O_PLANE,
     O_PM,
     O_PWT,
+    O_QRES,
     O_QUAL,
     O_QWT,
+    O_QWT2,
     O_SPM,
     O_SPOS,
     O_SROT,
+    O_SROT2,
     O_T,
     O_TIP,
     O_TM,
@@ -405,6 +410,45 @@ def _inv_small(S, m):
 
 
 @njit(cache=True)
+def _innovation_terms(s, H, R, n):
+    """P Hᵀ and S⁻¹ = (H P Hᵀ + R)⁻¹ over the first n error states (H (m, NE), m <= 3)."""
+    m = H.shape[0]
+    PHt = np.zeros((NE, m))
+    for i in range(n):
+        for j in range(m):
+            acc = 0.0
+            for k in range(n):
+                acc += s[PA + NE * i + k] * H[j, k]
+            PHt[i, j] = acc
+    S = np.empty((m, m))
+    for i in range(m):
+        for j in range(m):
+            acc = R[i, j]
+            for k in range(n):
+                acc += H[i, k] * PHt[k, j]
+            S[i, j] = acc
+    return PHt, _inv_small(S, m)
+
+
+@njit(cache=True)
+def _quad(y, Si):
+    """yᵀ S⁻¹ y."""
+    m = y.shape[0]
+    acc = 0.0
+    for i in range(m):
+        for j in range(m):
+            acc += y[i] * Si[i, j] * y[j]
+    return acc
+
+
+@njit(cache=True)
+def att_nis(s, H, y, R):
+    """NIS = yᵀ (H P Hᵀ + R)⁻¹ y of a candidate measurement, the state unchanged."""
+    _, Si = _innovation_terms(s, H, R, _n_active(s))
+    return _quad(y, Si)
+
+
+@njit(cache=True)
 def att_update(s, H, y, R, gate):
     """Kalman update of [δθ, δb, δḃ] with innovation y (m,), H (m, NE), R (m, m), m <= 3.
 
@@ -432,25 +476,8 @@ def att_update_proj(s, H, y, R, gate, ux, uy, uz):
     """
     m = y.shape[0]
     n = _n_active(s)
-    PHt = np.zeros((NE, m))
-    for i in range(n):
-        for j in range(m):
-            acc = 0.0
-            for k in range(n):
-                acc += s[PA + NE * i + k] * H[j, k]
-            PHt[i, j] = acc
-    S = np.empty((m, m))
-    for i in range(m):
-        for j in range(m):
-            acc = R[i, j]
-            for k in range(n):
-                acc += H[i, k] * PHt[k, j]
-            S[i, j] = acc
-    Si = _inv_small(S, m)
-    nis = 0.0
-    for i in range(m):
-        for j in range(m):
-            nis += y[i] * Si[i, j] * y[j]
+    PHt, Si = _innovation_terms(s, H, R, n)
+    nis = _quad(y, Si)
     if gate > 0.0 and nis > gate:
         return nis
     K = np.zeros((NE, m))
@@ -1159,10 +1186,18 @@ def vision_step(s, c, o, d):
     qual = o[O_QUAL]
     if c[C_USE_VIS] == 0.0 or s[INIT] == 0.0:
         return 0
-    if kind == 0 or not (qual >= c[C_MIN_Q]):
+    # a marker frame flagged ambiguous (its two IPPE solutions fit the corners about equally
+    # well) carrying both and the marker's origin: once the orientation is fixed, the
+    # prediction may tell them apart (marker_branch below); it then counts with the quality it
+    # has apart from the ambiguity
+    resolvable = (kind == 2 and c[C_RESOLVE_AMB] != 0.0 and s[INIT] == 2.0 and math.isfinite(o[O_QWT2])
+                  and math.isfinite(o[O_PM]) and o[O_QRES] >= c[C_MIN_Q])
+    if kind == 0 or not (qual >= c[C_MIN_Q] or resolvable):
         d[D_SYMBOL] = 2.0
         hmm_step(s, HV, c[C_HSTAY], 2)
         return 0
+    if resolvable:
+        qual = o[O_QRES]
     recovering = t - s[T_VIS] > c[C_RECOVER]
     qf = max(qual, 0.05)
     # orientation extrapolated from the last IMU sample to the frame's capture time
@@ -1231,7 +1266,7 @@ def vision_step(s, c, o, d):
     else:
         # marker: y = 2 log(q̂* ⊗ q_meas), H = [I, 0, 0]
         mw, mx, my, mz = o[O_QWT], o[O_QWT + 1], o[O_QWT + 2], o[O_QWT + 3]
-        if s[INIT] == 1.0:
+        if s[INIT] == 1.0 and not resolvable:
             # pose gives the full orientation: adopt it (extrapolated back to now)
             w2, x2, y2, z2 = mul_s(mw, mx, my, mz, e[0], -e[1], -e[2], -e[3])
             s[Q], s[Q + 1], s[Q + 2], s[Q + 3] = normalize_s(w2, x2, y2, z2)
@@ -1240,29 +1275,30 @@ def vision_step(s, c, o, d):
                     s[PA + NE * i + j] = (c[C_VIS_ROT] / qf) ** 2 * (1.0 if i == j else 0.0)
             s[INIT] = 2.0
             qw, qx, qy, qz = mul_s(s[Q], s[Q + 1], s[Q + 2], s[Q + 3], e[0], e[1], e[2], e[3])
-        rw, rx_, ry_, rz_ = mul_s(qw, -qx, -qy, -qz, mw, mx, my, mz)
-        if rw < 0.0:
-            rw, rx_, ry_, rz_ = -rw, -rx_, -ry_, -rz_
-        sn = math.sqrt(rx_ * rx_ + ry_ * ry_ + rz_ * rz_)
-        f = 2.0 if sn < 1e-12 else 2.0 * math.atan2(sn, rw) / sn
-        y = np.array([rx_ * f, ry_ * f, rz_ * f])
+        y = rot_innovation(qw, qx, qy, qz, mw, mx, my, mz)
         H = np.zeros((3, NE))
         H[0, 0] = 1.0
         H[1, 1] = 1.0
         H[2, 2] = 1.0
-        R = np.zeros((3, 3))
-        for i in range(3):
-            sr = o[O_SROT + i]
-            if not (math.isfinite(sr) and sr > 0.0):
-                sr = c[C_VIS_ROT]
-            R[i, i] = (sr / qf) ** 2
-        if s[HV + 1] > 0.5:
-            R *= 4.0
+        R = _marker_rot_noise(s, c, o, O_SROT, qf)
         gate = c[C_CHI3]
         if s[HV + 2] >= 0.5 and not recovering:
             gate = c[C_CHI3] * 0.25
-        nis = att_update(s, H, y, R, gate)
-        used = nis <= gate
+        if resolvable:
+            # an ambiguous frame: the branch the prediction supports (marker_branch) vouches
+            # for the frame, whose marker origin then corrects the tip; its rotation does not
+            # correct the attitude — ambiguity means a near head-on view, whose tilt is the
+            # least determined of all (0.9 m: the fused work angle 0.9 -> 1.5° when it did)
+            y_b = rot_innovation(qw, qx, qy, qz, o[O_QWT2], o[O_QWT2 + 1], o[O_QWT2 + 2], o[O_QWT2 + 3])
+            pick, na, nb = marker_branch(s, H, y, R, y_b, _marker_rot_noise(s, c, o, O_SROT2, qf), gate)
+            d[D_BRANCH] = float(pick)
+            if pick == 1:
+                y = y_b
+            nis = na if pick == 0 else (nb if pick == 1 else min(na, nb))
+            used = pick >= 0
+        else:
+            nis = att_update(s, H, y, R, gate)
+            used = nis <= gate
         d[D_INNOV] = y[0]
         d[D_INNOV + 1] = y[1]
         d[D_INNOV + 2] = y[2]
@@ -1283,6 +1319,56 @@ def vision_step(s, c, o, d):
     else:
         s[FLAGS] = float(int(s[FLAGS]) | F_VIS_REJ)
     return 1 if used else 0
+
+
+@njit(cache=True)
+def rot_innovation(qw, qx, qy, qz, mw, mx, my, mz):
+    """The marker's rotation innovation y = 2 log(q̂* ⊗ q_meas) (a rotation vector in T)."""
+    rw, rx_, ry_, rz_ = mul_s(qw, -qx, -qy, -qz, mw, mx, my, mz)
+    if rw < 0.0:
+        rw, rx_, ry_, rz_ = -rw, -rx_, -ry_, -rz_
+    sn = math.sqrt(rx_ * rx_ + ry_ * ry_ + rz_ * rz_)
+    f = 2.0 if sn < 1e-12 else 2.0 * math.atan2(sn, rw) / sn
+    return np.array([rx_ * f, ry_ * f, rz_ * f])
+
+
+@njit(cache=True)
+def _marker_rot_noise(s, c, o, col, qf):
+    """R = diag(σ_i / q)² from the pose's rotation std in T (columns col..col+2; the setting's
+    σ where not given), ×4 while the health model calls vision degraded."""
+    R = np.zeros((3, 3))
+    for i in range(3):
+        sr = o[col + i]
+        if not (math.isfinite(sr) and sr > 0.0):
+            sr = c[C_VIS_ROT]
+        R[i, i] = (sr / qf) ** 2
+    if s[HV + 1] > 0.5:
+        R *= 4.0
+    return R
+
+
+@njit(cache=True)
+def marker_branch(s, H, ya, Ra, yb, Rb, gate):
+    r"""Which of an ambiguous marker frame's two poses the prediction supports.
+
+    Each candidate k (a: the tracker's first IPPE solution, b: the other, its mirror tilt
+    about the line of sight) has its innovation y_k and noise R_k; against the predicted
+    attitude
+
+        NIS_k = y_kᵀ (H P Hᵀ + R_k)⁻¹ y_k,
+
+    and the frame is resolved to the candidate that alone passes the gate χ²:
+    a if NIS_a ≤ χ² < NIS_b, b if NIS_b ≤ χ² < NIS_a, else unresolved (−1: both pass — the
+    prediction is too vague to choose —, or neither — an outlier).  Returns
+    (pick, NIS_a, NIS_b).
+    """
+    na = att_nis(s, H, ya, Ra)
+    nb = att_nis(s, H, yb, Rb)
+    if na <= gate < nb:
+        return 0, na, nb
+    if nb <= gate < na:
+        return 1, na, nb
+    return -1, na, nb
 
 
 @njit(cache=True)

@@ -120,7 +120,8 @@ C_AXIS_PLANE = 84  # 1: a silhouette's axis is measured by its plane through the
 C_TIP_COAST_MAX = 85  # s, a tip coasting this long without a vision tip is not output (NaN); 0: always output
 C_RIGID_D0 = 86  # m, the body-end-to-tip distance stated in weld.yaml (torch.body_end_to_tip_m), NaN: none
 C_RIGID_D0_VAR = 87  # m², its variance (settings.rigid_tip_stated_sigma_m²)
-N_COEF = 88
+C_RESOLVE_AMB = 88  # 1: an ambiguous marker frame may be resolved by the prediction (settings.marker_resolve_ambiguity)
+N_COEF = 89
 
 # ---- vision observation rows (batch input) ------------------------------------------
 O_T = 0  # capture time on the IMU clock (stamp − time offset), s
@@ -142,7 +143,10 @@ O_END = 32  # 3, unit ray in W through the body's end (silhouette; NaN: not foun
 O_END_SIG = 35  # its std along the image axis, px
 O_TMEAS = 36  # 1: the tip is this frame's measured electrode end, 0: placed (NaN: not said; tip quality >= 0.6 then counts)
 O_PLANE = 37  # 3, unit normal in W of the plane through the camera centre holding the axis (silhouette; NaN: not given)
-N_OBS = 40
+O_QWT2 = 40  # 4, marker pose: the other IPPE solution's rotation where the frame is ambiguous (NaN: not ambiguous)
+O_SROT2 = 44  # 3, its rotation std (rad)
+O_QRES = 47  # the frame's quality were its ambiguity resolved (NaN: not ambiguous)
+N_OBS = 48
 
 # ---- per-IMU-sample output rows ---------------------------------------------------------
 R_Q = 0  # 4
@@ -169,4 +173,5 @@ D_POS_INNOV = 6  # 3 tip NIS per world axis (y² / S)
 D_TIP_Z = 9  # 3 tip position used as a measurement per world axis, m (NaN: axis not updated)
 D_TIP_R = 12  # 3 its variance, m² (what the fixed-interval smoother re-uses)
 D_RIGID = 15  # 1: the tip measurement was the rigid torch's (body end + learned distance), 0: the tracker's
-N_DIAG = 16
+D_BRANCH = 16  # an ambiguous marker frame: 0 its first IPPE solution taken, 1 the other, -1 unresolved (NaN: not ambiguous)
+N_DIAG = 17

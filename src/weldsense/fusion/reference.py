@@ -82,6 +82,22 @@ def att_update(s, H, y, R, gate, keep_off=None):
     return s, nis
 
 
+def rot_innovation(q_pred, q_meas):
+    """y = 2 log(q̂* ⊗ q_meas), the shorter way round."""
+    d = quat.multiply(quat.conjugate(np.asarray(q_pred, float)), np.asarray(q_meas, float))
+    return 2.0 * quat.log(-d if d[0] < 0 else d)
+
+
+def marker_branch(s, H, ya, Ra, yb, Rb, gate):
+    """An ambiguous marker frame's candidates a, b: NIS_k = y_kᵀ (H P Hᵀ + R_k)⁻¹ y_k; the one
+    that alone passes the gate (0: a, 1: b), else −1.  Returns (pick, NIS_a, NIS_b)."""
+    P = s[L.PA : L.PA + NE * NE].reshape(NE, NE)
+    na = float(ya @ np.linalg.solve(H @ P @ H.T + Ra, ya))
+    nb = float(yb @ np.linalg.solve(H @ P @ H.T + Rb, yb))
+    pick = 0 if na <= gate < nb else (1 if nb <= gate < na else -1)
+    return pick, na, nb
+
+
 def gravity_H(h):
     """H = [[h]×, 0, 0] of the gravity direction h (world up in T)."""
     return np.hstack([skew(h), np.zeros((3, NE - 3))])

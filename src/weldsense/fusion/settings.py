@@ -105,6 +105,13 @@ class FusionSettings:
     * ``min_quality`` — observations below this quality are not used ([0, 1], 0.5 =
       ``Observation.is_good``).
     * ``gate_prob`` — chi-square gate probability of the innovation test (0.999).
+    * ``marker_resolve_ambiguity`` — a marker frame flagged ambiguous (its two IPPE
+      solutions fit the corners about equally well) that carries both is used when the
+      predicted attitude passes exactly one of them through the gate (1), or never (0)
+      (:func:`kernels.marker_branch`; default 1).  Used, it corrects the tip by the
+      marker's origin, not the attitude: a near head-on view, whose tilt is the least
+      determined.  The camera–IMU time offset is searched with it off: a prediction at a
+      wrong offset would pick the branch that suits it.
     * ``recover_s`` — after vision has been absent this long the filter is *recovering*
       (flag): vision_ok drops until frames pass the gate again, s (1.0).  The gate is
       not widened: the covariance has grown by itself during the gap.
@@ -266,6 +273,7 @@ class FusionSettings:
     vision_pos_noise: float = 0.0005
     min_quality: float = 0.5
     gate_prob: float = 0.999
+    marker_resolve_ambiguity: float = 1.0
     recover_s: float = 1.0
     rest_gyr_std: float = 0.01
     rest_acc_std: float = 0.15

@@ -61,7 +61,8 @@ def refine_quad(gray, corners, reach=3.0, n=12, max_move=1.5):
     3 mm of depth at 0.4 m).  An edge has no such neighbour: along each edge, between 20 %
     and 80 % of its length, the grey profile across it (``reach`` px to either side,
     bilinear) is cut at the half level between its dark inside and bright outside (the
-    marker's black border against its white margin), the n crossings fit a line
+    marker's black border against its white margin: the darkest sample of the inner half,
+    the brightest of the outer), the n crossings fit a line
     (``cv2.fitLine``), and corner k is where edges k − 1 and k meet.  A corner that would
     move more than ``max_move`` px, or a profile without a crossing, keeps the detector's
     corners.  Returns (corners, their std in px from the edges' scatter, or None where the
@@ -93,7 +94,11 @@ def refine_quad(gray, corners, reach=3.0, n=12, max_move=1.5):
         pts = base[:, None, :] + offs[None, :, None] * nrm[None, None, :]
         prof = cv2.remap(g, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32), cv2.INTER_LINEAR,
                          borderMode=cv2.BORDER_REPLICATE)
-        inside, outside = prof[:, :3].mean(axis=1), prof[:, -3:].mean(axis=1)
+        # the border's darkest and the margin's brightest on either side of the edge (an end's
+        # mean took in the bits' white cells past a small marker's border: its corners drawn
+        # in by 0.1 px, 26 px at 0.7 m)
+        h = prof.shape[1] // 2
+        inside, outside = prof[:, :h].min(axis=1), prof[:, h:].max(axis=1)
         level = 0.5 * (inside + outside)
         if not np.all(outside - inside > 10.0):
             return corners, None  # not a dark border on a bright margin here
@@ -150,7 +155,10 @@ class MarkerTracker:
         self.length_m = float(getattr(rig, "torch_length_m", 0.20) or 0.20)
         params = cv2.aruco.DetectorParameters()
         params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
-        self.detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name)), params)
+        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
+        self.detector = cv2.aruco.ArucoDetector(dictionary, params)
+        # cells across the marker: its bits and the black border's on either side
+        self._cells = int(dictionary.markerSize) + 2 * int(params.markerBorderBits)
         self.obj = marker_object_points(self.size_m)
         self._gray = np.zeros((camera.height, camera.width), np.uint8)
         self._last = None  # last corners (4, 2)
@@ -182,6 +190,30 @@ class MarkerTracker:
                 return c.reshape(4, 2).astype(np.float32)
         return None
 
+    def _solution(self, rvec, tvec, sig):
+        """T_CM of one PnP solution and the covariance of its [r; t] from the reprojection
+        Jacobian J: Σ_CM = σ² (JᵀJ)⁻¹ (NaN where JᵀJ is singular)."""
+        cam = self.camera
+        T_CM = pose.make(cv2.Rodrigues(rvec)[0], tvec)
+        _, jac = cv2.projectPoints(self.obj, rvec, tvec, cam.K, cam.dist)
+        J = jac[:, :6]
+        try:
+            cov_cm = sig**2 * np.linalg.inv(J.T @ J)
+        except np.linalg.LinAlgError:
+            cov_cm = np.full((6, 6), np.nan)
+        return T_CM, cov_cm
+
+    def _cov_W(self, rvec, T_CM, cov_cm):
+        """Σ_W = A Σ_CM Aᵀ (module docstring): the torch's rotation and tip in W."""
+        R_WC = self.camera.T_WC[:3, :3]
+        Jl = left_jacobian(rvec)
+        p_MT_C = T_CM[:3, :3] @ self.T_MT[:3, 3]
+        A = np.zeros((6, 6))
+        A[:3, :3] = R_WC @ Jl
+        A[3:, :3] = -R_WC @ _skew(p_MT_C) @ Jl
+        A[3:, 3:] = R_WC
+        return A @ cov_cm @ A.T
+
     def update(self, image, t) -> Observation | None:
         img = np.asarray(image)
         if img.ndim == 3:
@@ -194,7 +226,15 @@ class MarkerTracker:
             self._last = None
             return None
         self._last = corners
-        corners, sig_fit = refine_quad(gray, corners)
+        # a small marker's detector corners are off by more than 1.5 px: the refined ones may
+        # move up to half a cell; where 3 px profiles find no edge (the bits' white cells past
+        # a thin border), profiles reaching half the border's width
+        cell = float(np.mean(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1))) / self._cells
+        move = max(1.5, 0.5 * cell)
+        corners0 = corners
+        corners, sig_fit = refine_quad(gray, corners0, max_move=move)
+        if sig_fit is None and 0.5 * cell < 3.0:
+            corners, sig_fit = refine_quad(gray, corners0, reach=0.5 * cell, max_move=move)
         cam = self.camera
         n, rvecs, tvecs, errs = cv2.solvePnPGeneric(
             self.obj, corners.astype(np.float64), cam.K, cam.dist, flags=cv2.SOLVEPNP_IPPE_SQUARE
@@ -206,17 +246,10 @@ class MarkerTracker:
         rvec, tvec = rvecs[order[0]].ravel(), tvecs[order[0]].ravel()
         e1 = float(errs[order[0]])
         e2 = float(errs[order[1]]) if n > 1 else float("inf")
-        T_CM = pose.make(cv2.Rodrigues(rvec)[0], tvec)
-        T_CT = T_CM @ self.T_MT
-        # covariance of [r; t] of T_CM from the reprojection Jacobian
-        _, jac = cv2.projectPoints(self.obj, rvec, tvec, cam.K, cam.dist)
-        J = jac[:, :6]
         # corner noise: the refined corners' own (at least a hundredth of a pixel), else the setting
         sig = max(sig_fit, 0.01) if sig_fit is not None else self.s.pixel_sigma
-        try:
-            cov_cm = sig**2 * np.linalg.inv(J.T @ J)
-        except np.linalg.LinAlgError:
-            cov_cm = np.full((6, 6), np.nan)
+        T_CM, cov_cm = self._solution(rvec, tvec, sig)
+        T_CT = T_CM @ self.T_MT
         # tip and tail in the image
         tip_C = T_CT[:3, 3]
         tail_C = pose.apply(T_CT, np.array([0.0, 0.0, -self.length_m]))
@@ -229,16 +262,20 @@ class MarkerTracker:
         # quality: ambiguity, reprojection error against the pixel noise, saturation, size
         quality, reason = 1.0, ""
         ratio = e2 / max(e1, 1e-9)
-        if ratio < self.s.ambiguity_ratio and e2 < 3 * max(sig, 0.5):
-            quality, reason = 0.3, "ambiguous"
+        ambiguous = ratio < self.s.ambiguity_ratio and e2 < 3 * max(sig, 0.5)
         if e1 > 4 * max(sig, 0.5):
-            quality, reason = min(quality, 0.3), reason or "features_lost"
+            quality, reason = 0.3, "features_lost"
         side = float(np.mean(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1)))
         if side < 12:
             quality, reason = min(quality, 0.4), reason or "features_lost"
         sat = float(np.count_nonzero(gray[:: 4, :: 4] >= 250)) / gray[::4, ::4].size
         if sat >= self.s.flash_saturated_frac:
             quality, reason = min(quality, 0.05), "flash"
+        # the quality apart from the ambiguity: what the frame is worth to whoever can tell the
+        # two solutions apart (the fusion, by its predicted attitude)
+        resolved_quality = quality
+        if ambiguous:
+            quality, reason = min(quality, 0.3), reason if reason == "flash" else "ambiguous"
         diag = dict(
             marker_corners=corners.copy(),
             reprojection_error_px=e1,
@@ -251,19 +288,20 @@ class MarkerTracker:
         )
         if cam.T_WC is not None:
             T_WT = cam.T_WC @ T_CT
-            R_WC = cam.T_WC[:3, :3]
-            Jl = left_jacobian(rvec)
-            p_MT_C = T_CM[:3, :3] @ self.T_MT[:3, 3]
-            A = np.zeros((6, 6))
-            A[:3, :3] = R_WC @ Jl
-            A[3:, :3] = -R_WC @ _skew(p_MT_C) @ Jl
-            A[3:, 3:] = R_WC
-            cov = A @ cov_cm @ A.T
+            cov = self._cov_W(rvec, T_CM, cov_cm)
             tip_W = T_WT[:3, 3].copy()
+            if ambiguous and n > 1:
+                # the other solution, for a consumer that can tell the two apart
+                ra, ta = rvecs[order[1]].ravel(), tvecs[order[1]].ravel()
+                T_CMa, cov_a = self._solution(ra, ta, sig)
+                diag["pose_WT_alt"] = cam.T_WC @ T_CMa @ self.T_MT
+                diag["pose_cov_alt"] = self._cov_W(ra, T_CMa, cov_a)
+                diag["quality_resolved"] = float(resolved_quality)
             # the marker's origin is measured far better than the tip: the tip adds the
             # marker's rotation error times the lever from the origin (a few cm); the fusion
             # can take the origin and its own attitude instead (diagnostics below)
             diag["marker_origin_W"] = pose.apply(cam.T_WC, T_CM[:3, 3])
+            R_WC = cam.T_WC[:3, :3]
             diag["marker_origin_cov_W"] = R_WC @ cov_cm[3:, 3:] @ R_WC.T
             diag["marker_origin_T"] = self.T_TM[:3, 3].copy()
         else:

@@ -120,6 +120,10 @@ def frame_quality(observations, n_frames: int, expected_width_px: float | None =
             msg += (f"; the torch is seen {alone:.0f} px wide where weld.yaml's torch.radius_m gives "
                     f"{expected_width_px:.0f} px at the side plane: check torch.radius_m (the body below "
                     f"the hand) and the camera's pose")
+        elif top == "ambiguous":
+            msg += ("; the marker is seen small or nearly head on, where its pose's two solutions fit alike: "
+                    "bring the camera closer or tilt the marker toward it (the fusion still takes the tip "
+                    "from the frames whose two poses the IMU's attitude tells apart)")
         elif top == "not_found":
             msg += "; check that the torch is in view and cam0/sensor.yaml is this camera's"
         out["warning"] = msg
