@@ -612,7 +612,7 @@ def end_step(gray, ex, ey, ux, uy, nx, ny, back, reach, inner, plateau, dark, pr
     """The body's end along the axis as the step in grey where it ends, not a threshold.
 
     The arc's glow multiplies everything near it: the body's last pixels brighten past the
-    silhouette's threshold (its end is "eaten", by up to a body width), while the step
+    silhouette's threshold (its end is "eaten", by a body width or more), while the step
     between the body and what follows it (a lit cup, the background) keeps its place and
     its ratio.  The profile along the axis (the mean of the axis and ``inner`` px to
     either side of it, every 0.25 px over [−back, reach] from (ex, ey)) is searched for

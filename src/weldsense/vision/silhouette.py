@@ -507,8 +507,11 @@ class SilhouetteTracker:
         if obs is None:
             st.misses += 1
             return None
-        if st.last_good or obs.diagnostics["score"] >= s.anchor_score:
-            # the torch is there (maybe flagged): keep the region of interest on it
+        if st.last_good or (obs.diagnostics["score"] >= s.anchor_score and not obs.diagnostics.get("merged")):
+            # the torch is there (maybe flagged): keep the region of interest on it — not on a
+            # blob merged with something, whose ends and centre are the merge's (smoke and the
+            # arc's light merged with the torch into a 160 px blob on the yawed camera: the
+            # region moved onto its middle and the torch was not found for 1.1 s)
             # per-frame motion of the silhouette (not of the tip, whose estimate may switch
             # source): centroid shift plus the rotation's sweep at half the visible length
             c = obs.diagnostics["centroid_uv"]
@@ -983,15 +986,16 @@ class SilhouetteTracker:
         vis_len = e_pos + e_neg
         # the body's end where its grey steps to what follows it (kernels.end_step), for the
         # fusion's rigid-torch tip under the arc's glare: the glow brightens the body's last
-        # pixels past the threshold (the silhouette's end is eaten, by up to a body width),
-        # not the step.  Taken when the step is at least half the body's contrast with its
-        # surround and lies before the work surface.  Its σ along the axis: the profile's
+        # pixels past the threshold (the silhouette's end is eaten, by about a body width and
+        # at times more: the step is sought up to 1.5 widths beyond), not the step.  Taken when
+        # the step is at least half the body's contrast with its surround and lies before the
+        # work surface.  Its σ along the axis: the profile's
         # noise over the step's slope (a blurred step of height A falls at most A / (√(2π) σ_b)
         # per px), at least a tenth of the blur:
         #     σ_end = max(0.1 σ_b, √(2π) σ_b σ_prof / A),   σ_prof = σ_noise √(Σ g²) / √3
         body_end, body_sig = None, math.nan
         wb = fwidth if fwidth > 0 else c.width
-        reach = wb
+        reach = 1.5 * wb
         s_pl = self._plate_along(end, e)
         if s_pl is not None:
             reach = min(reach, max(0.0, s_pl))
@@ -1003,7 +1007,12 @@ class SilhouetteTracker:
         if reach > 2.0 and math.isfinite(v_in) and math.isfinite(v_out):
             s_st, step = kernels.end_step(self._blur, end[0], end[1], e[0], e[1], -e[1], e[0], max(3.0, wb) if norm else 3.0,
                                           reach, 0.25 * wb, 3.0, dark, self._prof)
-            if math.isfinite(s_st) and step >= 0.5 * abs(float(v_out) - float(v_in)) / self._seg_gain:
+            # ... and lies inside the window by the blur's reach: a step at the window's end
+            # is the window's cut (with the window one body width long, the glow ate 33 px of
+            # a 28 px wide torch on gtaw-side seed 2: its step "found" 0.8 px before the
+            # window's end, 1-1.7 px short of the cup)
+            if (math.isfinite(s_st) and s_st <= reach - 2.0 * s.blur_sigma
+                    and step >= 0.5 * abs(float(v_out) - float(v_in)) / self._seg_gain):
                 body_end = (float(end[0] + s_st * e[0]), float(end[1] + s_st * e[1]))
                 sig_prof = lv["noise"] / self._seg_gain * self._blur_gain / math.sqrt(3.0)
                 body_sig = max(0.1 * s.blur_sigma, math.sqrt(2.0 * math.pi) * s.blur_sigma * sig_prof / step)
@@ -1569,6 +1578,7 @@ class SilhouetteTracker:
         cut = outline and ratio <= 1.0 / s.min_cut_elongation and (
             (st.have and st.misses == 0) or (diag["completed"] and 0.0 <= diag["end_plate_px"] <= reach))
         diag["cut_piece"] = False  # taken (at most cut_quality) as the torch cut by a glove or a hand
+        diag["merged"] = False  # longer than usual, not by the torch's own outline: merged with something
         if ratio > 1.0 / s.min_elongation:
             worse(s.cut_quality if cut else 0.1, "occlusion" if cut else "features_lost")
             diag["cut_piece"] = cut
@@ -1581,6 +1591,7 @@ class SilhouetteTracker:
                 worse(s.cut_quality if cut else 0.15, why)
             if frac > 1.0 / s.short_frac:
                 worse(0.3, "occlusion")  # merged with something (a hand, the rod)
+                diag["merged"] = not (outline and vis_len <= (self.exp_length or math.inf))
                 if outline and st.misses == 0 and vis_len <= (self.exp_length or math.inf):
                     # ... or more of the torch seen (the glove moved back up the handle): its own
                     # outline, tracked without a break and no longer than the torch, teaches the
