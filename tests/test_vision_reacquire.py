@@ -125,3 +125,24 @@ def test_a_torch_that_moved_while_lost_is_found_where_it_is():
     assert good[10:].all() and np.all(np.abs(err) < 0.3), (good, err)
     good, _ = _lost_then_moved(90, TrackerSettings(lost_reach_s=1e9))
     assert not good.any()
+
+
+def test_a_blob_merged_with_the_torch_does_not_move_the_search(tracked):
+    """The camera yawed 15° (gtaw-side seed 3, 14 s): in the second smoke the smoke and the
+    arc's light merged with the torch into a 160 px blob, flagged, which moved the region of
+    interest onto its middle — beside the torch, which was then not found for 1.1 s after the
+    smoke had cleared (none of the 15 frames good).  A merged blob no longer anchors the
+    region: after each smoke the torch is good again at once."""
+    import yaml
+
+    path, obs = tracked("gtaw-side", seed=3, duration_s=14.0, camera_yaw_deg=15.0)
+    truth = pd.read_csv(path / "mav0" / "cam0" / "truth.csv")
+    t0 = int(pd.read_csv(path / "mav0" / "imu0" / "data.csv").iloc[0, 0])
+    tc = (truth["t_capture_ns"].to_numpy() - t0) * 1e-9
+    events = yaml.safe_load((path / "sim_truth.yaml").read_text())["vision_events"]
+    smoke = [e for e in events if e["kind"] == "smoke"]
+    assert len(smoke) == 2
+    for e in smoke:
+        after = np.flatnonzero((tc >= e["t1_s"]) & (tc < e["t1_s"] + 0.5))
+        good = [obs[i] is not None and obs[i].is_good for i in after]
+        assert len(good) >= 10 and np.mean(good) >= 0.8, (e, np.mean(good))

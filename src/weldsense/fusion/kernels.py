@@ -1266,7 +1266,7 @@ def vision_step(s, c, o, d):
     else:
         # marker: y = 2 log(q̂* ⊗ q_meas), H = [I, 0, 0]
         mw, mx, my, mz = o[O_QWT], o[O_QWT + 1], o[O_QWT + 2], o[O_QWT + 3]
-        if s[INIT] == 1.0 and not resolvable:
+        if s[INIT] == 1.0:
             # pose gives the full orientation: adopt it (extrapolated back to now)
             w2, x2, y2, z2 = mul_s(mw, mx, my, mz, e[0], -e[1], -e[2], -e[3])
             s[Q], s[Q + 1], s[Q + 2], s[Q + 3] = normalize_s(w2, x2, y2, z2)
