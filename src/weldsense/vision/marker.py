@@ -4,7 +4,10 @@ Detection: ``cv2.aruco.ArucoDetector`` with sub-pixel corner refinement, first i
 window around the last marker, then on the whole frame.  Pose: ``cv2.solvePnPGeneric``
 with ``SOLVEPNP_IPPE_SQUARE``, which returns both solutions of the planar
 ambiguity; when the second's reprojection error is within ``ambiguity_ratio`` of the
-first's the frame is flagged "ambiguous".
+first's the frame is flagged "ambiguous", and it carries the second solution for a consumer
+that can tell the two apart (``pose_WT_alt``, ``pose_cov_alt`` and ``quality_resolved``, the
+quality it has apart from the ambiguity, in the diagnostics: the fusion, by its predicted
+attitude, :func:`weldsense.fusion.kernels.marker_branch`).
 
     T_WT = T_WC · T_CM · T_TM⁻¹
 
