@@ -190,11 +190,14 @@ def test_a_small_markers_corners_and_both_solutions():
     np.testing.assert_allclose((o.pose_WT @ rig.marker.T_TM)[:3, 3], (d["pose_WT_alt"] @ rig.marker.T_TM)[:3, 3], atol=2e-3)
 
 
-@pytest.mark.parametrize("seed", [3, 4])
+@pytest.mark.parametrize("seed", [3, 4, 7])
 def test_a_far_marker_is_tracked(sim_session, seed):
     """gmaw-marker with the camera at 0.7 m (a 26 px marker): most frames good (29 % were,
     the rest ambiguous, with the edge profiles reaching into the bits), each pose within a few
-    degrees of the truth and no good frame's axis wrong."""
+    degrees of the truth and no good frame's axis wrong.  (Seed 7: the noise of so small a
+    marker once made the wrong IPPE solution fit twice better than the right, 29° off and
+    marked good; a solution that turns farther from the last good frame's than max_jump_deg
+    while the other does not is flagged ambiguous.)"""
     root = sim_session("gmaw-marker", seed=seed, duration_s=6.0, camera_distance_m=0.7)
     s = load_session(root)
     obs = track_session(s)
@@ -211,3 +214,28 @@ def test_a_far_marker_is_tracked(sim_session, seed):
         ang.append(abs(math.degrees((o.angle_rad - r.axis_angle_rad + math.pi) % (2 * math.pi) - math.pi)))
     assert np.median(rot) < 2.0 and np.max(rot) < 5.0
     assert np.max(ang) < 5.0
+
+
+def test_a_split_marker_run_equals_an_unsplit_one(sim_session):
+    """The marker tracker's state (its search window, the last good rotation the per-frame turn
+    is judged against) saved at points through the pass and restored into new trackers: the
+    same observations as the unsplit run (without the state a restart differs here and there)."""
+    root = sim_session("gmaw-marker", seed=3, duration_s=6.0, camera_distance_m=0.7)
+    s = load_session(root)
+    frames = list(s.frames())
+    whole = TorchTracker(s.camera, mode="marker", rig=s.rig)
+    a, saved = [], {}
+    for i, (t, img) in enumerate(frames):
+        if i % 7 == 6:
+            saved[i] = whole.get_state()
+        a.append(whole.update(img, t))
+    assert sum(o is not None and o.reason == "ambiguous" for o in a) > 0
+    for k, state in saved.items():
+        second = TorchTracker(s.camera, mode="marker", rig=s.rig)
+        second.set_state(state)
+        for oa, (t, img) in zip(a[k:], frames[k:], strict=True):
+            ob = second.update(img, t)
+            assert (oa is None) == (ob is None), k
+            if oa is not None:
+                assert (oa.quality, oa.reason) == (ob.quality, ob.reason), k
+                np.testing.assert_array_equal(oa.pose_WT, ob.pose_WT)

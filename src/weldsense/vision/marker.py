@@ -30,6 +30,7 @@ of T_WC T_CM, covariance R_WC Σ_tt R_WCᵀ in ``marker_origin_cov_W``) and in T
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -134,9 +135,27 @@ def refine_quad(gray, corners, reach=3.0, n=12, max_move=1.5):
     return (out + [ox, oy]).astype(np.float32), sig
 
 
+def _copy(a):
+    return None if a is None else np.array(a, copy=True)
+
+
+def _turn(Ra, Rb) -> float:
+    """The angle (rad) of the rotation between two rotation matrices."""
+    return float(np.arccos(np.clip(0.5 * (np.trace(Ra.T @ Rb) - 1.0), -1.0, 1.0)))
+
+
 def marker_object_points(size_m: float) -> np.ndarray:
     h = 0.5 * size_m
     return np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], np.float64)
+
+
+@dataclass
+class MarkerState:
+    """What a marker tracker carries from frame to frame (get_state / set_state)."""
+
+    corners: np.ndarray | None = None  # (4, 2) px, the last frame's detected corners (its search window)
+    R_CM: np.ndarray | None = None  # (3, 3) the last good frame's marker rotation in C
+    since: int = 0  # frames since it
 
 
 class MarkerTracker:
@@ -165,9 +184,20 @@ class MarkerTracker:
         self.obj = marker_object_points(self.size_m)
         self._gray = np.zeros((camera.height, camera.width), np.uint8)
         self._last = None  # last corners (4, 2)
+        self._last_R = None  # R_CM of the last good frame, and the frames since it
+        self._since = 0
 
     def reset(self):
         self._last = None
+        self._last_R = None
+
+    def get_state(self) -> MarkerState:
+        return MarkerState(_copy(self._last), _copy(self._last_R), int(self._since))
+
+    def set_state(self, state: MarkerState):
+        self._last = None if state.corners is None else np.array(state.corners, np.float32)
+        self._last_R = None if state.R_CM is None else np.array(state.R_CM, float)
+        self._since = int(state.since)
 
     def _detect(self, gray):
         if self.s.marker_roi and self._last is not None:
@@ -266,6 +296,14 @@ class MarkerTracker:
         quality, reason = 1.0, ""
         ratio = e2 / max(e1, 1e-9)
         ambiguous = ratio < self.s.ambiguity_ratio and e2 < 3 * max(sig, 0.5)
+        if not ambiguous and n > 1 and self._last_R is not None and self._since <= 3:
+            # ... or the better-fitting solution turned farther from the last good frame's than
+            # the torch turns in a frame (max_jump_deg) while the other did not: a small marker's
+            # noise made the wrong one fit twice better (1-3 frames a pass at 0.7-0.9 m, 10-35°
+            # off, marked good)
+            R2 = cv2.Rodrigues(rvecs[order[1]])[0]
+            jump = math.radians(self.s.max_jump_deg)
+            ambiguous = _turn(T_CM[:3, :3], self._last_R) > jump and _turn(R2, self._last_R) <= jump
         if e1 > 4 * max(sig, 0.5):
             quality, reason = 0.3, "features_lost"
         side = float(np.mean(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1)))
@@ -279,6 +317,9 @@ class MarkerTracker:
         resolved_quality = quality
         if ambiguous:
             quality, reason = min(quality, 0.3), reason if reason == "flash" else "ambiguous"
+        self._since += 1
+        if quality >= 0.5 and not ambiguous:
+            self._last_R, self._since = T_CM[:3, :3].copy(), 0
         diag = dict(
             marker_corners=corners.copy(),
             reprojection_error_px=e1,
