@@ -254,6 +254,7 @@ class MarkerTracker:
             gray = self._gray
         else:
             gray = img if img.dtype == np.uint8 else np.clip(np.nan_to_num(img.astype(float)), 0, 255).astype(np.uint8)
+        self._since += 1  # frames since the last good one, this one included (found or not)
         corners = self._detect(gray)
         if corners is None:
             self._last = None
@@ -296,7 +297,7 @@ class MarkerTracker:
         quality, reason = 1.0, ""
         ratio = e2 / max(e1, 1e-9)
         ambiguous = ratio < self.s.ambiguity_ratio and e2 < 3 * max(sig, 0.5)
-        if not ambiguous and n > 1 and self._last_R is not None and self._since <= 3:
+        if not ambiguous and n > 1 and self._last_R is not None and self._since <= 3:  # within 3 frames
             # ... or the better-fitting solution turned farther from the last good frame's than
             # the torch turns in a frame (max_jump_deg) while the other did not: a small marker's
             # noise made the wrong one fit twice better (1-3 frames a pass at 0.7-0.9 m, 10-35°
@@ -317,7 +318,6 @@ class MarkerTracker:
         resolved_quality = quality
         if ambiguous:
             quality, reason = min(quality, 0.3), reason if reason == "flash" else "ambiguous"
-        self._since += 1
         if quality >= 0.5 and not ambiguous:
             self._last_R, self._since = T_CM[:3, :3].copy(), 0
         diag = dict(
