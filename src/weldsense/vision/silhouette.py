@@ -255,6 +255,9 @@ class SilhouetteTracker:
         self._local = _frame_buffer(H, W, np.uint8)
         # the image segmentation works on: the blurred one itself, or its normalised copy (_search)
         self._norm = _frame_buffer(H, W, np.uint8) if (self.s.normalize or self.s.normalize_fallback) else None
+        # the raw levels' saturated pixels of a region searched in the normalised ones (no
+        # per-frame allocation: a flat buffer viewed as the region)
+        self._sat_mask = np.empty(H * W, np.uint8) if self._norm is not None else None
         self._seg = self._blur
         self._mask = _frame_buffer(H, W, np.uint8)
         self._tmp = _frame_buffer(H, W, np.uint8)
@@ -540,7 +543,9 @@ class SilhouetteTracker:
             sat = float(hist[250:].sum()) / float(w * h)
         else:
             # the saturated share is the sensor's: the normalised levels hide it (a flash)
-            sat = float(cv2.countNonZero(cv2.inRange(self._blur[y0 : y0 + h, x0 : x0 + w], 250, 255))) / float(w * h)
+            mask = self._sat_mask[: w * h].reshape(h, w)
+            cv2.inRange(self._blur[y0 : y0 + h, x0 : x0 + w], 250, 255, dst=mask)
+            sat = float(cv2.countNonZero(mask)) / float(w * h)
         # sensor noise from the blur residual (the histogram's width is mostly texture); it
         # changes slowly, so it is re-measured every noise_every frames
         st = self.state
