@@ -128,12 +128,12 @@ def test_refined_corners_are_where_the_edges_meet():
     img = cv2.GaussianBlur(cv2.resize(big, (200, 200), interpolation=cv2.INTER_AREA), (0, 0), 0.8)
     img = np.clip(img + rng.normal(0.0, 2.0, img.shape), 0, 255).astype(np.uint8)
     start = (true + rng.uniform(-0.5, 0.5, true.shape)).astype(np.float32)
-    out, sig = refine_quad(img, start)
+    out, sig, clip, _ = refine_quad(img, start)
     assert np.abs(out - true).max() < 0.15, out - true  # from up to 0.5 px off (the drawing itself: ~0.06 px)
     assert sig is not None and 0.0 < sig < 0.1
     # no bright margin around it: the detector's corners are kept
     dark = np.full_like(img, 20)
-    kept, none = refine_quad(dark, start)
+    kept, none, _, _ = refine_quad(dark, start)
     assert none is None and np.array_equal(kept, start)
 
 
@@ -239,3 +239,39 @@ def test_a_split_marker_run_equals_an_unsplit_one(sim_session):
             if oa is not None:
                 assert (oa.quality, oa.reason) == (ob.quality, ob.reason), k
                 np.testing.assert_array_equal(oa.pose_WT, ob.pose_WT)
+
+
+def test_a_clipped_margin_carries_its_edges_offset():
+    """A margin at the sensor's top (the arc's light) clips the step: the half level is low
+    and the crossing lies inward of the edge, by less than the crossing-to-clip distance d
+    (for a margin up to twice as bright as the sensor's top above the border).  The corners
+    stay where the crossings put them; that edge alone carries E[b²] = d²/3, and moving it
+    moves its own two corners outward."""
+    import cv2
+
+    from weldsense.vision.marker import refine_quad
+
+    rng = np.random.default_rng(11)
+    true = np.array([[60.3, 52.7], [121.6, 57.1], [117.2, 118.4], [56.1, 113.9]])  # TL, TR, BR, BL
+    ss = 8
+    big = np.full((200 * ss, 200 * ss), 220.0, np.float32)
+    big[:, int(150 * ss):] = 420.0  # right of the right edge (TR -> BR, edge 1) the light: clipped
+    big[:, int(119.4 * ss) : int(150 * ss)] = 420.0
+    cv2.fillPoly(big, [np.round((true * ss + 0.5 * (ss - 1)) * 16).astype(np.int32)], 30.0, lineType=cv2.LINE_8, shift=4)
+    img = cv2.GaussianBlur(cv2.resize(big, (200, 200), interpolation=cv2.INTER_AREA), (0, 0), 0.8)
+    img = np.clip(img + rng.normal(0.0, 2.0, img.shape), 0, 255).astype(np.uint8)
+    out, sig, clip, shift = refine_quad(img, true.astype(np.float32))
+    assert sig is not None
+    assert clip[1] > 0 and clip[0] == clip[2] == clip[3] == 0, clip
+    # the right edge's corners drawn in (inward, along -x), by less than d = sqrt(3 E[b²])
+    b = true[1:3, 0] - out[1:3, 0]
+    assert (b > 0.02).all() and (b < np.sqrt(3.0 * clip[1])).all(), (b, clip[1])
+    # the unclipped corners where they were
+    assert np.abs(out[[0, 3]] - true[[0, 3]]).max() < 0.15
+    # edge 1 moved 1 px outward moves corners 1 and 2 (about +x), not 0 and 3
+    s1 = shift[1].reshape(4, 2)
+    assert np.abs(s1[[0, 3]]).max() < 1e-9 and (s1[1:3, 0] > 0.9).all()
+    # with the margin not taken as clipped the same corners, no offset
+    out2, _, clip2, _ = refine_quad(img, true.astype(np.float32), clip_level=256.0)
+    np.testing.assert_array_equal(out, out2)
+    assert not clip2.any()

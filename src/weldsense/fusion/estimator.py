@@ -129,12 +129,14 @@ def new_state() -> np.ndarray:
     return s
 
 
-def observations_to_rows(observations, time_offset_s: float = 0.0) -> np.ndarray:
+def observations_to_rows(observations, time_offset_s: float = 0.0, noise_only: bool = False) -> np.ndarray:
     """Observation list (None = frame without result, or (t, None) pairs) -> (M, N_OBS) rows.
 
     ``observations`` items are Observation objects, or (t, Observation|None) pairs when
     frames the tracker could not use must still count (for the health model).
     Row times are capture times on the IMU clock: stamp − time_offset_s.  Sorted by time.
+    ``noise_only``: a marker pose's covariance without its constant part (``pose_cov_noise``
+    in the diagnostics: a clipped edge's unknown offset), for the time-offset search.
     """
     rows = []
     for item in observations:
@@ -144,14 +146,14 @@ def observations_to_rows(observations, time_offset_s: float = 0.0) -> np.ndarray
             t_frame, ob = (item.t if item is not None else None), item
         if t_frame is None:
             continue
-        rows.append(observation_row(ob, float(t_frame) - time_offset_s))
+        rows.append(observation_row(ob, float(t_frame) - time_offset_s, noise_only))
     if not rows:
         return np.zeros((0, L.N_OBS))
     out = np.array(rows)
     return out[np.argsort(out[:, L.O_T], kind="stable")]
 
 
-def observation_row(ob, t_capture: float) -> np.ndarray:
+def observation_row(ob, t_capture: float, noise_only: bool = False) -> np.ndarray:
     r = np.full(L.N_OBS, np.nan)
     r[L.O_T] = t_capture
     r[L.O_KIND] = 0.0
@@ -183,11 +185,17 @@ def observation_row(ob, t_capture: float) -> np.ndarray:
         r[L.O_PWT : L.O_PWT + 3] = T[:3, 3]
         if ob.pose_cov is not None:
             cov = np.asarray(ob.pose_cov, float)
+            noise = dg.get("pose_cov_noise")
+            noise = cov if noise is None else np.asarray(noise, float)
+            if noise_only:
+                cov = noise
             # pose_cov rotation block is in W; the filter's δθ is in T: rotate it
             R = T[:3, :3]
             crot = R.T @ cov[:3, :3] @ R
             r[L.O_SROT : L.O_SROT + 3] = np.sqrt(np.clip(np.diag(crot), 0, None))
-            r[L.O_SPOS : L.O_SPOS + 3] = np.sqrt(np.clip(np.diag(cov[3:, 3:]), 0, None))
+            # the position's noise (a constant offset of it does not average out, and the
+            # speed does not see it)
+            r[L.O_SPOS : L.O_SPOS + 3] = np.sqrt(np.clip(np.diag(noise[3:, 3:]), 0, None))
         alt = dg.get("pose_WT_alt")
         if alt is not None and dg.get("quality_resolved") is not None:
             # an ambiguous frame's other IPPE solution (the filter's prediction may choose it)

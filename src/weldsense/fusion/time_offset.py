@@ -373,7 +373,7 @@ def refine_time_offset_filter(make_estimator, t_imu, gyr, acc, frames, lo, hi, s
 
     def run(tau):
         est = make_estimator()
-        rows = observations_to_rows(frames, tau)
+        rows = observations_to_rows(frames, tau, noise_only=True)
         out = est.run(ts, gs, as_, rows, stride=max(1, m // 100))
         d = out.frame_diag
         inn = d[:, L.D_INNOV : L.D_INNOV + 3]

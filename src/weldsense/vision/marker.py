@@ -56,7 +56,7 @@ def left_jacobian(r) -> np.ndarray:
     return np.eye(3) + (1 - math.cos(th)) / th**2 * S + (th - math.sin(th)) / th**3 * (S @ S)
 
 
-def refine_quad(gray, corners, reach=3.0, n=12, max_move=1.5):
+def refine_quad(gray, corners, reach=3.0, n=12, max_move=1.5, clip_level=250.0):
     r"""The marker's corners as the intersections of lines fit to its four outer edges.
 
     The detector's corner refinement (``cornerSubPix`` in a window that also holds the
@@ -69,8 +69,22 @@ def refine_quad(gray, corners, reach=3.0, n=12, max_move=1.5):
     the brightest of the outer), the n crossings fit a line
     (``cv2.fitLine``), and corner k is where edges k − 1 and k meet.  A corner that would
     move more than ``max_move`` px, or a profile without a crossing, keeps the detector's
-    corners.  Returns (corners, their std in px from the edges' scatter, or None where the
-    detector's corners are kept).
+    corners.
+
+    A margin at the sensor's top (its brightest sample at or above ``clip_level``: the arc's
+    light) clips the step, so its half level is too low and the crossing lies inward of the
+    edge.  For a blurred step from L to H clipped at C the true edge is where the profile
+    would reach (L + H)/2: between the measured crossing ((L + C)/2, H = C) and the point
+    where the profile reaches C (H = 2C − L), d px further out.  H is unknown, so the edge's
+    offset b is taken uniform on [0, d] and the line is not moved: it carries the mean square
+    offset E[b²] = d²/3 (px², the median d over the edge's clipped stations; 0 where fewer
+    than half are clipped).  The offset shifts the whole line, so both of its corners move
+    together: ``edge_shift[k]`` (8,) is how the four corners move, [u₀, v₀, u₁, ...], for
+    edge k (corner k to k + 1) moved 1 px outward.
+
+    Returns (corners, their std in px from the edges' scatter — or None where the detector's
+    corners are kept —, clip: (4,) per edge, the mean square offset d²/3 in px², and
+    edge_shift (4, 8)).
     """
     c = np.asarray(corners, np.float64).reshape(4, 2)
     # only the marker's neighbourhood, as float (bilinear profiles keep sub-level precision)
@@ -79,14 +93,15 @@ def refine_quad(gray, corners, reach=3.0, n=12, max_move=1.5):
     oy = max(0, int(c[:, 1].min() - m))
     x1 = min(gray.shape[1], int(c[:, 0].max() + m) + 1)
     y1 = min(gray.shape[0], int(c[:, 1].max() + m) + 1)
+    none = (corners, None, np.zeros(4), np.zeros((4, 8)))
     if x1 - ox < 4 or y1 - oy < 4:
-        return corners, None
+        return none
     g = gray[oy:y1, ox:x1].astype(np.float32)
     c = c - [ox, oy]
     centre = c.mean(axis=0)
     offs = np.arange(-reach, reach + 1e-9, 0.25)
     st = np.linspace(0.2, 0.8, n)
-    lines, res_all = [], []
+    lines, res_all, clip = [], [], np.zeros(4)
     for k in range(4):
         a, b = c[k], c[(k + 1) % 4]
         d = b - a
@@ -105,34 +120,54 @@ def refine_quad(gray, corners, reach=3.0, n=12, max_move=1.5):
         inside, outside = prof[:, :h].min(axis=1), prof[:, h:].max(axis=1)
         level = 0.5 * (inside + outside)
         if not np.all(outside - inside > 10.0):
-            return corners, None  # not a dark border on a bright margin here
+            return none  # not a dark border on a bright margin here
         above = prof >= level[:, None]
         j = np.argmax(above, axis=1)  # first sample at or above the half level
         if np.any(j == 0):
-            return corners, None
+            return none
         rows = np.arange(n)
         y0, y1 = prof[rows, j - 1], prof[rows, j]
         e = offs[j - 1] + (level - y0) / np.maximum(y1 - y0, 1e-6) * 0.25
+        clipped = outside >= clip_level
+        if 2 * np.count_nonzero(clipped) >= n:
+            # d: from the crossing to the first sample past it at the clip level
+            top = np.where(np.arange(prof.shape[1])[None, :] >= j[:, None], prof, -1.0) >= clip_level
+            d = offs[np.argmax(top, axis=1)] - e
+            clip[k] = float(np.median(d[clipped])) ** 2 / 3.0
         edge = base + e[:, None] * nrm[None, :]
         vx, vy, x0, y0_ = cv2.fitLine(edge.astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).ravel()
         lines.append((np.array([x0, y0_], np.float64), np.array([vx, vy], np.float64)))
         res_all.append((edge - [x0, y0_]) @ np.array([-vy, vx]))
-    out = np.empty((4, 2))
+    out = _meet(lines)
+    if out is None or not np.all(np.isfinite(out)) or np.max(np.linalg.norm(out - c, axis=1)) > max_move:
+        return none
+    shift = np.zeros((4, 8))
     for k in range(4):
-        (p1, d1), (p2, d2) = lines[k - 1], lines[k]
-        A = np.column_stack([d1, -d2])
-        if abs(np.linalg.det(A)) < 1e-6:
-            return corners, None
-        u = np.linalg.solve(A, p2 - p1)
-        out[k] = p1 + u[0] * d1
-    if not np.all(np.isfinite(out)) or np.max(np.linalg.norm(out - c, axis=1)) > max_move:
-        return corners, None
+        p, d = lines[k]
+        moved = list(lines)
+        nk = np.array([-d[1], d[0]])
+        nk = nk if np.dot(nk, p - centre) > 0 else -nk  # outward
+        moved[k] = (p + nk, d)
+        shift[k] = (_meet(moved) - out).ravel()
     # a corner's std: the edge points' scatter about their lines, σ_e, carried to the line's
     # end (stations over [0.2, 0.8] of the edge, mean 0.5, extrapolated to 0 or 1: the
     # prediction error σ_e √((1 + 12 · 0.5² / 0.6²) / n)), in each of its two edges' normals
     res = np.concatenate(res_all)
     sig = float(np.sqrt(np.mean(res**2)) * math.sqrt((1.0 + 12.0 * 0.25 / 0.36) / n))
-    return (out + [ox, oy]).astype(np.float32), sig
+    return (out + [ox, oy]).astype(np.float32), sig, clip, shift
+
+
+def _meet(lines):
+    """Corner k where lines k − 1 and k (point, direction) meet; None if two are parallel."""
+    out = np.empty((4, 2))
+    for k in range(4):
+        (p1, d1), (p2, d2) = lines[k - 1], lines[k]
+        A = np.column_stack([d1, -d2])
+        if abs(np.linalg.det(A)) < 1e-6:
+            return None
+        u = np.linalg.solve(A, p2 - p1)
+        out[k] = p1 + u[0] * d1
+    return out
 
 
 def _copy(a):
@@ -223,17 +258,27 @@ class MarkerTracker:
                 return c.reshape(4, 2).astype(np.float32)
         return None
 
-    def _solution(self, rvec, tvec, sig):
+    def _solution(self, rvec, tvec, sig, clip=None, shift=None):
         """T_CM of one PnP solution and the covariance of its [r; t] from the reprojection
-        Jacobian J: Σ_CM = σ² (JᵀJ)⁻¹ (NaN where JᵀJ is singular)."""
+        Jacobian J (NaN where JᵀJ is singular): the corners' own noise and, for each edge k
+        whose margin is clipped (:func:`refine_quad`), its unknown offset, mean square b_k²,
+        which moves the corners by s_k (px per px) together — a least-squares pose moves by
+        Δ_k = (JᵀJ)⁻¹ Jᵀ s_k per px of it:
+
+            Σ_CM = σ² (JᵀJ)⁻¹ + Σ_k b_k² Δ_k Δ_kᵀ
+        """
         cam = self.camera
         T_CM = pose.make(cv2.Rodrigues(rvec)[0], tvec)
         _, jac = cv2.projectPoints(self.obj, rvec, tvec, cam.K, cam.dist)
         J = jac[:, :6]
         try:
-            cov_cm = sig**2 * np.linalg.inv(J.T @ J)
+            JtJ_inv = np.linalg.inv(J.T @ J)
         except np.linalg.LinAlgError:
-            cov_cm = np.full((6, 6), np.nan)
+            return T_CM, np.full((6, 6), np.nan)
+        cov_cm = sig**2 * JtJ_inv
+        if clip is not None and np.any(clip > 0):
+            D = JtJ_inv @ J.T @ shift[clip > 0].T  # (6, edges clipped)
+            cov_cm = cov_cm + (D * clip[clip > 0]) @ D.T
         return T_CM, cov_cm
 
     def _cov_W(self, rvec, T_CM, cov_cm):
@@ -266,9 +311,9 @@ class MarkerTracker:
         cell = float(np.mean(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1))) / self._cells
         move = max(1.5, 0.5 * cell)
         corners0 = corners
-        corners, sig_fit = refine_quad(gray, corners0, max_move=move)
+        corners, sig_fit, clip, shift = refine_quad(gray, corners0, max_move=move)
         if sig_fit is None and 0.5 * cell < 3.0:
-            corners, sig_fit = refine_quad(gray, corners0, reach=0.5 * cell, max_move=move)
+            corners, sig_fit, clip, shift = refine_quad(gray, corners0, reach=0.5 * cell, max_move=move)
         cam = self.camera
         n, rvecs, tvecs, errs = cv2.solvePnPGeneric(
             self.obj, corners.astype(np.float64), cam.K, cam.dist, flags=cv2.SOLVEPNP_IPPE_SQUARE
@@ -282,7 +327,8 @@ class MarkerTracker:
         e2 = float(errs[order[1]]) if n > 1 else float("inf")
         # corner noise: the refined corners' own (at least a hundredth of a pixel), else the setting
         sig = max(sig_fit, 0.01) if sig_fit is not None else self.s.pixel_sigma
-        T_CM, cov_cm = self._solution(rvec, tvec, sig)
+        T_CM, cov_cm = self._solution(rvec, tvec, sig, clip, shift)
+        cov_noise = self._solution(rvec, tvec, sig)[1] if np.any(clip > 0) else cov_cm
         T_CT = T_CM @ self.T_MT
         # tip and tail in the image
         tip_C = T_CT[:3, 3]
@@ -329,15 +375,19 @@ class MarkerTracker:
             saturated_frac=sat,
             T_CT=T_CT,
             cov_CM=cov_cm,
+            edges_clipped=int(np.count_nonzero(clip)),
         )
         if cam.T_WC is not None:
             T_WT = cam.T_WC @ T_CT
             cov = self._cov_W(rvec, T_CM, cov_cm)
+            # the corners' noise alone (a clipped edge's offset is constant over frames: it
+            # does not hide when the torch turned, which the time-offset search asks)
+            diag["pose_cov_noise"] = self._cov_W(rvec, T_CM, cov_noise) if cov_noise is not cov_cm else cov
             tip_W = T_WT[:3, 3].copy()
             if ambiguous and n > 1:
                 # the other solution, for a consumer that can tell the two apart
                 ra, ta = rvecs[order[1]].ravel(), tvecs[order[1]].ravel()
-                T_CMa, cov_a = self._solution(ra, ta, sig)
+                T_CMa, cov_a = self._solution(ra, ta, sig, clip, shift)
                 diag["pose_WT_alt"] = cam.T_WC @ T_CMa @ self.T_MT
                 diag["pose_cov_alt"] = self._cov_W(ra, T_CMa, cov_a)
                 diag["quality_resolved"] = float(resolved_quality)
@@ -346,7 +396,9 @@ class MarkerTracker:
             # can take the origin and its own attitude instead (diagnostics below)
             diag["marker_origin_W"] = pose.apply(cam.T_WC, T_CM[:3, 3])
             R_WC = cam.T_WC[:3, :3]
-            diag["marker_origin_cov_W"] = R_WC @ cov_cm[3:, 3:] @ R_WC.T
+            # (its noise alone: a clipped edge's offset moves it by a constant, which the
+            # tip's speed does not see and the CTWD sees through the attitude)
+            diag["marker_origin_cov_W"] = R_WC @ cov_noise[3:, 3:] @ R_WC.T
             diag["marker_origin_T"] = self.T_TM[:3, 3].copy()
         else:
             T_WT, cov, tip_W = None, None, None
