@@ -86,9 +86,11 @@ def test_the_trackers_plane_holds_the_true_axis_closer_than_its_angle_matches(tr
 def test_the_fused_travel_angle_gains_from_the_plane_and_the_ctwd_keeps(tracked):
     """Same real-tracker pass, the axis measured by the plane or by the angle.  The rigid
     tip's distance is left to the sightings (weld.yaml's stated one removed), whose 3-D
-    distance rests on the axis.  Measured: travel 0.079 → 0.056°, CTWD 0.123 → 0.134 mm.
-    (While the simulator drew each part 0.35 px past its geometry the CTWD was 0.398 → 0.328
-    mm; the plane's CTWD is no longer the lower one, both are well inside 0.5 mm.)"""
+    distance rests on the axis.  Measured: travel 0.079 → 0.056°, CTWD 0.324 → 0.388 mm
+    (0.123 → 0.134 mm while the electrode's tip was put l_p / 2 past its half-level crossing,
+    right for this pass's ground point, which is about as bright as the rod; l_p / 4, the middle
+    of the range a point of unknown brightness leaves, puts its tips 0.2 px short, and a sighted
+    distance is all this CTWD rests on here).  Both inside the 0.5 mm the fusion issue asks."""
     from weldsense.geometry import quantities as Q
 
     path, obs = tracked("gtaw-side", seed=2, duration_s=20.0)
@@ -106,4 +108,4 @@ def test_the_fused_travel_angle_gains_from_the_plane_and_the_ctwd_keeps(tracked)
         return (rms(df.travel_angle_deg - np.degrees(Q.travel_angle(qt))), rms(df.ctwd_mm - 1000 * Q.ctwd(qt, pt)))
 
     plane, angle = errs(FusionSettings()), errs(FusionSettings(vision_axis_plane=0))
-    assert plane[0] < 0.85 * angle[0] and plane[1] < 0.2, (plane, angle)
+    assert plane[0] < 0.85 * angle[0] and plane[1] < 0.5, (plane, angle)

@@ -155,6 +155,23 @@ def test_some_tips_are_tip_good(sim_session):
     assert math.sqrt(np.mean(err[tg] ** 2)) <= 1.0 and (err[tg] <= 3.0).all()
 
 
+def test_a_lit_ground_point_does_not_push_the_tip_past_its_apex(sim_session):
+    """gtaw-side seed 7 at its full length: its ground point, lit brighter than the rod, holds
+    the contrast almost to the apex (the half-level crossing 0.27 px past it, 0.65-0.83 px
+    short on seeds 1, 2 and 11).  Placed l_p / 2 past the crossing (a cone no brighter than
+    the rod) its tip-good tips were 1.2 px beyond the apex (RMS 1.21 px); mid-way over the
+    crossing's possible range (l_p / 4) they are within a pixel."""
+    root = sim_session("gtaw-side", seed=7, duration_s=20.0)
+    _, obs, m = _joined(root)
+    good, err, sig, tg = _tip_table(obs, m)
+    assert tg.sum() >= 10
+    assert math.sqrt(np.mean(err[tg] ** 2)) <= 1.0 and (err[tg] <= 3.0).all()
+    mm = m.set_index("t").loc[[o.t for o in good]]
+    along = np.array([np.dot(np.subtract(o.tip_uv, (u, v)), o.axis_uv)
+                      for o, u, v in zip(good, mm["tip_u_true"], mm["tip_v_true"], strict=True)])
+    assert abs(np.mean(along[tg])) < 0.9, np.mean(along[tg])
+
+
 def test_no_tip_good_claim_is_wrong_on_the_fillet_view(sim_session):
     """gtaw-fillet: the torch leans toward the camera (work angle 45 deg), its head split by a
     highlight and its electrode's end near the hot bead; whatever it reports, no tip is claimed

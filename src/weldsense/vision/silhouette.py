@@ -1094,10 +1094,17 @@ class SilhouetteTracker:
                 n_p = min(int((elec + 2.0) / 0.25) + 1, len(self._prof))
                 peak = float(self._prof[:n_p].max()) if n_p > 0 else 0.0
                 self._tex_var = (math.sqrt(2.0 * math.pi) * s.blur_sigma * max(clutter, 0.0) / peak) ** 2 if peak > 0 else 0.0
-                # the half-level point of a blurred cone (the ground point, length l_p) lies
-                # l_p / 2 short of its apex: a rod thinner than the blur shows a contrast
-                # proportional to its width, which falls linearly along the cone
-                elec += 0.5 * self._point_px()
+                # the half-level point of a blurred cone (the ground point, length l_p): a rod
+                # thinner than the blur shows a contrast proportional to its width times its
+                # brightness against the background, k times the rod's on the cone.  The width
+                # falls linearly to the apex, so the contrast falls through the rod's half level
+                # l_p / (2k) short of it: l_p / 2 for a cone as bright as the rod (k = 1), at
+                # the apex for a much brighter one (k → ∞: a ground point is polished and
+                # catches the light).  k is unknown: the tip is put mid-way, l_p / 4 past the
+                # crossing; the σ keeps the whole length's l_p² / 12 (the crossings of 5
+                # simulated passes lie from 0.83 px short of the apex to 0.27 px past it,
+                # l_p = 1.8 px)
+                elec += 0.25 * self._point_px()
             rod = body + elec if elec >= 0 else -1.0
         # a rigid torch: once learned, the electrode's length beyond the silhouette changes
         # only slowly (foreshortening); a rod end far from it is the bead, the puddle or the filler
