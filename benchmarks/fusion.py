@@ -169,6 +169,13 @@ def throughput(n_target=2_000_000):
         runs.append((time.perf_counter() - t0, time.process_time() - c0))
     wall, cpu = min(r[0] for r in runs[1:]), min(r[1] for r in runs[1:])
     cold_wall, cold_cpu = runs[0]
+    # the live path's compiled functions load (or compile) at their first call: a throwaway
+    # estimator takes that, timed on its own, so the per-sample figure is the steady state
+    warm = FusionEstimator(FusionSettings(), g)
+    c0 = time.process_time()
+    for k in range(200):
+        warm.update_imu(t[k], gyr[k], acc[k])
+    live_first = time.process_time() - c0
     live = FusionEstimator(FusionSettings(), g)
     n_live = 20000
     c0 = time.process_time()
@@ -190,13 +197,14 @@ def throughput(n_target=2_000_000):
     res = {"batch_samples": int(len(t)), "batch_vision_rows": int(len(rows)), "batch_cpu_s": cpu, "batch_wall_s": wall,
            "batch_samples_per_s": len(t) / cpu, "batch_samples_per_wall_s": len(t) / wall,
            "batch_cold_cpu_s": cold_cpu, "batch_cold_samples_per_s": len(t) / cold_cpu,
-           "first_touch_of_output_memory_s": first_touch, "live_update_imu_us": per * 1e6,
+           "first_touch_of_output_memory_s": first_touch, "live_update_imu_us": per * 1e6, "live_first_200_samples_s": live_first,
            "one_hour_1kHz_s": 3.6e6 / (len(t) / cpu), "load_average": list(__import__("os").getloadavg()),
            "offline_smoothed_cpu_s": min(pair), "offline_smoothed_samples_per_s": len(t) / min(pair)}
     print(f"\nthroughput: {res['batch_samples_per_s'] / 1e6:.2f} M IMU samples per CPU-second in batch "
           f"({res['batch_samples_per_wall_s'] / 1e6:.2f} M per wall-second at load {res['load_average'][0]:.1f}) "
           f"({len(rows)} vision updates in {len(t)} samples); cold first run {res['batch_cold_samples_per_s'] / 1e6:.2f} M/s "
-          f"(first touch of that much memory alone: {first_touch:.2f} s); live update_imu {res['live_update_imu_us']:.1f} µs/sample, "
+          f"(first touch of that much memory alone: {first_touch:.2f} s); live update_imu {res['live_update_imu_us']:.1f} µs/sample "
+          f"(after its first 200 samples, which took {live_first:.2f} s: loading the compiled code), "
           f"one hour at 1 kHz in {res['one_hour_1kHz_s']:.1f} s; offline with the orientation smoother "
           f"(forward + backward + combination) {res['offline_smoothed_samples_per_s'] / 1e6:.2f} M samples per CPU-second")
     return res

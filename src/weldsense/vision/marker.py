@@ -17,6 +17,9 @@ T_CM.  A small change δr of r turns the marker by δθ_C = J_l(r) δr (J_l the 
 Jacobian of SO(3)); the torch's rotation in W turns by δθ_W = R_WC δθ_C and its tip
 p_W = R_WC (R_CM p_MT + t_CM) + t_WC moves by δp_W = R_WC (δt − [R_CM p_MT]× δθ_C).
 So Σ_W = A Σ_CM Aᵀ with A = [[R_WC J_l, 0], [−R_WC [R_CM p_MT]× J_l, R_WC]].
+An edge whose margin the arc's light clips adds its unknown offset to Σ_CM
+(:func:`refine_quad`, :meth:`MarkerTracker._solution`); the corners' noise alone is in the
+diagnostics (``pose_cov_noise``; ``marker_origin_cov_W`` is the origin's share of it).
 
 Marker frame M (OpenCV's): origin at the marker's centre, x right, y up (as printed),
 z out of the marker towards the viewer; corners in ArUco's order: top-left, top-right,
@@ -142,7 +145,7 @@ def refine_quad(gray, corners, reach=3.0, n=12, max_move=1.5, clip_level=250.0):
     if out is None or not np.all(np.isfinite(out)) or np.max(np.linalg.norm(out - c, axis=1)) > max_move:
         return none
     shift = np.zeros((4, 8))
-    for k in range(4):
+    for k in np.flatnonzero(clip):
         p, d = lines[k]
         moved = list(lines)
         nk = np.array([-d[1], d[0]])
@@ -162,11 +165,13 @@ def _meet(lines):
     out = np.empty((4, 2))
     for k in range(4):
         (p1, d1), (p2, d2) = lines[k - 1], lines[k]
-        A = np.column_stack([d1, -d2])
-        if abs(np.linalg.det(A)) < 1e-6:
+        # p1 + u d1 = p2 + w d2:  [d1, −d2] (u, w)ᵀ = p2 − p1, by Cramer's rule
+        det = float(d2[0] * d1[1] - d1[0] * d2[1])
+        if abs(det) < 1e-6:
             return None
-        u = np.linalg.solve(A, p2 - p1)
-        out[k] = p1 + u[0] * d1
+        rx, ry = float(p2[0] - p1[0]), float(p2[1] - p1[1])
+        u = (d2[0] * ry - rx * d2[1]) / det
+        out[k] = p1 + u * d1
     return out
 
 
