@@ -146,3 +146,28 @@ def test_a_blob_merged_with_the_torch_does_not_move_the_search(tracked):
         after = np.flatnonzero((tc >= e["t1_s"]) & (tc < e["t1_s"] + 0.5))
         good = [obs[i] is not None and obs[i].is_good for i in after]
         assert len(good) >= 10 and np.mean(good) >= 0.8, (e, np.mean(good))
+
+
+def test_a_usual_sharpness_learned_in_smoke_does_not_flag_the_rest_of_the_pass(tracked):
+    """The camera nearly level (gtaw-side seed 3, 14 s, 2° elevation): in the second smoke
+    the tracker switched to the raw grey levels and learned their usual sharpness anew from
+    its first good frame there, inside the smoke, whose bright haze sharpened the dark torch
+    (edge gradient 14.8 against 7.2-7.7 after it).  Every arc-lit frame after the smoke was
+    then flagged smoke until the pass ended (0.9 s, none good).  A steady run of such flags
+    re-learns the usual values (TrackerSettings.smoke_relearn_frames): most of the frames
+    from 0.5 s after the smoke to the arc's end are good, and none of them wrong."""
+    import yaml
+
+    path, obs = tracked("gtaw-side", seed=3, duration_s=14.0, camera_elevation_deg=2.0)
+    truth = pd.read_csv(path / "mav0" / "cam0" / "truth.csv")
+    t0 = int(pd.read_csv(path / "mav0" / "imu0" / "data.csv").iloc[0, 0])
+    tc = (truth["t_capture_ns"].to_numpy() - t0) * 1e-9
+    st = yaml.safe_load((path / "sim_truth.yaml").read_text())
+    smoke = [e for e in st["vision_events"] if e["kind"] == "smoke"]
+    last = max(smoke, key=lambda e: e["t1_s"])
+    after = np.flatnonzero((tc >= last["t1_s"] + 0.5) & (tc < st["timeline"]["t_arc_off_s"]))
+    good = [obs[i] is not None and obs[i].is_good for i in after]
+    assert len(good) >= 10 and np.mean(good) >= 0.7, np.mean(good)
+    err = [abs((obs[i].angle_rad - truth["axis_angle_rad"][i] + np.pi) % (2 * np.pi) - np.pi)
+           for i in after if obs[i] is not None and obs[i].is_good]
+    assert np.degrees(max(err)) < 1.0

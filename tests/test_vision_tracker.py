@@ -230,6 +230,32 @@ def test_a_torch_found_again_turned_after_flagged_frames_is_good_again(cam):
         assert abs(_angdiff(o.angle_rad, truth["angle_rad"])) < 0.3
 
 
+def test_smoke_that_holds_a_level_is_the_new_light_smoke_that_drifts_stays_flagged(cam):
+    """Frames flagged smoke against the usual contrast and sharpness alone: where they drift
+    (smoke thins and thickens) they stay flagged however long it lasts; where they hold one
+    level for smoke_relearn_frames frames, that level is learned as the usual one and the
+    frames after are good (and right)."""
+    rng = np.random.default_rng(12)
+    s = TrackerSettings(normalize_fallback=False)
+    clean = [render(cam, (0.03, 0, 0.003), 5.0, rng=rng) for _ in range(4)]
+    drifting = [render(cam, (0.03, 0, 0.003), 5.0, rng=rng, contrast=float(c), blur=2.0)
+                for c in rng.uniform(0.2, 0.45, 3 * s.smoke_relearn_frames)]
+    _, obs = _run(cam, clean + drifting, settings=s)
+    assert all(o.is_good for o in obs[:4])
+    assert all(o is not None and not o.is_good and o.reason == "smoke" for o in obs[4:])
+    n = s.smoke_relearn_frames
+    steady = [render(cam, (0.03, 0, 0.003), 5.0, rng=rng, contrast=0.3, blur=2.0) for _ in range(4 * n)]
+    _, obs = _run(cam, clean + steady, settings=s)
+    assert all(o is not None and not o.is_good and o.reason == "smoke" for o in obs[4 : 4 + n])
+    # good again once the run has held its level for n frames (the run's noise may put the
+    # first window's spread just over smoke_steady_cv): within 2 n, and good from then on
+    first = next(k for k in range(4, len(obs)) if obs[k].is_good)
+    assert first <= 4 + 2 * n
+    for o, (_, truth) in zip(obs[first:], steady[first - 4 :], strict=True):
+        assert o.is_good, (o.reason, o.quality)
+        assert abs(_angdiff(o.angle_rad, truth["angle_rad"])) < 0.5
+
+
 @pytest.mark.parametrize("frame", [
     np.full((480, 640), 128, np.uint8),
     np.zeros((480, 640, 3), np.uint8),

@@ -219,6 +219,7 @@ class TrackerState:
     fallback_wait: int = 0  # frames left before the other space is tried again
     noise: float = -1.0  # sensor noise σ (grey levels) from the blur residual, re-measured every noise_every frames (< 0: not yet)
     noise_age: int = 0  # frames since it was measured
+    smoke_run: tuple = ()  # (contrast, edge gradient) of the tracked frames running flagged smoke against the usual values alone
 
 
 #: the state's grey levels, each of one space (see SilhouetteTracker._swap_space)
@@ -507,6 +508,7 @@ class SilhouetteTracker:
                 obs = self._find_in_other_space(t, obs)
                 st = self.state
         st.last_good = obs is not None and obs.diagnostics["tracked"]
+        self._steady_smoke(obs)
         if obs is None:
             st.misses += 1
             return None
@@ -531,6 +533,39 @@ class SilhouetteTracker:
         else:
             st.misses += 1
         return obs
+
+    def _steady_smoke(self, obs):
+        """The usual contrast and sharpness learned anew from a steady run of smoke flags.
+
+        They are learned from good frames, and anew from the first good frame after a switch
+        of grey levels (:meth:`_swap_space`) — which may be one inside smoke, where a bright
+        haze sharpened a dark torch's edges (a nearly level camera: 14.8 there against
+        7.2-7.7 on the arc-lit frames after the smoke, which were all flagged smoke until the
+        pass ended, 0.9 s).  Smoke drifts and thins; its frames do not hold a level.  So a
+        run of ``smoke_relearn_frames`` frames flagged smoke against the usual values alone (not
+        against the noise), the torch as wide as usual and where it was, whose contrast and edge gradient are both
+        steady (relative std ≤ ``smoke_steady_cv``), replaces the usual values by the run's
+        medians; the next frame is judged by them.
+        """
+        s, st = self.s, self.state
+        d = obs.diagnostics if obs is not None else None
+        relative = (d is not None and obs.reason == "smoke" and obs.quality >= 0.2 and st.have
+                    and d["contrast"] >= 2 * s.noise_k * lv_noise(d)
+                    # the torch itself as usual: its width, and its axis where the last frame
+                    # it was found in had it (to the per-frame jump limit)
+                    and st.ref_width > 0 and abs(d["width_px"] / st.ref_width - 1.0) <= s.ref_width_tol
+                    and abs(_wrap(obs.angle_rad - st.anchor_angle)) <= math.radians(s.max_jump_deg))
+        if not relative:
+            st.smoke_run = ()
+            return
+        st.smoke_run = (st.smoke_run + ((float(d["contrast"]), float(d["edge_gradient"])),))[-s.smoke_relearn_frames:]
+        if len(st.smoke_run) < s.smoke_relearn_frames:
+            return
+        run = np.array(st.smoke_run)
+        mean = run.mean(axis=0)
+        if (mean > 0).all() and (run.std(axis=0) <= s.smoke_steady_cv * mean).all():
+            st.ref_contrast, st.ref_edge = (float(v) for v in np.median(run, axis=0))
+            st.smoke_run = ()
 
     def _levels(self, x0, y0, w, h):
         """V5: the ROI's histogram -> background mode, noise σ, saturated fraction, object peaks."""
