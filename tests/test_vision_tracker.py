@@ -230,11 +230,13 @@ def test_a_torch_found_again_turned_after_flagged_frames_is_good_again(cam):
         assert abs(_angdiff(o.angle_rad, truth["angle_rad"])) < 0.3
 
 
-def test_smoke_that_holds_a_level_is_the_new_light_smoke_that_drifts_stays_flagged(cam):
-    """Frames flagged smoke against the usual contrast and sharpness alone: where they drift
-    (smoke thins and thickens) they stay flagged however long it lasts; where they hold one
-    level for smoke_relearn_frames frames, that level is learned as the usual one and the
-    frames after are good (and right)."""
+def test_usual_values_just_learned_yield_to_a_steady_run_of_smoke_flags(cam):
+    """Frames flagged smoke against the usual contrast and sharpness alone, the usual values
+    taught by only 4 good frames (as just after a switch of grey levels): where the frames
+    drift (smoke thins and thickens) they stay flagged however long it lasts; where they hold
+    one level for smoke_relearn_frames frames, that level is learned as the usual one and the
+    frames after are good (and right).  Usual values taught by more frames than that stand:
+    the same steady run stays flagged (real smoke holds a level while it is thickest)."""
     rng = np.random.default_rng(12)
     s = TrackerSettings(normalize_fallback=False)
     clean = [render(cam, (0.03, 0, 0.003), 5.0, rng=rng) for _ in range(4)]
@@ -254,6 +256,10 @@ def test_smoke_that_holds_a_level_is_the_new_light_smoke_that_drifts_stays_flagg
     for o, (_, truth) in zip(obs[first:], steady[first - 4 :], strict=True):
         assert o.is_good, (o.reason, o.quality)
         assert abs(_angdiff(o.angle_rad, truth["angle_rad"])) < 0.5
+    longer = [render(cam, (0.03, 0, 0.003), 5.0, rng=rng) for _ in range(n + 2)]
+    _, obs = _run(cam, longer + steady, settings=s)
+    assert all(o.is_good for o in obs[: n + 2])
+    assert all(o is not None and not o.is_good and o.reason == "smoke" for o in obs[n + 2 :])
 
 
 @pytest.mark.parametrize("frame", [

@@ -89,10 +89,10 @@ class TrackerSettings:
     flash_level_jump: float = 0.35  # the frame's mean grey level above (1 + this) x its usual value means a flash
     smoke_contrast_frac: float = 0.6  # object/background contrast below this fraction of the usual means smoke
     smoke_edge_frac: float = 0.55  # edge sharpness (V4 gradient) below this fraction of the usual means smoke
-    # a run of this many tracked frames flagged smoke against the usual contrast / sharpness
-    # alone, both steady (relative std at most smoke_steady_cv), re-learns the usual values
-    # from the run: smoke drifts and thins, its frames do not hold a level — a steady one is
-    # the light the usual values were not learned in (see SilhouetteTracker._steady_smoke)
+    # usual contrast / sharpness taught by fewer good frames than this (just learned anew,
+    # after a switch of grey levels) yield to a run of this many frames flagged smoke against
+    # them alone, both steady (relative std at most smoke_steady_cv): the run's level is the
+    # light they were not learned in (see SilhouetteTracker._steady_smoke)
     smoke_relearn_frames: int = 10
     smoke_steady_cv: float = 0.1
     short_frac: float = 0.8  # visible length below this fraction of the expected: occlusion or features lost

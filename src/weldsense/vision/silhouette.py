@@ -220,6 +220,7 @@ class TrackerState:
     noise: float = -1.0  # sensor noise σ (grey levels) from the blur residual, re-measured every noise_every frames (< 0: not yet)
     noise_age: int = 0  # frames since it was measured
     smoke_run: tuple = ()  # (contrast, edge gradient) of the tracked frames running flagged smoke against the usual values alone
+    ref_n: int = 0  # good frames that taught the usual contrast and sharpness since they were last learned anew
 
 
 #: the state's grey levels, each of one space (see SilhouetteTracker._swap_space)
@@ -541,15 +542,19 @@ class SilhouetteTracker:
         of grey levels (:meth:`_swap_space`) — which may be one inside smoke, where a bright
         haze sharpened a dark torch's edges (a nearly level camera: 14.8 there against
         7.2-7.7 on the arc-lit frames after the smoke, which were all flagged smoke until the
-        pass ended, 0.9 s).  Smoke drifts and thins; its frames do not hold a level.  So a
-        run of ``smoke_relearn_frames`` frames flagged smoke against the usual values alone (not
-        against the noise), the torch as wide as usual and where it was, whose contrast and edge gradient are both
-        steady (relative std ≤ ``smoke_steady_cv``), replaces the usual values by the run's
-        medians; the next frame is judged by them.
+        pass ended, 0.9 s).  So usual values taught by fewer good frames than
+        ``smoke_relearn_frames`` yield to a run of that many frames that contradicts them: frames
+        flagged smoke against the usual values alone (not against the noise), the torch as
+        wide as usual and where it was, whose contrast and edge gradient are both steady
+        (relative std ≤ ``smoke_steady_cv``) — the run's medians replace them, and the next
+        frame is judged by them.  Usual values taught by more frames stand: real smoke holds
+        a level too while it is thickest (a 0.84 s puff, 10 frames steady within 10 %, re-learned
+        the normalised levels' usual contrast 115 -> 31 and let the smoky frames pass).
         """
         s, st = self.s, self.state
         d = obs.diagnostics if obs is not None else None
         relative = (d is not None and obs.reason == "smoke" and obs.quality >= 0.2 and st.have
+                    and st.ref_n < s.smoke_relearn_frames
                     and d["contrast"] >= 2 * s.noise_k * lv_noise(d)
                     # the torch itself as usual: its width, and its axis where the last frame
                     # it was found in had it (to the per-frame jump limit)
@@ -1710,6 +1715,7 @@ class SilhouetteTracker:
         def ema_whole(old, new):
             return ema(old, new) if (not comp or first or old <= 0) else old
 
+        st.ref_n = 1 if (first or st.ref_edge <= 0) else st.ref_n + 1
         st.ref_contrast = ema_whole(st.ref_contrast, diag["contrast"])
         st.ref_edge = ema(st.ref_edge, diag["edge_gradient"])
         st.ref_length = ema_whole(st.ref_length, vis_len)
