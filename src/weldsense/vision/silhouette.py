@@ -219,7 +219,7 @@ class TrackerState:
     fallback_wait: int = 0  # frames left before the other space is tried again
     noise: float = -1.0  # sensor noise σ (grey levels) from the blur residual, re-measured every noise_every frames (< 0: not yet)
     noise_age: int = 0  # frames since it was measured
-    smoke_run: tuple = ()  # (contrast, edge gradient) of the tracked frames running flagged smoke against the usual values alone
+    smoke_run: tuple = ()  # (contrast, edge gradient) of the frames running flagged smoke against the usual values alone
     ref_n: int = 0  # good frames that taught the usual contrast and sharpness since they were last learned anew
 
 
@@ -570,7 +570,7 @@ class SilhouetteTracker:
         mean = run.mean(axis=0)
         if (mean > 0).all() and (run.std(axis=0) <= s.smoke_steady_cv * mean).all():
             st.ref_contrast, st.ref_edge = (float(v) for v in np.median(run, axis=0))
-            st.smoke_run = ()
+            st.smoke_run, st.ref_n = (), s.smoke_relearn_frames  # taught by the run's frames
 
     def _levels(self, x0, y0, w, h):
         """V5: the ROI's histogram -> background mode, noise σ, saturated fraction, object peaks."""
