@@ -263,7 +263,7 @@ class MarkerTracker:
                 return c.reshape(4, 2).astype(np.float32)
         return None
 
-    def _solution(self, rvec, tvec, sig, clip=None, shift=None):
+    def _solution(self, rvec, tvec, sig, clip, shift):
         """T_CM of one PnP solution and the covariance of its [r; t] from the reprojection
         Jacobian J (NaN where JᵀJ is singular): the corners' own noise and, for each edge k
         whose margin is clipped (:func:`refine_quad`), its unknown offset, mean square b_k²,
@@ -271,6 +271,9 @@ class MarkerTracker:
         Δ_k = (JᵀJ)⁻¹ Jᵀ s_k per px of it:
 
             Σ_CM = σ² (JᵀJ)⁻¹ + Σ_k b_k² Δ_k Δ_kᵀ
+
+        Returns (T_CM, Σ_CM, the corners' noise alone σ² (JᵀJ)⁻¹ — the same array where no
+        edge is clipped).
         """
         cam = self.camera
         T_CM = pose.make(cv2.Rodrigues(rvec)[0], tvec)
@@ -279,12 +282,14 @@ class MarkerTracker:
         try:
             JtJ_inv = np.linalg.inv(J.T @ J)
         except np.linalg.LinAlgError:
-            return T_CM, np.full((6, 6), np.nan)
-        cov_cm = sig**2 * JtJ_inv
-        if clip is not None and np.any(clip > 0):
+            nan = np.full((6, 6), np.nan)
+            return T_CM, nan, nan
+        noise = sig**2 * JtJ_inv
+        cov_cm = noise
+        if np.any(clip > 0):
             D = JtJ_inv @ J.T @ shift[clip > 0].T  # (6, edges clipped)
-            cov_cm = cov_cm + (D * clip[clip > 0]) @ D.T
-        return T_CM, cov_cm
+            cov_cm = noise + (D * clip[clip > 0]) @ D.T
+        return T_CM, cov_cm, noise
 
     def _cov_W(self, rvec, T_CM, cov_cm):
         """Σ_W = A Σ_CM Aᵀ (module docstring): the torch's rotation and tip in W."""
@@ -332,8 +337,7 @@ class MarkerTracker:
         e2 = float(errs[order[1]]) if n > 1 else float("inf")
         # corner noise: the refined corners' own (at least a hundredth of a pixel), else the setting
         sig = max(sig_fit, 0.01) if sig_fit is not None else self.s.pixel_sigma
-        T_CM, cov_cm = self._solution(rvec, tvec, sig, clip, shift)
-        cov_noise = self._solution(rvec, tvec, sig)[1] if np.any(clip > 0) else cov_cm
+        T_CM, cov_cm, cov_noise = self._solution(rvec, tvec, sig, clip, shift)
         T_CT = T_CM @ self.T_MT
         # tip and tail in the image
         tip_C = T_CT[:3, 3]
@@ -392,7 +396,7 @@ class MarkerTracker:
             if ambiguous and n > 1:
                 # the other solution, for a consumer that can tell the two apart
                 ra, ta = rvecs[order[1]].ravel(), tvecs[order[1]].ravel()
-                T_CMa, cov_a = self._solution(ra, ta, sig, clip, shift)
+                T_CMa, cov_a, _ = self._solution(ra, ta, sig, clip, shift)
                 diag["pose_WT_alt"] = cam.T_WC @ T_CMa @ self.T_MT
                 diag["pose_cov_alt"] = self._cov_W(ra, T_CMa, cov_a)
                 diag["quality_resolved"] = float(resolved_quality)

@@ -1643,8 +1643,9 @@ class SilhouetteTracker:
                 worse(s.cut_quality if cut else 0.15, why)
             if frac > 1.0 / s.short_frac:
                 worse(0.3, "occlusion")  # merged with something (a hand, the rod)
-                diag["merged"] = not (outline and vis_len <= (self.exp_length or math.inf))
-                if outline and st.misses == 0 and vis_len <= (self.exp_length or math.inf):
+                own = outline and vis_len <= (self.exp_length or math.inf)  # the torch's own outline
+                diag["merged"] = not own
+                if own and st.misses == 0:
                     # ... or more of the torch seen (the glove moved back up the handle): its own
                     # outline, tracked without a break and no longer than the torch, teaches the
                     # usual length — slowly, so a passing merge stays flagged while a lasting
