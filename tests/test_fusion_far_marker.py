@@ -54,3 +54,25 @@ def test_the_far_markers_fused_work_angle(far_marker):
     travel = df.travel_angle_deg.to_numpy()[late] - np.degrees(Q.travel_angle(qt[late]))
     assert math.sqrt(np.mean(work**2)) < 0.6
     assert math.sqrt(np.mean(travel**2)) < 0.3
+
+
+def test_a_far_pass_whose_marker_locks_on_its_other_pose_at_the_end(sim_session):
+    """Seed 5 at 0.7 m, 14 s: the last second's good frames lie on the marker's other IPPE
+    solution, 6–7° off, which the causal filter rejects.  Fused work angle 1.28° and speed
+    0.37 mm/s while the smoother's backward filter took them (it starts there unsure of its
+    heading) and while the pose's rotation counted with its covariance's diagonal alone;
+    measured 0.54° and 0.23 mm/s."""
+    s = load_session(sim_session("gmaw-marker", seed=5, duration_s=14.0, camera_distance_m=0.7))
+    res = pipeline.process(s, observations=track_session(s))
+    d = res.diagnostics
+    late = d["frame_t"] > d["frame_t"].max() - 1.5
+    rejected = (d["frame_used"] == 0) & np.isfinite(d["frame_nis"]) & ~(d["frame_marker_branch"] == -1)
+    assert rejected[late].sum() >= 10  # the wrong frames are there, and the causal gate rejects them
+    df, tr = res.estimates, s.truth
+    tt = (df.t_ns.to_numpy() - s.t0_ns) * 1e-9
+    qt = quat.normalize(np.column_stack([np.interp(tt, tr.t, tr.q[:, i]) for i in range(4)]))
+    m = tt > 3.0
+    work = df.work_angle_deg.to_numpy()[m] - np.degrees(Q.work_angle(qt[m]))
+    speed = df.travel_speed_mm_s.to_numpy()[m] - np.interp(tt[m], tr.t, 1000 * Q.travel_speed(tr.t, tr.p[:, 0]))
+    assert math.sqrt(np.mean(work**2)) < 0.8
+    assert math.sqrt(np.nanmean(speed**2)) < 0.3

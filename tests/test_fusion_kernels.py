@@ -7,6 +7,7 @@ from weldsense.fusion import layout as L
 from weldsense.fusion import reference as ref
 from weldsense.fusion.estimator import Geometry, new_state, pack_coefficients
 from weldsense.fusion.kernels import (
+    _marker_rot_noise,
     att_propagate,
     att_update,
     gravity_update,
@@ -318,3 +319,56 @@ def test_the_ambiguous_marker_branch_matches_reference(seed):
     s[L.PA : NP] = P.ravel()
     other = quat.multiply(q, quat.from_rotvec(np.radians(-20.0) * axis / np.linalg.norm(axis)))
     assert marker_branch(s, H, rot_innovation(*q, *other), R, rot_innovation(*q, *far), R, gate)[0] == -1
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_a_marker_pose_counts_with_its_whole_rotation_covariance(coeffs, seed):
+    """A far marker's rotation covariance is far from diagonal in any torch axes.  From the
+    tracker's pose_cov (in W) to the filter's R: R = R_WTᵀ C_W R_WT / q², all of it; the
+    update along its weak direction is then the closed form P (P + R)⁻¹ y, and its diagonal
+    alone would have moved the state about three times as far there.  A C that is not positive
+    definite falls back to its diagonal; degraded vision counts ×4."""
+    from weldsense.fusion.estimator import observations_to_rows
+    from weldsense.geometry import pose
+    from weldsense.vision.observation import Observation
+
+    rng = np.random.default_rng(seed)
+    U = np.linalg.qr(rng.standard_normal((3, 3)))[0]
+    lam = np.radians([0.09, 1.3, 12.0]) ** 2  # principal stds at 0.7 m
+    C_W = U @ np.diag(lam) @ U.T
+    R_WT = quat.to_matrix(quat.normalize(rng.standard_normal(4)))
+    cov = np.zeros((6, 6))
+    cov[:3, :3], cov[3:, 3:] = C_W, 1e-8 * np.eye(3)
+    ob = Observation(t=1.0, axis_uv=np.array([1.0, 0.0]), angle_rad=0.0, tip_uv=np.zeros(2), tail_uv=np.zeros(2),
+                     tip_W=np.zeros(3), pose_WT=pose.make(R_WT, np.zeros(3)), pose_cov=cov, quality=0.9)
+    row = observations_to_rows([ob])[0]
+    s = new_state()
+    s[L.HV : L.HV + 3] = [1.0, 0.0, 0.0]
+    C_T = R_WT.T @ C_W @ R_WT
+    for qf in (1.0, 0.5):
+        np.testing.assert_allclose(_marker_rot_noise(s, coeffs, row, L.O_SROT, L.O_SROTC, qf), C_T / qf**2, rtol=1e-9)
+    # the update along the weak direction w (in T): the closed form, and far less than the diagonal's
+    s = _random_state(rng)
+    s[L.HV : L.HV + 3] = [1.0, 0.0, 0.0]
+    P = np.zeros((L.NE, L.NE))
+    P[:3, :3] = np.radians(0.5) ** 2 * np.eye(3)
+    P[3:6, 3:6] = 1e-8 * np.eye(3)
+    s[L.PA : NP] = P.ravel()
+    w = R_WT.T @ U[:, 2]
+    y = np.radians(2.0) * w
+    H = np.hstack([np.eye(3), np.zeros((3, L.NE - 3))])
+    R = _marker_rot_noise(s, coeffs, row, L.O_SROT, L.O_SROTC, 1.0)
+    s1 = s.copy()
+    att_update(s1, H, y, R, 0.0)
+    moved = 2.0 * quat.log(quat.multiply(quat.conjugate(s[L.Q : L.Q + 4]), s1[L.Q : L.Q + 4]))
+    np.testing.assert_allclose(moved, P[:3, :3] @ np.linalg.solve(P[:3, :3] + C_T, y), atol=1e-9)
+    s2 = s.copy()
+    att_update(s2, H, y, np.diag(np.diag(R)), 0.0)
+    moved_diag = 2.0 * quat.log(quat.multiply(quat.conjugate(s[L.Q : L.Q + 4]), s2[L.Q : L.Q + 4]))
+    assert abs(moved_diag @ w) > 2.0 * abs(moved @ w), (moved_diag @ w, moved @ w)
+    # not positive definite: the diagonal alone; degraded vision: ×4
+    bad = row.copy()
+    bad[L.O_SROTC] = 2.0 * bad[L.O_SROT] * bad[L.O_SROT + 1]
+    np.testing.assert_allclose(_marker_rot_noise(s, coeffs, bad, L.O_SROT, L.O_SROTC, 1.0), np.diag(np.diag(C_T)), rtol=1e-9)
+    s[L.HV : L.HV + 3] = [0.2, 0.7, 0.1]
+    np.testing.assert_allclose(_marker_rot_noise(s, coeffs, row, L.O_SROT, L.O_SROTC, 1.0), 4.0 * C_T, rtol=1e-9)

@@ -255,3 +255,54 @@ def test_the_smoother_in_chunks_and_in_place_gives_the_same_rows():
     np.testing.assert_array_equal(fwd[:, others], fo.rows[:, others])  # only q and b are written
     with pytest.raises(ValueError, match="C-contiguous"):
         smooth_orientation(factory, r.t, r.gyr, r.acc, rows, fo.rows[::2], final, in_place=True)
+
+
+def test_the_frames_the_causal_gate_rejected_do_not_reach_the_backward_filter():
+    """gate_rejected: frames tried and not used (D_NIS finite, D_USED 0) — not those without an
+    innovation (too low a quality) nor an ambiguous frame left unresolved (D_BRANCH −1).
+    reverse_rows turns the rejected ones into frames without a usable observation."""
+    from weldsense.fusion.two_filter import gate_rejected
+
+    d = np.full((5, L.N_DIAG), np.nan)
+    d[:, L.D_USED] = [1.0, 0.0, 0.0, 0.0, 0.0]
+    d[:, L.D_NIS] = [0.5, 25.0, np.nan, 0.3, 30.0]
+    d[3, L.D_BRANCH] = -1.0  # ambiguous, unresolved
+    d[4, L.D_BRANCH] = 0.0  # ambiguous, resolved, then rejected by the gate
+    rej = gate_rejected(d)
+    assert rej.tolist() == [False, True, False, False, True]
+    rows = np.tile(np.arange(L.N_OBS, dtype=float) + 1.0, (5, 1))
+    rows[:, L.O_T] = np.arange(5) * 0.1
+    rows[:, L.O_KIND] = 2.0
+    back = reverse_rows(rows, rej)
+    np.testing.assert_array_equal(back[:, L.O_T], -rows[::-1, L.O_T])
+    assert back[:, L.O_KIND].tolist() == [0.0, 2.0, 2.0, 0.0, 2.0]
+    assert back[:, L.O_QUAL].tolist() == [0.0, rows[0, L.O_QUAL], rows[0, L.O_QUAL], 0.0, rows[0, L.O_QUAL]]
+    np.testing.assert_array_equal(back[:, L.O_QWT:], rows[::-1, L.O_QWT:])  # their content kept
+
+
+def test_wrong_frames_at_the_end_do_not_pull_the_smoothed_orientation(sim_session, monkeypatch):
+    """The last second of a marker pass holds poses turned 7° about the vertical (a far
+    marker locked on its other IPPE solution).  The causal filter, settled, rejects them; the
+    backward filter starts there with its own heading prior and would take them, then carry
+    them back over the pass.  Scored over the 5 s before them against the clean pass:
+    measured 0.087° (clean 0.029°; the backward filter has a second less to learn its heading
+    in), 0.311° with the rejected frames given to the backward filter."""
+    from weldsense.fusion import two_filter
+
+    s = load_session(sim_session("gmaw-marker", seed=3, duration_s=12.0, frames="none"))
+    clean = observations_from_sim_truth(s, seed=3)
+    bad, t_end = [], max(t for t, o in clean if o is not None)
+    turn = quat.to_matrix(quat.from_rotvec(np.radians(7.0) * np.array([0.0, 0.0, 1.0])))
+    for t, o in clean:
+        if o is not None and t > t_end - 1.0:
+            o = type(o)(**{**o.__dict__, "pose_WT": np.block([[turn @ o.pose_WT[:3, :3], o.pose_WT[:3, 3:]],
+                                                             [np.zeros((1, 3)), np.ones((1, 1))]])})
+        bad.append((t, o))
+    lo, hi = t_end - 6.0, t_end - 1.0
+    e_clean = _work_err(s, pipeline.process(s, observations=clean).estimates, lo, hi)
+    e_bad = _work_err(s, pipeline.process(s, observations=bad).estimates, lo, hi)
+    assert e_bad < e_clean + 0.1, (e_bad, e_clean)
+    # ... and it is the rejected frames kept from the backward filter that hold it
+    monkeypatch.setattr(two_filter, "gate_rejected", lambda d: np.zeros(len(d), bool))
+    e_all = _work_err(s, pipeline.process(s, observations=bad).estimates, lo, hi)
+    assert e_all > e_clean + 0.2, (e_all, e_clean)

@@ -455,7 +455,8 @@ def _smoothed_orientation(est, t, gyr, acc, rows, fo, stride, summary, diagnosti
     # (in place: the rows' orientation and bias become the smoothed ones, fo.q_WT is a view of
     # them; the causal bias is kept apart, fo.gyro_bias_S being its own copy)
     sm = smooth_orientation(lambda: FusionEstimator(est.settings, est.geometry, use_vision=True), t, gyr, acc, rows,
-                            fo.rows, est.get_state(), stride, bool(est.settings.gyro_interval_mean), in_place=True)
+                            fo.rows, est.get_state(), stride, bool(est.settings.gyro_interval_mean), in_place=True,
+                            fwd_diag=fo.frame_diag)
     summary["orientation_smoothed_fraction"] = float(np.mean(sm.source == 2)) if len(sm.source) else 0.0
     diagnostics["gyro_bias_S_causal"] = fo.gyro_bias_S
     return sm.q_WT, sm.gyro_bias_T @ est.R_ST.T

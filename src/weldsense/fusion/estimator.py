@@ -129,6 +129,15 @@ def new_state() -> np.ndarray:
     return s
 
 
+def _rotation_cov_T(r, col_std, col_off, C):
+    """A marker pose's rotation covariance C (in T, rad²) into a row: its stds and its
+    off-diagonals [01, 02, 12] (a far marker's is far from diagonal: correlations of ±0.9,
+    principal stds 0.09°, 1.3° and 12° at 0.7 m, whose weak direction the diagonal alone
+    would have claimed ~20× better known than it is)."""
+    r[col_std : col_std + 3] = np.sqrt(np.clip(np.diag(C), 0, None))
+    r[col_off : col_off + 3] = C[0, 1], C[0, 2], C[1, 2]
+
+
 def observations_to_rows(observations, time_offset_s: float = 0.0, noise_only: bool = False) -> np.ndarray:
     """Observation list (None = frame without result, or (t, None) pairs) -> (M, N_OBS) rows.
 
@@ -191,8 +200,7 @@ def observation_row(ob, t_capture: float, noise_only: bool = False) -> np.ndarra
                 cov = noise
             # pose_cov rotation block is in W; the filter's δθ is in T: rotate it
             R = T[:3, :3]
-            crot = R.T @ cov[:3, :3] @ R
-            r[L.O_SROT : L.O_SROT + 3] = np.sqrt(np.clip(np.diag(crot), 0, None))
+            _rotation_cov_T(r, L.O_SROT, L.O_SROTC, R.T @ cov[:3, :3] @ R)
             # the position's noise (a constant offset of it does not average out, and the
             # speed does not see it)
             r[L.O_SPOS : L.O_SPOS + 3] = np.sqrt(np.clip(np.diag(noise[3:, 3:]), 0, None))
@@ -205,7 +213,7 @@ def observation_row(ob, t_capture: float, noise_only: bool = False) -> np.ndarra
             ca = dg.get("pose_cov_alt")
             if ca is not None:
                 Ra = Ta[:3, :3]
-                r[L.O_SROT2 : L.O_SROT2 + 3] = np.sqrt(np.clip(np.diag(Ra.T @ np.asarray(ca, float)[:3, :3] @ Ra), 0, None))
+                _rotation_cov_T(r, L.O_SROT2, L.O_SROTC2, Ra.T @ np.asarray(ca, float)[:3, :3] @ Ra)
         pm, cm, tm = (dg.get(k) for k in ("marker_origin_W", "marker_origin_cov_W", "marker_origin_T"))
         if pm is not None and cm is not None and tm is not None:
             r[L.O_PM : L.O_PM + 3] = np.asarray(pm, float).reshape(3)

@@ -59,7 +59,8 @@ Corrections:
 * silhouette: z = α, the in-image angle of the torch axis; h = atan2(Δv, Δu) of the
   tip p and the tail p − L a (a = R_WT e_z) projected through the full camera model
   (pinhole + Brown–Conrady distortion); H by finite differences of h over δθ.
-* marker: z = q_meas, y = 2 log(q̂* ⊗ q_meas), H = [I, 0, 0].
+* marker: z = q_meas, y = 2 log(q̂* ⊗ q_meas), H = [I, 0, 0], R the pose's rotation
+  covariance in T, all of it (:func:`_marker_rot_noise`).
 
 When no vision tip has come for ``tip_hold_s`` the tip coasts at constant velocity
 (u − β := 0) instead of double-integrating the accelerometer, whose bias and the
@@ -204,6 +205,8 @@ from .layout import (
     O_SPOS,
     O_SROT,
     O_SROT2,
+    O_SROTC,
+    O_SROTC2,
     O_T,
     O_TIP,
     O_TM,
@@ -1280,7 +1283,7 @@ def vision_step(s, c, o, d):
         H[0, 0] = 1.0
         H[1, 1] = 1.0
         H[2, 2] = 1.0
-        R = _marker_rot_noise(s, c, o, O_SROT, qf)
+        R = _marker_rot_noise(s, c, o, O_SROT, O_SROTC, qf)
         gate = c[C_CHI3]
         if s[HV + 2] >= 0.5 and not recovering:
             gate = c[C_CHI3] * 0.25
@@ -1290,7 +1293,7 @@ def vision_step(s, c, o, d):
             # correct the attitude — ambiguity means a near head-on view, whose tilt is the
             # least determined of all (0.9 m: the fused work angle 0.9 -> 1.5° when it did)
             y_b = rot_innovation(qw, qx, qy, qz, o[O_QWT2], o[O_QWT2 + 1], o[O_QWT2 + 2], o[O_QWT2 + 3])
-            pick, na, nb = marker_branch(s, H, y, R, y_b, _marker_rot_noise(s, c, o, O_SROT2, qf), gate)
+            pick, na, nb = marker_branch(s, H, y, R, y_b, _marker_rot_noise(s, c, o, O_SROT2, O_SROTC2, qf), gate)
             d[D_BRANCH] = float(pick)
             if pick == 1:
                 y = y_b
@@ -1333,15 +1336,38 @@ def rot_innovation(qw, qx, qy, qz, mw, mx, my, mz):
 
 
 @njit(cache=True)
-def _marker_rot_noise(s, c, o, col, qf):
-    """R = diag(σ_i / q)² from the pose's rotation std in T (columns col..col+2; the setting's
-    σ where not given), ×4 while the health model calls vision degraded."""
+def _marker_rot_noise(s, c, o, col, col_off, qf):
+    """R = C / q² from the pose's rotation covariance C in T: stds in columns col..col+2 (the
+    setting's σ where not given, then diagonal), off-diagonals [01, 02, 12] in col_off.. where
+    given; ×4 while the health model calls vision degraded.
+
+    The full C, not its diagonal: a small marker's rotation is known well about the line of
+    sight and poorly in tilt, along directions that are no torch axis (at 0.7 m correlations
+    of ±0.9, principal stds 0.09°, 1.3° and 12°, diagonal stds 12°, 0.25° and 2.8°).  The
+    diagonal alone keeps each axis's variance but not which combinations are known: along
+    the weak direction it claimed ~20× the information there is, and in the medium one too
+    little.  (A gmaw-marker pass at 0.7 m: fused work angle 1.28 → 0.89°, speed 0.37 → 0.23
+    mm/s; at the scenario's distance the speed 0.08–0.13 mm/s gains up to 11 %.)  A C that is
+    not positive definite (round-off) falls back to its diagonal.
+    """
     R = np.zeros((3, 3))
+    full = True
     for i in range(3):
         sr = o[col + i]
         if not (math.isfinite(sr) and sr > 0.0):
             sr = c[C_VIS_ROT]
+            full = False
         R[i, i] = (sr / qf) ** 2
+    if full and math.isfinite(o[col_off]) and math.isfinite(o[col_off + 1]) and math.isfinite(o[col_off + 2]):
+        q2 = qf * qf
+        r01, r02, r12 = o[col_off] / q2, o[col_off + 1] / q2, o[col_off + 2] / q2
+        # positive definite (Sylvester: the leading minors), else the diagonal alone
+        m2 = R[0, 0] * R[1, 1] - r01 * r01
+        det = m2 * R[2, 2] - R[0, 0] * r12 * r12 - R[1, 1] * r02 * r02 + 2.0 * r01 * r02 * r12
+        if m2 > 1e-12 * R[0, 0] * R[1, 1] and det > 1e-12 * R[0, 0] * R[1, 1] * R[2, 2]:
+            R[0, 1] = R[1, 0] = r01
+            R[0, 2] = R[2, 0] = r02
+            R[1, 2] = R[2, 1] = r12
     if s[HV + 1] > 0.5:
         R *= 4.0
     return R

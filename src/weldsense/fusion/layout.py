@@ -146,7 +146,9 @@ O_PLANE = 37  # 3, unit normal in W of the plane through the camera centre holdi
 O_QWT2 = 40  # 4, marker pose: the other IPPE solution's rotation where the frame is ambiguous (NaN: not ambiguous)
 O_SROT2 = 44  # 3, its rotation std (rad)
 O_QRES = 47  # the frame's quality were its ambiguity resolved (NaN: not ambiguous)
-N_OBS = 48
+O_SROTC = 48  # 3, marker pose: its rotation covariance's off-diagonals in T [01, 02, 12], rad² (NaN: O_SROT alone)
+O_SROTC2 = 51  # 3, the same of the other IPPE solution
+N_OBS = 54
 
 # ---- per-IMU-sample output rows ---------------------------------------------------------
 R_Q = 0  # 4

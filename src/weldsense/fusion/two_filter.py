@@ -17,7 +17,8 @@ the forward pass covers (t_k, t_{k+1}], which reversed ends at τ = −t_k):
 physical q_WT; dq/dτ = −dq/dt is what −ω integrates.  The measured rate −ω̄ = −ω − b
 carries the bias −b, so the backward bias is b_b = −b'; frames keep their content at
 τ = −t_capture.  The backward filter starts at the forward filter's final orientation
-with its own prior covariance (see :func:`smooth_orientation`).
+with its own prior covariance (see :func:`smooth_orientation`), and it does not use the
+frames the forward filter's χ² gate rejected (:func:`gate_rejected`).
 
 Combination at each sample, in the filter's error coordinates (q = q̂ ⊗ exp(δθ/2), δθ
 in T; P_f, P_b the two filters' δθ covariances, C_f, C_b their δb covariances):
@@ -88,12 +89,37 @@ def _reversed_span(t, gyr, acc, lo, hi, interval_mean, tau, g, a):
         a[:m] = acc[n - hi : n - lo][::-1]
 
 
-def reverse_rows(rows):
-    """Observation rows (layout O_*) of the reversed pass: τ = −t_capture, in τ order."""
+def reverse_rows(rows, rejected=None):
+    """Observation rows (layout O_*) of the reversed pass: τ = −t_capture, in τ order.
+
+    ``rejected`` (bool per row, forward order): frames the causal filter's gate rejected,
+    which the backward filter then counts as frames without a usable observation
+    (:func:`gate_rejected`)."""
     rows = np.asarray(rows, float)
     out = rows[::-1].copy()
     out[:, L.O_T] = -out[:, L.O_T]
+    if rejected is not None:
+        r = np.asarray(rejected, bool)[::-1]
+        out[r, L.O_KIND] = 0.0
+        out[r, L.O_QUAL] = 0.0
     return np.ascontiguousarray(out)
+
+
+def gate_rejected(diag):
+    """The frames the causal filter's χ² gate rejected, from its per-frame diagnostics
+    (layout D_*): not used, with an innovation tried (D_NIS finite) — not the frames of too
+    low a quality nor the ambiguous marker frames its prediction could not resolve
+    (D_BRANCH −1), which the backward filter, with its own prediction, may still use.
+
+    The backward filter starts at the end of the pass, uncertain of its heading (its own
+    prior): a run of wrong frames there (a far marker's pose locked on its other IPPE
+    solution, 7° off, for the last second of a 0.7 m pass, which the causal filter rejected
+    at NIS 17–29) would pass its gate and pull the smoothed work angle 2° off over the six
+    seconds before.  An outlier to the filter that knew more is one to the smoother."""
+    d = np.asarray(diag, float)
+    if d.ndim != 2 or len(d) == 0:
+        return np.zeros(len(d), bool)
+    return (d[:, L.D_USED] == 0.0) & np.isfinite(d[:, L.D_NIS]) & ~(d[:, L.D_BRANCH] == -1.0)
 
 
 def _blocks(p_diag, p_off, first: int):
@@ -257,7 +283,8 @@ def combine(fwd: np.ndarray, bwd: np.ndarray) -> Smoothed:
 
 
 def smooth_orientation(estimator_factory, t, gyr, acc, obs_rows, fwd_rows, fwd_final_state, stride: int = 1,
-                       interval_mean: bool = True, chunk: int = 65536, in_place: bool = False) -> Smoothed:
+                       interval_mean: bool = True, chunk: int = 65536, in_place: bool = False,
+                       fwd_diag=None) -> Smoothed:
     """Run a fresh estimator (``estimator_factory()``, the forward filter's settings and
     geometry) over the reversed pass and combine it with the forward output rows
     ``fwd_rows`` (those of IMU samples 0, stride, 2·stride, …).
@@ -277,6 +304,9 @@ def smooth_orientation(estimator_factory, t, gyr, acc, obs_rows, fwd_rows, fwd_f
     (``fwd_rows`` must then be a C-contiguous float array, and the result's arrays are views
     of it): no second copy of them (an hour at 1 kHz is 200 MB of them, and a fresh
     allocation pays for touching every page).
+
+    ``fwd_diag``: the forward filter's per-frame diagnostics; the frames its gate rejected
+    are not used backward (:func:`gate_rejected`).
     """
     from .kernels import run_batch
 
@@ -296,7 +326,10 @@ def smooth_orientation(estimator_factory, t, gyr, acc, obs_rows, fwd_rows, fwd_f
     if n < 2:
         return Smoothed(q_WT=out_q, gyro_bias_T=out_b, source=source)
     est = estimator_factory()
-    obs = reverse_rows(obs_rows) if obs_rows is not None and len(obs_rows) else np.zeros((0, L.N_OBS))
+    rejected = None
+    if fwd_diag is not None and obs_rows is not None and len(fwd_diag) == len(obs_rows):
+        rejected = gate_rejected(fwd_diag)
+    obs = reverse_rows(obs_rows, rejected) if obs_rows is not None and len(obs_rows) else np.zeros((0, L.N_OBS))
     diag = np.full((len(obs), L.N_DIAG), np.nan)
     # the reversed pass a chunk at a time (reused buffers: no reversed copy of the whole pass)
     m = min(chunk, n - 1) + 1
