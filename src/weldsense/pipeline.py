@@ -115,6 +115,33 @@ def _given_mounting(session):
     return T[:3, :3].copy(), T[:3, 3].copy()
 
 
+def _mounting_check(session, t, gyr, acc, frames, time_offset, R_TS, settings) -> dict:
+    """The given mounting against the one the pass's motion gives (settings.mounting_check_deg):
+    the angle between the torch axis in S of each, u_S = R_TSᵀ e_z, and in marker mode (where
+    the roll about the axis is observable too) the angle of R_TS,givenᵀ R_TS,estimated; a
+    warning above the bound."""
+    from .fusion.mounting import estimate_mounting
+
+    m = estimate_mounting(t, gyr, acc, frames, time_offset, session.camera, float(session.rig.torch_length_m),
+                          interval_mean=bool(settings.gyro_interval_mean))
+    if m is None:
+        return {"estimated": False}
+    e_z = np.array([0.0, 0.0, 1.0])
+    axis = float(np.degrees(np.arccos(np.clip((R_TS.T @ e_z) @ (m.R_TS.T @ e_z), -1.0, 1.0))))
+    full = m.method.startswith("hand-eye")
+    rot = float(np.degrees(np.linalg.norm(quat.to_rotvec(quat.from_matrix(R_TS.T @ m.R_TS))))) if full else None
+    worst = rot if full else axis
+    out = {"estimated": True, "method": m.method, "axis_disagreement_deg": axis, "rotation_disagreement_deg": rot,
+           "residual_rad": float(m.residual_rad), "frames": int(m.n), "agrees": bool(worst <= settings.mounting_check_deg)}
+    if not out["agrees"]:
+        what = "the torch's rotation" if full else "the torch axis"
+        log.warning("%s: imu0/sensor.yaml's T_BS puts %s %.1f° from where the pass's motion puts it (%s; the check "
+                    "allows %.1f°); the fused angles carry a mounting error through gravity: check T_BS%s",
+                    session.path, what, worst, m.method, settings.mounting_check_deg,
+                    " and weld.yaml's vision.marker.T_TM" if full else "")
+    return out
+
+
 # ---- the main entry ---------------------------------------------------------------------------
 
 
@@ -202,6 +229,8 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
         summary["time_offset_crosscorr_s"] = time_offset
         cc_offset = time_offset
         time_offset = _choose_time_offset(settings, _geometry(session, R_TS, t_TS, marker), t, gyr, acc, frames, to, cc_offset, summary, diagnostics)
+        if given is not None and settings.mounting_check_deg > 0:
+            mounting["check"] = _mounting_check(session, t, gyr, acc, frames, time_offset, R_TS, settings)
         if mounting["estimated"]:  # once more with the refined offset, then the offset with that mounting
             from .fusion.mounting import estimate_mounting
 

@@ -243,6 +243,18 @@ class FusionSettings:
       only when its standard error (the larger of the curvature's and the windows'
       jackknife, :attr:`TimeOffset.std_s`) is at most this, s (0.0015: a 2 σ claim of 3 ms).
 
+    Mounting check (``process`` only):
+
+    * ``mounting_check_deg`` — where imu0/sensor.yaml gives T_BS, the mounting is estimated
+      from the pass's motion all the same (:func:`weldsense.fusion.mounting.estimate_mounting`)
+      and summary.json's ``mounting.check`` reports how far the two put the torch axis (and,
+      in marker mode, the whole rotation); above this a warning names T_BS (and
+      vision.marker.T_TM) to be checked, deg (5; 0: no check).  The estimate's own error on
+      simulated passes with the true T_BS: the axis 0.1–0.9° from marker poses, 0.3–2.8° from
+      silhouette angles (the rotation about the axis is not observable there).  A mounting
+      error tilts the torch in the IMU's gravity by as much, which the work angle of a side
+      view carries.
+
     Outputs:
 
     * ``speed_window_s`` — causal least-squares window of the travel speed (DESIGN §3,
@@ -305,6 +317,7 @@ class FusionSettings:
     acc_range: float = 156.9
     max_time_offset_s: float = 0.2
     time_offset_confident_std_s: float = 0.0015
+    mounting_check_deg: float = 5.0
     speed_window_s: float = 0.5
 
     def __post_init__(self):
