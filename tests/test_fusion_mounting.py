@@ -50,21 +50,22 @@ def test_mounting_estimated_when_sensor_yaml_lacks_it(sim_session, scenario, see
 def test_a_given_mounting_is_checked_against_the_motion(sim_session, scenario, seed, caplog):
     """Where sensor.yaml gives T_BS, process() estimates the mounting all the same and reports
     how far the two put the torch (summary.json mounting.check): the true T_BS agrees to
-    within the estimate's own error; one turned by 10° about the torch's x axis (a clip put on
-    crooked) is found 10° off and named in a warning."""
+    within the estimate's own error; one turned by 20° about the torch's x axis (a clip put on
+    crooked) is found 20 ± 3° off and named in a warning."""
     s = load_session(sim_session(scenario, seed=seed, duration_s=12.0, frames="none"))
     obs = observations_from_sim_truth(s, seed=seed)
     ok = pipeline.process(s, observations=obs).summary["mounting"]["check"]
     assert ok["estimated"] and ok["agrees"] and ok["axis_disagreement_deg"] < 2.0, ok
     T = np.array(s.imu_sensor.T_BS, float)
-    T[:3, :3] = quat.to_matrix(quat.from_rotvec(np.radians(10.0) * np.array([1.0, 0.0, 0.0]))) @ T[:3, :3]
+    T[:3, :3] = quat.to_matrix(quat.from_rotvec(np.radians(20.0) * np.array([1.0, 0.0, 0.0]))) @ T[:3, :3]
     s.imu_sensor.T_BS = T
     caplog.clear()
     bad = pipeline.process(s, observations=obs).summary["mounting"]["check"]
     assert not bad["agrees"]
-    assert abs(bad["axis_disagreement_deg"] - 10.0) < 2.0, bad
+    assert abs(bad["axis_disagreement_deg"] - 20.0) < 3.0, bad
     if scenario == "gmaw-marker":
-        assert abs(bad["rotation_disagreement_deg"] - 10.0) < 2.0, bad
+        assert abs(bad["rotation_disagreement_deg"] - 20.0) < 3.0, bad
+        assert bad["estimate_sigma_deg"] is not None and bad["allowed_deg"] < 15.0, bad
     else:
         assert bad["rotation_disagreement_deg"] is None  # the roll about the axis is not seen
     assert any("T_BS" in r.getMessage() and r.levelname == "WARNING" for r in caplog.records)

@@ -240,3 +240,17 @@ def test_the_camera_frames_row_says_what_share_of_how_many_frames_was_good(tmp_p
     html = write_report(_out(tmp_path, df, {**BASE, "vision_quality": vq}), history=False).read_text()
     row = re.search(r"<td>Camera frames good</td><td>(.*?)</td></tr>", html).group(1)
     assert re.sub(r"<[^>]+>", "", row) == "84 % of 599 frames (flagged: features lost 12 %, flash 1 %)"
+
+
+@pytest.mark.parametrize("check,row", [
+    ({"estimated": True, "axis_disagreement_deg": 0.41, "rotation_disagreement_deg": None, "agrees": True},
+     "Mounting check (torch axis) [deg]</td><td>0.4 from the motion's</td>"),
+    ({"estimated": True, "axis_disagreement_deg": 9.8, "rotation_disagreement_deg": 10.7, "agrees": False},
+     "Mounting check (rotation) [deg]</td><td>10.7 from the motion's — check T_BS and the marker T_TM</td>"),
+])
+def test_report_shows_the_mounting_check(tmp_path, check, row):
+    """The given T_BS against the mounting the motion gives (summary.json mounting.check)."""
+    df = synthetic_pass(PROC, PassSpec(duration_s=6, rate_hz=100), seed=7)
+    mnt = {"source": "imu0/sensor.yaml T_BS", "estimated": False, "check": check}
+    html = write_report(_out(tmp_path, df, {**BASE, "mounting": mnt}), history=False).read_text()
+    assert row == re.sub(r'<span class="num"[^>]*>|</span>', "", re.search(r"Mounting check.*?</tr>", html).group(0))[: -len("</tr>")]

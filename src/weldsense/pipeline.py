@@ -131,13 +131,18 @@ def _mounting_check(session, t, gyr, acc, frames, time_offset, R_TS, settings) -
     full = m.method.startswith("hand-eye")
     rot = float(np.degrees(np.linalg.norm(quat.to_rotvec(quat.from_matrix(R_TS.T @ m.R_TS))))) if full else None
     worst = rot if full else axis
+    sigma = float(np.degrees(m.sigma_rad)) if np.isfinite(m.sigma_rad) else None
+    # beyond the bound and, where the fit knows its own std, beyond three of them (a far
+    # marker's poses put the fit 1–10° off the true mounting, within 0.2–0.8 σ)
+    allowed = max(settings.mounting_check_deg, 3.0 * sigma if sigma is not None else 0.0)
     out = {"estimated": True, "method": m.method, "axis_disagreement_deg": axis, "rotation_disagreement_deg": rot,
-           "residual_rad": float(m.residual_rad), "frames": int(m.n), "agrees": bool(worst <= settings.mounting_check_deg)}
+           "estimate_sigma_deg": sigma, "allowed_deg": allowed, "residual_rad": float(m.residual_rad), "frames": int(m.n),
+           "agrees": bool(worst <= allowed)}
     if not out["agrees"]:
         what = "the torch's rotation" if full else "the torch axis"
         log.warning("%s: imu0/sensor.yaml's T_BS puts %s %.1f° from where the pass's motion puts it (%s; the check "
                     "allows %.1f°); the fused angles carry a mounting error through gravity: check T_BS%s",
-                    session.path, what, worst, m.method, settings.mounting_check_deg,
+                    session.path, what, worst, m.method, allowed,
                     " and weld.yaml's vision.marker.T_TM" if full else "")
     return out
 

@@ -43,6 +43,9 @@ class Mounting:
     method: str
     residual_rad: float
     n: int
+    #: the rotation's std from the fit, rad (largest principal value; NaN where not computed):
+    #: marker poses only, see :func:`mounting_from_poses`
+    sigma_rad: float = float("nan")
 
 
 def _good(observations, time_offset):
@@ -71,10 +74,12 @@ def mounting_from_poses(t, gyr, poses, baseline_s=0.2, interval_mean=True) -> Mo
     tp = np.array([p[0] for p in poses])
     max_gap_s = 2.0 * baseline_s
     pairs = []
+    span = []
     for i, t0 in enumerate(tp):
         j = int(np.searchsorted(tp, t0 + baseline_s))
         if j < len(tp):
             pairs.append((poses[i], poses[j]))
+            span.append(j - i)
     for (t0, R0), (t1, R1) in pairs:
         dt = t1 - t0
         if not (0 < dt <= max_gap_s) or t0 < t[0] or t1 > t[-1]:
@@ -93,8 +98,22 @@ def mounting_from_poses(t, gyr, poses, baseline_s=0.2, interval_mean=True) -> Mo
 
     sol = least_squares(resid, np.concatenate([R0.as_rotvec(), np.zeros(3)]), loss="soft_l1", f_scale=0.02)
     R = Rotation.from_rotvec(sol.x[:3]).as_matrix()
-    r = resid(sol.x).reshape(-1, 3)
-    return Mounting(R, "hand-eye on angular velocities (marker poses)", float(np.sqrt(np.mean(np.sum(r * r, 1)))), len(wT))
+    r = resid(sol.x)
+    # the fit's covariance, Σ = k s² (JᵀJ)⁻¹: s² the residuals' robust variance (their median
+    # square over χ²₁'s median, 0.455: a wrong IPPE frame's rate is an outlier), k the pairs
+    # per baseline — consecutive pairs share most of their interval, so their rates' errors
+    # are not independent (on 15 simulated marker passes, 0.43–0.9 m, the true mounting lay
+    # within 0.2–0.8 σ of the fit)
+    k = float(np.median(span)) if span else 1.0
+    s2 = float(np.median(r * r)) / 0.4549
+    try:
+        C = k * s2 * np.linalg.inv(sol.jac.T @ sol.jac)
+        sigma = float(np.sqrt(max(np.linalg.eigvalsh(C[:3, :3]).max(), 0.0)))
+    except np.linalg.LinAlgError:
+        sigma = float("nan")
+    r = r.reshape(-1, 3)
+    return Mounting(R, "hand-eye on angular velocities (marker poses)", float(np.sqrt(np.mean(np.sum(r * r, 1)))), len(wT),
+                    sigma)
 
 
 def _axis_angles(c, q_WS, u_S, psi, tips, L):

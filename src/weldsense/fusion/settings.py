@@ -248,12 +248,14 @@ class FusionSettings:
     * ``mounting_check_deg`` — where imu0/sensor.yaml gives T_BS, the mounting is estimated
       from the pass's motion all the same (:func:`weldsense.fusion.mounting.estimate_mounting`)
       and summary.json's ``mounting.check`` reports how far the two put the torch axis (and,
-      in marker mode, the whole rotation); above this a warning names T_BS (and
-      vision.marker.T_TM) to be checked, deg (5; 0: no check).  The estimate's own error on
-      simulated passes with the true T_BS: the axis 0.1–0.9° from marker poses, 0.3–2.8° from
-      silhouette angles (the rotation about the axis is not observable there).  A mounting
-      error tilts the torch in the IMU's gravity by as much, which the work angle of a side
-      view carries.
+      in marker mode, the whole rotation); above this — and in marker mode above three of the
+      fit's own std — a warning names T_BS (and vision.marker.T_TM) to be checked, deg (10;
+      0: no check).  The estimate's own error on simulated passes with the true T_BS: the axis
+      0.1–1.2° from marker poses at 0.43–0.55 m (1–10° at 0.7–0.9 m, within 0.2–0.8 of its
+      std), 0.3–1.8° from silhouette angles on 26 passes and probes, 2.8° and 4.8° on two
+      fillets (the rotation about the axis is not observable there).  It finds a swapped or
+      flipped axis and a clip put on 10° or more crooked; a smaller mounting error tilts the
+      torch in the IMU's gravity by as much, which the work angle of a side view carries.
 
     Outputs:
 
@@ -317,7 +319,7 @@ class FusionSettings:
     acc_range: float = 156.9
     max_time_offset_s: float = 0.2
     time_offset_confident_std_s: float = 0.0015
-    mounting_check_deg: float = 5.0
+    mounting_check_deg: float = 10.0
     speed_window_s: float = 0.5
 
     def __post_init__(self):
