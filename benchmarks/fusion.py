@@ -191,7 +191,7 @@ def throughput(n_target=2_000_000):
         c0 = time.process_time()
         fo = est.run(t, gyr, acc, rows)
         smooth_orientation(lambda: FusionEstimator(FusionSettings(), g), t, gyr, acc, rows, fo.rows, est.get_state(),
-                           in_place=True)  # as process() runs it
+                           in_place=True, fwd_diag=fo.frame_diag)  # as process() runs it
         pair.append(time.process_time() - c0)
         del fo
     res = {"batch_samples": int(len(t)), "batch_vision_rows": int(len(rows)), "batch_cpu_s": cpu, "batch_wall_s": wall,

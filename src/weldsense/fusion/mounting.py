@@ -102,8 +102,8 @@ def mounting_from_poses(t, gyr, poses, baseline_s=0.2, interval_mean=True) -> Mo
     # the fit's covariance, Σ = k s² (JᵀJ)⁻¹: s² the residuals' robust variance (their median
     # square over χ²₁'s median, 0.455: a wrong IPPE frame's rate is an outlier), k the pairs
     # per baseline — consecutive pairs share most of their interval, so their rates' errors
-    # are not independent (on 15 simulated marker passes, 0.43–0.9 m, the true mounting lay
-    # within 0.2–0.8 σ of the fit)
+    # are not independent (on 11 simulated marker passes, 26–52 px markers, the true mounting
+    # lay within 0.2–0.8 σ of the fit)
     k = float(np.median(span)) if span else 1.0
     s2 = float(np.median(r * r)) / 0.4549
     try:

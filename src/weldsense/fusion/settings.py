@@ -250,9 +250,9 @@ class FusionSettings:
       and summary.json's ``mounting.check`` reports how far the two put the torch axis (and,
       in marker mode, the whole rotation); above this — and in marker mode above three of the
       fit's own std — a warning names T_BS (and vision.marker.T_TM) to be checked, deg (10;
-      0: no check).  The estimate's own error on simulated passes with the true T_BS: the axis
-      0.1–1.2° from marker poses at 0.43–0.55 m (1–10° at 0.7–0.9 m, within 0.2–0.8 of its
-      std), 0.3–1.8° from silhouette angles on 26 passes and probes, 2.8° and 4.8° on two
+      0: no check).  The estimate's own error on simulated passes with the true T_BS: from marker
+      poses at the scenario's distance the axis 0.1–0.9°, the rotation 0.4–1.2° (1–10° with
+      the camera at 0.7–0.9 m, within 0.2–0.8 of its std), 0.3–1.8° from silhouette angles on 26 passes and probes, 2.8° and 4.8° on two
       fillets (the rotation about the axis is not observable there).  It finds a swapped or
       flipped axis and a clip put on 10° or more crooked; a smaller mounting error tilts the
       torch in the IMU's gravity by as much, which the work angle of a side view carries.
