@@ -244,9 +244,9 @@ def test_the_camera_frames_row_says_what_share_of_how_many_frames_was_good(tmp_p
 
 @pytest.mark.parametrize("check,row", [
     ({"estimated": True, "axis_disagreement_deg": 0.41, "rotation_disagreement_deg": None, "agrees": True},
-     "Mounting check (torch axis) [deg]</td><td>0.4 from the motion's</td>"),
+     "Mounting check (torch axis) [deg]</td><td>0.4 off the motion's estimate</td>"),
     ({"estimated": True, "axis_disagreement_deg": 9.8, "rotation_disagreement_deg": 10.7, "agrees": False},
-     "Mounting check (rotation) [deg]</td><td>10.7 from the motion's — check T_BS and the marker T_TM</td>"),
+     "Mounting check (rotation) [deg]</td><td>10.7 off the motion's estimate — check T_BS and the marker T_TM</td>"),
 ])
 def test_report_shows_the_mounting_check(tmp_path, check, row):
     """The given T_BS against the mounting the motion gives (summary.json mounting.check)."""

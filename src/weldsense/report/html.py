@@ -352,8 +352,8 @@ def render(summary: dict, df, diag=(None, None)) -> str:
             full = chk.get("rotation_disagreement_deg") is not None
             key = "rotation_disagreement_deg" if full else "axis_disagreement_deg"
             what = "rotation" if full else "torch axis"
-            w(f"<tr><td>Mounting check ({what}) [deg]</td><td>{num(s, 'mounting.check.' + key, '{:.1f}')} from the "
-              f"motion's{'' if chk.get('agrees') else ' — check T_BS' + (' and the marker T_TM' if full else '')}</td></tr>")
+            w(f"<tr><td>Mounting check ({what}) [deg]</td><td>{num(s, 'mounting.check.' + key, '{:.1f}')} off the "
+              f"motion's estimate{'' if chk.get('agrees') else ' — check T_BS' + (' and the marker T_TM' if full else '')}</td></tr>")
     w("</table>")
     w(_img(plots.health_figure(t, df) if len(df) else None, "sensor health timeline"))
     tb, bb = diag
