@@ -72,3 +72,18 @@ def test_a_given_mounting_is_checked_against_the_motion(sim_session, scenario, s
     # the check off: nothing estimated, nothing reported
     off = pipeline.process(s, observations=obs, settings=FusionSettings(mounting_check_deg=0)).summary["mounting"]
     assert "check" not in off
+
+
+def test_a_mounting_check_that_cannot_fit_does_not_stop_the_processing(sim_session, monkeypatch, caplog):
+    from weldsense.fusion import mounting
+
+    s = load_session(sim_session("gtaw-side", seed=4, duration_s=12.0, frames="none"))
+
+    def fail(*a, **k):
+        raise ValueError("residuals are not finite in the initial point")
+
+    monkeypatch.setattr(mounting, "estimate_mounting", fail)
+    res = pipeline.process(s, observations=observations_from_sim_truth(s, seed=4))
+    assert len(res.estimates) == len(s.imu.t)
+    assert res.summary["mounting"]["check"] == {"estimated": False, "error": "residuals are not finite in the initial point"}
+    assert any("mounting check could not fit" in r.getMessage() for r in caplog.records)

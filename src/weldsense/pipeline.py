@@ -122,8 +122,12 @@ def _mounting_check(session, t, gyr, acc, frames, time_offset, R_TS, settings) -
     warning above the bound."""
     from .fusion.mounting import estimate_mounting
 
-    m = estimate_mounting(t, gyr, acc, frames, time_offset, session.camera, float(session.rig.torch_length_m),
-                          interval_mean=bool(settings.gyro_interval_mean))
+    try:
+        m = estimate_mounting(t, gyr, acc, frames, time_offset, session.camera, float(session.rig.torch_length_m),
+                              interval_mean=bool(settings.gyro_interval_mean))
+    except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:  # a check never stops the processing
+        log.warning("%s: the mounting check could not fit the motion: %s", session.path, exc)
+        return {"estimated": False, "error": str(exc)}
     if m is None:
         return {"estimated": False}
     e_z = np.array([0.0, 0.0, 1.0])
