@@ -132,7 +132,7 @@ def _mounting_check(session, t, gyr, acc, frames, time_offset, R_TS, settings) -
         return {"estimated": False}
     e_z = np.array([0.0, 0.0, 1.0])
     axis = float(np.degrees(np.arccos(np.clip((R_TS.T @ e_z) @ (m.R_TS.T @ e_z), -1.0, 1.0))))
-    full = m.method.startswith("hand-eye")
+    full = m.rotation_observable
     rot = float(np.degrees(np.linalg.norm(quat.to_rotvec(quat.from_matrix(R_TS.T @ m.R_TS))))) if full else None
     worst = rot if full else axis
     sigma = float(np.degrees(m.sigma_rad)) if np.isfinite(m.sigma_rad) else None

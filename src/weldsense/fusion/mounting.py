@@ -46,6 +46,9 @@ class Mounting:
     #: the rotation's std from the fit, rad (largest principal value; NaN where not computed):
     #: marker poses only, see :func:`mounting_from_poses`
     sigma_rad: float = float("nan")
+    #: the whole rotation is determined (marker poses); False: only the torch axis in S (the
+    #: roll about it is not observable from silhouette angles)
+    rotation_observable: bool = False
 
 
 def _good(observations, time_offset):
@@ -113,7 +116,7 @@ def mounting_from_poses(t, gyr, poses, baseline_s=0.2, interval_mean=True) -> Mo
         sigma = float("nan")
     r = r.reshape(-1, 3)
     return Mounting(R, "hand-eye on angular velocities (marker poses)", float(np.sqrt(np.mean(np.sum(r * r, 1)))), len(wT),
-                    sigma)
+                    sigma, rotation_observable=True)
 
 
 def _axis_angles(c, q_WS, u_S, psi, tips, L):
