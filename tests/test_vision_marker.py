@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -10,6 +11,7 @@ import pandas as pd
 import pytest
 
 from weldsense.geometry import pose
+from weldsense.geometry import quantities as Q
 from weldsense.geometry import quaternion as quat
 from weldsense.session.model import MarkerSpec, Rig
 from weldsense.session.reader import load_session
@@ -46,6 +48,8 @@ def test_marker_pose_against_truth(marker_run):
         z.append(dp @ np.linalg.solve(o.pose_cov[3:, 3:], dp))  # Mahalanobis², 3 dof
         assert o.pose_cov.shape == (6, 6) and np.all(np.linalg.eigvalsh(o.pose_cov) > 0)
     assert math.sqrt(np.mean(np.square(ang))) < 0.5
+    # a marker this size tells each pose from its mirror image on its corners alone
+    assert np.mean([o.diagnostics["pose_decided_by_corners"] for o in good]) >= 0.95
     assert np.median(tip) < 2.0
     assert np.median(pos) < 0.008 and np.median(rot) < 2.0
     # the covariance is the right size: median χ²(3) is 2.37; allow a factor of 4 either way
@@ -175,6 +179,15 @@ def test_a_small_markers_corners_and_both_solutions():
         radial = np.sum(d * (true - true.mean(axis=0)), axis=1) / np.linalg.norm(true - true.mean(axis=0), axis=1)
         errs.append(np.linalg.norm(d, axis=1))
         assert abs(radial.mean()) < 0.05, radial
+        # the corners' evidence between the two IPPE solutions: Δχ² = (SSE₂ − SSE₁)/σ²
+        sse = []
+        for rv_, tv_ in zip(*cv2.solvePnPGeneric(marker_object_points(0.03), o.diagnostics["marker_corners"],
+                                                 cam.K, cam.dist, flags=cv2.SOLVEPNP_IPPE_SQUARE)[1:3], strict=True):
+            proj = cv2.projectPoints(marker_object_points(0.03), rv_, tv_, cam.K, cam.dist)[0].reshape(-1, 2)
+            sse.append(float(np.sum((proj - o.diagnostics["marker_corners"]) ** 2)))
+        gap = (max(sse) - min(sse)) / o.diagnostics["corner_sigma_px"] ** 2
+        assert o.diagnostics["solution_chi2_gap"] == pytest.approx(gap, rel=1e-3, abs=1e-6)
+        assert o.diagnostics["pose_decided_by_corners"] == (gap >= 9.21)
     assert np.max(errs) < 0.15, np.max(errs)
     # head on: ambiguous, not good, with the other IPPE solution, its covariance and the
     # quality it would have apart from the ambiguity
@@ -183,6 +196,7 @@ def test_a_small_markers_corners_and_both_solutions():
     assert o is not None and o.reason == "ambiguous" and not o.is_good
     d = o.diagnostics
     assert d["quality_resolved"] >= 0.5 and d["pose_cov_alt"].shape == (6, 6)
+    assert not d["pose_decided_by_corners"]  # nor do the corners tell the two apart
     R_a, R_b = o.pose_WT[:3, :3], d["pose_WT_alt"][:3, :3]
     turn = math.degrees(np.linalg.norm(cv2.Rodrigues(R_a.T @ R_b)[0]))
     assert 0.5 < turn < 20.0  # the mirror tilts of a near head-on view
@@ -275,3 +289,51 @@ def test_a_clipped_margin_carries_its_edges_offset():
     out2, _, clip2, _ = refine_quad(img, true.astype(np.float32), clip_level=256.0)
     np.testing.assert_array_equal(out, out2)
     assert not clip2.any()
+
+
+def test_a_far_markers_poses_its_corners_cannot_decide_stay_out_of_camera_only_output(sim_session):
+    """gmaw-marker seed 5 with the camera at 0.7 m, 14 s: in its last second the good frames lie
+    on the marker's other IPPE solution, 6-10° off (31 good frames wrong by more than 5°), which
+    fits 3-4x better than the right one on corners biased by a few hundredths of a pixel.  The
+    corners' evidence between the two (Δχ² under 9.21) does not decide them; camera-only output
+    leaves such frames out (NaN, vision_ok false), so it gives far fewer wrong answers and a
+    better work angle than with them."""
+    from weldsense import pipeline
+
+    root = sim_session("gmaw-marker", seed=5, duration_s=14.0, camera_distance_m=0.7)
+    s = load_session(root)
+    obs = track_session(s)
+    truth = pd.read_csv(root / "mav0" / "cam0" / "truth.csv")
+    t_frame, t_capture = (truth["t_ns"].to_numpy() - s.t0_ns) / 1e9, (truth["t_capture_ns"].to_numpy() - s.t0_ns) / 1e9
+
+    def truth_q(t):  # the truth at the frame's capture time
+        tc = t_capture[int(np.argmin(np.abs(t_frame - t)))]
+        return s.truth.q[int(np.argmin(np.abs(s.truth.t - tc)))]
+
+    good = [o for o in obs if o.is_good]
+    err = np.array([math.degrees(quat.angle_between(quat.from_matrix(o.pose_WT[:3, :3]), truth_q(o.t))) for o in good])
+    decided = np.array([o.diagnostics["pose_decided_by_corners"] for o in good])
+    assert (err > 5).sum() >= 15  # the wrong frames are there, marked good
+    assert (decided & (err > 5)).sum() <= 2
+    assert decided.sum() >= 0.15 * len(good)
+
+    def camera_only(observations):
+        df = pipeline.process(s, observations=observations, sensors=("vision",)).estimates
+        ok = df["vision_ok"].to_numpy(bool)
+        t = (df["t_ns"].to_numpy() - s.t0_ns) / 1e9
+        q = df[["q_w", "q_x", "q_y", "q_z"]].to_numpy()
+        e = [math.degrees(quat.angle_between(q[i], truth_q(t[i]))) for i in np.nonzero(ok)[0]]
+        qt = np.array([truth_q(t[i]) for i in np.nonzero(ok)[0]])
+        work = df["work_angle_deg"].to_numpy()[ok] - np.degrees(Q.work_angle(qt))
+        return np.array(e), math.sqrt(np.mean(work**2)), ok.sum()
+
+    e_out, work_out, n_out = camera_only(obs)
+    undecided_too = []
+    for o in obs:
+        if o is not None and o.diagnostics and "pose_decided_by_corners" in o.diagnostics:
+            o = replace(o, diagnostics={**o.diagnostics, "pose_decided_by_corners": True})
+        undecided_too.append(o)
+    e_all, work_all, n_all = camera_only(undecided_too)
+    assert n_out == decided.sum() and n_all == len(good)
+    assert (e_out > 5).sum() <= 2 and (e_all > 5).sum() >= 15
+    assert work_out < work_all - 0.3, (work_out, work_all)

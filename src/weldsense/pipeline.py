@@ -12,7 +12,9 @@ Modes (``sensors``, ``method``):
   travel/work angles are relative to the start direction: the work angle starts at 90°,
   the travel angle at the full tilt from vertical, and both follow the gyro from there
   (heading drift included).  Position columns NaN.
-* ``("vision",)`` — camera only, one row per frame: marker poses as they are;
+* ``("vision",)`` — camera only, one row per frame: marker poses as they are, but for
+  those whose corners do not tell them from their mirror image (the tracker's
+  ``pose_decided_by_corners``; a far, small marker) which are left out;
   silhouette: the torch assumed in the side plane (tail ray ∩ plane y = 0, the
   thesis's 2-D view), NaN where vision is lost.
 * ``method="thesis"`` — the thesis's own pipeline (:mod:`weldsense.fusion.thesis`):
@@ -194,8 +196,10 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
     summary["vision_mode"] = ("marker" if marker else "silhouette") if use_vision else None
 
     if sensors == ("vision",):
-        df, diag = _vision_only(session, observations)
+        df, diag, undecided = _vision_only(session, observations)
         diagnostics.update(diag)
+        if marker:
+            summary["marker_undecided_frames"] = undecided
         summary.update(_summary_common(session, df, t))
         summary["time_offset_s"] = None
         return _finish(session, df, summary, diagnostics)
@@ -457,10 +461,15 @@ def _vision_only(session, observations):
     ok = np.zeros(n, bool)
     cam = session.camera
     Lt = float(session.rig.torch_length_m)
+    undecided = 0
     for i, (_, ob) in enumerate(pairs):
         if ob is None or not ob.is_good:
             continue
         if ob.pose_WT is not None:
+            if not (ob.diagnostics or {}).get("pose_decided_by_corners", True):
+                # its mirror image fits within the corners' noise: a camera alone cannot say which
+                undecided += 1
+                continue
             T = np.asarray(ob.pose_WT, float)
             q[i] = quat.from_matrix(T[:3, :3])
             tip[i] = T[:3, 3]
@@ -479,7 +488,7 @@ def _vision_only(session, observations):
             tip[i] = ob.tip_W
             ok[i] = True
     df = _table(session, tf, q, tip, ok, np.zeros(n, bool), FusionSettings(), extra={})
-    return df, {"frame_t": tf}
+    return df, {"frame_t": tf}, undecided
 
 
 # ---- the estimates table --------------------------------------------------------------------------

@@ -375,8 +375,23 @@ class MarkerTracker:
             quality, reason = min(quality, 0.3), reason if reason == "flash" else "ambiguous"
         if quality >= 0.5 and not ambiguous:
             self._last_R, self._since = T_CM[:3, :3].copy(), 0
+        # the corners' own evidence between the two solutions: Δχ² = 8 (e₂² − e₁²) / σ² (e the
+        # RMS over the 8 coordinates, σ per coordinate), a log-likelihood ratio of Δχ²/2.  Under
+        # ambiguity_chi2 the frame alone does not tell the pose from its mirror image about the
+        # line of sight, however much better one fits: a small marker's corners carry a bias of a
+        # few hundredths of a pixel for seconds, which makes the mirror image fit 3-4x better
+        # (at 0.7 m two thirds of the frames; none at 0.3-0.5 m).  Whoever holds a prediction
+        # (the fusion's attitude) may take the pose; a camera-only output may not.  σ² is at
+        # least what the better solution's own misfit shows, 8 e₁² / 2 (2 degrees of freedom:
+        # 8 coordinates, 6 pose parameters): corners that fit no pose to their σ are not
+        # evidence to it.
+        sig_gap = max(sig, 2.0 * e1)
+        gap = 8.0 * (e2 * e2 - e1 * e1) / (sig_gap * sig_gap) if n > 1 else float("inf")
         diag = dict(
             marker_corners=corners.copy(),
+            corner_sigma_px=float(sig_gap),
+            solution_chi2_gap=gap,
+            pose_decided_by_corners=bool(gap >= self.s.ambiguity_chi2),
             reprojection_error_px=e1,
             second_solution_error_px=e2,
             ambiguity_ratio=ratio,

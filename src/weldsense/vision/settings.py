@@ -131,6 +131,10 @@ class TrackerSettings:
     # -- marker mode --------------------------------------------------------------------------------
     pixel_sigma: float = 0.3  # px, corner noise for the pose covariance Σ = σ² (JᵀJ)⁻¹
     ambiguity_ratio: float = 2.0  # second IPPE solution's error / first's below this: ambiguous
+    # the corners' evidence between the two IPPE solutions, Δχ² = 8 (e₂² − e₁²)/σ², below this
+    # (odds under 100:1): the frame alone does not decide its pose (diagnostics
+    # pose_decided_by_corners; camera-only output leaves the frame out, the fusion resolves it)
+    ambiguity_chi2: float = 9.21
     marker_roi: bool = True  # detect in a window around the last marker first
 
 
