@@ -139,3 +139,24 @@ def test_a_dead_source_delays_nothing_and_is_reported():
     handled = np.array([h for k, _, h in proc.log if k == "imu"])
     assert len(handled) == 200
     assert np.median(handled - stamps) < 10e6
+
+
+def test_the_snapshot_carries_the_processors_mounting_check():
+    """The dashboard's mounting light: what the processor says of its given mounting, or
+    nothing where it has not checked one."""
+    said = {"agrees": False, "message": "imu0/sensor.yaml's T_BS puts the torch axis 19.8° from ..."}
+
+    class Checking(LogProcessor):
+        def mounting_check_status(self):
+            return said
+
+    for proc, want in ((Checking(), {"mounting": said}), (LogProcessor(), {})):
+        imu = Ticker("imu", 200.0, 40, lambda r: 0.0, seed=5)
+        camera = CameraModel.from_intrinsics(500.0, 500.0, 320.0, 240.0)
+        eng = Engine([imu], procedure="gtaw-flat-butt", camera=camera, processor_factory=lambda *a, p=proc: p,
+                     settings=EngineSettings(hold_s=0.05))
+        eng.start()
+        eng.finished.wait(5.0)
+        snap = eng.snapshot()
+        eng.stop(finish_pass=False)
+        assert snap["checks"] == want

@@ -162,3 +162,43 @@ def test_shown_rows_lack_only_the_frames_in_flight(run):
     assert in_flight.mean() > 0.5  # τ ≈ 45 ms, frames every 33 ms
     assert np.max(d[~in_flight]) < 1e-9
     assert np.max(d[in_flight]) > 1e-3
+
+
+def test_a_given_mounting_is_checked_live_as_process_checks_it(tracked, caplog):
+    """imu0/sensor.yaml's T_BS checked against the motion seen so far (from 6 s of data on):
+    the true one agrees; one turned 20° about the IMU's x axis is found about 20° off, as the
+    offline check finds it, with one warning and a red light for the dashboard."""
+    import copy
+    import logging
+
+    from weldsense.geometry import quaternion as quat
+
+    s, obs = tracked(4)
+    lp = pipeline.LiveProcessor(s.camera, s.rig, s.imu_sensor, t0_ns=s.t0_ns)
+    _feed(lp, s, obs)
+    assert lp.mounting_check["estimated"] and lp.mounting_check["agrees"], lp.mounting_check
+    assert lp.mounting_check_status()["agrees"] and "within" in lp.mounting_check_status()["message"]
+
+    turned = copy.copy(s)
+    turned.imu_sensor = copy.copy(s.imu_sensor)
+    T = np.array(s.imu_sensor.T_BS, float)
+    T[:3, :3] = quat.to_matrix(quat.from_rotvec(np.radians(20.0) * np.array([1.0, 0.0, 0.0]))) @ T[:3, :3]
+    turned.imu_sensor.T_BS = T
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="weldsense"):
+        lp = pipeline.LiveProcessor(s.camera, s.rig, turned.imu_sensor, t0_ns=s.t0_ns)
+        _feed(lp, turned, obs)
+    live = lp.mounting_check
+    assert live["estimated"] and not live["agrees"]
+    assert abs(live["axis_disagreement_deg"] - 20.0) < 3.0, live
+    warned = [r for r in caplog.records if r.levelname == "WARNING" and "T_BS" in r.getMessage()]
+    assert len(warned) == 1
+    status = lp.mounting_check_status()
+    assert not status["agrees"] and "T_BS" in status["message"]
+    offline = pipeline.process(turned, observations=obs).summary["mounting"]["check"]
+    assert abs(offline["axis_disagreement_deg"] - live["axis_disagreement_deg"]) < 3.0, (offline, live)
+    # the check off: never run
+    lp = pipeline.LiveProcessor(s.camera, s.rig, turned.imu_sensor, t0_ns=s.t0_ns,
+                                settings=FusionSettings(mounting_check_deg=0))
+    _feed(lp, turned, obs)
+    assert lp.mounting_check is None and lp.mounting_check_status() is None

@@ -117,18 +117,18 @@ def _given_mounting(session):
     return T[:3, :3].copy(), T[:3, 3].copy()
 
 
-def _mounting_check(session, t, gyr, acc, frames, time_offset, R_TS, settings) -> dict:
-    """The given mounting against the one the pass's motion gives (settings.mounting_check_deg):
+def check_mounting(t, gyr, acc, frames, time_offset, R_TS, camera, torch_length_m, settings) -> dict:
+    """The given mounting R_TS against the one the motion gives (settings.mounting_check_deg):
     the angle between the torch axis in S of each, u_S = R_TSᵀ e_z, and in marker mode (where
-    the roll about the axis is observable too) the angle of R_TS,givenᵀ R_TS,estimated; a
-    warning above the bound."""
+    the roll about the axis is observable too) the angle of R_TS,givenᵀ R_TS,estimated.
+    ``agrees`` False above the bound; ``error`` where the fit failed (a check never stops the
+    processing).  No I/O: ``process`` and ``LiveProcessor`` log the warning."""
     from .fusion.mounting import estimate_mounting
 
     try:
-        m = estimate_mounting(t, gyr, acc, frames, time_offset, session.camera, float(session.rig.torch_length_m),
+        m = estimate_mounting(t, gyr, acc, frames, time_offset, camera, float(torch_length_m),
                               interval_mean=bool(settings.gyro_interval_mean))
-    except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:  # a check never stops the processing
-        log.warning("%s: the mounting check could not fit the motion: %s", session.path, exc)
+    except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
         return {"estimated": False, "error": str(exc)}
     if m is None:
         return {"estimated": False}
@@ -141,15 +141,30 @@ def _mounting_check(session, t, gyr, acc, frames, time_offset, R_TS, settings) -
     # beyond the bound and, where the fit knows its own std, beyond three of them (a far
     # marker's poses put the fit 1–10° off the true mounting, within 0.2–0.8 σ)
     allowed = max(settings.mounting_check_deg, 3.0 * sigma if sigma is not None else 0.0)
-    out = {"estimated": True, "method": m.method, "axis_disagreement_deg": axis, "rotation_disagreement_deg": rot,
-           "estimate_sigma_deg": sigma, "allowed_deg": allowed, "residual_rad": float(m.residual_rad), "frames": int(m.n),
-           "agrees": bool(worst <= allowed)}
-    if not out["agrees"]:
-        what = "the torch's rotation" if full else "the torch axis"
-        log.warning("%s: imu0/sensor.yaml's T_BS puts %s %.1f° from where the pass's motion puts it (%s; the check "
-                    "allows %.1f°); the fused angles carry a mounting error through gravity: check T_BS%s",
-                    session.path, what, worst, m.method, allowed,
-                    " and weld.yaml's vision.marker.T_TM" if full else "")
+    return {"estimated": True, "method": m.method, "axis_disagreement_deg": axis, "rotation_disagreement_deg": rot,
+            "estimate_sigma_deg": sigma, "allowed_deg": allowed, "residual_rad": float(m.residual_rad), "frames": int(m.n),
+            "agrees": bool(worst <= allowed)}
+
+
+def mounting_check_message(check: dict) -> str | None:
+    """The warning a mounting check calls for (None when it agrees or did not fit)."""
+    if check.get("error"):
+        return f"the mounting check could not fit the motion: {check['error']}"
+    if not check.get("estimated") or check.get("agrees", True):
+        return None
+    full = check.get("rotation_disagreement_deg") is not None
+    worst = check["rotation_disagreement_deg"] if full else check["axis_disagreement_deg"]
+    what = "the torch's rotation" if full else "the torch axis"
+    return (f"imu0/sensor.yaml's T_BS puts {what} {worst:.1f}° from where the pass's motion puts it ({check['method']}; the check allows "
+            f"{check['allowed_deg']:.1f}°); the fused angles carry a mounting error through gravity: check T_BS"
+            + (" and weld.yaml's vision.marker.T_TM" if full else ""))
+
+
+def _mounting_check(session, t, gyr, acc, frames, time_offset, R_TS, settings) -> dict:
+    out = check_mounting(t, gyr, acc, frames, time_offset, R_TS, session.camera, session.rig.torch_length_m, settings)
+    msg = mounting_check_message(out)
+    if msg:
+        log.warning("%s: %s", session.path, msg)
     return out
 
 
@@ -686,7 +701,7 @@ class LiveProcessor:
 
     def __init__(self, camera, rig, imu_sensor, sensors=("imu", "vision"), settings=None, t0_ns=0, time_offset_s=None,
                  offset_every_s=60.0, offset_at_s=(1.5, 3.0, 4.5, 6.0, 8.0, 12.0, 16.0, 24.0), settle_after_s=3.0,
-                 refine_after_s=30.0, restart_max_s=300.0, background=False):
+                 refine_after_s=30.0, restart_max_s=300.0, background=False, check_mounting_after_s=6.0):
         self.settings = settings or FusionSettings()
         self.camera = camera
         self.rig = rig
@@ -703,6 +718,10 @@ class LiveProcessor:
             self.R_TS, self.t_TS = np.eye(3), np.array([0.0, 0.0, -self.Lt])
             self.mounting_source = "assumed identity (no T_BS, not estimated yet)"
         self.mounting_given = T is not None
+        # a given mounting is checked against the motion (check_mounting) with the τ estimates
+        # from check_mounting_after_s seconds of data on, again each time the data has doubled
+        self.mounting_check: dict | None = None
+        self._check_at_s = float(check_mounting_after_s)
         self.marker = self.use_vision and getattr(rig, "vision_mode", "silhouette") == "marker"
         self.t0_ns = int(t0_ns)
         self.tracker = None
@@ -1023,8 +1042,11 @@ class LiveProcessor:
         if span > self.restart_max_s:
             self._due = None  # τ from minutes of data: the last estimate of the pass
         t_k = float(self._T[k]) + self.time_offset_s
+        check = self.mounting_given and self.settings.mounting_check_deg > 0 and span >= self._check_at_s
+        if check:
+            self._check_at_s = 2.0 * span
         args = (self._T[:n].copy(), self._G[:n].copy(), self._A[:n].copy(), [f for f in self._frames if f[0] <= t_k],
-                self.time_offset_s, self.time_offset_method, self.R_TS, self.mounting_source, self._refined)
+                self.time_offset_s, self.time_offset_method, self.R_TS, self.mounting_source, self._refined, check)
         if self.background:
             if self._pool is None:
                 from concurrent.futures import ThreadPoolExecutor
@@ -1034,7 +1056,7 @@ class LiveProcessor:
         else:
             self._apply_estimate(self._offset_from(*args))
 
-    def _offset_from(self, t, gyr, acc, frames, tau, method, R_TS, mounting_source, refined):
+    def _offset_from(self, t, gyr, acc, frames, tau, method, R_TS, mounting_source, refined, check=False):
         """The choice of ``process`` on the data given (touches no state: safe on a worker)."""
         from .fusion.time_offset import (
             choose_time_offset,
@@ -1065,13 +1087,31 @@ class LiveProcessor:
             tau, method = to.offset_s, "cross-correlation"
         if not self.mounting_given and abs(tau - to.offset_s) > 1e-9:
             R_TS, mounting_source = self._mounting(t, gyr, acc, frames, tau) or (R_TS, mounting_source)
-        return tau, method, R_TS, mounting_source, refined
+        checked = check_mounting(t, gyr, acc, frames, tau, R_TS, self.camera, self.Lt, self.settings) if check else None
+        return tau, method, R_TS, mounting_source, refined, checked
 
     def _apply_estimate(self, result) -> None:
-        tau, method, R_TS, mounting_source, refined = result
+        tau, method, R_TS, mounting_source, refined, checked = result
         self.time_offset_method, self.mounting_source, self._refined = method, mounting_source, refined
+        if checked is not None:
+            was = self.mounting_check
+            self.mounting_check = checked
+            msg = mounting_check_message(checked)
+            if msg and (was is None or mounting_check_message(was) is None):  # once, as it starts to disagree
+                log.warning("live: %s", msg)
         if tau != self.time_offset_s or not np.array_equal(R_TS, self.R_TS):
             self._restart(tau, R_TS)
+
+    def mounting_check_status(self) -> dict | None:
+        """For the dashboard: {"agrees", "message"} once a given mounting was checked, else None."""
+        c = self.mounting_check
+        if c is None or not (c.get("estimated") or c.get("error")):
+            return None
+        msg = mounting_check_message(c)
+        if msg is None:
+            worst = c["rotation_disagreement_deg"] if c.get("rotation_disagreement_deg") is not None else c["axis_disagreement_deg"]
+            msg = f"T_BS within {worst:.1f}° of the motion's estimate (allowed {c['allowed_deg']:.1f}°)"
+        return {"agrees": bool(c.get("agrees", False)), "message": msg}
 
     def _mounting(self, t, gyr, acc, frames, tau):
         from .fusion.mounting import estimate_mounting
@@ -1135,7 +1175,8 @@ class LiveProcessor:
     # -- state -------------------------------------------------------------------------------------
     _STATE_KEYS = ("n", "_T", "_G", "_A", "_R", "_rbase", "_frames", "_orows", "_pending", "_ck_s", "_ck_k",
                    "_final_next", "_finals", "_speed", "_next_offset", "_offset_i", "_due", "_hold_s", "_inflight", "_refined", "n_dropped",
-                   "n_restarts", "time_offset_s", "time_offset_method", "R_TS", "mounting_source", "_latest")
+                   "n_restarts", "time_offset_s", "time_offset_method", "R_TS", "mounting_source", "_latest",
+                   "mounting_check", "_check_at_s")
 
     def get_state(self) -> dict:
         """Everything needed to continue (a split run equals an unsplit one)."""

@@ -764,6 +764,10 @@ class Engine:
                     arrow = self.tracker.arrow(name, float("nan") if v is None else v)
                     item.update(arrow=arrow["direction"], glyph=arrow["glyph"], advice=arrow["message"])
                 q[name] = item
+        status = getattr(self.processor, "mounting_check_status", None)
+        checks = {}
+        if status is not None and (mounting := status()) is not None:
+            checks["mounting"] = mounting
         flags = {}
         if row is not None:
             for k in ("vision_ok", "imu_ok"):
@@ -776,6 +780,7 @@ class Engine:
             "wall_ms": None if wall is None else wall / 1e6,
             "quantities": q,
             "flags": flags,
+            "checks": checks,
             "alerts": self.tracker.active(),
             "events": events[-5:],
             "sources": [s.status() for s in self.sources],

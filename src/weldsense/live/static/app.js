@@ -177,6 +177,9 @@
       if ("imu_ok" in m.flags) parts.push(["IMU used", m.flags.imu_ok ? "ok" : "off", ""]);
       if ("vision_ok" in m.flags) parts.push(["vision used", m.flags.vision_ok ? "ok" : "off", ""]);
     }
+    if (m.checks && m.checks.mounting) {
+      parts.push(["mounting", m.checks.mounting.agrees ? "ok" : "check", m.checks.mounting.message]);
+    }
     const key = JSON.stringify(parts);
     if (key === healthKey) return;
     healthKey = key;
