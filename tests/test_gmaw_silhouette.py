@@ -105,3 +105,30 @@ def test_a_short_ragged_piece_is_not_a_confident_axis(tracked):
     mis = np.array([o.diagnostics["axis_misfit_rad"] for o in obs])
     loose = mis > np.radians(TrackerSettings().max_disagreement_deg)
     assert loose.any() and not df["good"].to_numpy()[loose].any()
+
+
+def test_the_contact_tip_follows_the_lift_off_after_the_arc(tracked):
+    """weave seed 4 (20 s): with the arc out the welder lifts the torch 12 mm.  The nozzle, no
+    longer lit, is about as dark as the threshold and joins the silhouette, which then ends
+    10-13 px past the insulator's front; its step was sought from 3 px back only, so no frame
+    placed the contact tip and its height coasted 7 mm off (CTWD 2.5 mm RMS, speed 0.39 mm/s).
+    Sought from a body width back, the insulator's front is found and the CTWD follows the lift."""
+    path, obs = tracked("weave", seed=4, duration_s=20.0)
+    s = load_session(path)
+    obs = [o for o in obs if o is not None]
+    tr = s.truth
+    half = len(tr.t) // 2  # the lift-off: 6 mm above mid-pass height, in the pass's second half
+    lift = tr.t[half + np.argmax(tr.p[half:, 2] > tr.p[half, 2] + 0.006)]
+    assert lift > 0.6 * tr.t[-1]
+    after = [o for o in obs if o.is_good and o.t > lift + 0.2]
+    assert len(after) >= 20
+    assert np.mean([o.diagnostics["body_end_uv"] is not None for o in after]) >= 0.8
+    df = pipeline.process(s, observations=obs).estimates
+    tt = (df.t_ns.to_numpy() - s.t0_ns) * 1e-9
+    qt = quat.normalize(np.column_stack([np.interp(tt, tr.t, tr.q[:, i]) for i in range(4)]))
+    pt = np.column_stack([np.interp(tt, tr.t, tr.p[:, i]) for i in range(3)])
+    err = df.ctwd_mm.to_numpy() - 1000 * Q.ctwd(qt, pt)
+    late = tt > lift + 0.5
+    assert np.isfinite(err[late]).mean() > 0.9
+    assert np.sqrt(np.nanmean(err[late] ** 2)) < 1.0, np.sqrt(np.nanmean(err[late] ** 2))
+    assert np.sqrt(np.nanmean(err[tt > 3.0] ** 2)) < 0.5

@@ -99,7 +99,8 @@ def test_fused_accuracy_with_an_ideal_tracker(sim_session, scenario, seed):
     assert e["travel"] < 0.5 * imu["travel"], (e, imu)
 
 
-@pytest.mark.parametrize("scenario,seed", [("gtaw-side", 2), ("dropouts", 2), ("gtaw-side", 4), ("gtaw-fillet", 3)])
+@pytest.mark.parametrize("scenario,seed", [("gtaw-side", 2), ("dropouts", 2), ("gtaw-side", 4), ("gtaw-fillet", 3),
+                                           ("gtaw-fillet", 2)])
 def test_fused_accuracy_with_the_real_tracker(tracked, scenario, seed):
     """The product as a user runs it: the silhouette tracker's own observations of a 20 s
     pass (approach, arc, lift-off).  Under the arc's glare the tip comes from the rigid
@@ -113,8 +114,10 @@ def test_fused_accuracy_with_the_real_tracker(tracked, scenario, seed):
     0.20 mm/s, 0.34 mm (camera alone 2.9° work, 1.08 mm/s, 2.6 mm; IMU alone 4.5° work).
     gtaw-fillet seed 3 (work angle 45°: a highlight splits the black head, every good frame an
     outline completed around a part, its tip placed and carried on the rigid torch from the
-    body's end): 0.14 / 0.56°, 0.20 mm/s, 0.26 mm (seed 1: 0.07 / 0.15°, 0.12 mm/s, 0.41 mm;
-    seed 2, a third of its frames good, misses: 0.38 mm/s, 0.72 mm)."""
+    body's end): 0.14 / 0.56°, 0.20 mm/s, 0.26 mm (seed 1: 0.07 / 0.15°, 0.12 mm/s, 0.41 mm).
+    Seed 2 shows the torch whole now and then; its completed frames' body ends once served
+    the rigid torch only until then, so the lift-off at the pass's end coasted 13 mm off
+    (0.47 mm/s, 6.4 mm); all of them serve it now: 0.03 / 0.10°, 0.16 mm/s, 0.40 mm."""
     ctwd_mm = 0.5
     path, obs = tracked(scenario, seed=seed, duration_s=20.0)
     s = load_session(path)

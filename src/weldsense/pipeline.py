@@ -138,8 +138,8 @@ def check_mounting(t, gyr, acc, frames, time_offset, R_TS, camera, torch_length_
     rot = float(np.degrees(np.linalg.norm(quat.to_rotvec(quat.from_matrix(R_TS.T @ m.R_TS))))) if full else None
     worst = rot if full else axis
     sigma = float(np.degrees(m.sigma_rad)) if np.isfinite(m.sigma_rad) else None
-    # beyond the bound and, where the fit knows its own std, beyond three of them (a far
-    # marker's poses put the fit 1–10° off the true mounting, within 0.2–0.8 σ)
+    # beyond the bound and beyond three of the fit's own std (a far marker's poses put the fit
+    # 1–10° off the true mounting, within 0.2–0.8 σ; a fillet's silhouette 1.3–17°, within 2.4 σ)
     allowed = max(settings.mounting_check_deg, 3.0 * sigma if sigma is not None else 0.0)
     return {"estimated": True, "method": m.method, "axis_disagreement_deg": axis, "rotation_disagreement_deg": rot,
             "estimate_sigma_deg": sigma, "allowed_deg": allowed, "residual_rad": float(m.residual_rad), "frames": int(m.n),

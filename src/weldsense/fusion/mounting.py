@@ -36,6 +36,9 @@ from .time_offset import gyro_integral
 #: 1.7–13° to 0.2–2.0°, the angle residual from 0.3–1.3° to about 0.1°)
 SILHOUETTE_PASSES = 3
 
+#: stretches of the pass for the silhouette axis's jackknife std (:func:`mounting_from_silhouette`)
+JACKKNIFE_BLOCKS = 4
+
 
 @dataclass
 class Mounting:
@@ -44,7 +47,8 @@ class Mounting:
     residual_rad: float
     n: int
     #: the rotation's std from the fit, rad (largest principal value; NaN where not computed):
-    #: marker poses only, see :func:`mounting_from_poses`
+    #: marker poses' whole rotation (:func:`mounting_from_poses`), the silhouette's torch axis
+    #: (:func:`mounting_from_silhouette`)
     sigma_rad: float = float("nan")
     #: the whole rotation is determined (marker poses); False: only the torch axis in S (the
     #: roll about it is not observable from silhouette angles)
@@ -149,17 +153,20 @@ def mounting_from_silhouette(t, gyr, acc, obs, camera, torch_length_m, settings=
         th, ph = x[0], x[1]
         return np.array([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)])
 
-    def fit(q_WS, starts):
+    def fit(q_WS, starts, idx=slice(None)):
+        a_, q_, p_ = alpha[idx], q_WS[idx], tips[idx]
+
         def resid(x):
-            e = alpha - _axis_angles(c, q_WS, unit(x), x[2], tips, torch_length_m)
+            e = a_ - _axis_angles(c, q_, unit(x), x[2], p_, torch_length_m)
             return (e + np.pi) % (2 * np.pi) - np.pi
 
         best = None
         for x0 in starts:
             sol = least_squares(resid, x0, loss="soft_l1", f_scale=0.02, max_nfev=40)
-            cost = float(np.mean(resid(sol.x) ** 2))
+            r = resid(sol.x)
+            cost = float(np.mean(r**2))
             if best is None or cost < best[0]:
-                best = (cost, sol.x)
+                best = (cost, sol.x, r, sol.jac)
         return best
 
     grid = [np.array([th, ph, psi]) for th in np.radians([30, 90, 150]) for ph in np.radians([0, 90, 180, 270])
@@ -171,7 +178,8 @@ def mounting_from_silhouette(t, gyr, acc, obs, camera, torch_length_m, settings=
     # lever arm's accelerations not removed: its direction in S is what is being estimated
     base = settings or FusionSettings(decouple_heading=0.0)
     est = FusionEstimator(replace(base, gravity_lever_arm=0.0), Geometry(R_TS=np.eye(3), camera=camera), use_vision=False)
-    best = fit(est.run(t, gyr, acc).q_WT[k], grid)
+    q_WS = est.run(t, gyr, acc).q_WT[k]
+    best = fit(q_WS, grid)
     for _ in range(SILHOUETTE_PASSES - 1):
         # again with the lever arm's accelerations removed, along the axis just found: the
         # IMU's own tilt is then held by gravity far more tightly (the tremor no longer tilts it)
@@ -182,7 +190,52 @@ def mounting_from_silhouette(t, gyr, acc, obs, camera, torch_length_m, settings=
         best = fit(q_WS, [np.array([best[1][0], best[1][1], psi]) for psi in best[1][2] + np.radians([0, 90, 180, 270])])
     u = unit(best[1])
     R_TS = _smallest_rotation(u, np.array([0.0, 0.0, 1.0]))
-    return Mounting(R_TS, "torch axis in S from silhouette angles (roll about the axis not observable)", float(np.sqrt(best[0])), len(obs))
+    sigma = _axis_sigma(best[1], best[2], best[3])
+    # the axis's std: the Jacobian's or the delete-one-block jackknife's over JACKKNIFE_BLOCKS
+    # stretches of the pass, the larger (an error that drifts over the pass — the IMU's own
+    # tilt, the hand's tremor — moves the blocks' fits apart, which the residuals' scatter
+    # does not show: on a fillet's lean a 17° error under a Jacobian σ of 4.4°)
+    n = len(alpha)
+    if n >= 10 * JACKKNIFE_BLOCKS:
+        edges = np.linspace(0, n, JACKKNIFE_BLOCKS + 1).astype(int)
+        starts = [np.array([best[1][0], best[1][1], psi]) for psi in best[1][2] + np.radians([0, 90, 180, 270])]
+        us = np.array([unit(fit(q_WS, starts, np.r_[0:edges[b], edges[b + 1]:n])[1]) for b in range(JACKKNIFE_BLOCKS)])
+        B = JACKKNIFE_BLOCKS
+        jack = float(np.sqrt((B - 1) / B * np.sum((us - us.mean(axis=0)) ** 2)))
+        sigma = jack if not np.isfinite(sigma) else max(sigma, jack)
+    return Mounting(R_TS, "torch axis in S from silhouette angles (roll about the axis not observable)", float(np.sqrt(best[0])), len(obs),
+                    sigma)
+
+
+def _axis_sigma(x, r, J) -> float:
+    r"""The torch axis's std from the silhouette fit, rad (largest principal value).
+
+    Over x = (θ, φ, ψ): Σ = τ s² (JᵀJ)⁻¹, s² the residuals' robust variance (median square
+    over χ²₁'s median, 0.455: a flagged-good outlier frame's angle is not noise), τ their
+    integrated autocorrelation time in frames, 1 + 2 Σ_l ρ_l summed while ρ_l > 0 (the
+    IMU's attitude error and the hand's tremor last seconds: neighbouring frames' residuals
+    are not independent).  The axis u = (sin θ cos φ, sin θ sin φ, cos θ) moves by
+    δu = e_θ δθ + sin θ e_φ δφ, so its angular covariance is D Σ_θφ D, D = diag(1, sin θ).
+    """
+    n = len(r)
+    if n < 10 or J is None:
+        return float("nan")
+    s2 = float(np.median(r * r)) / 0.4549
+    rc = np.clip(r - np.median(r), -3.0 * np.sqrt(s2), 3.0 * np.sqrt(s2))
+    v = float(np.dot(rc, rc))
+    tau = 1.0
+    if v > 0:
+        for lag in range(1, n // 4):
+            rho = float(np.dot(rc[:-lag], rc[lag:])) / v
+            if rho <= 0:
+                break
+            tau += 2.0 * rho
+    try:
+        C = tau * s2 * np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        return float("nan")
+    D = np.diag([1.0, np.sin(x[0])])
+    return float(np.sqrt(max(np.linalg.eigvalsh(D @ C[:2, :2] @ D).max(), 0.0)))
 
 
 def _smallest_rotation(u, v):

@@ -243,19 +243,21 @@ class FusionSettings:
       only when its standard error (the larger of the curvature's and the windows'
       jackknife, :attr:`TimeOffset.std_s`) is at most this, s (0.0015: a 2 σ claim of 3 ms).
 
-    Mounting check (``process`` only):
+    Mounting check (``process``, and ``LiveProcessor`` from 6 s of data on):
 
     * ``mounting_check_deg`` — where imu0/sensor.yaml gives T_BS, the mounting is estimated
       from the pass's motion all the same (:func:`weldsense.fusion.mounting.estimate_mounting`)
       and summary.json's ``mounting.check`` reports how far the two put the torch axis (and,
-      in marker mode, the whole rotation); above this — and in marker mode above three of the
-      fit's own std — a warning names T_BS (and vision.marker.T_TM) to be checked, deg (10;
-      0: no check).  The estimate's own error on simulated passes with the true T_BS: from marker
-      poses at the scenario's distance the axis 0.1–0.9°, the rotation 0.4–1.2° (1–10° with
-      the camera at 0.7–0.9 m, within 0.2–0.8 of its std), 0.3–1.8° from silhouette angles on 26 passes and probes, 2.8° and 4.8° on two
-      fillets (the rotation about the axis is not observable there).  It finds a swapped or
-      flipped axis and a clip put on 10° or more crooked; a smaller mounting error tilts the
-      torch in the IMU's gravity by as much, which the work angle of a side view carries.
+      in marker mode, the whole rotation); above this and above three of the fit's own std a
+      warning names T_BS (and vision.marker.T_TM) to be checked, deg (10; 0: no check).  The
+      estimate's own error on simulated passes with the true T_BS: from marker poses at the
+      scenario's distance the axis 0.1–0.9°, the rotation 0.4–1.2° (1–10° with the camera at
+      0.7–0.9 m, within 0.2–0.8 of its std); from silhouette angles 0.2–1.8° on 21 side-view
+      passes and probes, 1.3–17° on seven fillets (the torch's lean), within 0.1–2.4 of its std
+      (the rotation about the axis is not observable there).  It finds a swapped or flipped axis
+      and a clip put on 10° or more crooked where the fit is that sure (a side view: std
+      0.2–2°; a fillet's 1.2–50°); a smaller mounting error tilts the torch in the IMU's
+      gravity by as much, which the work angle of a side view carries.
 
     Outputs:
 

@@ -1046,11 +1046,14 @@ class SilhouetteTracker:
             reach = min(reach, max(0.0, s_pl))
         # (The step is sought in the blurred grey levels, whichever space found the silhouette:
         # its levels v_in, v_out, in the normalised space, are the raw ones times about
-        # _seg_gain; and the normalised silhouette, less eaten by the glow, may end a little
-        # past the step: it is sought from a body width back)
-        norm = self._seg is not self._blur
+        # _seg_gain.  It is sought from a body width back: the normalised silhouette, less
+        # eaten by the glow, may end a little past the step, and with the arc out a GMAW
+        # nozzle about as dark as the threshold joins the silhouette, which then ends 10-13 px
+        # past the insulator's front: searched from 3 px back, no step was found once the
+        # welder lifted the torch at the pass's end, and the contact tip's height coasted
+        # 7 mm off, weave seed 4's CTWD 2.5 mm RMS, 0.15 mm searched from a width back)
         if reach > 2.0 and math.isfinite(v_in) and math.isfinite(v_out):
-            s_st, step = kernels.end_step(self._blur, end[0], end[1], e[0], e[1], -e[1], e[0], max(3.0, wb) if norm else 3.0,
+            s_st, step = kernels.end_step(self._blur, end[0], end[1], e[0], e[1], -e[1], e[0], max(3.0, wb),
                                           reach, 0.25 * wb, 3.0, dark, self._prof)
             # ... and lies inside the window by the blur's reach: a step at the window's end
             # is the window's cut (with the window one body width long, the glow ate 33 px of
@@ -1271,15 +1274,16 @@ class SilhouetteTracker:
             # longest stick-out (what lies past the last station is not known: on gtaw-fillet
             # seed 3, at the arc's ignition, a cup end sighted there put the tip 48 px off
             # under a 7 px σ, and the fused travel speed went from 0.22 to 0.31 mm/s RMS).  The
-            # body's end by its grey step (found from there) serves the rigid torch only where
-            # the torch is never seen whole (a fillet's lean): elsewhere the whole views give it,
-            # and a completed frame's (under the glare, a hand) would only add a worse one.
-            # Except for GMAW, whose only tip is the one placed from it: its insulator's front,
-            # far from the glare, is found from a completed neck to 0.3-1 px (weave seeds 1-5)
+            # body's end by its grey step (found from there) still places the tip on the rigid
+            # torch (body end + the stated or learned distance).  It was kept only while the
+            # torch had never been seen whole: one whole frame in a fillet pass (seed 5) left
+            # every later completed frame without a tip.  When the welder lifted the torch at
+            # the pass's end, the height then coasted 13 mm off: CTWD RMSE 5.9-10 mm on fillet
+            # seeds 2, 5 and 6, 0.36-1.2 mm with it, every side-view pass within ±0.01 mm.
+            # GMAW places its only tip from it too: the insulator's front, found from a
+            # completed neck to 0.3-1 px (weave seeds 1-5).
             tip_sigma, tip_q = max(tip_sigma, s.glare_tip_sigma_px, e_max), min(tip_q, 0.3)
             measured = False
-            if st.whole_seen and not self._tip_hidden:
-                body_end, body_sig = None, math.nan
         # the tracker's own tip: the end of what it sees (its region of interest, its learning)
         tip_seen = (end[0] + tip_off * e[0], end[1] + tip_off * e[1])
         if self._tip_hidden:
