@@ -198,8 +198,8 @@ def mounting_from_silhouette(t, gyr, acc, obs, camera, torch_length_m, settings=
     n = len(alpha)
     if n >= 10 * JACKKNIFE_BLOCKS:
         edges = np.linspace(0, n, JACKKNIFE_BLOCKS + 1).astype(int)
-        starts = [np.array([best[1][0], best[1][1], psi]) for psi in best[1][2] + np.radians([0, 90, 180, 270])]
-        us = np.array([unit(fit(q_WS, starts, np.r_[0:edges[b], edges[b + 1]:n])[1]) for b in range(JACKKNIFE_BLOCKS)])
+        # (each from the whole pass's solution: without a quarter of the frames it moves little)
+        us = np.array([unit(fit(q_WS, [best[1]], np.r_[0:edges[b], edges[b + 1]:n])[1]) for b in range(JACKKNIFE_BLOCKS)])
         B = JACKKNIFE_BLOCKS
         jack = float(np.sqrt((B - 1) / B * np.sum((us - us.mean(axis=0)) ** 2)))
         sigma = jack if not np.isfinite(sigma) else max(sigma, jack)
