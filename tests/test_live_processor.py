@@ -202,3 +202,21 @@ def test_a_given_mounting_is_checked_live_as_process_checks_it(tracked, caplog):
                                 settings=FusionSettings(mounting_check_deg=0))
     _feed(lp, turned, obs)
     assert lp.mounting_check is None and lp.mounting_check_status() is None
+
+
+def test_a_live_mounting_check_that_cannot_fit_says_so_and_goes_on(tracked, monkeypatch, caplog):
+    import logging
+
+    from weldsense.fusion import mounting
+
+    def fail(*a, **k):
+        raise ValueError("residuals are not finite in the initial point")
+
+    monkeypatch.setattr(mounting, "estimate_mounting", fail)
+    s, obs = tracked(4)
+    with caplog.at_level(logging.WARNING, logger="weldsense"):
+        rows, lp = _feed(pipeline.LiveProcessor(s.camera, s.rig, s.imu_sensor, t0_ns=s.t0_ns), s, obs)
+    assert len(rows) == len(s.imu.t)
+    status = lp.mounting_check_status()
+    assert status["agrees"] is None and "could not fit" in status["message"]
+    assert sum("could not fit" in r.getMessage() for r in caplog.records) == 1

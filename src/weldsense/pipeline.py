@@ -12,9 +12,9 @@ Modes (``sensors``, ``method``):
   travel/work angles are relative to the start direction: the work angle starts at 90°,
   the travel angle at the full tilt from vertical, and both follow the gyro from there
   (heading drift included).  Position columns NaN.
-* ``("vision",)`` — camera only, one row per frame: marker poses as they are, but for
+* ``("vision",)`` — camera only, one row per frame: marker poses as they are, except
   those whose corners do not tell them from their mirror image (the tracker's
-  ``pose_decided_by_corners``; a far, small marker) which are left out;
+  ``pose_decided_by_corners``; a far, small marker), which are left out;
   silhouette: the torch assumed in the side plane (tail ray ∩ plane y = 0, the
   thesis's 2-D view), NaN where vision is lost.
 * ``method="thesis"`` — the thesis's own pipeline (:mod:`weldsense.fusion.thesis`):
@@ -1103,11 +1103,14 @@ class LiveProcessor:
             self._restart(tau, R_TS)
 
     def mounting_check_status(self) -> dict | None:
-        """For the dashboard: {"agrees", "message"} once a given mounting was checked, else None."""
+        """For the dashboard: {"agrees", "message"} once a given mounting was checked, else None;
+        ``agrees`` None where the check's fit failed (its error in the message)."""
         c = self.mounting_check
         if c is None or not (c.get("estimated") or c.get("error")):
             return None
         msg = mounting_check_message(c)
+        if c.get("error"):
+            return {"agrees": None, "message": msg}
         if msg is None:
             worst = c["rotation_disagreement_deg"] if c.get("rotation_disagreement_deg") is not None else c["axis_disagreement_deg"]
             msg = f"T_BS within {worst:.1f}° of the motion's estimate (allowed {c['allowed_deg']:.1f}°)"

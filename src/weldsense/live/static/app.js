@@ -178,7 +178,8 @@
       if ("vision_ok" in m.flags) parts.push(["vision used", m.flags.vision_ok ? "ok" : "off", ""]);
     }
     if (m.checks && m.checks.mounting) {
-      parts.push(["mounting", m.checks.mounting.agrees ? "ok" : "check", m.checks.mounting.message]);
+      const a = m.checks.mounting.agrees;
+      parts.push(["mounting", a === null ? "stale" : (a ? "ok" : "check"), m.checks.mounting.message]);
     }
     const key = JSON.stringify(parts);
     if (key === healthKey) return;
