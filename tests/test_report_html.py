@@ -254,3 +254,14 @@ def test_report_shows_the_mounting_check(tmp_path, check, row):
     mnt = {"source": "imu0/sensor.yaml T_BS", "estimated": False, "check": check}
     html = write_report(_out(tmp_path, df, {**BASE, "mounting": mnt}), history=False).read_text()
     assert row == re.sub(r'<span class="num"[^>]*>|</span>', "", re.search(r"Mounting check.*?</tr>", html).group(0))[: -len("</tr>")]
+
+
+def test_camera_only_marker_frames_left_out_are_reported(tmp_path):
+    df = synthetic_pass(PROC, PassSpec(duration_s=6, rate_hz=100), seed=6)
+    vq = {"frames": 419, "found_pct": 99.0, "good_pct": 67.1, "flagged_pct": {"ambiguous": 30.0}}
+    html = write_report(_out(tmp_path, df, {**BASE, "vision_quality": vq, "marker_undecided_frames": 208}),
+                        history=False).read_text()
+    row = re.search(r"<td>Marker poses left out</td><td>(.*?)</td></tr>", html).group(1)
+    assert row.startswith("208 good frames")
+    none = write_report(_out(tmp_path, df, {**BASE, "vision_quality": vq}, name="b"), history=False).read_text()
+    assert "Marker poses left out" not in none

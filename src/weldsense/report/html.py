@@ -291,6 +291,9 @@ def render(summary: dict, df, diag=(None, None)) -> str:
           f"{' (flagged: ' + flags + ')' if flags else ''}</td></tr>")
         if vq.get("warning"):
             w(f"<tr><td>Vision warning</td><td>{_esc(vq['warning'])}</td></tr>")
+        if s.get("marker_undecided_frames"):  # camera only: poses its corners did not tell from their mirror image
+            w(f"<tr><td>Marker poses left out</td><td>{int(s['marker_undecided_frames'])} good frames: the corners "
+              "do not tell the pose from its mirror image (a small or far marker)</td></tr>")
     how = s.get("time_offset_method")  # says "uncertain" / "ambiguous" where it is not confident
     how = f" ({_esc(how)})" if how else ""
     w(
