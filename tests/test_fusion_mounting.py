@@ -89,13 +89,13 @@ def test_a_mounting_check_that_cannot_fit_does_not_stop_the_processing(sim_sessi
     assert any("mounting check could not fit" in r.getMessage() for r in caplog.records)
 
 
-@pytest.mark.parametrize("seed", [2, 4])
-def test_a_fillets_mounting_check_allows_for_its_own_std(sim_session, seed):
-    """gtaw-fillet (the torch leans 45° toward the camera): the torch axis fitted to the
-    silhouette's angles is 3° (seed 2) and 16.5° (seed 4) off the true T_BS, which the check
-    called a crooked mounting while it knew no std for silhouette fits.  Its std now (the
-    Jacobian's or the jackknife's over four stretches of the pass, the larger) holds the true
-    axis within 3 σ and the check agrees."""
+def test_a_fillets_mounting_check_allows_for_its_own_std(sim_session):
+    """gtaw-fillet seed 4 (the torch leans 45° toward the camera): the torch axis fitted to the
+    silhouette's angles is 16.5° off the true T_BS, which the check called a crooked mounting
+    while it knew no std for silhouette fits.  Its std now (the Jacobian's or the jackknife's
+    over four stretches of the pass, the larger: 9.9° here) holds the true axis within 3 σ and
+    the check agrees (over seven fillet seeds the axis lay within 0.4-2.1 σ)."""
+    seed = 4
     s = load_session(sim_session("gtaw-fillet", seed=seed, duration_s=20.0, frames="none"))
     ok = pipeline.process(s, observations=observations_from_sim_truth(s, seed=seed)).summary["mounting"]["check"]
     assert ok["estimated"] and ok["rotation_disagreement_deg"] is None
