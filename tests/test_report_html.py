@@ -247,6 +247,8 @@ def test_the_camera_frames_row_says_what_share_of_how_many_frames_was_good(tmp_p
      "Mounting check (torch axis) [deg]</td><td>0.4 off the motion's estimate</td>"),
     ({"estimated": True, "axis_disagreement_deg": 9.8, "rotation_disagreement_deg": 10.7, "agrees": False},
      "Mounting check (rotation) [deg]</td><td>10.7 off the motion's estimate — check T_BS and the marker T_TM</td>"),
+    ({"estimated": False, "error": "residuals are not finite"},
+     "Mounting check</td><td>could not fit the motion: residuals are not finite</td>"),
 ])
 def test_report_shows_the_mounting_check(tmp_path, check, row):
     """The given T_BS against the mounting the motion gives (summary.json mounting.check)."""

@@ -146,14 +146,20 @@ def check_mounting(t, gyr, acc, frames, time_offset, R_TS, camera, torch_length_
             "agrees": bool(worst <= allowed)}
 
 
+def _check_worst(check: dict) -> tuple[bool, float]:
+    """(whole rotation compared, its disagreement in deg): the rotation's where the fit gives it,
+    else the torch axis's."""
+    full = check.get("rotation_disagreement_deg") is not None
+    return full, float(check["rotation_disagreement_deg"] if full else check["axis_disagreement_deg"])
+
+
 def mounting_check_message(check: dict) -> str | None:
     """The warning a mounting check calls for (None when it agrees or did not fit)."""
     if check.get("error"):
         return f"the mounting check could not fit the motion: {check['error']}"
     if not check.get("estimated") or check.get("agrees", True):
         return None
-    full = check.get("rotation_disagreement_deg") is not None
-    worst = check["rotation_disagreement_deg"] if full else check["axis_disagreement_deg"]
+    full, worst = _check_worst(check)
     what = "the torch's rotation" if full else "the torch axis"
     return (f"imu0/sensor.yaml's T_BS puts {what} {worst:.1f}° from where the pass's motion puts it ({check['method']}; the check allows "
             f"{check['allowed_deg']:.1f}°); the fused angles carry a mounting error through gravity: check T_BS"
@@ -1112,8 +1118,7 @@ class LiveProcessor:
         if c.get("error"):
             return {"agrees": None, "message": msg}
         if msg is None:
-            worst = c["rotation_disagreement_deg"] if c.get("rotation_disagreement_deg") is not None else c["axis_disagreement_deg"]
-            msg = f"T_BS within {worst:.1f}° of the motion's estimate (allowed {c['allowed_deg']:.1f}°)"
+            msg = f"T_BS within {_check_worst(c)[1]:.1f}° of the motion's estimate (allowed {c['allowed_deg']:.1f}°)"
         return {"agrees": bool(c.get("agrees", False)), "message": msg}
 
     def _mounting(self, t, gyr, acc, frames, tau):

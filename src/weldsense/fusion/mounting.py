@@ -40,6 +40,27 @@ SILHOUETTE_PASSES = 3
 JACKKNIFE_BLOCKS = 4
 
 
+def _robust_var(r) -> float:
+    """The residuals' robust variance: their median square over χ²₁'s median, 0.455 (an
+    outlier frame — a wrong IPPE solution's rate, a flagged-good frame's angle — is not noise)."""
+    return float(np.median(r * r)) / 0.4549
+
+
+def _largest_std(C) -> float:
+    """The largest principal std of a covariance block (NaN where it is not finite)."""
+    if not np.all(np.isfinite(C)):
+        return float("nan")
+    return float(np.sqrt(max(np.linalg.eigvalsh(C).max(), 0.0)))
+
+
+def _fit_cov(J, k, s2) -> np.ndarray:
+    """Σ = k s² (JᵀJ)⁻¹ of a least-squares fit (NaN where JᵀJ is singular)."""
+    try:
+        return k * s2 * np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        return np.full((J.shape[1], J.shape[1]), np.nan)
+
+
 @dataclass
 class Mounting:
     R_TS: np.ndarray
@@ -106,18 +127,12 @@ def mounting_from_poses(t, gyr, poses, baseline_s=0.2, interval_mean=True) -> Mo
     sol = least_squares(resid, np.concatenate([R0.as_rotvec(), np.zeros(3)]), loss="soft_l1", f_scale=0.02)
     R = Rotation.from_rotvec(sol.x[:3]).as_matrix()
     r = resid(sol.x)
-    # the fit's covariance, Σ = k s² (JᵀJ)⁻¹: s² the residuals' robust variance (their median
-    # square over χ²₁'s median, 0.455: a wrong IPPE frame's rate is an outlier), k the pairs
+    # the fit's covariance, Σ = k s² (JᵀJ)⁻¹: s² the residuals' robust variance, k the pairs
     # per baseline — consecutive pairs share most of their interval, so their rates' errors
     # are not independent (on 11 simulated marker passes, 26–52 px markers, the true mounting
     # lay within 0.2–0.8 σ of the fit)
     k = float(np.median(span)) if span else 1.0
-    s2 = float(np.median(r * r)) / 0.4549
-    try:
-        C = k * s2 * np.linalg.inv(sol.jac.T @ sol.jac)
-        sigma = float(np.sqrt(max(np.linalg.eigvalsh(C[:3, :3]).max(), 0.0)))
-    except np.linalg.LinAlgError:
-        sigma = float("nan")
+    sigma = _largest_std(_fit_cov(sol.jac, k, _robust_var(r))[:3, :3])
     r = r.reshape(-1, 3)
     return Mounting(R, "hand-eye on angular velocities (marker poses)", float(np.sqrt(np.mean(np.sum(r * r, 1)))), len(wT),
                     sigma, rotation_observable=True)
@@ -210,8 +225,7 @@ def mounting_from_silhouette(t, gyr, acc, obs, camera, torch_length_m, settings=
 def _axis_sigma(x, r, J) -> float:
     r"""The torch axis's std from the silhouette fit, rad (largest principal value).
 
-    Over x = (θ, φ, ψ): Σ = τ s² (JᵀJ)⁻¹, s² the residuals' robust variance (median square
-    over χ²₁'s median, 0.455: a flagged-good outlier frame's angle is not noise), τ their
+    Over x = (θ, φ, ψ): Σ = τ s² (JᵀJ)⁻¹, s² the residuals' robust variance, τ their
     integrated autocorrelation time in frames, 1 + 2 Σ_l ρ_l summed while ρ_l > 0 (the
     IMU's attitude error and the hand's tremor last seconds: neighbouring frames' residuals
     are not independent).  The axis u = (sin θ cos φ, sin θ sin φ, cos θ) moves by
@@ -220,7 +234,7 @@ def _axis_sigma(x, r, J) -> float:
     n = len(r)
     if n < 10 or J is None:
         return float("nan")
-    s2 = float(np.median(r * r)) / 0.4549
+    s2 = _robust_var(r)
     rc = np.clip(r - np.median(r), -3.0 * np.sqrt(s2), 3.0 * np.sqrt(s2))
     v = float(np.dot(rc, rc))
     tau = 1.0
@@ -230,12 +244,9 @@ def _axis_sigma(x, r, J) -> float:
             if rho <= 0:
                 break
             tau += 2.0 * rho
-    try:
-        C = tau * s2 * np.linalg.inv(J.T @ J)
-    except np.linalg.LinAlgError:
-        return float("nan")
+    C = _fit_cov(J, tau, s2)
     D = np.diag([1.0, np.sin(x[0])])
-    return float(np.sqrt(max(np.linalg.eigvalsh(D @ C[:2, :2] @ D).max(), 0.0)))
+    return _largest_std(D @ C[:2, :2] @ D)
 
 
 def _smallest_rotation(u, v):

@@ -327,7 +327,10 @@ def smooth_orientation(estimator_factory, t, gyr, acc, obs_rows, fwd_rows, fwd_f
         return Smoothed(q_WT=out_q, gyro_bias_T=out_b, source=source)
     est = estimator_factory()
     rejected = None
-    if fwd_diag is not None and obs_rows is not None and len(fwd_diag) == len(obs_rows):
+    if fwd_diag is not None and obs_rows is not None:
+        if len(fwd_diag) != len(obs_rows):
+            raise ValueError(f"fwd_diag has {len(fwd_diag)} rows for {len(obs_rows)} observation rows: "
+                             "it must be the forward run's per-frame diagnostics of these observations")
         rejected = gate_rejected(fwd_diag)
     obs = reverse_rows(obs_rows, rejected) if obs_rows is not None and len(obs_rows) else np.zeros((0, L.N_OBS))
     diag = np.full((len(obs), L.N_DIAG), np.nan)

@@ -351,12 +351,14 @@ def render(summary: dict, df, diag=(None, None)) -> str:
                 )
         chk = mnt.get("check")
         if isinstance(chk, dict) and chk.get("estimated"):
-            # the given T_BS against the mounting the pass's motion gives (pipeline._mounting_check)
+            # the given T_BS against the mounting the pass's motion gives (pipeline.check_mounting)
             full = chk.get("rotation_disagreement_deg") is not None
             key = "rotation_disagreement_deg" if full else "axis_disagreement_deg"
             what = "rotation" if full else "torch axis"
             w(f"<tr><td>Mounting check ({what}) [deg]</td><td>{num(s, 'mounting.check.' + key, '{:.1f}')} off the "
               f"motion's estimate{'' if chk.get('agrees') else ' — check T_BS' + (' and the marker T_TM' if full else '')}</td></tr>")
+        elif isinstance(chk, dict) and chk.get("error"):
+            w(f"<tr><td>Mounting check</td><td>could not fit the motion: {_esc(str(chk['error']))}</td></tr>")
     w("</table>")
     w(_img(plots.health_figure(t, df) if len(df) else None, "sensor health timeline"))
     tb, bb = diag
