@@ -10,8 +10,10 @@ plus the estimated time offset against the simulator's latency and the gyro-bias
 (max over the S axes) at 10 s, over 10 s to the last quarter second (the offline
 smoother's), and at the last sample (the causal filter's).  Then the batch throughput
 (IMU samples/s with vision updates at 30 Hz) of the causal filter and of the offline
-forward + backward pair, and the per-sample latency of the live API.  Writes
-benchmarks/results/fusion.json.
+forward + backward pair, and the per-sample latency of the live API.  Each pass also gets
+the fused RMSE over the best single sensor's (``fused_over_best_single``: the angles against
+the IMU alone and the camera alone, speed and CTWD against the camera), and each scenario
+those ratios pooled over its seeds (``summary``).  Writes benchmarks/results/fusion.json.
 """
 
 from __future__ import annotations
@@ -108,8 +110,44 @@ def accuracy(seeds, duration):
             res = pipeline.process(s, observations=ideal)
             row["modes"]["imu+vision (ideal tracker)"] = errors(s, res.estimates)
             row["time_offset_ideal_s"] = res.summary["time_offset_s"]
+            row["fused_over_best_single"] = ratios(row["modes"])
             out.append(row)
             print_row(row)
+    return out
+
+
+def ratios(modes):
+    """The fused RMSE over the best single sensor's on the same pass (the issue's "at least 2×
+    better" is a ratio <= 0.5): the angles against the IMU alone and the camera alone, the
+    tip's speed and CTWD against the camera (the IMU alone has no tip)."""
+    f, i, v = modes["imu+vision"], modes["imu"], modes["vision"]
+    out = {}
+    for k in ("travel_angle_deg", "work_angle_deg", "travel_speed_mm_s", "ctwd_mm"):
+        single = [m[k] for m in ((i, v) if k.endswith("_deg") else (v,)) if m.get(k)]
+        out[k] = f[k] / min(single) if f.get(k) is not None and single else None
+    return out
+
+
+def _pool(rows, mode, key):
+    """Root mean square over the passes of their RMSEs (None where no pass has one)."""
+    v = [r["modes"][mode][key] for r in rows if r["modes"][mode].get(key) is not None]
+    return float(np.sqrt(np.mean(np.square(v)))) if v else None
+
+
+def summarize(rows):
+    """Per scenario over its seeds: the passes whose every ratio is <= 0.5, and the ratio of the
+    RMSEs pooled over the seeds (root mean square of the passes' RMSEs)."""
+    out = {}
+    for scn in dict.fromkeys(r["scenario"] for r in rows):
+        rs = [r for r in rows if r["scenario"] == scn]
+        pooled = {}
+        for k in ("travel_angle_deg", "work_angle_deg", "travel_speed_mm_s", "ctwd_mm"):
+            single = [x for x in ((_pool(rs, "imu", k), _pool(rs, "vision", k)) if k.endswith("_deg") else (_pool(rs, "vision", k),)) if x]
+            fused = _pool(rs, "imu+vision", k)
+            pooled[k] = fused / min(single) if single and fused is not None else None
+        out[scn] = {"passes": len(rs),
+                    "passes_all_ratios_at_most_half": sum(all(x is not None and x <= 0.5 for x in r["fused_over_best_single"].values()) for r in rs),
+                    "pooled_ratio": pooled}
     return out
 
 
@@ -136,6 +174,9 @@ def print_row(row):
         r = e.get("rotation_error_W_deg", {})
         print(f"  {name:<28}{f(e['travel_angle_deg']):>9}{f(e['work_angle_deg']):>9}{f(e['travel_speed_mm_s']):>12}{f(e['ctwd_mm']):>10}   "
               + " / ".join(f(r.get(k)) for k in ("about_seam_x", "across_y", "heading_z")))
+    q = row["fused_over_best_single"]
+    print(f"  {'fused / best single sensor':<28}" + "".join(f"{f3(q[k]):>{w}}" for k, w in (("travel_angle_deg", 9), ("work_angle_deg", 9),
+                                                                                         ("travel_speed_mm_s", 12), ("ctwd_mm", 10))))
 
 
 def throughput(n_target=2_000_000):
@@ -220,6 +261,11 @@ def main():
     out["throughput"] = throughput()
     if not args.quick:
         out["accuracy"] = accuracy(args.seeds, args.duration)
+        out["summary"] = summarize(out["accuracy"])
+        print("\nfused RMSE / best single sensor's, pooled over the seeds (passes with every ratio <= 0.5):")
+        for scn, v in out["summary"].items():
+            print(f"  {scn:<14}" + "  ".join(f"{k} {x:.2f}" if x is not None else f"{k} -" for k, x in v["pooled_ratio"].items())
+                  + f"   ({v['passes_all_ratios_at_most_half']} of {v['passes']})")
     p = Path(__file__).parent / "results" / "fusion.json"
     p.write_text(json.dumps(out, indent=2) + "\n")
     print(f"\nwrote {p}")

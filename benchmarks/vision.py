@@ -101,16 +101,19 @@ def rms(x):
 def _tip_rms(obs, tip_true, good):
     """Tip error (px) on good frames: all, those whose electrode end was seen (tip_quality 1),
     the tip-good ones (Observation.tip_is_good: tip_sigma_px <= 1 px) and how many of those
-    are more than 3 px off, and those placed from the arc's glare."""
+    are more than 3 px off, those placed from the arc's glare, and those placed on the rigid
+    torch from the body's end with weld.yaml's stated distance (and what fraction of the good)."""
     err = np.array([np.hypot(*(o.tip_uv - tip_true[k])) if o is not None else np.nan for k, o in enumerate(obs)])
     tq = np.array([o.diagnostics.get("tip_quality", 0.0) if o is not None else 0.0 for o in obs])
     tg = np.array([o is not None and o.tip_is_good for o in obs])
-    gl = good & np.array([o is not None and o.diagnostics.get("tip_source") == "glare" for o in obs])
+    src = np.array([o.diagnostics.get("tip_source") if o is not None else "" for o in obs])
+    gl, st = good & (src == "glare"), good & (src == "stated")
     return dict(tip_rms_good_px=rms(err[good]), tip_rms_seen_px=rms(err[good & (tq >= 1.0)]),
                 tip_seen_frac=float(np.mean(tq[good] >= 1.0)) if good.any() else 0.0,
                 tip_good_frac=float(np.mean(tg[good])) if good.any() else 0.0,
                 tip_rms_tip_good_px=rms(err[tg]), tip_good_over_3px=int(np.sum(tg & (err > 3.0))),
-                tip_rms_glare_px=rms(err[gl]))
+                tip_rms_glare_px=rms(err[gl]), tip_rms_stated_px=rms(err[st]),
+                tip_stated_frac=float(np.mean(st[good])) if good.any() else 0.0)
 
 
 def run_tracker(session, mode, frames, stamps):

@@ -72,9 +72,10 @@ def sim_session(tmp_path_factory):
 @pytest.fixture(scope="session")
 def tracked(sim_session):
     """Factory: ``tracked("gtaw-side", seed=2, **overrides)`` -> (session folder, observations):
-    every frame of the simulated session through one silhouette TorchTracker, in frame
-    order (None where nothing was found) — once per test run, for the tests that judge
-    the tracker and those that fuse its output."""
+    every frame of the simulated session through one TorchTracker in the session's own
+    vision mode (weld.yaml: silhouette, or marker for gmaw-marker), in frame order (None
+    where nothing was found) — once per test run, for the tests that judge the tracker and
+    those that fuse its output."""
     cache: dict = {}
 
     def make(scenario: str, seed: int = 0, **overrides):
@@ -85,7 +86,7 @@ def tracked(sim_session):
 
             path = sim_session(scenario, seed=seed, **overrides)
             s = load_session(path)
-            tr = TorchTracker(s.camera, mode="silhouette", rig=s.rig)
+            tr = TorchTracker(s.camera, mode=s.rig.vision_mode or "silhouette", rig=s.rig)
             cache[key] = (path, [tr.update(img, float(t)) for t, img in s.frames()])
         return cache[key]
 

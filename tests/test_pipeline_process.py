@@ -100,24 +100,30 @@ def test_fused_accuracy_with_an_ideal_tracker(sim_session, scenario, seed):
 
 
 @pytest.mark.parametrize("scenario,seed", [("gtaw-side", 2), ("dropouts", 2), ("gtaw-side", 4), ("gtaw-fillet", 3),
-                                           ("gtaw-fillet", 2)])
+                                           ("gtaw-fillet", 2), ("gmaw-marker", 3), ("gmaw-marker", 4)])
 def test_fused_accuracy_with_the_real_tracker(tracked, scenario, seed):
-    """The product as a user runs it: the silhouette tracker's own observations of a 20 s
-    pass (approach, arc, lift-off).  Under the arc's glare the tip comes from the rigid
-    torch (fusion.kernels._rigid_tip); vision alone has only the glare's placement.
-    Reached: gtaw-side seed 2 travel / work 0.064 / 0.099°, speed 0.09 mm/s, CTWD 0.11 mm;
-    dropouts seed 2 (a 2 s occlusion, flash, smoke) 0.093 / 0.090°, 0.11 mm/s, 0.23 mm.  The
-    IMU alone (its heading assumed along the seam at the start) holds 0.166 / 0.291° and 0.231 / 0.328°
-    on these passes, the camera alone 0.19 / 2.4° and 0.21 / 3.2°.  On gtaw-side seed 4 no
-    frame resolves the electrode against the plate: the tip is carried from the body's end
-    with the distance weld.yaml states for the torch (torch.body_end_to_tip_m), 0.038 / 0.54°,
-    0.20 mm/s, 0.34 mm (camera alone 2.9° work, 1.08 mm/s, 2.6 mm; IMU alone 4.5° work).
+    """The product as a user runs it: the tracker's own observations of a 20 s pass
+    (approach, arc, lift-off), in the session's vision mode.  Under the arc's glare the
+    silhouette tracker places the tip weld.yaml's torch.body_end_to_tip_m beyond the cup's
+    front (in the side plane); the fusion carries it there on its own 3-D axis
+    (fusion.kernels._rigid_tip).  Reached (travel / work, speed, CTWD):
+    gtaw-side seed 2 0.056 / 0.058°, 0.110 mm/s, 0.244 mm (camera alone 0.197 / 2.56°,
+    0.36 mm/s, 0.62 mm; IMU alone, its heading assumed square to the seam at the start,
+    0.161 / 0.290°); dropouts seed 2 (a 2 s occlusion, flash, smoke, a 1.6 s turn toward the
+    camera) 0.055 / 0.169°, 0.114 mm/s, 0.333 mm (camera 0.301 / 4.49°, 1.67 mm/s, 1.25 mm;
+    IMU 0.224 / 0.341°); gtaw-side seed 4 (no frame resolves the electrode against the
+    plate) 0.023 / 0.292°, 0.160 mm/s, 0.173 mm (camera 0.375 / 2.82°, 0.367 mm/s, 0.59 mm;
+    IMU 4.5° work).  Before the camera placed its tips on the rigid torch too, its own CTWD
+    was 1.8-2.6 mm and its speed 0.6-4.8 mm/s on these passes (the glare's centre).
     gtaw-fillet seed 3 (work angle 45°: a highlight splits the black head, every good frame an
-    outline completed around a part, its tip placed and carried on the rigid torch from the
-    body's end): 0.14 / 0.56°, 0.20 mm/s, 0.26 mm (seed 1: 0.07 / 0.15°, 0.12 mm/s, 0.41 mm).
-    Seed 2 shows the torch whole now and then; its completed frames' body ends once served
-    the rigid torch only until then, so the lift-off at the pass's end coasted 13 mm off
-    (0.47 mm/s, 6.4 mm); all of them serve it now: 0.03 / 0.10°, 0.16 mm/s, 0.40 mm."""
+    outline completed around a part, its tip carried on the rigid torch from the body's end
+    by the fusion): 0.141 / 0.559°, 0.217 mm/s, 0.409 mm; seed 2 0.031 / 0.099°, 0.157 mm/s,
+    0.403 mm (its completed frames' body ends once served the rigid torch only until the
+    torch was first seen whole, and the lift-off at the pass's end coasted 13 mm off).
+    gmaw-marker at the scenario's distance, the marker tracker's poses: seed 3 0.017 / 0.091°,
+    0.090 mm/s, 0.039 mm (camera alone 0.19 / 0.26°, 0.20 mm/s, 0.17 mm; IMU alone 0.17 /
+    1.38°); seed 4 0.020 / 0.109°, 0.093 mm/s, 0.064 mm (camera 0.35 / 0.29°, 0.48 mm/s,
+    0.27 mm; IMU 0.39 / 4.4°)."""
     ctwd_mm = 0.5
     path, obs = tracked(scenario, seed=seed, duration_s=20.0)
     s = load_session(path)
@@ -135,9 +141,12 @@ def test_fused_accuracy_with_the_real_tracker(tracked, scenario, seed):
 
 
 def test_without_a_sighting_the_stated_distance_is_what_holds_the_ctwd(tracked, caplog):
-    """gtaw-side seed 4 with weld.yaml's torch.body_end_to_tip_m removed: nothing but the
-    tracker's placements under the glare gives the body-end-to-tip distance, so the CTWD
-    keeps their error, and the pass says so (summary and a warning)."""
+    """gtaw-side seed 4 with weld.yaml's torch.body_end_to_tip_m removed (tracked and fused
+    so, as a user without the key would): nothing but the tracker's placements under the
+    glare gives the body-end-to-tip distance, so the CTWD keeps their error, and the pass
+    says so (summary and a warning)."""
+    from weldsense.vision import track_session
+
     path, obs = tracked("gtaw-side", seed=4, duration_s=20.0)
     s = load_session(path)
     obs = [o for o in obs if o is not None]
@@ -145,7 +154,7 @@ def test_without_a_sighting_the_stated_distance_is_what_holds_the_ctwd(tracked, 
     assert stated.summary["rigid_tip"]["offline_distance_from"] == "stated"
     s.rig.body_end_to_tip_m = None
     with caplog.at_level("WARNING"):
-        res = pipeline.process(s, observations=obs)
+        res = pipeline.process(s, observations=track_session(s))
     assert res.summary["rigid_tip"]["offline_distance_from"] == "placements"
     assert "electrode was never seen" in caplog.text and "torch.body_end_to_tip_m" in caplog.text
     e, e_st = _truth_errors(s, res.estimates), _truth_errors(s, stated.estimates)

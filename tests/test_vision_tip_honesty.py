@@ -4,6 +4,8 @@ on gtaw-side seed 0: the joint line's projection folded back into the frame)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -41,16 +43,61 @@ def test_tip_sigma_is_honest_per_source(seed0):
         if len(k) >= 10:
             assert np.mean(z <= 2.0) >= 0.9, f"{src}: only {np.mean(z <= 2.0):.0%} of {len(k)} tips within 2 σ"
             checked += 1
-    assert checked >= 2  # the placed (glare) and a seen source at least
-    # the glare tips (the arc burns from 3 s) are placed within a few px, not on the cup
-    glare = g[g["src"] == "glare"]
-    assert len(glare) >= 30 and glare["err"].median() < 6.0
+    assert checked >= 1
+    # the electrode is never resolved against this plate, and the arc burns from 3 s: every
+    # good frame's tip is placed on the rigid torch, weld.yaml's body_end_to_tip_m beyond the
+    # cup's front (0.80 px RMS; the glare's centre placed them 2-3 px off)
+    placed = g[g["src"] == "stated"]
+    assert len(placed) >= 30 and np.sqrt(np.mean(placed["err"] ** 2)) < 1.0
 
 
 def test_no_bad_angle_marked_good(seed0):
     s, truth, df = seed0
     bad = df[df["good"] & (df["dang"].abs() > 5.0)]
     assert len(bad) == 0, bad.to_string()
+
+
+def test_without_the_stated_distance_the_glare_places_the_tip(seed0):
+    """The same frames with weld.yaml's torch.body_end_to_tip_m left out: nothing carries the
+    tip from the cup's front, so the arc's glare places it, 2-3 px off (what the tracker did
+    with the distance stated, before it placed such tips on the rigid torch)."""
+    s, truth, _ = seed0
+    rig = dataclasses.replace(s.rig, body_end_to_tip_m=None)
+    df = frame_table(s.path, track_session(dataclasses.replace(s, rig=rig)))
+    g = df[df["good"]]
+    assert not (g["src"] == "stated").any()
+    assert np.sqrt(np.mean(g["err"] ** 2)) > 2.0
+
+
+def test_a_foreshortened_torchs_stated_tip_widens_its_sigma(tracked):
+    """dropouts seed 2: for 1.6 s (13.6-15.2 s) the welder turns the torch toward the camera.
+    Its frames stay good while the axis is seen, but the cup's front, cast onto the side
+    plane, no longer lies in it: placed from the stated distance the tip runs 5-20 px off.
+    The visible length falls short of its usual value by about as much, and that deficit
+    joins the placement's σ, so no placed tip claims to be better than 4 σ (with the 3 px
+    floor alone the worst were 6-7 σ off)."""
+    path, obs = tracked("dropouts", seed=2, duration_s=20.0)
+    df = frame_table(path, [o for o in obs if o is not None])
+    st = df[df["good"] & (df["src"] == "stated")]
+    assert len(st) >= 200
+    z = (st["err"] / st["sig"]).to_numpy()
+    assert (st["err"] > 5.0).sum() >= 3, "no foreshortened frame placed: the test does not test"
+    assert z.max() <= 4.0 and np.mean(z <= 2.0) >= 0.9, np.sort(z)[-5:]
+    assert not st["tip_good"].any() and (st["sig"] >= 3.0).all()  # placed, not measured
+
+
+def test_a_fillets_lean_keeps_its_tips_off_the_stated_distance(tracked):
+    """gtaw-fillet (the procedure's work angle 45°: the torch leans out of the side plane and a
+    length along it looks 29 % shorter there): no tip is placed from the stated distance,
+    which assumes the torch in that plane; a side-view butt weld's procedure allows it."""
+    from weldsense.session.model import Rig
+    from weldsense.vision.silhouette import _in_side_plane
+
+    _, obs = tracked("gtaw-fillet", seed=3, duration_s=20.0)
+    assert not any(o.diagnostics["tip_source"] == "stated" for o in obs if o is not None)
+    assert not _in_side_plane(Rig(procedure="gtaw-fillet"), 0.05)
+    assert _in_side_plane(Rig(procedure="gtaw-flat-butt"), 0.05)
+    assert _in_side_plane(Rig(procedure="no-such-procedure.toml"), 0.05)  # unknown: the side plane
 
 
 def _plate_line_ok(cam):

@@ -119,6 +119,13 @@ class TrackerSettings:
     glare_tip_sigma_px: float = 3.0  # px, floor of the tip σ when the tip is placed, not measured (arc glare, electrode unseen)
     electrode_point_m: float | None = None  # m, length of the electrode's ground point (cone to the apex; 0 = blunt)
     tip_track_n: int = 3  # electrode ends seen before the rigid-body tip track is trusted
+    # a good frame whose electrode end is not seen (GTAW under the arc's glare) places its tip
+    # weld.yaml's torch.body_end_to_tip_m beyond the body's end, the torch taken in the side
+    # plane, as GMAW always does (SilhouetteTracker._stated_tip) — where the procedure's work
+    # angle leans the torch out of that plane by at most acos(1 − stated_lean_frac) (18°):
+    # stated_lean_frac is the foreshortening of that distance such a placement allows (its σ)
+    stated_tip: bool = True
+    stated_lean_frac: float = 0.05
 
     # -- estimators ------------------------------------------------------------------------------------
     # the edge fit's line: through the edges' "steepest" points (a step's place whatever the

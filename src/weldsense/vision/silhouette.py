@@ -103,6 +103,7 @@ so a wrong blob found during a loss cannot become the place the torch is looked 
    0.6   electrode end seen, track not yet established          ≥ 2 r_electrode
    0.6   electrode end seen weakly (not a track point)          ≥ ``glare_tip_sigma_px``
    0.5   body end only (electrode unseen), tip mid-way on l     l/√12 ⊕ σ_b, ≥ ``glare_tip_sigma_px``
+   0.5   body end + weld.yaml's stated distance (``stated``)    σ_b ⊕ 5 % ⊕ deficit, ≥ ``glare_tip_sigma_px``
    0.3   placed from the glare's centre (``tip_source`` glare)  ≥ ``glare_tip_sigma_px``
    ≤0.3  placed at the learned distance (``offset``)            ≥ ``glare_tip_sigma_px``
    0.1   the silhouette's end                                   ≥ stick-out
@@ -116,6 +117,12 @@ so a wrong blob found during a loss cannot become the place the torch is looked 
    ``glare_tip_sigma_px``; where the step is not found or nothing is stated, tq 0.1 with σ
    of the span from the silhouette's end to the work (``tip_source`` "silhouette").  The
    tracker's region of interest and learning follow what it sees (``seen_end_uv``).
+
+   GTAW likewise, where weld.yaml states ``torch.body_end_to_tip_m``: a good frame whose
+   electrode end it does not see (the arc's glare hides it; in practice the rows from 0.5
+   down) takes the tip that distance beyond the cup's front (:meth:`SilhouetteTracker._stated_tip`),
+   unless the procedure leans the torch out of the side plane (a fillet); the visible
+   length's shortfall from its usual value (the torch turned toward the camera) joins σ.
 
    *Tip-good* (:attr:`Observation.tip_is_good`) is a good frame with ``tip_sigma_px`` <=
    ``TIP_GOOD_SIGMA_PX`` (1 px): in practice the first two rows.  These σ are *along*
@@ -155,7 +162,7 @@ import numpy as np
 from ..geometry import pose
 from ..geometry.camera import CameraModel
 from . import kernels
-from .observation import GOOD_QUALITY, Observation
+from .observation import GOOD_QUALITY, TIP_GOOD_SIGMA_PX, Observation
 from .settings import TrackerSettings, electrode_geometry, process_of
 from .sweep import GAP, moments_axis, sweep_axis
 
@@ -250,6 +257,9 @@ class SilhouetteTracker:
         self._el_radius_m, self._el_point_m, self._el_max_m = electrode_geometry(self.s, rig)
         # GMAW's tip (the contact tip) sits inside the nozzle: placed from the body, never seen
         self._tip_hidden = process_of(rig) == "GMAW"
+        # a GTAW tip the glare hides placed from the body's end too, where the procedure holds
+        # the torch in the side plane (see _stated_tip)
+        self._stated_ok = self.s.stated_tip and not self._tip_hidden and _in_side_plane(rig, self.s.stated_lean_frac)
         W, H = int(camera.width), int(camera.height)
         self.W, self.H = W, H
         self._gray = _frame_buffer(H, W, np.uint8)
@@ -1300,12 +1310,14 @@ class SilhouetteTracker:
         # move neighbouring edges alike), so they are not averaged (n = 1), with a floor of
         # a tenth of a pixel (the edges' sub-pixel interpolation):
         #     σ_⊥² = rms² (1 + 12 (s_T − s̄)² / (s₁ − s₀)²)
-        s_t = (tip[0] - x0 - c.cx) * ux + (tip[1] - y0 - c.cy) * uy
-        if fk >= 2 and math.isfinite(frms_line) and f_hi > f_lo:
-            lever = 12.0 * (s_t - 0.5 * (f_lo + f_hi)) ** 2 / (f_hi - f_lo) ** 2
-            tip_sigma_across = math.hypot(frms_line * math.sqrt(1.0 + lever), 0.1)
-        else:
-            tip_sigma_across = tip_sigma
+        def across(tip, tip_sigma):
+            s_t = (tip[0] - x0 - c.cx) * ux + (tip[1] - y0 - c.cy) * uy
+            if fk >= 2 and math.isfinite(frms_line) and f_hi > f_lo:
+                lever = 12.0 * (s_t - 0.5 * (f_lo + f_hi)) ** 2 / (f_hi - f_lo) ** 2
+                return min(math.hypot(frms_line * math.sqrt(1.0 + lever), 0.1), tip_sigma)
+            return tip_sigma
+
+        tip_sigma_across = across(tip, tip_sigma)
         # (every second row: means over a long boundary, compared with their own usual values)
         edge, inner, outer = kernels.boundary_gradient(blur, labels, c.lab, c.x0, c.y0, c.w, c.h, 2)
         # contrast against the immediate surround (pixels just outside the boundary sit
@@ -1351,7 +1363,7 @@ class SilhouetteTracker:
             tip_measured=bool(measured),
             tip_sigma_px=float(tip_sigma),
             # 1 σ (px) across the axis: the fitted midline's (the tip σ above is along it)
-            tip_sigma_across_px=float(min(tip_sigma_across, tip_sigma)),
+            tip_sigma_across_px=float(tip_sigma_across),
             # 1: the electrode's end seen (0.8: tracked); 0.5: the body's end only; <= 0.3: the
             # tip is placed, not seen (fusion down-weights the tip by this and by
             # tip_sigma_px, independently of ``quality``); see the module docstring
@@ -1398,6 +1410,13 @@ class SilhouetteTracker:
         # undistorted, are rays of it (exact for a straight axis through any lens, where the
         # in-image angle is the lens-bent curve's local direction); the fusion's axis measurement
         diag["axis_plane_W"] = self._axis_plane(cx + x0, cy + y0, e, 0.35 * vis_len)
+        if quality >= GOOD_QUALITY and not measured and tip_sigma > TIP_GOOD_SIGMA_PX:
+            placed = self._stated_tip(end, e, body_end, body_sig, vis_len, e_max)
+            if placed is not None:
+                tip_off, tip_sigma, tip_q, tip_src = placed
+                tip = (end[0] + tip_off * e[0], end[1] + tip_off * e[1])
+                diag.update(tip_source=tip_src, tip_sigma_px=float(tip_sigma), tip_quality=float(tip_q),
+                            tip_offset_px=float(tip_off), tip_sigma_across_px=float(across(tip, tip_sigma)))
         obs = Observation(
             t=float(t),
             axis_uv=np.array(e),
@@ -1481,11 +1500,38 @@ class SilhouetteTracker:
                 if math.isfinite(d_px) and d_px > 0:
                     off0 = (body_end[0] - end[0]) * e[0] + (body_end[1] - end[1]) * e[1]
                     sig_b = body_sig if math.isfinite(body_sig) else s.blur_sigma
-                    return off0 + d_px, max(s.glare_tip_sigma_px, math.hypot(sig_b, 0.05 * d_px)), 0.5, "stated"
+                    return off0 + d_px, max(s.glare_tip_sigma_px, math.hypot(sig_b, s.stated_lean_frac * d_px)), 0.5, "stated"
         span = self._span_to_work(end, e, vis_len, e_max)
         width = self.state.ref_width or self.exp_width or 0.0
         sig = max(s.glare_tip_sigma_px, math.hypot(span / math.sqrt(12.0), width / 3.0))
         return 0.5 * span, sig, 0.1, "silhouette"
+
+    def _stated_tip(self, end, e, body_end, body_sig, vis_len, e_max):
+        r"""A good GTAW frame's tip that the arc's glare hides (or that is otherwise only
+        placed), placed from the body's end with weld.yaml's ``torch.body_end_to_tip_m`` as
+        :meth:`_contact_tip` places GMAW's: (offset, σ, tip quality 0.5, "stated") or None.
+
+        The glare's centre (the other placement) sits 2-3 px RMS from the electrode's end,
+        the body's end (the cup's front, its grey step, which the glow does not move) about
+        0.2 px from its own; the stated distance carries it to the tip within 0.5-1 px on
+        side-view passes (0.5-1.4 px RMS where the torch leans: 5 % of that distance's length
+        is in σ).  Still placed, not measured: σ at least ``glare_tip_sigma_px``, never
+        tip-good.  Only on good frames (the axis is the placement's direction), and only where
+        the procedure's work angle keeps the torch within the side plane (``_stated_ok``:
+        a fillet's 45° lean would shorten the distance's image by 29 %, not 5 %).
+        """
+        if not self._stated_ok:
+            return None
+        off, sig, tq, src = self._contact_tip(end, e, body_end, body_sig, vis_len, e_max)
+        if src != "stated":
+            return None
+        # a torch turned toward or away from the camera (still good: its axis is seen) is
+        # foreshortened: it looks shorter than usual, and its body's end, cast onto the side
+        # plane, lies off it — on the dropouts' 1.6 s lean the placement ran about as far from
+        # the tip as the visible length fell short of its usual value (2.3 / 6 / 12 px short:
+        # 4.5 / 7.5 / 12 px off).  That deficit joins σ:  σ² ← σ² + (ℓ_usual − ℓ)²
+        short = max(0.0, self.state.ref_length - vis_len) if self.state.ref_length > 0 else 0.0
+        return off, math.hypot(sig, short), tq, src
 
     def _span_to_work(self, end, e, vis_len, e_max):
         """How far (px, along e) the tip can lie beyond the silhouette's end ``end``: to the
@@ -1835,6 +1881,24 @@ def torch_size_px(camera: CameraModel, rig=None) -> tuple[float | None, float | 
     L = float(getattr(rig, "torch_length_m", 0.20) or 0.20)
     r = float(getattr(rig, "torch_radius_m", 0.010) or 0.010)
     return px_per_m, L * px_per_m, 2 * r * px_per_m
+
+
+def _in_side_plane(rig, lean_frac: float) -> bool:
+    """Whether weld.yaml's procedure holds the torch within the side plane: its work angle's
+    target w leans the torch out of it by 90° − w, which shortens a length along the torch
+    in the side view by 1 − sin w; at most ``lean_frac``.  True without a procedure or a
+    work angle in it (the side plane is what the tracker's tip positions assume anyway)."""
+    name = getattr(rig, "procedure", None)
+    if not name:
+        return True
+    from ..errors import ConfigError
+    from ..weld.procedures import load_procedure
+
+    try:
+        band = load_procedure(name).band("work_angle")
+    except (ConfigError, OSError):
+        return True
+    return band is None or 1.0 - math.sin(math.radians(band.target)) <= lean_frac
 
 
 def ray_plane_y0(camera: CameraModel, uv) -> np.ndarray | None:
