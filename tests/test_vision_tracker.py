@@ -377,6 +377,20 @@ def test_tip_world_matches_ray_plane(cam):
         np.testing.assert_allclose(tr._tip_world(uv), ray_plane_y0(cam, uv), atol=1e-12)
 
 
+def test_scalar_projection_matches_the_camera_model():
+    """SilhouetteTracker._project (floats, per frame) against CameraModel.project (cv2) through
+    a strongly distorting lens with tangential terms, over points across the frame."""
+    from weldsense.vision.silhouette import SilhouetteTracker
+
+    lens = side_camera(dist=(-0.25, 0.07, 0.0003, 0.0009, -0.0064))
+    tr = SilhouetteTracker(lens, rig=Rig())
+    rng = np.random.default_rng(4)
+    P = np.column_stack([rng.uniform(-0.15, 0.15, 50), rng.uniform(-0.05, 0.05, 50), rng.uniform(0.0, 0.2, 50)])
+    want = lens.project(P)
+    got = np.array([tr._project(p) for p in P])
+    np.testing.assert_allclose(got, want, atol=1e-6)
+
+
 def test_glare_kernels_match_numpy():
     rng = np.random.default_rng(6)
     img = rng.integers(200, 256, (60, 80, 3)).astype(np.uint8)

@@ -1491,11 +1491,11 @@ class SilhouetteTracker:
         s = self.s
         d0 = getattr(self.rig, "body_end_to_tip_m", None)
         if d0 and body_end is not None and self.camera.T_WC is not None:
-            b_w = ray_plane_y0(self.camera, body_end)
-            b2_w = ray_plane_y0(self.camera, (body_end[0] + 10.0 * e[0], body_end[1] + 10.0 * e[1]))
+            b_w = self._tip_world(body_end)
+            b2_w = self._tip_world((body_end[0] + 10.0 * e[0], body_end[1] + 10.0 * e[1]))
             n = float(np.linalg.norm(b2_w - b_w)) if b_w is not None and b2_w is not None else 0.0
             if n > 0:
-                uv = self.camera.project((b_w + float(d0) * (b2_w - b_w) / n)[None])[0]
+                uv = self._project(b_w + float(d0) * (b2_w - b_w) / n)
                 d_px = (uv[0] - body_end[0]) * e[0] + (uv[1] - body_end[1]) * e[1]
                 if math.isfinite(d_px) and d_px > 0:
                     off0 = (body_end[0] - end[0]) * e[0] + (body_end[1] - end[1]) * e[1]
@@ -1860,6 +1860,32 @@ class SilhouetteTracker:
             return None
         n = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
         return np.array([r[0] / n, r[1] / n, r[2] / n])
+
+    def _project(self, p):
+        """The distorted pixel (u, v) of the point p in W (three floats out, no per-call arrays;
+        :meth:`CameraModel.project` for a lens model beyond OpenCV's five coefficients):
+
+            [X, Y, Z] = R_CW (p − c),  x = X / Z,  y = Y / Z,  r² = x² + y²
+            x_d = x (1 + k₁ r² + k₂ r⁴ + k₃ r⁶) + 2 p₁ x y + p₂ (r² + 2 x²)
+            y_d = y (1 + k₁ r² + k₂ r⁴ + k₃ r⁶) + p₁ (r² + 2 y²) + 2 p₂ x y
+            u = f_x x_d + c_x,  v = f_y y_d + c_y
+        """
+        if self._lens is None:
+            return tuple(float(v) for v in self.camera.project(np.asarray(p, float)[None])[0])
+        if self._uv1 is None:
+            self._ray((0.0, 0.0))  # caches the rotation and the centre
+        fx, fy, ccx, ccy, k1, k2, p1, p2, k3 = self._lens
+        d0, d1, d2 = p[0] - self._c_W[0], p[1] - self._c_W[1], p[2] - self._c_W[2]
+        r0, r1, r2 = self._R_WC  # R_CW = R_WCᵀ: its rows are R_WC's columns
+        X = r0[0] * d0 + r1[0] * d1 + r2[0] * d2
+        Y = r0[1] * d0 + r1[1] * d1 + r2[1] * d2
+        Z = r0[2] * d0 + r1[2] * d1 + r2[2] * d2
+        x, y = X / Z, Y / Z
+        rr = x * x + y * y
+        rad = 1.0 + rr * (k1 + rr * (k2 + rr * k3))
+        xd = x * rad + 2.0 * p1 * x * y + p2 * (rr + 2.0 * x * x)
+        yd = y * rad + p1 * (rr + 2.0 * y * y) + 2.0 * p2 * x * y
+        return fx * xd + ccx, fy * yd + ccy
 
     def _tip_world(self, tip):
         """The tip on the side plane y = 0 of W: the undistorted ray d from the camera centre c
