@@ -113,8 +113,10 @@ def test_the_rigid_torch_removes_the_placed_tips_bias(glare_run):
     # CTWD follows them (their σ is large, but nothing else measures the height)
     assert e_placed > 1.5, e_placed
     assert e_rigid < 0.3, (e_rigid, e_placed)
-    # outside the glare both see the same measured tips
-    clear = (1.5, GLARE[0])
+    # outside the glare both see the same measured tips (up to 0.3 s before it: without the
+    # rigid torch the placed tips step 3.4 mm at the glare's start, and the tip smoother, which
+    # takes such a run of one-signed residuals for a maneuver, follows the step over ±0.3 s)
+    clear = (1.5, GLARE[0] - 0.3)
     assert _ctwd_error_mm(run, est, clear) == pytest.approx(_ctwd_error_mm(run, off, clear), abs=0.05)
 
 

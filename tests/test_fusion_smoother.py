@@ -34,7 +34,7 @@ def _wls(t, z, r, qa, v0_var):
         A = np.zeros((2, 2 * n))
         A[:, 2 * k : 2 * k + 2] = np.eye(2)
         A[:, 2 * k - 2 : 2 * k] = -np.array([[1, dt], [0, 1]])
-        Q = qa**2 * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
+        Q = np.broadcast_to(qa, (n,))[k] ** 2 * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
         J.append(A), y.append(np.zeros(2)), W.append(np.linalg.inv(Q))
         m = np.zeros((1, 2 * n))
         m[0, 2 * k] = 1
@@ -47,9 +47,13 @@ def _wls(t, z, r, qa, v0_var):
     return x.reshape(n, 2)
 
 
-def test_compiled_equals_reference_and_least_squares():
+@pytest.mark.parametrize("raised", [False, True], ids=["one density", "raised over frames 12-19"])
+def test_compiled_equals_reference_and_least_squares(raised):
     t, z, r = _data()
-    qa, v0 = 0.005, 0.02**2
+    v0 = 0.02**2
+    qa = np.full(len(t), 0.005)
+    if raised:
+        qa[12:20] *= 16.0  # a maneuver's intervals (_rts_adaptive)
     out = np.empty((len(t), 4))
     rts_axis(t, z, r, qa, v0, out)
     ref = rts_axis_reference(t, z, r, qa, v0)
@@ -61,6 +65,44 @@ def test_compiled_equals_reference_and_least_squares():
     np.testing.assert_allclose(out[:, 1], ls[:, 1], atol=1e-6)  # m/s
     # the smoothed variance is below the measurement's: it uses the frames on both sides
     assert np.all(out[1:-1, 2] < r[1:-1])
+
+
+def _strike(seed, stop=True):
+    """30 fps tip heights of a torch brought down 13 mm at 25 mm/s and stopped (0.5 s ramp into
+    a rest at 2 mm; without ``stop`` a steady 4 mm/s travel): 0.05 mm noise, r claimed 6x
+    larger (a placement's shared offset in it, as the pipeline's tips carry)."""
+    rng = np.random.default_rng(seed)
+    tf = np.arange(0.0, 4.0, 1 / 30)
+    if stop:
+        truth = np.where(tf < 1.5, 15e-3, np.where(tf < 2.02, 15e-3 - 0.025 * (tf - 1.5), 2e-3))
+    else:
+        truth = 0.004 * tf
+    z = truth + 5e-5 * rng.standard_normal(len(tf))
+    return tf, truth, z, np.full(len(tf), (3e-4) ** 2)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_stop_the_density_cannot_follow_is_smoothed_with_more(seed):
+    """The torch lowered and stopped to strike the arc: at the hand's density (0.01 m/s²/√Hz,
+    the travel's) the smoothed track rounds the corners by 0.65 mm; the maneuver test flags
+    them (10-13 times the pass's typical window statistic, against at most 3.7 on a steady
+    travel) and the density raised there brings the track within half of that.  A steady
+    travel is left alone (nothing flagged, the same track to the bit)."""
+    from weldsense.fusion.smoother import _rts_adaptive, maneuvers
+
+    tf, truth, z, r = _strike(seed)
+    plain, adapt = np.empty((len(tf), 4)), None
+    rts_axis(tf, z, r, np.full(len(tf), 0.01), 1e-4, plain)
+    flag, _ = maneuvers(tf, z, r, plain[:, 0], 0.3, 5.0)
+    corners = (np.abs(tf - 1.5) < 0.1) | (np.abs(tf - 2.02) < 0.1)
+    assert flag[corners].mean() > 0.5 and not flag[(tf > 2.8) | (tf < 0.8)].any()
+    adapt = _rts_adaptive(tf, z, r, 0.01, 1e-4, (0.3, 5.0, (2.0, 4.0, 8.0, 16.0, 32.0)))
+    e_plain, e_adapt = np.abs(plain[:, 0] - truth)[corners].max(), np.abs(adapt[:, 0] - truth)[corners].max()
+    assert e_plain > 5e-4 and e_adapt < 0.5 * e_plain, (e_plain, e_adapt)
+    tf, truth, z, r = _strike(seed, stop=False)
+    rts_axis(tf, z, r, np.full(len(tf), 0.01), 1e-4, plain)
+    assert not maneuvers(tf, z, r, plain[:, 0], 0.3, 5.0)[0].any()
+    np.testing.assert_array_equal(_rts_adaptive(tf, z, r, 0.01, 1e-4, (0.3, 5.0, (2.0, 4.0))), plain)
 
 
 def test_hermite_is_exact_on_cubics_and_respects_gaps():

@@ -80,6 +80,29 @@ def test_travel_speed_is_causal_and_exact_on_a_ramp():
         wq.travel_speed(t, x, window_s=1.0)
 
 
+def test_travel_speed_waits_for_a_filled_window_after_a_gap():
+    """30 fps positions with a 1 s gap: with min_span_s the slope is NaN until the window's
+    valid samples span it, then the plain slope; without it the plain slope throughout (a
+    tip 1 mm off in the second frame after the gap then reads 30 mm/s)."""
+    t = np.arange(0, 4, 1 / 30)
+    x = 0.004 * t
+    x[(t > 1.5) & (t < 2.5)] = np.nan
+    k = int(np.flatnonzero(t >= 2.5)[1])  # the second frame after the gap
+    x[k] += 0.001
+    plain = wq.travel_speed(t, x, 0.5)
+    held = wq.travel_speed(t, x, 0.5, min_span_s=0.25)
+    assert abs(plain[k] - 0.004) > 0.02  # two frames' slope, 1 mm over 33 ms
+    first = np.flatnonzero(t >= 2.5)[0]
+    span = t - np.maximum(t - 0.5, t[first])  # what the valid samples after the gap span
+    after = (t >= 2.5) & np.isfinite(plain)
+    assert np.isnan(held[after & (span < 0.25 - 1e-9)]).all() and (after & (span < 0.25)).sum() >= 7
+    ok = after & (span >= 0.25)
+    np.testing.assert_array_equal(held[ok], plain[ok])
+    before = t < 1.5
+    np.testing.assert_array_equal(held[before & (t >= 0.25)], plain[before & (t >= 0.25)])
+    np.testing.assert_array_equal(wq.travel_speed(t, x, 0.5, min_span_s=0.0), plain)
+
+
 def test_quaternion_core_against_scipy():
     rng = np.random.default_rng(7)
     r1, r2 = Rotation.random(200, random_state=rng), Rotation.random(200, random_state=rng)

@@ -598,6 +598,18 @@ def _rigid_tip_summary(session, est, fo, offline) -> dict:
     return out
 
 
+def _maneuver(settings):
+    """The tip smoother's maneuver test (window s, level, factors 2, 4, … up to the largest),
+    None where it is off (``tip_smooth_maneuver_level`` 0)."""
+    if not settings.tip_smooth_maneuver_level > 0:
+        return None
+    factors, f = [], 2.0
+    while f <= settings.tip_smooth_maneuver_max_factor:
+        factors.append(f)
+        f *= 2.0
+    return settings.tip_smooth_maneuver_window_s, settings.tip_smooth_maneuver_level, tuple(factors)
+
+
 def _smoothed_tip(fo, settings, marker=False):
     """The causal filter's tip and velocity, replaced by the fixed-interval smoother's
     (:mod:`weldsense.fusion.smoother`) wherever it has frames on both sides; returns
@@ -610,7 +622,8 @@ def _smoothed_tip(fo, settings, marker=False):
     pos_s, vel_s = smooth_tip(fo.frame_t, d[:, L.D_TIP_Z : L.D_TIP_Z + 3], d[:, L.D_TIP_R : L.D_TIP_R + 3], fo.t,
                               (q_travel, q_travel, settings.tip_smooth_acc_noise_z),
                               (settings.tip_smooth_max_gap_s, settings.tip_smooth_max_gap_s, settings.tip_smooth_max_gap_z_s),
-                              settings.tip_init_vel_std)
+                              settings.tip_init_vel_std,
+                              maneuver=_maneuver(settings))
     have = np.isfinite(fo.tip_W)
     ok = np.isfinite(pos_s) & have
     tip = np.where(ok, pos_s, fo.tip_W)
@@ -636,7 +649,9 @@ def _table(session, t, q, tip, vision_ok, imu_ok, settings, extra, vel=None) -> 
         speed = wq.travel_speed_from_velocity(t, vx, win) * 1000.0
         speed[~have_tip] = np.nan
     elif have_tip.sum() >= 2:
-        speed = wq.travel_speed(t, np.where(have_tip, tip[:, 0], np.nan), window_s=win) * 1000.0
+        # camera rate: a slope once the window's tips span half of it (after a gap, two frames'
+        # slope is their tips' error over 33 ms)
+        speed = wq.travel_speed(t, np.where(have_tip, tip[:, 0], np.nan), window_s=win, min_span_s=0.5 * win) * 1000.0
         speed[~have_tip] = np.nan
     aim = tip[:, 1] * 1000.0
     marker = session.rig.vision_mode == "marker"

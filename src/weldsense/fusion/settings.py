@@ -206,6 +206,19 @@ class FusionSettings:
       64 % of its frames, in gaps of 3-4 s: travel speed 1.23 mm/s RMS at 3.0, 0.40 at
       6.0 (with ``tip_smooth_acc_noise`` 0.005; 0.60 at its 0.01, which bends more across a
       long gap); no gap in the 22 benchmark passes is longer than 3 s.
+    * ``tip_smooth_maneuver_level`` — where the smoothed track misses its tips by more than
+      their noise allows (the mean of the normalised residuals over a window, times the
+      square root of its frame count, beyond this level: a run of one sign), the density over
+      those frames is raised by the factor (2, 4, … up to ``tip_smooth_maneuver_max_factor``)
+      that brings those windows within the level of the pass's typical one (5.0; 0: off;
+      on 20 simulated passes the descents and lift-offs stood at 7–31 times the typical
+      statistic, chance windows at 4.5 at most).  The torch
+      brought down 13 mm at up to 25 mm/s to strike the arc and stopped within 0.3 s: at
+      the white-acceleration density the track rounded that stop, 0.9 mm off in height and
+      0.35 mm along the travel, and the travel speed 0.6–0.7 mm/s RMS off for the half second
+      after the arc struck.
+    * ``tip_smooth_maneuver_window_s`` — that window, s (0.3).
+    * ``tip_smooth_maneuver_max_factor`` — the largest factor tried (32.0).
     * ``tip_smooth_max_gap_z_s`` — the same for the tip's height, s (3.0).  The height
       moves fast when the torch is lifted off: a cubic across a 4 s gap that ends in a
       lift dipped 10 mm below the truth (the far camera's CTWD 0.9 -> 4.2 mm at 6.0),
@@ -314,6 +327,9 @@ class FusionSettings:
     tip_smooth_acc_noise_z: float = 0.02
     tip_smooth_max_gap_s: float = 6.0
     tip_smooth_max_gap_z_s: float = 3.0
+    tip_smooth_maneuver_level: float = 5.0
+    tip_smooth_maneuver_window_s: float = 0.3
+    tip_smooth_maneuver_max_factor: float = 32.0
     health_stay: float = 0.98
     health_ok: float = 0.5
     bias_drift_max: float = 0.01

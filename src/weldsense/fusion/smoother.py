@@ -26,6 +26,14 @@ Between two frames the smoothed mean of this model is the cubic Hermite curve th
     p(t) = h00 p_j + h10 Δ v_j + h01 p_{j+1} + h11 Δ v_{j+1},   s = (t − t_j) / Δ
     h00 = 2s³ − 3s² + 1, h10 = s³ − 2s² + s, h01 = −2s³ + 3s², h11 = s³ − s²
 
+The density q_a suits a hand guiding the torch along the seam, not the torch brought down to
+strike the arc and stopped within a few tenths of a second: the track rounds such a stop, and
+its residuals run with one sign there.  :func:`maneuvers` finds those windows against the
+pass's own residuals, and :func:`_rts_adaptive` smooths again with q_a raised over them by the
+smallest factor (2, 4, …) that makes them look like the rest — the density is the hand's, per
+stretch of the pass (gtaw-side seed 4: 0.9 mm of height and 0.35 mm along the travel at the
+stop, travel speed 0.67 → 0.05 mm/s RMS over the half second after the arc struck).
+
 Frames further apart than ``max_gap_s`` are not bridged (NaN there), nor is anything
 before the first or after the last frame.  :func:`rts_axis` is the compiled loop,
 :func:`rts_axis_reference` the same smoother with full numpy matrices; a test checks
@@ -40,11 +48,11 @@ from numba import njit
 
 @njit(cache=True)
 def rts_axis(t, z, r, qa, v0_var, out):
-    """RTS over one axis: t, z, r (n,) -> out (n, 4) = [p^s, v^s, P^s_pp, P^s_vv]."""
+    """RTS over one axis: t, z, r, qa (n,) -> out (n, 4) = [p^s, v^s, P^s_pp, P^s_vv]; qa[k] is
+    the acceleration density over the interval from frame k − 1 to frame k."""
     n = t.shape[0]
     if n == 0:
         return
-    q2 = qa * qa
     xf = np.empty((n, 2))
     Pf = np.empty((n, 3))  # [pp, pv, vv]
     xp = np.empty((n, 2))
@@ -56,6 +64,7 @@ def rts_axis(t, z, r, qa, v0_var, out):
     for k in range(n):
         if k > 0:
             dt = t[k] - t[k - 1]
+            q2 = qa[k] * qa[k]
             # x⁻ = F x,  P⁻ = F P Fᵀ + Q
             p = p + dt * v
             a2 = a + 2.0 * dt * b + dt * dt * d + q2 * dt * dt * dt / 3.0
@@ -106,8 +115,10 @@ def rts_axis(t, z, r, qa, v0_var, out):
 
 
 def rts_axis_reference(t, z, r, qa, v0_var):
-    """The same smoother with full matrices (numpy), for the test: (n, 4) like rts_axis."""
+    """The same smoother with full matrices (numpy), for the test: (n, 4) like rts_axis (qa one
+    density or one per frame, as rts_axis's)."""
     n = len(t)
+    qa = np.broadcast_to(np.asarray(qa, float), (n,))
     H = np.array([[1.0, 0.0]])
     xf, Pf, xp, Pp, Fs = [], [], [], [], []
     # the first frame sets the prior: p ~ N(z_0, r_0), v ~ N(0, v0_var)
@@ -118,7 +129,7 @@ def rts_axis_reference(t, z, r, qa, v0_var):
         F = np.array([[1.0, dt], [0.0, 1.0]])
         Fs.append(F)
         if k:
-            Q = qa**2 * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
+            Q = qa[k] ** 2 * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
             x, P = F @ x, F @ P @ F.T + Q
             S = (H @ P @ H.T)[0, 0] + r[k]
             K = (P @ H.T)[:, 0] / S
@@ -170,13 +181,74 @@ def hermite_eval(t, ps, vs, t_out, max_gap, pos, vel):
         vel[i] = ((6 * s2 - 6 * s) * ps[j] + (3 * s2 - 4 * s + 1) * dt * vs[j] + (-6 * s2 + 6 * s) * ps[j + 1] + (3 * s2 - 2 * s) * dt * vs[j + 1]) / dt
 
 
-def smooth_tip(t_frames, z, r, t_out, acc_noise, max_gap_s, v0_std=0.02):
+def _window_stat(t, z, r, ps, window_s):
+    """Per frame, the mean of the normalised residuals ν = (z − p^s) / √r over its window
+    (|t_j − t_k| ≤ window_s / 2) times √n: (the statistic, the windows' [lo, hi))."""
+    nu = (z - ps) / np.sqrt(r)
+    c = np.concatenate([[0.0], np.cumsum(nu)])
+    lo = np.searchsorted(t, t - 0.5 * window_s, side="left")
+    hi = np.searchsorted(t, t + 0.5 * window_s, side="right")
+    n = hi - lo
+    return np.abs(c[hi] - c[lo]) / np.sqrt(n), lo, hi
+
+
+def maneuvers(t, z, r, ps, window_s, level):
+    r"""Frames where the smoothed track misses its tips by more than it does elsewhere in the
+    pass: a motion the white-acceleration density cannot follow (the torch brought down to
+    strike the arc at 25 mm/s and stopped within a few tenths of a second), which rounds the
+    track's corners into a run of residuals of one sign.
+
+    Per window of n frames, m √n with m the mean of the normalised residuals
+    ν_k = (z_k − p^s_k) / √r_k (:func:`_window_stat`); its typical size is the pass's own,
+    σ_m = median |m √n| / 0.6745 (the tips' r need not be to scale: it carries the placement's
+    shared offset).  Flagged: every frame of a window with |m √n| > level σ_m.  Returns the
+    flags and σ_m.
+    """
+    stat, lo, hi = _window_stat(t, z, r, ps, window_s)
+    sig = float(np.median(stat)) / 0.6745
+    flag = np.zeros(len(t), bool)
+    if not sig > 0.0:
+        return flag, sig
+    for k in np.flatnonzero(stat > level * sig):
+        flag[lo[k] : hi[k]] = True
+    return flag, sig
+
+
+def _rts_adaptive(tt, zz, rr, qa, v0_var, maneuver):
+    """rts_axis at the density qa, then — where :func:`maneuvers` flags frames — again with
+    the density over the flagged frames' intervals raised by the smallest of ``maneuver``'s
+    factors (2, 4, …) that brings every flagged window's statistic within half the level
+    (in units of the pass's typical one; else the largest): the track follows the hand
+    there about as closely as elsewhere."""
+    n = len(tt)
+    res = np.empty((n, 4))
+    rts_axis(tt, zz, rr, np.full(n, float(qa)), v0_var, res)
+    if maneuver is None or n < 3:
+        return res
+    window_s, level, factors = maneuver
+    flag, sig = maneuvers(tt, zz, rr, res[:, 0], window_s, level)
+    if not flag.any():
+        return res
+    # the interval k − 1 → k touches a flagged frame — and is no gap: across a vision gap the
+    # track is a cubic between its ends, and a raised density bends it (dropouts seed 2's
+    # height across its 2 s occlusion: CTWD 0.33 → 1.9 mm)
+    dt = np.diff(tt, prepend=tt[0])
+    hit = (flag | np.concatenate([[False], flag[:-1]])) & (dt <= window_s)
+    for f in factors:
+        rts_axis(tt, zz, rr, np.where(hit, float(qa) * float(f), float(qa)), v0_var, res)
+        if _window_stat(tt, zz, rr, res[:, 0], window_s)[0][flag].max() <= 0.5 * level * sig:
+            break
+    return res
+
+
+def smooth_tip(t_frames, z, r, t_out, acc_noise, max_gap_s, v0_std=0.02, maneuver=None):
     """Smoothed tip position and velocity at t_out from the accepted vision tips.
 
     t_frames (M,), z (M, 3) m (NaN: axis not measured in that frame), r (M, 3) m²;
     acc_noise q_a one density for all axes or one per world axis (3,), m/s²/√Hz; max_gap_s
-    likewise one or per axis, s; returns pos (N, 3), vel (N, 3) — NaN per axis where it
-    cannot be smoothed.
+    likewise one or per axis, s; ``maneuver`` (window_s, level, factors) or None: the
+    density raised where the track cannot follow the tips (:func:`_rts_adaptive`); returns
+    pos (N, 3), vel (N, 3) — NaN per axis where it cannot be smoothed.
     """
     qa = np.broadcast_to(np.asarray(acc_noise, float), (3,))
     gap = np.broadcast_to(np.asarray(max_gap_s, float), (3,))
@@ -192,8 +264,8 @@ def smooth_tip(t_frames, z, r, t_out, acc_noise, max_gap_s, v0_std=0.02):
             continue
         order = np.argsort(t_frames[ok], kind="stable")
         tt = np.ascontiguousarray(t_frames[ok][order])
-        res = np.empty((len(tt), 4))
-        rts_axis(tt, np.ascontiguousarray(z[ok, i][order]), np.ascontiguousarray(r[ok, i][order]), float(qa[i]), float(v0_std) ** 2, res)
+        res = _rts_adaptive(tt, np.ascontiguousarray(z[ok, i][order]), np.ascontiguousarray(r[ok, i][order]), float(qa[i]),
+                            float(v0_std) ** 2, maneuver)
         p_i, v_i = np.empty(len(t_out)), np.empty(len(t_out))
         hermite_eval(tt, np.ascontiguousarray(res[:, 0]), np.ascontiguousarray(res[:, 1]), t_out, float(gap[i]), p_i, v_i)
         pos[:, i], vel[:, i] = p_i, v_i

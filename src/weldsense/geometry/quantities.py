@@ -60,12 +60,14 @@ def aim(p_W):
     return np.asarray(p_W, dtype=float)[..., 1]
 
 
-def travel_speed(t, p_x, window_s=0.5, block=4096):
+def travel_speed(t, p_x, window_s=0.5, block=4096, min_span_s=0.0):
     """d(p_x)/dt smoothed causally: slope of a least-squares line over the last ``window_s``.
 
     The window is causal (only samples at or before t_k) and at most 0.5 s wide,
     as DESIGN.md §3 requires; the first samples use what history exists, NaN
-    samples are left out.  Per window, with S = n, St = Σt, Sx = Σx, ...:
+    samples are left out.  A window whose valid samples span less than ``min_span_s``
+    gives NaN (after a gap, two camera frames 33 ms apart turn a 1 px tip error into
+    20 mm/s).  Per window, with S = n, St = Σt, Sx = Σx, ...:
 
         slope = (S·Σtx − Σt·Σx) / (S·Σt² − (Σt)²)
 
@@ -102,6 +104,14 @@ def travel_speed(t, p_x, window_s=0.5, block=4096):
         with np.errstate(divide="ignore", invalid="ignore"):
             slope = (s * stx - st * sx) / den
         good = (s >= 2) & (den > 1e-12 * np.maximum(s * stt, 1e-300))
+        if min_span_s > 0.0:
+            # the window's first valid sample (at or after its start) and last (at or before
+            # its end), from running extremes of the valid samples' indices
+            idx = np.arange(len(tt))
+            last = np.maximum.accumulate(np.where(ok, idx, -1))[hi - 1]
+            first = np.minimum.accumulate(np.where(ok, idx, len(tt))[::-1])[::-1][np.minimum(lo, len(tt) - 1)]
+            span = np.where(first <= last, tt[np.clip(last, 0, None)] - tt[np.clip(first, 0, len(tt) - 1)], 0.0)
+            good &= span >= min_span_s
         out[b0:b1] = np.where(good, slope, np.nan)
     return out
 
