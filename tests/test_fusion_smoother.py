@@ -96,13 +96,13 @@ def test_a_stop_the_density_cannot_follow_is_smoothed_with_more(seed):
     flag, _ = maneuvers(tf, z, r, plain[:, 0], 0.3, 5.0)
     corners = (np.abs(tf - 1.5) < 0.1) | (np.abs(tf - 2.02) < 0.1)
     assert flag[corners].mean() > 0.5 and not flag[(tf > 2.8) | (tf < 0.8)].any()
-    adapt = _rts_adaptive(tf, z, r, 0.01, 1e-4, (0.3, 5.0, (2.0, 4.0, 8.0, 16.0, 32.0)))
+    adapt = _rts_adaptive(tf, z, r, 0.01, 1e-4, (0.3, 5.0, (2.0, 4.0, 8.0, 16.0, 32.0), 1.0))
     e_plain, e_adapt = np.abs(plain[:, 0] - truth)[corners].max(), np.abs(adapt[:, 0] - truth)[corners].max()
     assert e_plain > 5e-4 and e_adapt < 0.5 * e_plain, (e_plain, e_adapt)
     tf, truth, z, r = _strike(seed, stop=False)
     rts_axis(tf, z, r, np.full(len(tf), 0.01), 1e-4, plain)
     assert not maneuvers(tf, z, r, plain[:, 0], 0.3, 5.0)[0].any()
-    np.testing.assert_array_equal(_rts_adaptive(tf, z, r, 0.01, 1e-4, (0.3, 5.0, (2.0, 4.0))), plain)
+    np.testing.assert_array_equal(_rts_adaptive(tf, z, r, 0.01, 1e-4, (0.3, 5.0, (2.0, 4.0), 1.0)), plain)
 
 
 def test_hermite_is_exact_on_cubics_and_respects_gaps():

@@ -107,22 +107,24 @@ def test_fused_accuracy_with_the_real_tracker(tracked, scenario, seed):
     silhouette tracker places the tip weld.yaml's torch.body_end_to_tip_m beyond the cup's
     front (in the side plane); the fusion carries it there on its own 3-D axis
     (fusion.kernels._rigid_tip).  Reached (travel / work, speed, CTWD):
-    gtaw-side seed 2 0.056 / 0.058°, 0.110 mm/s, 0.244 mm (camera alone 0.197 / 2.56°,
-    0.36 mm/s, 0.62 mm; IMU alone, its heading assumed square to the seam at the start,
+    gtaw-side seed 2 0.056 / 0.058°, 0.104 mm/s, 0.245 mm (camera alone 0.197 / 2.56°,
+    0.35 mm/s, 0.62 mm; IMU alone, its heading assumed square to the seam at the start,
     0.161 / 0.290°); dropouts seed 2 (a 2 s occlusion, flash, smoke, a 1.6 s turn toward the
-    camera) 0.055 / 0.169°, 0.114 mm/s, 0.333 mm (camera 0.301 / 4.49°, 1.67 mm/s, 1.25 mm;
+    camera) 0.055 / 0.169°, 0.108 mm/s, 0.350 mm (camera 0.301 / 4.49°, 0.62 mm/s, 1.25 mm;
     IMU 0.224 / 0.341°); gtaw-side seed 4 (no frame resolves the electrode against the
-    plate) 0.023 / 0.292°, 0.160 mm/s, 0.173 mm (camera 0.375 / 2.82°, 0.367 mm/s, 0.59 mm;
+    plate) 0.023 / 0.292°, 0.093 mm/s, 0.168 mm (camera 0.375 / 2.82°, 0.26 mm/s, 0.59 mm;
     IMU 4.5° work).  Before the camera placed its tips on the rigid torch too, its own CTWD
-    was 1.8-2.6 mm and its speed 0.6-4.8 mm/s on these passes (the glare's centre).
+    was 1.8-2.6 mm and its speed 0.6-4.8 mm/s on these passes (the glare's centre, and a
+    slope taken from two frames after each loss); before the tip smoother followed the
+    torch brought down to strike the arc, the fused speed on seed 4 was 0.16 mm/s.
     gtaw-fillet seed 3 (work angle 45°: a highlight splits the black head, every good frame an
     outline completed around a part, its tip carried on the rigid torch from the body's end
-    by the fusion): 0.141 / 0.559°, 0.217 mm/s, 0.409 mm; seed 2 0.031 / 0.099°, 0.157 mm/s,
-    0.403 mm (its completed frames' body ends once served the rigid torch only until the
+    by the fusion): 0.141 / 0.559°, 0.121 mm/s, 0.377 mm; seed 2 0.031 / 0.099°, 0.135 mm/s,
+    0.381 mm (its completed frames' body ends once served the rigid torch only until the
     torch was first seen whole, and the lift-off at the pass's end coasted 13 mm off).
     gmaw-marker at the scenario's distance, the marker tracker's poses: seed 3 0.017 / 0.091°,
     0.090 mm/s, 0.039 mm (camera alone 0.19 / 0.26°, 0.20 mm/s, 0.17 mm; IMU alone 0.17 /
-    1.38°); seed 4 0.020 / 0.109°, 0.093 mm/s, 0.064 mm (camera 0.35 / 0.29°, 0.48 mm/s,
+    1.38°); seed 4 0.020 / 0.109°, 0.094 mm/s, 0.064 mm (camera 0.35 / 0.29°, 0.23 mm/s,
     0.27 mm; IMU 0.39 / 4.4°)."""
     ctwd_mm = 0.5
     path, obs = tracked(scenario, seed=seed, duration_s=20.0)
@@ -138,6 +140,30 @@ def test_fused_accuracy_with_the_real_tracker(tracked, scenario, seed):
     for k in ("travel", "work"):
         assert e[k] <= 0.5 * min(v[k], i[k]), (k, e, v, i)
     assert e["speed"] <= 0.5 * v["speed"] and e["ctwd"] <= 0.5 * v["ctwd"], (e, v)
+
+
+def test_the_smoothed_tip_follows_the_torch_brought_down_to_strike_the_arc(tracked):
+    """gtaw-side seed 4: from 2.0 to 3.0 s the welder brings the torch down 13 mm at up to
+    25 mm/s and stops it to strike the arc.  At the hand's density the tip smoother rounded
+    that stop (0.9 mm of height, 0.35 mm along the travel) and the travel speed was 0.67 mm/s
+    RMS off over the half second after the arc struck; its maneuver test raises the density
+    there: 0.05 mm/s.  Off (tip_smooth_maneuver_level 0) it is the old smoother."""
+    from weldsense.fusion import FusionSettings
+    from weldsense.geometry import quantities as Q
+
+    path, obs = tracked("gtaw-side", seed=4, duration_s=20.0)
+    s = load_session(path)
+    obs = [o for o in obs if o is not None]
+
+    def strike_speed_rmse(settings):
+        df = pipeline.process(s, observations=obs, settings=settings).estimates
+        tt = (df.t_ns.to_numpy() - s.t0_ns) * 1e-9
+        e = df.travel_speed_mm_s.to_numpy() - np.interp(tt, s.truth.t, 1000 * Q.travel_speed(s.truth.t, s.truth.p[:, 0]))
+        m = (tt > 3.0) & (tt < 3.6)
+        return float(np.sqrt(np.mean(e[m] ** 2)))
+
+    adaptive, plain = strike_speed_rmse(FusionSettings()), strike_speed_rmse(FusionSettings(tip_smooth_maneuver_level=0.0))
+    assert adaptive < 0.2 and plain > 2.0 * adaptive, (adaptive, plain)
 
 
 def test_without_a_sighting_the_stated_distance_is_what_holds_the_ctwd(tracked, caplog):

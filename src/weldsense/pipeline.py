@@ -599,15 +599,16 @@ def _rigid_tip_summary(session, est, fo, offline) -> dict:
 
 
 def _maneuver(settings):
-    """The tip smoother's maneuver test (window s, level, factors 2, 4, … up to the largest),
-    None where it is off (``tip_smooth_maneuver_level`` 0)."""
+    """The tip smoother's maneuver test (window s, level, factors 2, 4, … up to the largest,
+    the longest interval raised), None where it is off (``tip_smooth_maneuver_level`` 0)."""
     if not settings.tip_smooth_maneuver_level > 0:
         return None
     factors, f = [], 2.0
     while f <= settings.tip_smooth_maneuver_max_factor:
         factors.append(f)
         f *= 2.0
-    return settings.tip_smooth_maneuver_window_s, settings.tip_smooth_maneuver_level, tuple(factors)
+    return (settings.tip_smooth_maneuver_window_s, settings.tip_smooth_maneuver_level, tuple(factors),
+            settings.tip_smooth_maneuver_max_interval_s)
 
 
 def _smoothed_tip(fo, settings, marker=False):

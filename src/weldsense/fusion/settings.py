@@ -209,8 +209,10 @@ class FusionSettings:
     * ``tip_smooth_maneuver_level`` — where the smoothed track misses its tips by more than
       their noise allows (the mean of the normalised residuals over a window, times the
       square root of its frame count, beyond this level: a run of one sign), the density over
-      those frames is raised by the factor (2, 4, … up to ``tip_smooth_maneuver_max_factor``)
-      that brings those windows within the level of the pass's typical one (5.0; 0: off;
+      those frames is raised by the smallest factor (2, 4, … up to
+      ``tip_smooth_maneuver_max_factor``; where none does, the one that came nearest) that
+      brings those windows within half the level, in units of the pass's typical statistic,
+      never over a vision gap (5.0; 0: off;
       on 20 simulated passes the descents and lift-offs stood at 7–31 times the typical
       statistic, chance windows at 4.5 at most).  The torch
       brought down 13 mm at up to 25 mm/s to strike the arc and stopped within 0.3 s: at
@@ -219,6 +221,11 @@ class FusionSettings:
       after the arc struck.
     * ``tip_smooth_maneuver_window_s`` — that window, s (0.3).
     * ``tip_smooth_maneuver_max_factor`` — the largest factor tried (32.0).
+    * ``tip_smooth_maneuver_max_interval_s`` — intervals between tips longer than this are
+      vision gaps, whose density is never raised: the cubic bridging a gap bends with it
+      (dropouts seed 2's height across its 2 s occlusion went 0.33 → 1.9 mm of CTWD), s
+      (1.0; at 0.3 the fillets' short gaps around the arc's strike kept the rounded track:
+      travel speed 0.18 mm/s on seeds 2 and 3 instead of 0.135 and 0.121).
     * ``tip_smooth_max_gap_z_s`` — the same for the tip's height, s (3.0).  The height
       moves fast when the torch is lifted off: a cubic across a 4 s gap that ends in a
       lift dipped 10 mm below the truth (the far camera's CTWD 0.9 -> 4.2 mm at 6.0),
@@ -330,6 +337,7 @@ class FusionSettings:
     tip_smooth_maneuver_level: float = 5.0
     tip_smooth_maneuver_window_s: float = 0.3
     tip_smooth_maneuver_max_factor: float = 32.0
+    tip_smooth_maneuver_max_interval_s: float = 1.0
     health_stay: float = 0.98
     health_ok: float = 0.5
     bias_drift_max: float = 0.01

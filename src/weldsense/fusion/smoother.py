@@ -218,25 +218,33 @@ def _rts_adaptive(tt, zz, rr, qa, v0_var, maneuver):
     """rts_axis at the density qa, then — where :func:`maneuvers` flags frames — again with
     the density over the flagged frames' intervals raised by the smallest of ``maneuver``'s
     factors (2, 4, …) that brings every flagged window's statistic within half the level
-    (in units of the pass's typical one; else the largest): the track follows the hand
-    there about as closely as elsewhere."""
+    (in units of the pass's typical one; where none does, the one that came nearest, 1
+    included): the track follows the hand there about as closely as elsewhere."""
     n = len(tt)
     res = np.empty((n, 4))
     rts_axis(tt, zz, rr, np.full(n, float(qa)), v0_var, res)
     if maneuver is None or n < 3:
         return res
-    window_s, level, factors = maneuver
+    window_s, level, factors, max_interval_s = maneuver
     flag, sig = maneuvers(tt, zz, rr, res[:, 0], window_s, level)
     if not flag.any():
         return res
-    # the interval k − 1 → k touches a flagged frame — and is no gap: across a vision gap the
-    # track is a cubic between its ends, and a raised density bends it (dropouts seed 2's
-    # height across its 2 s occlusion: CTWD 0.33 → 1.9 mm)
+    # the interval k − 1 → k touches a flagged frame — and is no vision gap (longer than
+    # max_interval_s): across a gap the track is a cubic between its ends, and a raised
+    # density bends it (dropouts seed 2's height across its 2 s occlusion: CTWD 0.33 → 1.9 mm)
     dt = np.diff(tt, prepend=tt[0])
-    hit = (flag | np.concatenate([[False], flag[:-1]])) & (dt <= window_s)
+    hit = (flag | np.concatenate([[False], flag[:-1]])) & (dt <= max_interval_s)
+    if not hit.any():
+        return res
+    worst = _window_stat(tt, zz, rr, res[:, 0], window_s)[0][flag].max()
+    trial = np.empty((n, 4))
     for f in factors:
-        rts_axis(tt, zz, rr, np.where(hit, float(qa) * float(f), float(qa)), v0_var, res)
-        if _window_stat(tt, zz, rr, res[:, 0], window_s)[0][flag].max() <= 0.5 * level * sig:
+        rts_axis(tt, zz, rr, np.where(hit, float(qa) * float(f), float(qa)), v0_var, trial)
+        w = _window_stat(tt, zz, rr, trial[:, 0], window_s)[0][flag].max()
+        if w < worst:  # the best so far (where no factor reaches the target: the one nearest it)
+            worst = w
+            res[:] = trial
+        if w <= 0.5 * level * sig:
             break
     return res
 
@@ -246,7 +254,7 @@ def smooth_tip(t_frames, z, r, t_out, acc_noise, max_gap_s, v0_std=0.02, maneuve
 
     t_frames (M,), z (M, 3) m (NaN: axis not measured in that frame), r (M, 3) m²;
     acc_noise q_a one density for all axes or one per world axis (3,), m/s²/√Hz; max_gap_s
-    likewise one or per axis, s; ``maneuver`` (window_s, level, factors) or None: the
+    likewise one or per axis, s; ``maneuver`` (window_s, level, factors, max_interval_s) or None: the
     density raised where the track cannot follow the tips (:func:`_rts_adaptive`); returns
     pos (N, 3), vel (N, 3) — NaN per axis where it cannot be smoothed.
     """
