@@ -218,8 +218,9 @@ def _rts_adaptive(tt, zz, rr, qa, v0_var, maneuver):
     """rts_axis at the density qa, then — where :func:`maneuvers` flags frames — again with
     the density over the flagged frames' intervals raised by the smallest of ``maneuver``'s
     factors (2, 4, …) that brings every flagged window's statistic within half the level
-    (in units of the pass's typical one; where none does, the one that came nearest, 1
-    included): the track follows the hand there about as closely as elsewhere."""
+    (in units of the pass's typical one): the track follows the hand there about as closely
+    as elsewhere.  Where no factor does, the run is no motion a hand's density explains (the
+    tips after the torch is found again, a placement's step) and the plain track stays."""
     n = len(tt)
     res = np.empty((n, 4))
     rts_axis(tt, zz, rr, np.full(n, float(qa)), v0_var, res)
@@ -236,16 +237,11 @@ def _rts_adaptive(tt, zz, rr, qa, v0_var, maneuver):
     hit = (flag | np.concatenate([[False], flag[:-1]])) & (dt <= max_interval_s)
     if not hit.any():
         return res
-    worst = _window_stat(tt, zz, rr, res[:, 0], window_s)[0][flag].max()
     trial = np.empty((n, 4))
     for f in factors:
         rts_axis(tt, zz, rr, np.where(hit, float(qa) * float(f), float(qa)), v0_var, trial)
-        w = _window_stat(tt, zz, rr, trial[:, 0], window_s)[0][flag].max()
-        if w < worst:  # the best so far (where no factor reaches the target: the one nearest it)
-            worst = w
-            res[:] = trial
-        if w <= 0.5 * level * sig:
-            break
+        if _window_stat(tt, zz, rr, trial[:, 0], window_s)[0][flag].max() <= 0.5 * level * sig:
+            return trial
     return res
 
 
