@@ -119,7 +119,7 @@ def test_fused_accuracy_with_the_real_tracker(tracked, scenario, seed):
     torch brought down to strike the arc, the fused speed on seed 4 was 0.16 mm/s.
     gtaw-fillet seed 3 (work angle 45°: a highlight splits the black head, every good frame an
     outline completed around a part, its tip carried on the rigid torch from the body's end
-    by the fusion): 0.141 / 0.559°, 0.121 mm/s, 0.377 mm; seed 2 0.031 / 0.099°, 0.135 mm/s,
+    by the fusion): 0.141 / 0.559°, 0.121 mm/s, 0.377 mm; seed 2 0.031 / 0.099°, 0.157 mm/s,
     0.381 mm (its completed frames' body ends once served the rigid torch only until the
     torch was first seen whole, and the lift-off at the pass's end coasted 13 mm off).
     gmaw-marker at the scenario's distance, the marker tracker's poses: seed 3 0.017 / 0.091°,

@@ -224,8 +224,8 @@ class FusionSettings:
     * ``tip_smooth_maneuver_max_interval_s`` — intervals between tips longer than this are
       vision gaps, whose density is never raised: the cubic bridging a gap bends with it
       (dropouts seed 2's height across its 2 s occlusion went 0.33 → 1.9 mm of CTWD), s
-      (1.0; at 0.3 the fillets' short gaps around the arc's strike kept the rounded track:
-      travel speed 0.18 mm/s on seeds 2 and 3 instead of 0.135 and 0.121).
+      (1.0; at 0.3 a fillet's short gaps around the arc's strike kept the rounded track:
+      travel speed 0.18 mm/s on gtaw-fillet seed 3 instead of 0.12).
     * ``tip_smooth_max_gap_z_s`` — the same for the tip's height, s (3.0).  The height
       moves fast when the torch is lifted off: a cubic across a 4 s gap that ends in a
       lift dipped 10 mm below the truth (the far camera's CTWD 0.9 -> 4.2 mm at 6.0),
