@@ -121,7 +121,7 @@ class TrackerSettings:
     tip_track_n: int = 3  # electrode ends seen before the rigid-body tip track is trusted
     # a good frame whose electrode end is not seen (GTAW under the arc's glare) places its tip
     # weld.yaml's torch.body_end_to_tip_m beyond the body's end, the torch taken in the side
-    # plane, as GMAW always does (SilhouetteTracker._stated_tip) — where the procedure's work
+    # plane, as GMAW always does (SilhouetteTracker._stated_placement) — where the procedure's work
     # angle leans the torch out of that plane by at most acos(1 − stated_lean_frac) (18°):
     # stated_lean_frac is the foreshortening of that distance such a placement allows (its σ)
     stated_tip: bool = True

@@ -120,7 +120,7 @@ so a wrong blob found during a loss cannot become the place the torch is looked 
 
    GTAW likewise, where weld.yaml states ``torch.body_end_to_tip_m``: a good frame whose
    electrode end it does not see (the arc's glare hides it; in practice the rows from 0.5
-   down) takes the tip that distance beyond the cup's front (:meth:`SilhouetteTracker._stated_tip`),
+   down) takes the tip that distance beyond the cup's front (:meth:`SilhouetteTracker._stated_placement`),
    unless the procedure leans the torch out of the side plane (a fillet); the visible
    length's shortfall from its usual value (the torch turned toward the camera) joins σ.
 
@@ -159,8 +159,10 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
+from ..errors import ConfigError
 from ..geometry import pose
 from ..geometry.camera import CameraModel
+from ..weld.procedures import load_procedure
 from . import kernels
 from .observation import GOOD_QUALITY, TIP_GOOD_SIGMA_PX, Observation
 from .settings import TrackerSettings, electrode_geometry, process_of
@@ -258,7 +260,7 @@ class SilhouetteTracker:
         # GMAW's tip (the contact tip) sits inside the nozzle: placed from the body, never seen
         self._tip_hidden = process_of(rig) == "GMAW"
         # a GTAW tip the glare hides placed from the body's end too, where the procedure holds
-        # the torch in the side plane (see _stated_tip)
+        # the torch in the side plane (see _stated_placement)
         self._stated_ok = self.s.stated_tip and not self._tip_hidden and _in_side_plane(rig, self.s.stated_lean_frac)
         W, H = int(camera.width), int(camera.height)
         self.W, self.H = W, H
@@ -1410,8 +1412,14 @@ class SilhouetteTracker:
         # undistorted, are rays of it (exact for a straight axis through any lens, where the
         # in-image angle is the lens-bent curve's local direction); the fusion's axis measurement
         diag["axis_plane_W"] = self._axis_plane(cx + x0, cy + y0, e, 0.35 * vis_len)
-        if quality >= GOOD_QUALITY and not measured and tip_sigma > TIP_GOOD_SIGMA_PX:
-            placed = self._stated_tip(end, e, body_end, body_sig, vis_len, e_max)
+        if self._stated_ok and quality >= GOOD_QUALITY and not measured and tip_sigma > TIP_GOOD_SIGMA_PX:
+            # a good GTAW frame whose tip is only placed (the arc's glare hides the electrode):
+            # on the rigid torch from the cup's front, as GMAW's contact tip always is — the
+            # glare's centre sits 2-3 px RMS from the electrode's end, the cup's front (its grey
+            # step, which the glow does not move) about 0.2 px from its own.  Good frames only
+            # (the axis is the placement's direction); _stated_ok: not where the procedure leans
+            # the torch out of the side plane (a fillet's 45° shortens the distance's image by 29 %)
+            placed = self._stated_placement(end, e, body_end, body_sig, vis_len)
             if placed is not None:
                 tip_off, tip_sigma, tip_q, tip_src = placed
                 tip = (end[0] + tip_off * e[0], end[1] + tip_off * e[1])
@@ -1468,70 +1476,65 @@ class SilhouetteTracker:
             return max(0.5, self._el_radius_m * self.px_per_m)
         return max(0.5, 0.12 * 0.5 * (self.state.ref_width or 16.0))
 
+    def _stated_placement(self, end, e, body_end, body_sig, vis_len):
+        r"""The tip weld.yaml's ``torch.body_end_to_tip_m`` D beyond the body's end B:
+        (offset along e from ``end`` in px, σ px, tip quality 0.5, "stated"), or None without D,
+        the body's step or the camera's pose.
+
+        The torch is taken in the side plane y = 0 (as the side-plane tip position is): B and
+        a point a little further along the image axis are cast onto the plane, the tip put D
+        on along their line and projected back, T = π(B_W + D (B'_W − B_W) / |B'_W − B_W|).
+        Its σ along the axis: the body end's, a lean of the torch out of the plane
+        (foreshortening, ``stated_lean_frac`` of D's length in px) and the visible length's
+        shortfall from its usual value — a torch turned toward or away from the camera (its
+        axis still seen) looks shorter, and its body's end, cast onto the side plane, lies off
+        it: on the dropouts' 1.6 s turn the placement ran about as far from the tip as the
+        length fell short (2.3 / 6 / 12 px short: 4.5 / 7.5 / 12 px off),
+
+            σ² = max(σ_placed, √(σ_b² + (f D_px)²))² + (ℓ_usual − ℓ)²
+
+        with σ_placed = ``glare_tip_sigma_px`` (placed, not measured: never tip-good).
+        """
+        s = self.s
+        d0 = getattr(self.rig, "body_end_to_tip_m", None)
+        if not d0 or body_end is None or self.camera.T_WC is None:
+            return None
+        b_w = self._tip_world(body_end)
+        b2_w = self._tip_world((body_end[0] + 10.0 * e[0], body_end[1] + 10.0 * e[1]))
+        n = float(np.linalg.norm(b2_w - b_w)) if b_w is not None and b2_w is not None else 0.0
+        if not n > 0:
+            return None
+        uv = self._project(b_w + float(d0) * (b2_w - b_w) / n)
+        d_px = (uv[0] - body_end[0]) * e[0] + (uv[1] - body_end[1]) * e[1]
+        if not (math.isfinite(d_px) and d_px > 0):
+            return None
+        off0 = (body_end[0] - end[0]) * e[0] + (body_end[1] - end[1]) * e[1]
+        sig_b = body_sig if math.isfinite(body_sig) else s.blur_sigma
+        short = max(0.0, self.state.ref_length - vis_len) if self.state.ref_length > 0 else 0.0
+        sig = max(s.glare_tip_sigma_px, math.hypot(sig_b, s.stated_lean_frac * d_px))
+        return off0 + d_px, math.hypot(sig, short), 0.5, "stated"
+
     def _contact_tip(self, end, e, body_end, body_sig, vis_len, e_max):
         r"""A hidden tip (GMAW's contact tip) placed from the dark body's end: (offset along e
         from ``end`` in px, σ px, tip quality, source).
 
-        With weld.yaml's ``torch.body_end_to_tip_m`` D (the insulator's front to the contact
-        tip) the tip is D beyond the body's end B along the axis, with the torch taken in the
-        side plane y = 0 (as the side-plane tip position is): B and a point a little further
-        along the image axis are cast onto the plane, the tip put D on along their line and
-        projected back, T = π(B_W + D (B'_W − B_W) / |B'_W − B_W|).  Its σ along the axis:
-        the body end's and a lean of the torch out of the plane (foreshortening, 5 % of D's
-        length in px); at least ``glare_tip_sigma_px`` (placed, not measured); tip quality 0.5.
-        Where the body's step was not found the silhouette's end is no body end: the nozzle's
-        shaded side may continue it (before the arc lights the nozzle) up to the nozzle's
-        front, about the tip, or the insulator and the neck may be cut off it (the arc's
-        glow, a cut threshold), so the tip lies anywhere from the silhouette's end to the
-        work surface (:meth:`_span_to_work`): at that span's middle, σ = span / √12 (with a
-        third of the body's width), tip quality 0.1.
-        Without D the same, from the end.  (The fusion leaves tips that uncertain out, and
+        With weld.yaml's ``torch.body_end_to_tip_m`` the stated placement
+        (:meth:`_stated_placement`).  Where the body's step was not found the silhouette's end
+        is no body end: the nozzle's shaded side may continue it (before the arc lights the
+        nozzle) up to the nozzle's front, about the tip, or the insulator and the neck may be
+        cut off it (the arc's glow, a cut threshold), so the tip lies anywhere from the
+        silhouette's end to the work surface (:meth:`_span_to_work`): at that span's middle,
+        σ = span / √12 (with a third of the body's width), tip quality 0.1.  Without the
+        statement the same, from the end.  (The fusion leaves tips that uncertain out, and
         CTWD is not output rather than wrong.)
         """
-        s = self.s
-        d0 = getattr(self.rig, "body_end_to_tip_m", None)
-        if d0 and body_end is not None and self.camera.T_WC is not None:
-            b_w = self._tip_world(body_end)
-            b2_w = self._tip_world((body_end[0] + 10.0 * e[0], body_end[1] + 10.0 * e[1]))
-            n = float(np.linalg.norm(b2_w - b_w)) if b_w is not None and b2_w is not None else 0.0
-            if n > 0:
-                uv = self._project(b_w + float(d0) * (b2_w - b_w) / n)
-                d_px = (uv[0] - body_end[0]) * e[0] + (uv[1] - body_end[1]) * e[1]
-                if math.isfinite(d_px) and d_px > 0:
-                    off0 = (body_end[0] - end[0]) * e[0] + (body_end[1] - end[1]) * e[1]
-                    sig_b = body_sig if math.isfinite(body_sig) else s.blur_sigma
-                    return off0 + d_px, max(s.glare_tip_sigma_px, math.hypot(sig_b, s.stated_lean_frac * d_px)), 0.5, "stated"
+        placed = self._stated_placement(end, e, body_end, body_sig, vis_len)
+        if placed is not None:
+            return placed
         span = self._span_to_work(end, e, vis_len, e_max)
         width = self.state.ref_width or self.exp_width or 0.0
-        sig = max(s.glare_tip_sigma_px, math.hypot(span / math.sqrt(12.0), width / 3.0))
+        sig = max(self.s.glare_tip_sigma_px, math.hypot(span / math.sqrt(12.0), width / 3.0))
         return 0.5 * span, sig, 0.1, "silhouette"
-
-    def _stated_tip(self, end, e, body_end, body_sig, vis_len, e_max):
-        r"""A good GTAW frame's tip that the arc's glare hides (or that is otherwise only
-        placed), placed from the body's end with weld.yaml's ``torch.body_end_to_tip_m`` as
-        :meth:`_contact_tip` places GMAW's: (offset, σ, tip quality 0.5, "stated") or None.
-
-        The glare's centre (the other placement) sits 2-3 px RMS from the electrode's end,
-        the body's end (the cup's front, its grey step, which the glow does not move) about
-        0.2 px from its own; the stated distance carries it to the tip within 0.5-1 px on
-        side-view passes (0.5-1.4 px RMS where the torch leans: 5 % of that distance's length
-        is in σ).  Still placed, not measured: σ at least ``glare_tip_sigma_px``, never
-        tip-good.  Only on good frames (the axis is the placement's direction), and only where
-        the procedure's work angle keeps the torch within the side plane (``_stated_ok``:
-        a fillet's 45° lean would shorten the distance's image by 29 %, not 5 %).
-        """
-        if not self._stated_ok:
-            return None
-        off, sig, tq, src = self._contact_tip(end, e, body_end, body_sig, vis_len, e_max)
-        if src != "stated":
-            return None
-        # a torch turned toward or away from the camera (still good: its axis is seen) is
-        # foreshortened: it looks shorter than usual, and its body's end, cast onto the side
-        # plane, lies off it — on the dropouts' 1.6 s lean the placement ran about as far from
-        # the tip as the visible length fell short of its usual value (2.3 / 6 / 12 px short:
-        # 4.5 / 7.5 / 12 px off).  That deficit joins σ:  σ² ← σ² + (ℓ_usual − ℓ)²
-        short = max(0.0, self.state.ref_length - vis_len) if self.state.ref_length > 0 else 0.0
-        return off, math.hypot(sig, short), tq, src
 
     def _span_to_work(self, end, e, vis_len, e_max):
         """How far (px, along e) the tip can lie beyond the silhouette's end ``end``: to the
@@ -1827,10 +1830,7 @@ class SilhouetteTracker:
         cam = self.camera
         if cam.T_WC is None:
             return None
-        if self._uv1 is None:
-            self._uv1 = np.zeros((1, 1, 2))
-            self._R_WC = tuple(tuple(float(v) for v in row) for row in cam.T_WC[:3, :3])
-            self._c_W = tuple(float(v) for v in cam.T_WC[:3, 3])
+        self._cache_pose()
         if self._lens is not None:  # compiled, converged: OpenCV's five-coefficient model
             fx, fy, ccx, ccy = self._lens[:4]
             uu, vv = kernels.undistort_px(float(uv[0]), float(uv[1]), *self._lens)
@@ -1840,6 +1840,13 @@ class SilhouetteTracker:
             x, y = (float(v) for v in cv2.undistortPoints(self._uv1, cam.K, cam.dist)[0, 0])
         r0, r1, r2 = self._R_WC
         return r0[0] * x + r0[1] * y + r0[2], r1[0] * x + r1[1] * y + r1[2], r2[0] * x + r2[1] * y + r2[2]
+
+    def _cache_pose(self):
+        """The camera's rotation R_WC and centre in W as floats (once), with _ray's pixel buffer."""
+        if self._uv1 is None:
+            self._uv1 = np.zeros((1, 1, 2))
+            self._R_WC = tuple(tuple(float(v) for v in row) for row in self.camera.T_WC[:3, :3])
+            self._c_W = tuple(float(v) for v in self.camera.T_WC[:3, 3])
 
     def _axis_plane(self, cu, cv, e, half):
         """Unit normal in W of the plane through the camera centre and the axis: the cross
@@ -1872,8 +1879,7 @@ class SilhouetteTracker:
         """
         if self._lens is None:
             return tuple(float(v) for v in self.camera.project(np.asarray(p, float)[None])[0])
-        if self._uv1 is None:
-            self._ray((0.0, 0.0))  # caches the rotation and the centre
+        self._cache_pose()
         fx, fy, ccx, ccy, k1, k2, p1, p2, k3 = self._lens
         d0, d1, d2 = p[0] - self._c_W[0], p[1] - self._c_W[1], p[2] - self._c_W[2]
         r0, r1, r2 = self._R_WC  # R_CW = R_WCᵀ: its rows are R_WC's columns
@@ -1917,9 +1923,6 @@ def _in_side_plane(rig, lean_frac: float) -> bool:
     name = getattr(rig, "procedure", None)
     if not name:
         return True
-    from ..errors import ConfigError
-    from ..weld.procedures import load_procedure
-
     try:
         band = load_procedure(name).band("work_angle")
     except (ConfigError, OSError):
