@@ -372,3 +372,22 @@ def test_a_torch_radius_unlike_the_image_is_named_in_a_warning(side, caplog):
     assert vq["good_pct"] < 10.0
     assert vq["width_px_median"] < 0.6 * vq["expected_width_px"]
     assert "torch.radius_m" in vq["warning"] and vq["warning"] in caplog.text
+
+
+def test_summary_says_how_the_camera_sees_the_seam(sim_session):
+    """summary.json's camera_view: the simulator's own camera yaw, the aim's leak into the
+    travel it implies, and the advice to turn the camera square — not in marker mode, whose
+    pose measures the tip's depth."""
+    import math
+
+    short = dict(duration_s=4.0, frames="none", camera_yaw_deg=15.0)
+    for scenario, advised in (("gtaw-side", True), ("gmaw-marker", False)):
+        s = load_session(sim_session(scenario, seed=5, **short))
+        cv = pipeline.process(s, observations=observations_from_sim_truth(s, seed=5)).summary["camera_view"]
+        assert cv["yaw_deg"] == pytest.approx(15.0, abs=1e-6)
+        assert cv["travel_mm_per_mm_off_plane"] == pytest.approx(math.tan(math.radians(15.0)), abs=1e-9)
+        assert (cv["advice"] is not None and "15° off square" in cv["advice"]) == advised, cv
+    s = load_session(sim_session("gtaw-side", seed=5, duration_s=4.0, frames="none"))
+    cv = pipeline.process(s, observations=observations_from_sim_truth(s, seed=5)).summary["camera_view"]
+    assert abs(cv["yaw_deg"]) <= 3.0 and cv["advice"] is None  # the scenario's own camera: within ±3° of square
+    assert "camera_view" not in pipeline.process(s, sensors=("imu",)).summary

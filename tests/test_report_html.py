@@ -267,3 +267,18 @@ def test_camera_only_marker_frames_left_out_are_reported(tmp_path):
     assert row.startswith("208 good frames")
     none = write_report(_out(tmp_path, df, {**BASE, "vision_quality": vq}, name="b"), history=False).read_text()
     assert "Marker poses left out" not in none
+
+
+def test_report_says_how_the_camera_sees_the_seam(tmp_path):
+    df = synthetic_pass(PROC, PassSpec(duration_s=6, rate_hz=100), seed=6)
+    cv = {"distance_mm": 376.4, "px_per_mm": 1.6, "look_down_deg": 21.04, "yaw_deg": 15.0, "travel_mm_per_mm_off_plane": 0.268,
+          "height_mm_per_mm_off_plane": 0.397, "advice": "the camera looks 15° off square to the seam, so ..."}
+    html = write_report(_out(tmp_path, df, {**BASE, "vision_mode": "silhouette", "camera_view": cv}), history=False).read_text()
+    row = re.sub(r"<[^>]+>", "", re.search(r"<td>Camera view of the seam</td><td>(.*?)</td></tr>", html).group(1))
+    assert row == ("376 mm away, 1.60 px/mm, looking down 21.0°, yawed +15.0° from square; a tip 1 mm off the side plane "
+                   "reads 0.27 mm along the seam and 0.40 mm in height")
+    assert "<td>Camera advice</td><td>the camera looks 15° off square" in html
+    marker = write_report(_out(tmp_path, df, {**BASE, "vision_mode": "marker", "camera_view": {**cv, "advice": None}}, name="m"),
+                          history=False).read_text()
+    row = re.sub(r"<[^>]+>", "", re.search(r"<td>Camera view of the seam</td><td>(.*?)</td></tr>", marker).group(1))
+    assert row.endswith("from square") and "Camera advice" not in marker

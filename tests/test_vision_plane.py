@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import cv2
 import numpy as np
@@ -80,3 +81,63 @@ def test_cli_plane_writes_T_WS_into_the_session(board_session, tmp_path, capsys)
     cam = read_camera(sess)
     assert cam is not None and cam.T_WC is not None
     assert np.linalg.norm(cam.T_WC[:3, 3] - T_WC[:3, 3]) < 1e-3
+    # and it says how the camera sees the seam: the view of the true camera, within the pose's error
+    from weldsense.vision.plane import view_geometry
+
+    line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("view of the seam"))
+    true_cam = CameraModel.from_intrinsics(*t["camera"]["intrinsics"], t["camera"]["distortion_coefficients"], 640, 480, T_WC)
+    want = view_geometry(true_cam)
+    got = [float(x) for x in re.findall(r"(-?[0-9.]+)(?= mm away|°,| px/mm|° off| mm along| mm in)", line)]
+    want = [1000 * want.distance_m, want.px_per_mm, want.look_down_deg, abs(want.yaw_deg), want.travel_leak, want.height_leak]
+    # printed to 1 mm, 0.01 px/mm, 0.1°, 0.01; the estimated pose within 1 mm and 0.2°
+    assert np.all(np.abs(np.subtract(got, want)) <= [1.5, 0.01, 0.25, 0.25, 0.01, 0.01]), (got, want)
+
+
+def _looking_at(center, target, dist=(-0.12, 0.08, 0.0, 0.0, 0.01)):
+    from weldsense.sim.rig import look_at
+
+    return CameraModel.from_intrinsics(600.0, 601.0, 322.0, 238.0, list(dist), 640, 480, look_at(center, target))
+
+
+@pytest.mark.parametrize("yaw_deg,height", [(0.0, 0.15), (15.0, 0.15), (-8.0, 0.3)])
+def test_view_geometry_against_its_closed_form_and_a_tip_off_the_plane(yaw_deg, height):
+    """The view of the seam point the principal ray looks at (P on y = 0, z = 0), in closed
+    form; and what it claims a tip off the side plane costs, against the tracker's own cast
+    of that tip's pixel onto the plane."""
+    from weldsense.vision.plane import view_geometry
+    from weldsense.vision.silhouette import ray_plane_y0
+
+    C = np.array([0.03, -0.42, height])
+    P = np.array([C[0] + 0.42 * math.tan(math.radians(yaw_deg)), 0.0, 0.0])
+    cam = _looking_at(C, P)
+    v = view_geometry(cam)
+    r = P - C
+    np.testing.assert_allclose(v.point_W, P, atol=1e-9)
+    assert v.distance_m == pytest.approx(np.linalg.norm(r), rel=1e-9)
+    assert v.px_per_mm == pytest.approx(600.5 / np.linalg.norm(r) / 1000.0, rel=1e-9)
+    assert v.yaw_deg == pytest.approx(yaw_deg, abs=1e-6)
+    assert v.look_down_deg == pytest.approx(math.degrees(math.asin(height / np.linalg.norm(r))), abs=1e-6)
+    assert v.travel_leak == pytest.approx(math.tan(math.radians(abs(yaw_deg))), abs=1e-9)
+    assert v.height_leak == pytest.approx(height / 0.42, rel=1e-9)
+    # a tip 1 mm off the plane (either side), seen through the lens, cast back onto y = 0
+    for dy in (0.001, -0.001):
+        tip = P + np.array([0.0, dy, 0.0])
+        on_plane = ray_plane_y0(cam, cam.project(tip[None])[0])
+        moved = on_plane - tip
+        assert abs(moved[0]) == pytest.approx(v.travel_leak * 1e-3, abs=2e-6)
+        assert abs(moved[2]) == pytest.approx(v.height_leak * 1e-3, rel=0.005)
+
+
+def test_view_geometry_advice_and_where_it_has_no_answer():
+    from weldsense.vision.plane import view_geometry
+
+    square = view_geometry(_looking_at([0.0, -0.42, 0.15], [0.01, 0.0, 0.0]))
+    assert square.advice() is None
+    yawed = view_geometry(_looking_at([0.0, -0.42, 0.15], [0.42 * math.tan(math.radians(12.0)), 0.0, 0.0]))
+    assert "12° off square" in yawed.advice() and "lower" not in yawed.advice()
+    high = view_geometry(_looking_at([0.0, -0.30, 0.25], [0.0, 0.0, 0.0]))
+    assert "lower the camera" in high.advice() and "off square" not in high.advice()
+    assert "looking down 39.8°" in high.describe()
+    assert view_geometry(CameraModel.from_intrinsics(600.0, 600.0, 320.0, 240.0, [0.0] * 5, 640, 480)) is None
+    # looking away from the side plane: its principal ray never meets it
+    assert view_geometry(_looking_at([0.0, -0.42, 0.15], [0.0, -0.9, 0.1])) is None

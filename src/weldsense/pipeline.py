@@ -215,6 +215,10 @@ def process(session, sensors=("imu", "vision"), method="fusion", settings=None, 
         summary["vision_quality"] = _vision_quality(session, observations)
     summary["imu_calibration"] = calib_info or {"applied": False}
     summary["vision_mode"] = ("marker" if marker else "silhouette") if use_vision else None
+    if use_vision:
+        view = _camera_view(session, marker)
+        if view is not None:
+            summary["camera_view"] = view
 
     if sensors == ("vision",):
         df, diag, undecided = _vision_only(session, observations)
@@ -437,6 +441,22 @@ def _apply_calibration(calib, gyr, acc):
 
 
 # ---- vision ------------------------------------------------------------------------------------------
+
+
+def _camera_view(session, marker) -> dict | None:
+    """How the camera sees the seam (``vision.plane.view_geometry``), with its advice in
+    silhouette mode (a marker's pose measures the tip's depth: the side plane is not used);
+    the advice is logged."""
+    from .vision.plane import view_geometry
+
+    camera = session.camera
+    view = view_geometry(camera) if camera is not None and camera.T_WC is not None else None
+    if view is None:
+        return None
+    advice = None if marker else view.advice()
+    if advice:
+        log.warning("%s: %s", session.path, advice)
+    return {**view.as_dict(), "advice": advice}
 
 
 def _vision_quality(session, observations) -> dict:

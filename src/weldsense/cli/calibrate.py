@@ -76,7 +76,7 @@ def run(args) -> int:
 
     from ..errors import CalibrationError, ConfigError
     from ..vision import calibration as C
-    from ..vision.plane import plane_from_view
+    from ..vision.plane import plane_from_view, view_geometry
 
     board = C.parse_board(args.board)
     square = args.square_mm / 1000.0
@@ -125,6 +125,11 @@ def run(args) -> int:
         cam.T_WC = plane.T_WC
         t = plane.T_WC[:3, 3] * 1000
         print(f"camera pose T_WC: centre ({t[0]:.1f}, {t[1]:.1f}, {t[2]:.1f}) mm, board reprojection {plane.reprojection_rms:.3f} px")
+        view = view_geometry(cam)
+        if view is not None:
+            print(view.describe())
+            if view.advice():
+                print(f"advice: {view.advice()}")
 
     if args.out:
         out = Path(args.out)

@@ -294,6 +294,17 @@ def render(summary: dict, df, diag=(None, None)) -> str:
         if s.get("marker_undecided_frames"):  # camera only: poses its corners did not tell from their mirror image
             w(f"<tr><td>Marker poses left out</td><td>{int(s['marker_undecided_frames'])} good frames: the corners "
               "do not tell the pose from its mirror image (a small or far marker)</td></tr>")
+    cv = s.get("camera_view") or {}
+    if isinstance(cv.get("distance_mm"), int | float):
+        # how the camera sees the seam, and what a tip off the side plane costs (vision.plane.ViewGeometry)
+        w(f"<tr><td>Camera view of the seam</td><td>{num(s, 'camera_view.distance_mm', '{:.0f}')} mm away, "
+          f"{num(s, 'camera_view.px_per_mm', '{:.2f}')} px/mm, looking down {num(s, 'camera_view.look_down_deg', '{:.1f}')}°, "
+          f"yawed {num(s, 'camera_view.yaw_deg', '{:+.1f}')}° from square"
+          + (f"; a tip 1 mm off the side plane reads {num(s, 'camera_view.travel_mm_per_mm_off_plane', '{:.2f}')} mm "
+             f"along the seam and {num(s, 'camera_view.height_mm_per_mm_off_plane', '{:.2f}')} mm in height"
+             if s.get("vision_mode") == "silhouette" else "") + "</td></tr>")
+        if cv.get("advice"):
+            w(f"<tr><td>Camera advice</td><td>{_esc(cv['advice'])}</td></tr>")
     how = s.get("time_offset_method")  # says "uncertain" / "ambiguous" where it is not confident
     how = f" ({_esc(how)})" if how else ""
     w(

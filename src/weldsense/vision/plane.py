@@ -118,3 +118,93 @@ def plane_from_view(
     if H is None:
         raise CalibrationError("plane view: homography is degenerate")
     return PlaneMap(camera=camera, T_WC=T_WC, H_P=H, reprojection_rms=rms)
+
+
+#: above this many mm along the seam per mm the tip is off the side plane (a camera about 6°
+#: off square to the seam), ``calibrate --plane`` and the report advise turning it square
+TRAVEL_LEAK_ADVICE = 0.1
+#: above this many mm in height per mm off the side plane (looking down about 27° on the seam),
+#: they advise lowering the camera
+HEIGHT_LEAK_ADVICE = 0.5
+
+
+@dataclass(frozen=True)
+class ViewGeometry:
+    """How a calibrated camera sees the seam, and what the side-plane model costs there.
+
+    A silhouette tip is put where its ray meets the side plane y = 0; a tip δy off the plane
+    (the aim's wander, the torch's lean out of it) is seen there displaced by
+
+        δp = −δy (r_x, r_z) / r_y        (r = P − C, the ray from the camera centre C)
+
+    so ``travel_leak`` = |r_x / r_y| mm along the seam and ``height_leak`` = |r_z / r_y| mm in
+    height per mm off the plane: tan(yaw) and, at the seam, tan(look-down) over cos(yaw).  A
+    marker's pose measures the depth, so neither applies in marker mode.
+    """
+
+    point_W: tuple[float, float, float]  # m, where it is evaluated: the seam below the principal ray's hit
+    distance_m: float  # |P − C|
+    px_per_mm: float  # image scale there: f̄ / Z_C
+    look_down_deg: float  # the ray's angle below horizontal
+    yaw_deg: float  # its horizontal angle off square to the seam, + toward the travel direction (+x)
+    travel_leak: float  # |r_x / r_y|, mm along the seam per mm off the side plane
+    height_leak: float  # |r_z / r_y|, mm in height per mm off the side plane
+
+    def as_dict(self) -> dict:
+        return {
+            "point_mm": [1000.0 * v for v in self.point_W],
+            "distance_mm": 1000.0 * self.distance_m,
+            "px_per_mm": self.px_per_mm,
+            "look_down_deg": self.look_down_deg,
+            "yaw_deg": self.yaw_deg,
+            "travel_mm_per_mm_off_plane": self.travel_leak,
+            "height_mm_per_mm_off_plane": self.height_leak,
+        }
+
+    def describe(self) -> str:
+        """One line for a person setting the camera up."""
+        x, _, z = (1000.0 * v for v in self.point_W)
+        return (f"view of the seam at x {x:.0f} mm: {1000.0 * self.distance_m:.0f} mm away, {self.px_per_mm:.2f} px/mm, "
+                f"looking down {self.look_down_deg:.1f}°, {abs(self.yaw_deg):.1f}° off square to the seam; a tip 1 mm off "
+                f"the side plane reads {self.travel_leak:.2f} mm along the seam and {self.height_leak:.2f} mm in height")
+
+    def advice(self) -> str | None:
+        """What to change where the view leaks much of the tip's wander off the side plane into
+        the travel or the height (None: nothing)."""
+        tips = []
+        if self.travel_leak > TRAVEL_LEAK_ADVICE:
+            tips.append(f"the camera looks {abs(self.yaw_deg):.0f}° off square to the seam, so the tip's wander off the "
+                        f"seam goes into its position along it ({self.travel_leak:.2f} mm per mm) and the travel speed: "
+                        "turn the camera to face the seam square")
+        if self.height_leak > HEIGHT_LEAK_ADVICE:
+            tips.append(f"the camera looks down {self.look_down_deg:.0f}° on the seam, so the tip's wander off the seam "
+                        f"goes into its height ({self.height_leak:.2f} mm per mm) and the CTWD: lower the camera toward "
+                        "the work's height")
+        return "; ".join(tips) if tips else None
+
+
+def view_geometry(camera: CameraModel) -> ViewGeometry | None:
+    """The view of the seam (the line y = 0, z = 0 of W) below where the principal ray meets
+    the side plane (see :class:`ViewGeometry`); None without the camera's pose, or where the
+    principal ray does not meet the plane in front of the camera or runs along it."""
+    if camera.T_WC is None:
+        return None
+    d, c = camera.ray_world(np.array([[camera.cx, camera.cy]], float))
+    d = d[0]
+    if abs(d[1]) < 1e-9 or not -c[1] / d[1] > 0:
+        return None
+    p = np.array([c[0] - c[1] / d[1] * d[0], 0.0, 0.0])
+    r = p - c
+    z_c = float(pose.apply(camera.T_CW, p)[2])
+    if not (z_c > 0 and abs(r[1]) > 1e-9):
+        return None
+    dist = float(np.linalg.norm(r))
+    return ViewGeometry(
+        point_W=(float(p[0]), 0.0, 0.0),
+        distance_m=dist,
+        px_per_mm=0.5 * (camera.fx + camera.fy) / z_c / 1000.0,
+        look_down_deg=float(np.degrees(np.arcsin(np.clip(-r[2] / dist, -1.0, 1.0)))),
+        yaw_deg=float(np.degrees(np.arctan2(r[0], abs(r[1])))),
+        travel_leak=float(abs(r[0] / r[1])),
+        height_leak=float(abs(r[2] / r[1])),
+    )
