@@ -50,6 +50,7 @@ READ_PAGE = """() => {
   out.values = m ? Object.fromEntries(Object.entries(m.quantities).map(([k, v]) => [k, v.value])) : {};
   out.latency = document.getElementById('latency').textContent;
   out.health = Array.from(document.querySelectorAll('#health .light')).map(e => e.dataset.state);
+  out.lights = Array.from(document.querySelectorAll('#health .light')).map(e => [e.textContent, e.title]);
   return out;
 }""".replace("QUANTITIES", json.dumps(list(Q)))
 
@@ -128,6 +129,10 @@ def test_dashboard_shows_a_live_simulated_pass(tmp_path):
             assert page.evaluate("window.weldsense.beeps()") >= 1  # a tone when it left the band
             # sensor health lights and the latency corner
             assert "ok" in samples[-1]["health"]
+            # and how the simulated camera sees the seam (square to it within 3°: no advice)
+            view = [title for text, title in samples[-1]["lights"] if text.startswith("camera view")]
+            assert len(view) == 1 and view[0].startswith("view of the seam at x") and "; the camera" not in view[0], view
+            assert ("camera view: ok", view[0]) in [tuple(x) for x in samples[-1]["lights"]]
             lat = [float(s["latency"].split()[1]) for s in samples if s["latency"].startswith("latency")]
             assert lat and np.all(np.isfinite(lat)) and np.median(lat) > 0
 

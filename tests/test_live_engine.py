@@ -160,3 +160,28 @@ def test_the_snapshot_carries_the_processors_mounting_check():
         snap = eng.snapshot()
         eng.stop(finish_pass=False)
         assert snap["checks"] == want
+
+
+def test_the_config_says_how_the_camera_sees_the_seam():
+    """The dashboard's camera-view light: a camera yawed 12° off square is advised to be turned
+    (silhouette), a marker's view is not (its pose measures the depth), an unposed one says nothing."""
+    import math
+
+    from weldsense.session.model import Rig
+    from weldsense.sim.rig import look_at
+    from weldsense.vision.plane import view_geometry
+
+    T_WC = look_at([0.0, -0.42, 0.15], [0.42 * math.tan(math.radians(12.0)), 0.0, 0.0])
+    posed = CameraModel.from_intrinsics(600.0, 600.0, 320.0, 240.0, [0.0] * 5, 640, 480, T_WC)
+    imu = Ticker("imu", 200.0, 10, lambda r: 0.0, seed=5)
+    factory = lambda *a: LogProcessor()  # noqa: E731
+    cfg = Engine([imu], procedure="gtaw-flat-butt", camera=posed, processor_factory=factory).config()["camera_view"]
+    want = view_geometry(posed)
+    assert cfg["yaw_deg"] == want.yaw_deg and cfg["summary"] == want.describe()
+    assert "12° off square" in cfg["advice"]
+    marker = Rig(process="GMAW", procedure="gmaw-flat-butt", vision_mode="marker")
+    cfg = Engine([imu], procedure="gmaw-flat-butt", rig=marker, camera=posed, processor_factory=factory).config()["camera_view"]
+    assert cfg["advice"] is None and cfg["yaw_deg"] == want.yaw_deg
+    unposed = CameraModel.from_intrinsics(600.0, 600.0, 320.0, 240.0)
+    assert Engine([imu], procedure="gtaw-flat-butt", camera=unposed, processor_factory=factory).config()["camera_view"] is None
+    assert Engine([imu], procedure="gtaw-flat-butt", processor_factory=factory).config()["camera_view"] is None

@@ -744,7 +744,18 @@ class Engine:
         return {"type": "config", "procedure": self.procedure.name, "process": self.procedure.process,
                 "bands": bands, "publish_hz": self.settings.publish_hz,
                 "sources": [s.spec for s in self.sources], "welder": self.rig.welder,
-                "recording": self.record_root is not None}
+                "recording": self.record_root is not None, "camera_view": self._camera_view()}
+
+    def _camera_view(self) -> dict | None:
+        """How the camera sees the seam (``vision.plane.view_geometry``) with its advice in
+        silhouette mode, as summary.json's camera_view; None without a posed camera."""
+        from ..vision.plane import view_geometry
+
+        view = view_geometry(self.camera) if self.vision and self.camera.T_WC is not None else None
+        if view is None:
+            return None
+        marker = (getattr(self.rig, "vision_mode", "silhouette") or "silhouette") == "marker"
+        return {**view.as_dict(), "summary": view.describe(), "advice": None if marker else view.advice()}
 
     def snapshot(self) -> dict:
         """The latest estimate with band states and correction arrows, health and pass."""
