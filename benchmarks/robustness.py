@@ -78,6 +78,9 @@ def run_probe(args):
             "fused": errors(s, fused.estimates),
             "vision": errors(s, vision.estimates),
             "time_offset_err_ms": 1000.0 * (fused.summary["time_offset_s"] - lat),
+            # how the camera sees the seam: what a tip off the side plane costs along it and in height
+            "camera_view": {k: (fused.summary.get("camera_view") or {}).get(k) for k in
+                            ("yaw_deg", "look_down_deg", "travel_mm_per_mm_off_plane", "height_mm_per_mm_off_plane")},
         }
     finally:
         shutil.rmtree(path, ignore_errors=True)
@@ -99,12 +102,14 @@ def main():
     finally:
         shutil.rmtree(root, ignore_errors=True)
     print(f"{'probe':<30}{'good':>6}{'axis°':>7}{'wrong':>6} | fused: {'travel°':>7}{'work°':>7}{'mm/s':>6}{'CTWD':>6} | "
-          f"vision: {'travel°':>7}{'mm/s':>6}{'CTWD':>6} | {'Δt ms':>6}")
+          f"vision: {'travel°':>7}{'mm/s':>6}{'CTWD':>6} | {'Δt ms':>6} | view: {'yaw°':>5}{'down°':>6}{'x/mm':>5}{'z/mm':>5}")
     for r in rows:
-        fu, vi = r["fused"], r["vision"]
+        fu, vi, cv = r["fused"], r["vision"], r["camera_view"]
         print(f"{r['probe']:<30}{r['good_frac']:>6.2f}{_f(r['axis_rms_good_deg']):>7}{r['wrong_but_good']:>6} | "
               f"{_f(fu['travel_angle_deg']):>15}{_f(fu['work_angle_deg']):>7}{_f(fu['travel_speed_mm_s']):>6}{_f(fu['ctwd_mm']):>6} | "
-              f"{_f(vi['travel_angle_deg']):>16}{_f(vi['travel_speed_mm_s']):>6}{_f(vi['ctwd_mm']):>6} | {r['time_offset_err_ms']:>+6.1f}")
+              f"{_f(vi['travel_angle_deg']):>16}{_f(vi['travel_speed_mm_s']):>6}{_f(vi['ctwd_mm']):>6} | {r['time_offset_err_ms']:>+6.1f} | "
+              f"{_f(cv['yaw_deg'], '{:+.1f}'):>11}{_f(cv['look_down_deg'], '{:.1f}'):>6}{_f(cv['travel_mm_per_mm_off_plane']):>5}"
+              f"{_f(cv['height_mm_per_mm_off_plane']):>5}")
     out = Path(__file__).resolve().parent / "results" / "robustness.json"
     out.write_text(json.dumps({"machine": platform.platform(), "python": platform.python_version(),
                                "duration_s": a.duration, "probes": rows}, indent=1))

@@ -96,3 +96,16 @@ def test_the_printed_mean_is_over_the_time_the_band_is_judged_on():
     travel = next(line for line in text.splitlines() if "travel angle" in line).split()
     assert travel[2:4] == ["18.69", "2.53"]
     assert "while the arc burns: 14.9 s" in text
+
+
+def test_the_printed_summary_says_how_the_camera_sees_the_seam():
+    from weldsense.cli.demo import format_summary
+
+    view = {"distance_mm": 376.4, "look_down_deg": 21.04, "yaw_deg": 15.0, "travel_mm_per_mm_off_plane": 0.268,
+            "height_mm_per_mm_off_plane": 0.397, "advice": "the camera looks 15° off square to the seam, ..."}
+    text = format_summary({"vision_mode": "silhouette", "camera_view": view}).splitlines()
+    assert text == ["  camera view      376 mm from the seam, looking down 21.0°, yawed +15.0° (a tip 1 mm off the side "
+                    "plane: 0.27 mm along the seam, 0.40 mm in height)",
+                    "  camera advice    the camera looks 15° off square to the seam, ..."]
+    marker = format_summary({"vision_mode": "marker", "camera_view": {**view, "advice": None}}).splitlines()
+    assert marker == ["  camera view      376 mm from the seam, looking down 21.0°, yawed +15.0°"]

@@ -132,6 +132,14 @@ def format_summary(summary: dict, title: str = "") -> str:
         lines.append("  sensors used     " + ", ".join(f"{k} {v:.0f}%" for k, v in health.items() if isinstance(v, int | float)))
     if summary.get("time_offset_s") is not None:
         lines.append(f"  camera latency   {1000 * summary['time_offset_s']:.1f} ms (estimated)")
+    view = summary.get("camera_view")
+    if view:
+        lines.append(f"  camera view      {view['distance_mm']:.0f} mm from the seam, looking down {view['look_down_deg']:.1f}°, "
+                     f"yawed {view['yaw_deg']:+.1f}°"
+                     + (f" (a tip 1 mm off the side plane: {view['travel_mm_per_mm_off_plane']:.2f} mm along the seam, "
+                        f"{view['height_mm_per_mm_off_plane']:.2f} mm in height)" if summary.get("vision_mode") == "silhouette" else ""))
+        if view.get("advice"):
+            lines.append(f"  camera advice    {view['advice']}")
     bias = summary.get("gyro_bias_deg_s")
     if bias is not None:
         calibrated = (summary.get("imu_calibration") or {}).get("applied")
