@@ -99,15 +99,15 @@ def _looking_at(center, target, dist=(-0.12, 0.08, 0.0, 0.0, 0.01)):
     return CameraModel.from_intrinsics(600.0, 601.0, 322.0, 238.0, list(dist), 640, 480, look_at(center, target))
 
 
-@pytest.mark.parametrize("yaw_deg,height", [(0.0, 0.15), (15.0, 0.15), (-8.0, 0.3)])
-def test_view_geometry_against_its_closed_form_and_a_tip_off_the_plane(yaw_deg, height):
+@pytest.mark.parametrize("yaw_deg,height,side", [(0.0, 0.15, -1), (15.0, 0.15, -1), (-8.0, 0.3, -1), (10.0, 0.2, 1)])
+def test_view_geometry_against_its_closed_form_and_a_tip_off_the_plane(yaw_deg, height, side):
     """The view of the seam point the principal ray looks at (P on y = 0, z = 0), in closed
-    form; and what it claims a tip off the side plane costs, against the tracker's own cast
-    of that tip's pixel onto the plane."""
+    form — from either side of the seam; and what it claims a tip off the side plane costs,
+    against the tracker's own cast of that tip's pixel onto the plane."""
     from weldsense.vision.plane import view_geometry
     from weldsense.vision.silhouette import ray_plane_y0
 
-    C = np.array([0.03, -0.42, height])
+    C = np.array([0.03, side * 0.42, height])
     P = np.array([C[0] + 0.42 * math.tan(math.radians(yaw_deg)), 0.0, 0.0])
     cam = _looking_at(C, P)
     v = view_geometry(cam)
