@@ -177,7 +177,7 @@ def test_the_config_says_how_the_camera_sees_the_seam():
     factory = lambda *a: LogProcessor()  # noqa: E731
     cfg = Engine([imu], procedure="gtaw-flat-butt", camera=posed, processor_factory=factory).config()["camera_view"]
     want = view_geometry(posed)
-    assert cfg["yaw_deg"] == want.yaw_deg and cfg["summary"] == want.describe()
+    assert cfg["yaw_deg"] == want.yaw_deg and cfg["description"] == want.describe()
     assert "12° off square" in cfg["advice"]
     marker = Rig(process="GMAW", procedure="gmaw-flat-butt", vision_mode="marker")
     cfg = Engine([imu], procedure="gmaw-flat-butt", rig=marker, camera=posed, processor_factory=factory).config()["camera_view"]

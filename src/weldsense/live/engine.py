@@ -755,7 +755,7 @@ class Engine:
         if view is None:
             return None
         marker = (getattr(self.rig, "vision_mode", "silhouette") or "silhouette") == "marker"
-        return {**view.as_dict(), "summary": view.describe(), "advice": None if marker else view.advice()}
+        return {**view.as_dict(), "description": view.describe(), "advice": None if marker else view.advice()}
 
     def snapshot(self) -> dict:
         """The latest estimate with band states and correction arrows, health and pass."""

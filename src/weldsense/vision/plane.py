@@ -163,7 +163,7 @@ class ViewGeometry:
 
     def describe(self) -> str:
         """One line for a person setting the camera up."""
-        x, _, z = (1000.0 * v for v in self.point_W)
+        x = 1000.0 * self.point_W[0]
         return (f"view of the seam at x {x:.0f} mm: {1000.0 * self.distance_m:.0f} mm away, {self.px_per_mm:.2f} px/mm, "
                 f"looking down {self.look_down_deg:.1f}°, {abs(self.yaw_deg):.1f}° off square to the seam; a tip 1 mm off "
                 f"the side plane reads {self.travel_leak:.2f} mm along the seam and {self.height_leak:.2f} mm in height")

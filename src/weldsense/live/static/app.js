@@ -178,7 +178,7 @@
       if ("vision_ok" in m.flags) parts.push(["vision used", m.flags.vision_ok ? "ok" : "off", ""]);
     }
     const view = config && config.camera_view;
-    if (view) parts.push(["camera view", view.advice ? "check" : "ok", view.advice ? view.summary + "; " + view.advice : view.summary]);
+    if (view) parts.push(["camera view", view.advice ? "check" : "ok", view.advice ? view.description + "; " + view.advice : view.description]);
     if (m.checks && m.checks.mounting) {
       const a = m.checks.mounting.agrees;
       parts.push(["mounting", a === null ? "stale" : (a ? "ok" : "check"), m.checks.mounting.message]);
