@@ -104,8 +104,7 @@ def test_view_geometry_against_its_closed_form_and_a_tip_off_the_plane(yaw_deg, 
     """The view of the seam point the principal ray looks at (P on y = 0, z = 0), in closed
     form — from either side of the seam; and what it claims a tip off the side plane costs,
     against the tracker's own cast of that tip's pixel onto the plane."""
-    from weldsense.vision.plane import view_geometry
-    from weldsense.vision.silhouette import ray_plane_y0
+    from weldsense.vision.plane import ray_plane_y0, view_geometry
 
     C = np.array([0.03, side * 0.42, height])
     P = np.array([C[0] + 0.42 * math.tan(math.radians(yaw_deg)), 0.0, 0.0])

@@ -370,7 +370,8 @@ def test_frame_photometry_matches_numpy():
 
 
 def test_tip_world_matches_ray_plane(cam):
-    from weldsense.vision.silhouette import SilhouetteTracker, ray_plane_y0
+    from weldsense.vision.plane import ray_plane_y0
+    from weldsense.vision.silhouette import SilhouetteTracker
 
     tr = SilhouetteTracker(cam, rig=Rig())
     for uv in ((100.0, 50.0), (320.5, 240.25), (600.0, 400.0)):

@@ -453,10 +453,10 @@ def _camera_view(session, marker) -> dict | None:
     view = view_geometry(camera) if camera is not None and camera.T_WC is not None else None
     if view is None:
         return None
-    advice = None if marker else view.advice()
-    if advice:
-        log.warning("%s: %s", session.path, advice)
-    return {**view.as_dict(), "advice": advice}
+    out = view.summary(marker)
+    if out["advice"]:
+        log.warning("%s: %s", session.path, out["advice"])
+    return out
 
 
 def _vision_quality(session, observations) -> dict:

@@ -754,8 +754,7 @@ class Engine:
         view = view_geometry(self.camera) if self.vision and self.camera.T_WC is not None else None
         if view is None:
             return None
-        marker = (getattr(self.rig, "vision_mode", "silhouette") or "silhouette") == "marker"
-        return {**view.as_dict(), "description": view.describe(), "advice": None if marker else view.advice()}
+        return view.summary(marker=(getattr(self.rig, "vision_mode", "silhouette") or "silhouette") == "marker")
 
     def snapshot(self) -> dict:
         """The latest estimate with band states and correction arrows, health and pass."""

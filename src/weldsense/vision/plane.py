@@ -120,6 +120,23 @@ def plane_from_view(
     return PlaneMap(camera=camera, T_WC=T_WC, H_P=H, reprojection_rms=rms)
 
 
+def ray_plane_y0(camera: CameraModel, uv) -> np.ndarray | None:
+    """Point of the side plane y = 0 of W seen at distorted pixel uv (ray-plane intersection)."""
+    d, c = camera.ray_world(np.asarray(uv, float).reshape(1, 2))
+    return hit_y0(c, d[0])
+
+
+def hit_y0(c, d) -> np.ndarray | None:
+    """The ray c + λ d (λ > 0) meets the plane y = 0 at c + λ d, λ = −c_y / d_y (None: parallel
+    or behind); c and d are any three-element sequences."""
+    if abs(d[1]) < 1e-12:
+        return None
+    lam = -c[1] / d[1]
+    if lam <= 0:
+        return None
+    return np.array([c[0] + lam * d[0], 0.0, c[2] + lam * d[2]])
+
+
 #: above this many mm along the seam per mm the tip is off the side plane (a camera about 6°
 #: off square to the seam), ``calibrate --plane`` and the report advise turning it square
 TRAVEL_LEAK_ADVICE = 0.1
@@ -168,6 +185,12 @@ class ViewGeometry:
                 f"looking down {self.look_down_deg:.1f}°, {abs(self.yaw_deg):.1f}° off square to the seam; a tip 1 mm off "
                 f"the side plane reads {self.travel_leak:.2f} mm along the seam and {self.height_leak:.2f} mm in height")
 
+    def summary(self, marker: bool = False) -> dict:
+        """``as_dict`` with the one-line description and, in silhouette mode, the advice (a
+        marker's pose measures the tip's depth: no side plane to leak) — summary.json's and
+        the live page's ``camera_view``."""
+        return {**self.as_dict(), "description": self.describe(), "advice": None if marker else self.advice()}
+
     def advice(self) -> str | None:
         """What to change where the view leaks much of the tip's wander off the side plane into
         the travel or the height (None: nothing)."""
@@ -189,12 +212,11 @@ def view_geometry(camera: CameraModel) -> ViewGeometry | None:
     principal ray does not meet the plane in front of the camera or runs along it."""
     if camera.T_WC is None:
         return None
-    d, c = camera.ray_world(np.array([[camera.cx, camera.cy]], float))
-    d = d[0]
-    if abs(d[1]) < 1e-9 or not -c[1] / d[1] > 0:
+    hit = ray_plane_y0(camera, [camera.cx, camera.cy])
+    if hit is None:
         return None
-    p = np.array([c[0] - c[1] / d[1] * d[0], 0.0, 0.0])
-    r = p - c
+    p = np.array([hit[0], 0.0, 0.0])
+    r = p - camera.T_WC[:3, 3]
     z_c = float(pose.apply(camera.T_CW, p)[2])
     if not (z_c > 0 and abs(r[1]) > 1e-9):
         return None

@@ -165,6 +165,7 @@ from ..geometry.camera import CameraModel
 from ..weld.procedures import load_procedure
 from . import kernels
 from .observation import GOOD_QUALITY, TIP_GOOD_SIGMA_PX, Observation
+from .plane import hit_y0, ray_plane_y0
 from .settings import TrackerSettings, electrode_geometry, process_of
 from .sweep import GAP, moments_axis, sweep_axis
 
@@ -1895,9 +1896,9 @@ class SilhouetteTracker:
 
     def _tip_world(self, tip):
         """The tip on the side plane y = 0 of W: the undistorted ray d from the camera centre c
-        meets y = 0 at λ = −c_y / d_y (:func:`_hit_y0`, on the ray without its per-call arrays)."""
+        meets y = 0 at λ = −c_y / d_y (:func:`~.plane.hit_y0`, on the ray without its per-call arrays)."""
         d = self._ray(tip)
-        return None if d is None else _hit_y0(self._c_W, d)
+        return None if d is None else hit_y0(self._c_W, d)
 
 
 def torch_size_px(camera: CameraModel, rig=None) -> tuple[float | None, float | None, float | None]:
@@ -1928,23 +1929,6 @@ def _in_side_plane(rig, lean_frac: float) -> bool:
     except (ConfigError, OSError):
         return True
     return band is None or 1.0 - math.sin(math.radians(band.target)) <= lean_frac
-
-
-def ray_plane_y0(camera: CameraModel, uv) -> np.ndarray | None:
-    """Point of the side plane y = 0 of W seen at distorted pixel uv (ray-plane intersection)."""
-    d, c = camera.ray_world(np.asarray(uv, float).reshape(1, 2))
-    return _hit_y0(c, d[0])
-
-
-def _hit_y0(c, d) -> np.ndarray | None:
-    """The ray c + λ d (λ > 0) meets the plane y = 0 at c + λ d, λ = −c_y / d_y (None: parallel
-    or behind); c and d are any three-element sequences."""
-    if abs(d[1]) < 1e-12:
-        return None
-    lam = -c[1] / d[1]
-    if lam <= 0:
-        return None
-    return np.array([c[0] + lam * d[0], 0.0, c[2] + lam * d[2]])
 
 
 def lv_noise(diag):
